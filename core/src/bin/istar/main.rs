@@ -1,0 +1,158 @@
+//! `istar`: the command line of istar-rs.
+use clap::{Args, Parser, Subcommand};
+use istar_core::sim::episode::{run_episode, Decision, Episode, EpisodeConfig, ExpertPolicy};
+use istar_core::sim::tasks::{ObjectName, TaskSpec, Variant};
+use istar_core::sim::world::Background;
+use istar_core::sim::World;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+mod sim_cmd;
+
+#[derive(Parser)]
+#[command(name = "istar", version, about = "iSTAR: structured task reasoning for VLA policies, with a tabletop UR3 simulator")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// The tabletop simulator: run the scripted expert, draw pictures, measure speed.
+    #[command(subcommand)]
+    Sim(SimCommand),
+}
+
+#[derive(Subcommand)]
+enum SimCommand {
+    /// Run the scripted expert on seeded episodes and print the success table.
+    Expert(ExpertArgs),
+    /// Run one seeded expert episode and write pictures of it (scene views and a frame strip).
+    Render(RenderArgs),
+    /// Measure physics steps per second and expert episodes per second.
+    Bench(BenchArgs),
+}
+
+/// Which task to run, and the choices the seed would otherwise make.
+#[derive(Args, Clone)]
+struct TaskArgs {
+    /// Task variant (open-lid, close-lid, stack, pour-cup-to-cup, pour-cup-to-container,
+    /// place-and-close, place-lid-closed, place-lid-open, stack-place-lid-closed, stack-place-lid-open).
+    #[arg(long)]
+    variant: Option<String>,
+    /// Table background: wood or mat (drawn from the seed if not given).
+    #[arg(long)]
+    background: Option<String>,
+    /// The object to move, e.g. "red cube".
+    #[arg(long)]
+    object: Option<String>,
+    /// The object to stack on, e.g. "blue brick".
+    #[arg(long)]
+    target: Option<String>,
+    /// Number of distractor objects (0-3).
+    #[arg(long)]
+    distractors: Option<usize>,
+    /// Liquid drops in the pour tasks (30-120).
+    #[arg(long, default_value_t = 32)]
+    drops: usize,
+}
+
+#[derive(Args)]
+struct ExpertArgs {
+    #[command(flatten)]
+    task: TaskArgs,
+    /// Episodes per variant.
+    #[arg(long, default_value_t = 100)]
+    episodes: u64,
+    /// First seed; episode i uses seed + i.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Print one JSON document instead of the table.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
+struct RenderArgs {
+    #[command(flatten)]
+    task: TaskArgs,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output folder.
+    #[arg(long, default_value = "out/render")]
+    out: PathBuf,
+    /// Print one JSON document (paths and episode summary).
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
+struct BenchArgs {
+    /// Expert episodes to time (over the variants in turn).
+    #[arg(long, default_value_t = 20)]
+    episodes: u64,
+    /// Physics ticks to time on the full scene.
+    #[arg(long, default_value_t = 2000)]
+    ticks: u64,
+    /// Repetitions; medians are reported.
+    #[arg(long, default_value_t = 3)]
+    repeats: usize,
+    #[arg(long)]
+    json: bool,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Sim(SimCommand::Expert(a)) => sim_cmd::expert(a),
+        Command::Sim(SimCommand::Render(a)) => sim_cmd::render(a),
+        Command::Sim(SimCommand::Bench(a)) => sim_cmd::bench(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+impl TaskArgs {
+    /// The variants selected (all when none is named).
+    fn variants(&self) -> Result<Vec<Variant>, String> {
+        match &self.variant {
+            Some(v) => Ok(vec![v.parse::<Variant>().map_err(|e| e.to_string())?]),
+            None => Ok(Variant::ALL.to_vec()),
+        }
+    }
+
+    fn spec(&self, variant: Variant, seed: u64) -> Result<TaskSpec, String> {
+        let mut spec = TaskSpec::new(variant, seed);
+        spec.background = match self.background.as_deref() {
+            None => None,
+            Some("wood") => Some(Background::Wood),
+            Some("mat") => Some(Background::Mat),
+            Some(other) => return Err(format!("unknown background '{other}' (known: wood, mat)")),
+        };
+        spec.object = self.object.as_deref().map(str::parse::<ObjectName>).transpose().map_err(|e| e.to_string())?;
+        spec.target = self.target.as_deref().map(str::parse::<ObjectName>).transpose().map_err(|e| e.to_string())?;
+        spec.distractors = self.distractors;
+        spec.drops = self.drops;
+        Ok(spec)
+    }
+}
+
+/// Runs the expert once.
+fn expert_episode(spec: &TaskSpec, on_chunk: &mut dyn FnMut(&World, Option<&Decision>)) -> Result<Episode, String> {
+    let mut policy = ExpertPolicy::new();
+    run_episode(spec, &mut policy, &EpisodeConfig::default(), on_chunk).map_err(|e| e.to_string())
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    if v.is_empty() {
+        return 0.0;
+    }
+    v[v.len() / 2]
+}
+

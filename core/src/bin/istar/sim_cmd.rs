@@ -1,0 +1,184 @@
+//! `istar sim ...`: expert success table, pictures, simulator speed.
+use super::{expert_episode, median, BenchArgs, ExpertArgs, RenderArgs};
+use istar_core::render::{self, View};
+use istar_core::robot::chunk::Setpoint;
+use istar_core::sim::tasks::{Task, TaskSpec, Variant};
+use istar_core::sim::World;
+use serde_json::json;
+use std::time::Instant;
+
+/// `istar sim expert`: the per-variant success table of the scripted expert.
+pub fn expert(a: ExpertArgs) -> Result<(), String> {
+    if a.episodes == 0 {
+        return Err("--episodes must be at least 1".into());
+    }
+    let variants = a.task.variants()?;
+    let mut rows = Vec::new();
+    let start = Instant::now();
+    for v in variants {
+        let mut ok = 0u64;
+        let mut failed_seeds = Vec::new();
+        let mut score_sum = 0u64;
+        for i in 0..a.episodes {
+            let seed = a.seed.checked_add(i).ok_or("seed out of range")?;
+            let spec = a.task.spec(v, seed)?;
+            let ep = expert_episode(&spec, &mut |_, _| {})?;
+            if ep.success {
+                ok += 1;
+            } else {
+                failed_seeds.push(seed);
+            }
+            score_sum += ep.score.total() as u64;
+        }
+        let rate = ok as f64 / a.episodes as f64;
+        if !a.json {
+            println!(
+                "{:<24} {:>4}/{:<4} {:>6.1}%{}{}",
+                v.name(),
+                ok,
+                a.episodes,
+                100.0 * rate,
+                if v.staged() { format!("   staged score {:>5.1}", score_sum as f64 / a.episodes as f64) } else { String::new() },
+                if failed_seeds.is_empty() { String::new() } else { format!("   failed seeds {:?}", &failed_seeds[..failed_seeds.len().min(10)]) }
+            );
+        }
+        rows.push(json!({
+            "variant": v.name(), "family": v.family(), "episodes": a.episodes, "successes": ok,
+            "success_rate": rate, "mean_staged_score": v.staged().then(|| score_sum as f64 / a.episodes as f64),
+            "failed_seeds": failed_seeds,
+        }));
+    }
+    let secs = start.elapsed().as_secs_f64();
+    if a.json {
+        println!("{}", json!({ "command": "sim expert", "first_seed": a.seed, "variants": rows, "seconds": secs }));
+    } else {
+        println!("({secs:.1} s)");
+    }
+    Ok(())
+}
+
+/// `istar sim render`: a seeded expert episode drawn as pictures.
+pub fn render(a: RenderArgs) -> Result<(), String> {
+    let variant = a.task.variants()?.first().copied().unwrap_or(Variant::PlaceLidClosed);
+    let variant = if a.task.variant.is_none() { Variant::PlaceLidClosed } else { variant };
+    let spec = a.task.spec(variant, a.seed)?;
+    std::fs::create_dir_all(&a.out).map_err(|e| format!("creating {}: {e}", a.out.display()))?;
+    let mut frames = Vec::new();
+    let mut bands = Vec::new();
+    let mut first: Option<Vec<render::Drawable>> = None;
+    let mut table = [0u8; 3];
+    let palette = [[214u8, 48, 49], [46, 160, 67], [45, 98, 214], [240, 200, 40], [136, 72, 190]];
+    let ep = expert_episode(&spec, &mut |w: &World, d| {
+        let items = w.drawables();
+        table = w.background.table_rgb();
+        if first.is_none() {
+            first = Some(items.clone());
+        }
+        let band = d
+            .and_then(|d| d.labels.as_ref())
+            .and_then(|l| l.first())
+            .map(|l| palette[l.index % palette.len()])
+            .unwrap_or([40, 40, 40]);
+        frames.push(items);
+        bands.push(band);
+    })?;
+    let scene = render::render_scene(first.as_deref().unwrap_or(&[]), table, (1400, 600));
+    let last = render::render_scene(frames.last().map(|f| f.as_slice()).unwrap_or(&[]), table, (1400, 600));
+    let strip = render::render_strip(&frames, &bands, View::Top, (280, 240), 6, table);
+    let side = render::render_strip(&frames, &bands, View::Side, (280, 200), 6, table);
+    let paths = [
+        ("scene_start", a.out.join("scene_start.png"), scene),
+        ("scene_end", a.out.join("scene_end.png"), last),
+        ("strip_top", a.out.join("strip_top.png"), strip),
+        ("strip_side", a.out.join("strip_side.png"), side),
+    ];
+    for (_, p, img) in &paths {
+        render::save_png(img, p).map_err(|e| format!("writing {}: {e}", p.display()))?;
+    }
+    if a.json {
+        let files: serde_json::Map<String, serde_json::Value> =
+            paths.iter().map(|(k, p, _)| (k.to_string(), json!(p.display().to_string()))).collect();
+        println!(
+            "{}",
+            json!({ "command": "sim render", "variant": variant.name(), "seed": a.seed, "prompt": ep.prompt,
+                    "plan": ep.plan, "success": ep.success, "staged_score": ep.score.stages, "files": files })
+        );
+    } else {
+        println!("{} (seed {}): \"{}\"", variant.name(), a.seed, ep.prompt);
+        println!("expert plan: {}", ep.plan.join(" -> "));
+        println!("success: {}   ticks: {}", ep.success, ep.ticks);
+        for (_, p, _) in &paths {
+            println!("wrote {}", p.display());
+        }
+        println!("frame strip: one frame per policy query (1 s); the band colour is the active subtask");
+    }
+    Ok(())
+}
+
+/// `istar sim bench`: physics steps per second on the fullest scene, and expert episodes per second.
+pub fn bench(a: BenchArgs) -> Result<(), String> {
+    if a.repeats == 0 || a.ticks == 0 || a.episodes == 0 {
+        return Err("--repeats, --ticks and --episodes must be at least 1".into());
+    }
+    let mut steps_per_s = Vec::new();
+    let mut eps_per_s = Vec::new();
+    let mut ticks_per_s = Vec::new();
+    // The fullest scene: pour into the container (cup, liquid drops, container, lid, distractors).
+    let mut spec = TaskSpec::new(Variant::PourCupToContainer, 7);
+    spec.distractors = Some(3);
+    for _ in 0..a.repeats {
+        let task = Task::new(&spec).map_err(|e| e.to_string())?;
+        let mut w = task.build().map_err(|e| e.to_string())?;
+        let hold = Setpoint { pose: w.commanded, gripper: 0.0 };
+        let t = Instant::now();
+        for _ in 0..a.ticks {
+            w.control_tick(&hold);
+        }
+        let secs = t.elapsed().as_secs_f64();
+        ticks_per_s.push(a.ticks as f64 / secs);
+        steps_per_s.push((a.ticks as usize * istar_core::sim::world::PHYSICS_SUBSTEPS) as f64 / secs);
+
+        let t = Instant::now();
+        for i in 0..a.episodes {
+            let v = Variant::ALL[(i as usize) % Variant::ALL.len()];
+            expert_episode(&TaskSpec::new(v, i), &mut |_, _| {})?;
+        }
+        eps_per_s.push(a.episodes as f64 / t.elapsed().as_secs_f64());
+    }
+    let bodies = {
+        let task = Task::new(&spec).map_err(|e| e.to_string())?;
+        let w = task.build().map_err(|e| e.to_string())?;
+        w.phys.bodies.len()
+    };
+    let machine = machine();
+    let (s, t, e) = (median(steps_per_s.clone()), median(ticks_per_s.clone()), median(eps_per_s.clone()));
+    if a.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "command": "sim bench", "machine": machine, "threads": 1, "repeats": a.repeats,
+                "scene": { "variant": spec.variant.name(), "rigid_bodies": bodies },
+                "physics_steps_per_s": { "median": s, "runs": steps_per_s },
+                "control_ticks_per_s": { "median": t, "runs": ticks_per_s },
+                "expert_episodes_per_s": { "median": e, "runs": eps_per_s },
+            })
+        );
+    } else {
+        println!("machine: {machine}");
+        println!("scene: {} with {} rigid bodies, 1 thread, median of {} runs", spec.variant.name(), bodies, a.repeats);
+        println!("physics steps/s   {s:>10.0}   (dt = 4 ms; 2 per 125 Hz control tick)");
+        println!("control ticks/s   {t:>10.0}");
+        println!("expert episodes/s {e:>10.2}   (over all ten variants)");
+    }
+    Ok(())
+}
+
+/// A one-line description of the machine.
+fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
+        .unwrap_or_else(|| "unknown CPU".into());
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    format!("{cpu}, {cores} cores, {} {}", std::env::consts::OS, std::env::consts::ARCH)
+}

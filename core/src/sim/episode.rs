@@ -1,0 +1,136 @@
+//! Running an episode: a policy queried for a chunk at 25 Hz / 25 actions, the chunk
+//! interpolated to the 125 Hz control loop and executed whole, then re-queried.
+use crate::prelude::*;
+use crate::robot::chunk::{interpolate_chunk, Action, ActionChunk};
+use crate::sim::expert::{Expert, StepLabel};
+use crate::sim::observation::Observation;
+use crate::sim::score::{Monitor, StagedScore};
+use crate::sim::tasks::{Task, TaskError, TaskSpec};
+use crate::sim::world::World;
+use serde::{Deserialize, Serialize};
+
+/// What a policy returns for one query.
+#[derive(Clone, Debug)]
+pub struct Decision {
+    pub chunk: ActionChunk,
+    /// The subtask each action belongs to, where the policy knows it.
+    pub labels: Option<Vec<StepLabel>>,
+}
+
+/// The face every policy shares: the scripted expert, iSTAR and every baseline.
+pub trait Policy {
+    /// Called once at the start of an episode.
+    fn reset(&mut self, task: &Task, world: &World);
+    /// The next chunk, or `None` when the policy considers the task finished.
+    /// `world` is there for privileged policies (the expert); learned ones read `obs` only.
+    fn act(&mut self, obs: &Observation, world: &World) -> Option<Decision>;
+}
+
+/// The expert as a policy.
+#[derive(Default)]
+pub struct ExpertPolicy {
+    expert: Option<Expert>,
+}
+
+impl ExpertPolicy {
+    pub fn new() -> Self {
+        Self::default()
+    }
+    /// The expert of the current episode.
+    pub fn expert(&self) -> Option<&Expert> {
+        self.expert.as_ref()
+    }
+}
+
+impl Policy for ExpertPolicy {
+    fn reset(&mut self, task: &Task, world: &World) {
+        self.expert = Some(Expert::new(task, world));
+    }
+    fn act(&mut self, _obs: &Observation, world: &World) -> Option<Decision> {
+        let (chunk, labels) = self.expert.as_mut()?.act(world)?;
+        Some(Decision { chunk, labels: Some(labels) })
+    }
+}
+
+/// Episode limits.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize)]
+pub struct EpisodeConfig {
+    /// Policy queries at most (one chunk = 1 s).
+    pub max_chunks: usize,
+    /// Control ticks to let the scene settle after the last chunk.
+    pub settle_ticks: usize,
+}
+
+impl Default for EpisodeConfig {
+    fn default() -> Self {
+        EpisodeConfig { max_chunks: 45, settle_ticks: 100 }
+    }
+}
+
+/// One policy query of an episode: what was seen and what was done.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Query {
+    pub observation: Observation,
+    pub actions: Vec<Action>,
+    pub labels: Option<Vec<StepLabel>>,
+}
+
+/// The record of an episode.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Episode {
+    pub spec: TaskSpec,
+    pub prompt: String,
+    pub success: bool,
+    pub score: StagedScore,
+    pub monitor: Monitor,
+    pub queries: Vec<Query>,
+    /// Control ticks run.
+    pub ticks: u64,
+    /// Ticks at which the commanded pose had no IK solution.
+    pub ik_failures: u32,
+    /// Subtask texts of the expert's plan (empty for other policies).
+    pub plan: Vec<String>,
+}
+
+/// Runs one episode; `on_chunk` sees the world before every query and once at the end.
+pub fn run_episode(
+    spec: &TaskSpec,
+    policy: &mut dyn Policy,
+    cfg: &EpisodeConfig,
+    on_chunk: &mut dyn FnMut(&World, Option<&Decision>),
+) -> Result<Episode, TaskError> {
+    let task = Task::new(spec)?;
+    let mut world = task.build()?;
+    policy.reset(&task, &world);
+    let plan: Vec<String> = task.plan(&world).iter().map(|s| s.prompt.text(&world)).collect();
+    let mut monitor = Monitor::new(&task, &world);
+    let mut queries = Vec::new();
+    for _ in 0..cfg.max_chunks {
+        let obs = Observation::of(&world);
+        let Some(decision) = policy.act(&obs, &world) else { break };
+        on_chunk(&world, Some(&decision));
+        let setpoints = interpolate_chunk(&world.commanded, world.gripper.command, &decision.chunk);
+        for sp in &setpoints {
+            world.control_tick(sp);
+            monitor.observe(&task, &world);
+        }
+        queries.push(Query { observation: obs, actions: decision.chunk.actions().to_vec(), labels: decision.labels });
+    }
+    let hold = crate::robot::chunk::Setpoint { pose: world.commanded, gripper: world.gripper.command };
+    for _ in 0..cfg.settle_ticks {
+        world.control_tick(&hold);
+        monitor.observe(&task, &world);
+    }
+    on_chunk(&world, None);
+    Ok(Episode {
+        spec: spec.clone(),
+        prompt: task.prompt.text(&world),
+        success: task.success(&world),
+        score: monitor.score(&task, &world),
+        monitor,
+        queries,
+        ticks: world.tick,
+        ik_failures: world.arm.ik_failures,
+        plan,
+    })
+}

@@ -1,0 +1,373 @@
+//! The scripted expert: solves every variant through the same 25 Hz chunked
+//! interface a policy uses, and labels every action with the active subtask.
+//!
+//! At each query it reads the true world state, turns the active subtask into
+//! waypoints for the tool centre point (approach, grasp, carry, release; arcs about
+//! the lid hinge), and emits one chunk of pose deltas that follows them at bounded
+//! speed. When a subtask's waypoints run out it checks the subtask's predicate and
+//! moves on, or retries it from the new state.
+use crate::prelude::*;
+use crate::robot::chunk::{action_between, ActionChunk, EePose, CHUNK_LEN, POLICY_HZ};
+use crate::sim::object::{ObjectId, Shape};
+use crate::sim::tasks::{Subtask, SubtaskKind, Task};
+use crate::sim::world::{down_rotation, World, HANDLE_INSET, HANDLE_RISE};
+use alloc::collections::VecDeque;
+use nalgebra as na;
+use rapier3d::prelude::*;
+
+/// Tool speed when moving freely, m/s.
+const FAST: f64 = 0.25;
+/// Tool speed near objects, m/s.
+const SLOW: f64 = 0.10;
+/// Tool rotation speed, rad/s.
+const TURN: f64 = 2.0;
+/// TCP height while carrying, metres.
+const CARRY_Z: f64 = 0.20;
+/// Attempts per subtask before the expert gives up on it.
+const MAX_TRIES: u32 = 3;
+/// Gripper commands.
+const OPEN: f32 = 0.0;
+const CLOSED: f32 = 1.0;
+
+/// A target for the tool centre point.
+#[derive(Clone, Copy, Debug)]
+struct Waypoint {
+    pose: EePose,
+    gripper: f32,
+    /// Actions to wait once the pose is reached.
+    hold: u32,
+    speed: f64,
+}
+
+/// The label of one action of a demonstration.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StepLabel {
+    /// Index of the subtask in the plan.
+    pub index: usize,
+    pub subtask: Subtask,
+}
+
+/// The scripted expert for one episode.
+pub struct Expert {
+    task: Task,
+    plan: Vec<Subtask>,
+    current: usize,
+    tries: u32,
+    queue: VecDeque<Waypoint>,
+    held: u32,
+    /// The queue ran out: check the subtask at the next query.
+    pending_check: bool,
+    /// Subtasks the expert gave up on.
+    pub failed: Vec<usize>,
+}
+
+impl Expert {
+    /// Plans the subtask sequence from the world's initial state.
+    pub fn new(task: &Task, world: &World) -> Expert {
+        Expert {
+            task: task.clone(),
+            plan: task.plan(world),
+            current: 0,
+            tries: 0,
+            queue: VecDeque::new(),
+            held: 0,
+            pending_check: false,
+            failed: Vec::new(),
+        }
+    }
+
+    /// The subtask sequence planned from the initial state.
+    pub fn plan(&self) -> &[Subtask] {
+        &self.plan
+    }
+
+    /// True when every subtask has been attempted.
+    pub fn done(&self) -> bool {
+        self.current >= self.plan.len()
+    }
+
+    /// The next chunk of actions and the subtask label of each, or `None` once the
+    /// plan is finished.
+    pub fn act(&mut self, world: &World) -> Option<(ActionChunk, Vec<StepLabel>)> {
+        if self.pending_check {
+            self.pending_check = false;
+            let s = &self.plan[self.current];
+            if self.task.subtask_done(world, s) || self.tries + 1 >= MAX_TRIES {
+                if !self.task.subtask_done(world, s) {
+                    self.failed.push(self.current);
+                }
+                self.current += 1;
+                self.tries = 0;
+            } else {
+                self.tries += 1;
+            }
+        }
+        if self.done() {
+            return None;
+        }
+        if self.queue.is_empty() {
+            let s = self.plan[self.current].clone();
+            self.queue = self.waypoints(world, &s);
+            self.held = 0;
+        }
+        let mut pose = world.commanded;
+        let mut gripper = world.gripper.command;
+        let mut actions = Vec::with_capacity(CHUNK_LEN);
+        let label = StepLabel { index: self.current, subtask: self.plan[self.current].clone() };
+        let dt = 1.0 / POLICY_HZ;
+        for _ in 0..CHUNK_LEN {
+            let next = match self.queue.front().copied() {
+                Some(wp) => {
+                    let (p, reached) = step_towards(&pose, &wp.pose, wp.speed * dt, TURN * dt);
+                    gripper = wp.gripper;
+                    if reached {
+                        if self.held >= wp.hold {
+                            self.queue.pop_front();
+                            self.held = 0;
+                        } else {
+                            self.held += 1;
+                        }
+                    }
+                    p
+                }
+                None => pose,
+            };
+            actions.push(action_between(&pose, &next, gripper));
+            pose = next;
+        }
+        if self.queue.is_empty() {
+            self.pending_check = true;
+        }
+        let chunk = ActionChunk::new(actions).ok()?;
+        Some((chunk, vec![label; CHUNK_LEN]))
+    }
+
+    fn waypoints(&self, w: &World, s: &Subtask) -> VecDeque<Waypoint> {
+        let mut q = VecDeque::new();
+        match s.kind {
+            SubtaskKind::OpenLid => self.lid_arc(w, &mut q, true),
+            SubtaskKind::CloseLid => self.lid_arc(w, &mut q, false),
+            SubtaskKind::Stack { top, bottom } => {
+                let offset = pick(w, &mut q, top);
+                let (xy, top_z) = top_of(w, bottom);
+                release(&mut q, xy, top_z + offset + 0.008, 0.0);
+            }
+            SubtaskKind::Place { object } => {
+                let offset = pick(w, &mut q, object);
+                if let Some(c) = self.task.container {
+                    let (xy, _) = centre_of(w, c);
+                    release(&mut q, xy, 0.006 + offset + 0.01, 0.0);
+                }
+            }
+            SubtaskKind::PlaceStack { top, bottom } => {
+                let offset = pick_stack(w, &mut q, bottom, top);
+                if let Some(c) = self.task.container {
+                    let (xy, _) = centre_of(w, c);
+                    release(&mut q, xy, 0.006 + offset + 0.008, 0.04);
+                }
+            }
+            SubtaskKind::Pour { from, to } => {
+                pick(w, &mut q, from);
+                pour(w, &mut q, from, to);
+            }
+        }
+        q
+    }
+
+    /// Grasp the lid and swing it about its hinge: open from the handle (closed lid),
+    /// close from the front edge (open lid); let go past the balance point so that
+    /// gravity finishes the swing.
+    fn lid_arc(&self, w: &World, q: &mut VecDeque<Waypoint>, open: bool) {
+        let Some(parts) = w.container else { return };
+        let cpose = w.pose(parts.container);
+        let lid = w.bodies[parts.lid.0 as usize].desc.dims.half;
+        let hinge = Vec3::from_array(parts.hinge_local);
+        let angle = w.lid_angle().unwrap_or(0.0);
+        // Grasp point in the lid frame.
+        let grasp_local = if open {
+            Vec3::new(-lid[0] + HANDLE_INSET, 0.0, lid[2] + HANDLE_RISE)
+        } else {
+            Vec3::new(-lid[0] + 0.008, 0.0, 0.0)
+        };
+        let rel = grasp_local - Vec3::new(lid[0], 0.0, -lid[2]);
+        let at = |phi: f32| -> na::Vector3<f64> {
+            let p = cpose * (hinge + Rotation::from_rotation_y(phi) * rel);
+            na::Vector3::new(p.x as f64, p.y as f64, p.z as f64)
+        };
+        // Fingers apart along the container's x axis (across the handle bar / plate).
+        let cyaw = yaw_of(&cpose) as f64;
+        let yaw = wrap_half_turn(cyaw + core::f64::consts::FRAC_PI_2);
+        let rot = down_rotation(yaw);
+        let start = at(angle);
+        let z_up = na::Vector3::new(0.0, 0.0, 0.07);
+        let width = if open { 0.045 } else { 0.03 };
+        let pre = 1.0 - width / crate::sim::world::GRIPPER_MAX_WIDTH;
+        q.push_back(wp(start + z_up, rot, pre, 0, FAST));
+        q.push_back(wp(start, rot, pre, 2, SLOW));
+        q.push_back(wp(start, rot, CLOSED, 8, SLOW));
+        let (from, to) = if open { (angle, 1.80f32) } else { (angle, 1.05f32) };
+        let n = 10;
+        for k in 1..=n {
+            let phi = from + (to - from) * k as f32 / n as f32;
+            q.push_back(wp(at(phi), rot, CLOSED, 0, SLOW * 1.2));
+        }
+        let last = at(to);
+        q.push_back(wp(last, rot, OPEN, 4, SLOW));
+        // Retreat upwards and towards the container's front, clear of the swing.
+        let front = cpose * Vec3::new(-lid[0], 0.0, 0.0) - cpose.translation;
+        let away = na::Vector3::new(front.x as f64, front.y as f64, 0.0).normalize() * 0.05;
+        q.push_back(wp(last + na::Vector3::new(0.0, 0.0, 0.06), rot, OPEN, 0, FAST));
+        q.push_back(wp(last + na::Vector3::new(0.0, 0.0, 0.06) + away, rot, OPEN, 20, FAST));
+    }
+}
+
+fn wp(pos: na::Vector3<f64>, rot: na::UnitQuaternion<f64>, gripper: f32, hold: u32, speed: f64) -> Waypoint {
+    Waypoint { pose: EePose { pos, rot }, gripper, hold, speed }
+}
+
+/// Heading of a pose about world z.
+fn yaw_of(p: &Pose) -> f32 {
+    let x = p.rotation * Vec3::X;
+    libm::atan2f(x.y, x.x)
+}
+
+/// An angle brought into (−π/2, π/2] (the gripper is symmetric under a half turn).
+fn wrap_half_turn(mut a: f64) -> f64 {
+    let pi = core::f64::consts::PI;
+    while a > pi / 2.0 {
+        a -= pi;
+    }
+    while a <= -pi / 2.0 {
+        a += pi;
+    }
+    a
+}
+
+/// Gripper heading for grasping an object across its narrow side.
+fn grasp_yaw(w: &World, obj: ObjectId) -> f64 {
+    let b = &w.bodies[obj.0 as usize];
+    let yaw = yaw_of(&w.pose(obj)) as f64;
+    match b.desc.shape {
+        Shape::Cube => {
+            let mut a = wrap_half_turn(yaw);
+            let q = core::f64::consts::FRAC_PI_4;
+            if a > q {
+                a -= 2.0 * q;
+            } else if a < -q {
+                a += 2.0 * q;
+            }
+            a
+        }
+        Shape::Brick => wrap_half_turn(yaw),
+        _ => 0.0,
+    }
+}
+
+/// TCP height above an object's base for grasping it.
+fn grasp_height(w: &World, obj: ObjectId) -> f64 {
+    let d = &w.bodies[obj.0 as usize].desc;
+    let h = d.dims.height() as f64;
+    match d.shape {
+        Shape::Cup => h - 0.022,
+        _ => (h / 2.0).max(0.016),
+    }
+}
+
+fn centre_of(w: &World, obj: ObjectId) -> (na::Vector2<f64>, f64) {
+    let p = w.pose(obj).translation;
+    (na::Vector2::new(p.x as f64, p.y as f64), p.z as f64)
+}
+
+/// Centre and height of an object's top face (the closed lid's, for the container).
+fn top_of(w: &World, obj: ObjectId) -> (na::Vector2<f64>, f64) {
+    let (xy, z) = centre_of(w, obj);
+    let d = &w.bodies[obj.0 as usize].desc;
+    let mut top = z + d.dims.height() as f64;
+    if d.shape == Shape::Container {
+        if let Some(parts) = w.container {
+            top += w.bodies[parts.lid.0 as usize].desc.dims.height() as f64;
+        }
+    }
+    (xy, top)
+}
+
+/// Approach, grasp and lift an object; returns the TCP height above its base.
+fn pick(w: &World, q: &mut VecDeque<Waypoint>, obj: ObjectId) -> f64 {
+    let offset = grasp_height(w, obj);
+    pick_at(w, q, obj, offset);
+    offset
+}
+
+/// Grasp the bottom object of a stack high enough that the palm clears the top one.
+fn pick_stack(w: &World, q: &mut VecDeque<Waypoint>, bottom: ObjectId, _top: ObjectId) -> f64 {
+    let h = w.bodies[bottom.0 as usize].desc.dims.height() as f64;
+    let offset = (h - 0.012).max(0.016);
+    pick_at(w, q, bottom, offset);
+    offset
+}
+
+fn pick_at(w: &World, q: &mut VecDeque<Waypoint>, obj: ObjectId, offset: f64) {
+    let (xy, z) = centre_of(w, obj);
+    let rot = down_rotation(grasp_yaw(w, obj));
+    let grasp = na::Vector3::new(xy.x, xy.y, z + offset);
+    let above = na::Vector3::new(xy.x, xy.y, (z + offset + 0.09).max(CARRY_Z - 0.04));
+    q.push_back(wp(above, rot, OPEN, 0, FAST));
+    q.push_back(wp(grasp, rot, OPEN, 1, SLOW));
+    q.push_back(wp(grasp, rot, CLOSED, 8, SLOW));
+    q.push_back(wp(na::Vector3::new(xy.x, xy.y, CARRY_Z), rot, CLOSED, 0, SLOW));
+}
+
+/// Carry the held object above `xy`, lower it until the TCP is at `z`, let go and rise.
+fn release(q: &mut VecDeque<Waypoint>, xy: na::Vector2<f64>, z: f64, settle: f64) {
+    let rot = q.back().map(|w| w.pose.rot).unwrap_or_else(|| down_rotation(0.0));
+    q.push_back(wp(na::Vector3::new(xy.x, xy.y, CARRY_Z), rot, CLOSED, 2, FAST));
+    q.push_back(wp(na::Vector3::new(xy.x, xy.y, z + settle), rot, CLOSED, 0, SLOW));
+    if settle > 0.0 {
+        q.push_back(wp(na::Vector3::new(xy.x, xy.y, z), rot, CLOSED, 2, SLOW * 0.5));
+    }
+    q.push_back(wp(na::Vector3::new(xy.x, xy.y, z), rot, OPEN, 6, SLOW));
+    q.push_back(wp(na::Vector3::new(xy.x, xy.y, CARRY_Z), rot, OPEN, 4, SLOW));
+}
+
+/// Carry the held cup over the target, tilt it about the horizontal axis across the
+/// pouring direction, wait for the liquid to run out, and tilt it back.
+fn pour(w: &World, q: &mut VecDeque<Waypoint>, from: ObjectId, to: ObjectId) {
+    let (src, _) = centre_of(w, from);
+    let (dst, _) = centre_of(w, to);
+    let (_, top) = top_of(w, to);
+    let d = dst - src;
+    let dir = if d.norm() > 1e-6 { d / d.norm() } else { na::Vector2::new(1.0, 0.0) };
+    let rot = q.back().map(|w| w.pose.rot).unwrap_or_else(|| down_rotation(0.0));
+    let cup_h = w.bodies[from.0 as usize].desc.dims.height() as f64;
+    let z = (top + 0.035 + cup_h - 0.022).max(CARRY_Z);
+    let at = na::Vector3::new(dst.x - dir.x * POUR_BACK, dst.y - dir.y * POUR_BACK, z);
+    q.push_back(wp(at, rot, CLOSED, 2, FAST));
+    let axis = na::Unit::new_normalize(na::Vector3::new(-dir.y, dir.x, 0.0));
+    let tilt = |a: f64| na::UnitQuaternion::from_axis_angle(&axis, a) * rot;
+    for (a, hold) in [(0.9, 0), (1.6, 6), (POUR_TILT, 30)] {
+        q.push_back(Waypoint { pose: EePose { pos: at, rot: tilt(a) }, gripper: CLOSED, hold, speed: SLOW });
+    }
+    q.push_back(Waypoint { pose: EePose { pos: at, rot }, gripper: CLOSED, hold: 4, speed: SLOW });
+}
+
+/// How far short of the target centre the TCP stops before tilting, metres.
+const POUR_BACK: f64 = 0.03;
+/// Final tilt of the cup, radians.
+const POUR_TILT: f64 = 2.2;
+
+/// One bounded step from `from` towards `to`; also says whether `to` was reached.
+fn step_towards(from: &EePose, to: &EePose, max_dist: f64, max_angle: f64) -> (EePose, bool) {
+    let dp = to.pos - from.pos;
+    let dist = dp.norm();
+    let rel = to.rot * from.rot.inverse();
+    let angle = rel.angle();
+    let frac_p = if dist > max_dist { max_dist / dist } else { 1.0 };
+    let frac_r = if angle > max_angle { max_angle / angle } else { 1.0 };
+    let frac = frac_p.min(frac_r);
+    if frac >= 1.0 {
+        return (*to, true);
+    }
+    let pos = from.pos + dp * frac;
+    let rot = from.rot.slerp(&to.rot, frac);
+    (EePose { pos, rot }, false)
+}

@@ -1,0 +1,475 @@
+//! The real-world task suite of the paper (Table "prompts and subprompts"): ten
+//! variants whose prompt states only the goal. The subtasks needed follow from the
+//! initial state (is the lid open?), which a policy has to read from the scene.
+use crate::prelude::*;
+use crate::sim::object::{Colour, ObjectDesc, ObjectId, Shape, Size};
+use crate::sim::predicates as pred;
+use crate::sim::prompt::Prompt;
+use crate::sim::world::{Background, Placement, SceneError, SceneSpec, World};
+use core::fmt;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// A task variant of the real-world suite.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Variant {
+    /// "open the lid" (lid closed).
+    OpenLid,
+    /// "close the lid" (lid open).
+    CloseLid,
+    /// "stack X on Y"; Y is a block or the closed container.
+    Stack,
+    /// "pour the liquid from cup A into cup B".
+    PourCupToCup,
+    /// "pour the liquid from the cup into the container" (lid open).
+    PourCupToContainer,
+    /// "put X into the container and close the lid" (lid closed: open, place, close).
+    PlaceAndClose,
+    /// "put X into the container" with the lid closed (open, place).
+    PlaceLidClosed,
+    /// "put X into the container" with the lid open (place).
+    PlaceLidOpen,
+    /// "stack X on Y and put them into the container", lid closed (stack, open, place).
+    StackPlaceLidClosed,
+    /// The same with the lid open (stack, place).
+    StackPlaceLidOpen,
+}
+
+impl Variant {
+    pub const ALL: [Variant; 10] = [
+        Variant::OpenLid,
+        Variant::CloseLid,
+        Variant::Stack,
+        Variant::PourCupToCup,
+        Variant::PourCupToContainer,
+        Variant::PlaceAndClose,
+        Variant::PlaceLidClosed,
+        Variant::PlaceLidOpen,
+        Variant::StackPlaceLidClosed,
+        Variant::StackPlaceLidOpen,
+    ];
+    /// Command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Variant::OpenLid => "open-lid",
+            Variant::CloseLid => "close-lid",
+            Variant::Stack => "stack",
+            Variant::PourCupToCup => "pour-cup-to-cup",
+            Variant::PourCupToContainer => "pour-cup-to-container",
+            Variant::PlaceAndClose => "place-and-close",
+            Variant::PlaceLidClosed => "place-lid-closed",
+            Variant::PlaceLidOpen => "place-lid-open",
+            Variant::StackPlaceLidClosed => "stack-place-lid-closed",
+            Variant::StackPlaceLidOpen => "stack-place-lid-open",
+        }
+    }
+    /// The paper's task family (the rows of its success table).
+    pub fn family(self) -> &'static str {
+        match self {
+            Variant::OpenLid | Variant::CloseLid => "Open / Close Lid",
+            Variant::Stack => "Stack",
+            Variant::PourCupToCup | Variant::PourCupToContainer => "Pour",
+            Variant::PlaceAndClose | Variant::PlaceLidClosed | Variant::PlaceLidOpen => "Place",
+            Variant::StackPlaceLidClosed | Variant::StackPlaceLidOpen => "Stack & Place",
+        }
+    }
+    /// Initial lid state, where the variant fixes it (`Some(true)` = open).
+    pub fn lid_open(self) -> Option<bool> {
+        match self {
+            Variant::OpenLid | Variant::PlaceAndClose | Variant::PlaceLidClosed | Variant::StackPlaceLidClosed => {
+                Some(false)
+            }
+            Variant::Stack => Some(false),
+            Variant::CloseLid | Variant::PourCupToContainer | Variant::PlaceLidOpen | Variant::StackPlaceLidOpen => {
+                Some(true)
+            }
+            Variant::PourCupToCup => None,
+        }
+    }
+    /// Whether the variant has the staged score (Place and Stack & Place).
+    pub fn staged(self) -> bool {
+        matches!(
+            self,
+            Variant::PlaceAndClose
+                | Variant::PlaceLidClosed
+                | Variant::PlaceLidOpen
+                | Variant::StackPlaceLidClosed
+                | Variant::StackPlaceLidOpen
+        )
+    }
+    /// Demonstrations per variant in the paper's real-world setup.
+    pub fn paper_demos(self) -> usize {
+        match self {
+            Variant::OpenLid | Variant::CloseLid | Variant::PourCupToCup | Variant::PourCupToContainer => 10,
+            Variant::PlaceAndClose => 20,
+            _ => 30,
+        }
+    }
+}
+
+impl fmt::Display for Variant {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl core::str::FromStr for Variant {
+    type Err = TaskError;
+    fn from_str(s: &str) -> Result<Self, TaskError> {
+        Variant::ALL.iter().copied().find(|v| v.name() == s).ok_or_else(|| TaskError::UnknownVariant(s.to_string()))
+    }
+}
+
+/// Why a task spec was refused.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum TaskError {
+    #[error("unknown task variant '{0}' (known: open-lid, close-lid, stack, pour-cup-to-cup, pour-cup-to-container, place-and-close, place-lid-closed, place-lid-open, stack-place-lid-closed, stack-place-lid-open)")]
+    UnknownVariant(String),
+    #[error("unknown object '{0}': expected '<colour> <shape>' such as 'red cube' (colours: red, green, blue, yellow, purple, orange, cyan, white; shapes: cube, brick, cylinder)")]
+    UnknownObject(String),
+    #[error("{0}")]
+    Unsatisfiable(String),
+    #[error("parameter out of range: {0}")]
+    OutOfRange(String),
+    #[error("could not lay out the scene: {0}")]
+    Scene(#[from] SceneError),
+}
+
+/// An object named by the user: a colour and a graspable shape.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ObjectName {
+    pub colour: Colour,
+    pub shape: Shape,
+}
+
+impl core::str::FromStr for ObjectName {
+    type Err = TaskError;
+    fn from_str(s: &str) -> Result<Self, TaskError> {
+        let words: Vec<&str> = s.split_whitespace().filter(|w| *w != "the").collect();
+        let err = || TaskError::UnknownObject(s.to_string());
+        let [c, sh] = words.as_slice() else { return Err(err()) };
+        let colour = Colour::from_adjective(c).filter(|c| Colour::OBJECT.contains(c)).ok_or_else(err)?;
+        let shape = Shape::from_noun(sh).filter(|s| matches!(s, Shape::Cube | Shape::Brick | Shape::Cylinder)).ok_or_else(err)?;
+        Ok(ObjectName { colour, shape })
+    }
+}
+
+/// What to run: a variant, a seed, and optional choices the seed would otherwise make.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TaskSpec {
+    pub variant: Variant,
+    pub seed: u64,
+    /// Table background; drawn from the seed when `None`.
+    pub background: Option<Background>,
+    /// The object to move (X); drawn when `None`.
+    pub object: Option<ObjectName>,
+    /// The object to stack on (Y); drawn when `None`.
+    pub target: Option<ObjectName>,
+    /// Number of distractor objects (0–3).
+    pub distractors: Option<usize>,
+    /// Number of liquid drops in the pour tasks (30–120).
+    pub drops: usize,
+}
+
+impl TaskSpec {
+    pub fn new(variant: Variant, seed: u64) -> TaskSpec {
+        TaskSpec { variant, seed, background: None, object: None, target: None, distractors: None, drops: 32 }
+    }
+}
+
+/// What a subtask does.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum SubtaskKind {
+    OpenLid,
+    CloseLid,
+    Stack { top: ObjectId, bottom: ObjectId },
+    Pour { from: ObjectId, to: ObjectId },
+    Place { object: ObjectId },
+    /// Carry a stack (grasped by its bottom object) into the container.
+    PlaceStack { top: ObjectId, bottom: ObjectId },
+}
+
+/// One step of a task's structure: what to do, its subprompt, and the object it is about.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Subtask {
+    pub kind: SubtaskKind,
+    pub prompt: Prompt,
+    /// The object the subtask is about (the concept-graph node it should attend to).
+    pub about: ObjectId,
+}
+
+/// The subprompt templates of the suite, in a fixed order: the subtask vocabulary.
+pub const SUBTASK_TEMPLATES: [&str; 6] = [
+    "open {0}",
+    "close {0}",
+    "stack {0} on {1}",
+    "pour the liquid from {0} into {1}",
+    "put {0} into {1}",
+    "put the stacked objects into {0}",
+];
+
+/// A task instantiated from a spec: the scene to build, the goal prompt and the roles.
+#[derive(Clone, Debug)]
+pub struct Task {
+    pub spec: TaskSpec,
+    pub scene: SceneSpec,
+    pub prompt: Prompt,
+    /// X: the object moved (the source cup in pour tasks).
+    pub object: Option<ObjectId>,
+    /// Y: what X goes on (stack) or into (pour).
+    pub target: Option<ObjectId>,
+    pub container: Option<ObjectId>,
+    pub lid: Option<ObjectId>,
+}
+
+const STACK_ON_CONTAINER: f64 = 0.3;
+
+impl Task {
+    /// Samples the scene for a spec; every random choice comes from `spec.seed`.
+    pub fn new(spec: &TaskSpec) -> Result<Task, TaskError> {
+        let v = spec.variant;
+        if let Some(d) = spec.distractors {
+            if d > 3 {
+                return Err(TaskError::OutOfRange(format!("distractors = {d}, expected 0 to 3")));
+            }
+        }
+        if !(30..=120).contains(&spec.drops) {
+            return Err(TaskError::OutOfRange(format!("drops = {}, expected 30 to 120", spec.drops)));
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
+        let background = spec.background.unwrap_or(if rng.random_bool(0.5) { Background::Wood } else { Background::Mat });
+        let needs_x = !matches!(v, Variant::OpenLid | Variant::CloseLid);
+        let pours = matches!(v, Variant::PourCupToCup | Variant::PourCupToContainer);
+        let stacks = matches!(v, Variant::Stack | Variant::StackPlaceLidClosed | Variant::StackPlaceLidOpen);
+        if (spec.object.is_some() && (!needs_x || pours)) || (spec.target.is_some() && !stacks) {
+            return Err(TaskError::Unsatisfiable(format!(
+                "variant {v} takes {}",
+                if stacks { "--object and --target" } else if needs_x && !pours { "--object only" } else { "no object names" }
+            )));
+        }
+        if let (Some(a), Some(b)) = (spec.object, spec.target) {
+            if a == b {
+                return Err(TaskError::Unsatisfiable(format!("cannot stack the {} {} on itself", a.colour, a.shape)));
+            }
+        }
+        if v == Variant::StackPlaceLidClosed || v == Variant::StackPlaceLidOpen {
+            if let Some(t) = spec.target {
+                if t.shape == Shape::Cylinder {
+                    return Err(TaskError::Unsatisfiable("a stack to carry needs a cube or brick at the bottom".into()));
+                }
+            }
+        }
+
+        let mut colours: Vec<Colour> = Colour::OBJECT.to_vec();
+        fn take_colour(colours: &mut Vec<Colour>, rng: &mut ChaCha8Rng, want: Option<Colour>) -> Colour {
+            let c = match want {
+                Some(c) => c,
+                None => colours[rng.random_range(0..colours.len())],
+            };
+            colours.retain(|x| *x != c);
+            c
+        }
+        // Reserve the named colours first so that drawn ones differ from them.
+        let named: Vec<Colour> = [spec.object, spec.target].iter().flatten().map(|n| n.colour).collect();
+        let mut objects: Vec<ObjectDesc> = Vec::new();
+        let mut x = None;
+        let mut y = None;
+        let stack_on_container = v == Variant::Stack && spec.target.is_none() && rng.random_bool(STACK_ON_CONTAINER);
+        for c in &named {
+            colours.retain(|x| x != c);
+        }
+        if pours {
+            let c = take_colour(&mut colours, &mut rng, None);
+            objects.push(ObjectDesc::new(Shape::Cup, c, Size::Medium));
+            x = Some(0);
+            if v == Variant::PourCupToCup {
+                let c = take_colour(&mut colours, &mut rng, None);
+                objects.push(ObjectDesc::new(Shape::Cup, c, Size::Large));
+                y = Some(1);
+            }
+        } else if needs_x {
+            let (shape, size) = match spec.object {
+                Some(n) => (n.shape, Size::Medium),
+                None => {
+                    let shapes: &[Shape] = if stacks { &[Shape::Cube] } else { &[Shape::Cube, Shape::Cylinder, Shape::Brick] };
+                    (shapes[rng.random_range(0..shapes.len())], if stacks { Size::Small } else { Size::Medium })
+                }
+            };
+            let c = take_colour(&mut colours, &mut rng, spec.object.map(|n| n.colour));
+            objects.push(ObjectDesc::new(shape, c, size));
+            x = Some(0);
+            if stacks && !stack_on_container {
+                let shape = spec.target.map(|n| n.shape).unwrap_or(if rng.random_bool(0.5) { Shape::Cube } else { Shape::Brick });
+                let c = take_colour(&mut colours, &mut rng, spec.target.map(|n| n.colour));
+                objects.push(ObjectDesc::new(shape, c, Size::Large));
+                y = Some(1);
+            }
+        }
+        let n_distract = spec.distractors.unwrap_or_else(|| rng.random_range(1..=2));
+        for _ in 0..n_distract {
+            let c = take_colour(&mut colours, &mut rng, None);
+            objects.push(ObjectDesc::new(background.distractor_shape(), c, Size::Small));
+        }
+        let has_container = v != Variant::PourCupToCup;
+        let lid_open = v.lid_open().unwrap_or(false);
+
+        // Layout: the container on one side (its hinge towards ±y, so the lid swings
+        // away from the workspace), the objects spread over the other side.
+        let side: f32 = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+        let container = has_container.then(|| Placement {
+            x: rng.random_range(0.22..0.28),
+            y: side * rng.random_range(0.13..0.16),
+            yaw: side * core::f32::consts::FRAC_PI_2 + rng.random_range(-0.15..0.15),
+        });
+        let mut placed: Vec<(f32, f32, f32)> = Vec::new(); // x, y, clearance radius
+        if let Some(c) = container {
+            placed.push((c.x, c.y, 0.125));
+        }
+        let mut placements = Vec::new();
+        for (i, d) in objects.iter().enumerate() {
+            let radius = d.dims.half[0].max(d.dims.half[1]) + 0.035;
+            let mut found = None;
+            for _ in 0..200 {
+                let px = rng.random_range(0.17..0.34);
+                let py = if has_container { -side * rng.random_range(-0.06..0.2) } else { rng.random_range(-0.18..0.18) };
+                let ok = placed.iter().all(|(qx, qy, qr)| {
+                    let (dx, dy) = (px - qx, py - qy);
+                    (dx * dx + dy * dy).sqrt() > qr + radius
+                });
+                if ok {
+                    found = Some((px, py));
+                    break;
+                }
+            }
+            let (px, py) = found.ok_or_else(|| TaskError::Unsatisfiable(format!("no room on the table for object {i}")))?;
+            placed.push((px, py, radius));
+            let yaw = if d.shape == Shape::Cup { 0.0 } else { rng.random_range(-0.6..0.6) };
+            placements.push(Placement { x: px, y: py, yaw });
+        }
+        let n = objects.len() as u16;
+        let container_id = has_container.then_some(ObjectId(n));
+        let lid_id = has_container.then_some(ObjectId(n + 1));
+        let x_id = x.map(|i| ObjectId(i as u16));
+        let y_id = if stack_on_container { container_id } else { y.map(|i| ObjectId(i as u16)) };
+        let scene = SceneSpec {
+            background,
+            objects: objects.into_iter().zip(placements).collect(),
+            container: container.map(|p| (p, lid_open)),
+            liquid_in: pours.then_some(0),
+            drops: spec.drops,
+            home: [0.22, 0.0, 0.22],
+        };
+        let (xo, yo, co, lo) = (x_id.unwrap_or(ObjectId(0)), y_id.unwrap_or(ObjectId(0)), container_id.unwrap_or(ObjectId(0)), lid_id.unwrap_or(ObjectId(0)));
+        let prompt = match v {
+            Variant::OpenLid => Prompt::from_template("open {0}", &[lo]),
+            Variant::CloseLid => Prompt::from_template("close {0}", &[lo]),
+            Variant::Stack => Prompt::from_template("stack {0} on {1}", &[xo, yo]),
+            Variant::PourCupToCup => Prompt::from_template("pour the liquid from {0} into {1}", &[xo, yo]),
+            Variant::PourCupToContainer => Prompt::from_template("pour the liquid from {0} into {1}", &[xo, co]),
+            Variant::PlaceAndClose => Prompt::from_template("put {0} into {1} and close {2}", &[xo, co, lo]),
+            Variant::PlaceLidClosed | Variant::PlaceLidOpen => Prompt::from_template("put {0} into {1}", &[xo, co]),
+            Variant::StackPlaceLidClosed | Variant::StackPlaceLidOpen => {
+                Prompt::from_template("stack {0} on {1} and put them into {2}", &[xo, yo, co])
+            }
+        };
+        let target = if v == Variant::PourCupToContainer { container_id } else { y_id };
+        Ok(Task { spec: spec.clone(), scene, prompt, object: x_id, target, container: container_id, lid: lid_id })
+    }
+
+    /// Builds the world for this task.
+    pub fn build(&self) -> Result<World, TaskError> {
+        Ok(World::new(&self.scene)?)
+    }
+
+    fn subtask(&self, kind: SubtaskKind) -> Subtask {
+        let c = self.container.unwrap_or(ObjectId(0));
+        let l = self.lid.unwrap_or(ObjectId(0));
+        let (prompt, about) = match kind {
+            SubtaskKind::OpenLid => (Prompt::from_template(SUBTASK_TEMPLATES[0], &[l]), l),
+            SubtaskKind::CloseLid => (Prompt::from_template(SUBTASK_TEMPLATES[1], &[l]), l),
+            SubtaskKind::Stack { top, bottom } => (Prompt::from_template(SUBTASK_TEMPLATES[2], &[top, bottom]), top),
+            SubtaskKind::Pour { from, to } => (Prompt::from_template(SUBTASK_TEMPLATES[3], &[from, to]), from),
+            SubtaskKind::Place { object } => (Prompt::from_template(SUBTASK_TEMPLATES[4], &[object, c]), object),
+            SubtaskKind::PlaceStack { bottom, .. } => (Prompt::from_template(SUBTASK_TEMPLATES[5], &[c]), bottom),
+        };
+        Subtask { kind, prompt, about }
+    }
+
+    /// The subtask sequence that reaches the goal from the world's current state.
+    /// This is the structure a policy must infer: it depends on the lid, which the
+    /// prompt does not mention.
+    pub fn plan(&self, w: &World) -> Vec<Subtask> {
+        let open = pred::lid_open(w);
+        let x = self.object.unwrap_or(ObjectId(0));
+        let y = self.target.unwrap_or(ObjectId(0));
+        let mut kinds = Vec::new();
+        match self.spec.variant {
+            Variant::OpenLid => {
+                if !open {
+                    kinds.push(SubtaskKind::OpenLid)
+                }
+            }
+            Variant::CloseLid => {
+                if !pred::lid_closed(w) {
+                    kinds.push(SubtaskKind::CloseLid)
+                }
+            }
+            Variant::Stack => kinds.push(SubtaskKind::Stack { top: x, bottom: y }),
+            Variant::PourCupToCup | Variant::PourCupToContainer => {
+                if self.spec.variant == Variant::PourCupToContainer && !open {
+                    kinds.push(SubtaskKind::OpenLid);
+                }
+                kinds.push(SubtaskKind::Pour { from: x, to: y })
+            }
+            Variant::PlaceAndClose | Variant::PlaceLidClosed | Variant::PlaceLidOpen => {
+                if !open {
+                    kinds.push(SubtaskKind::OpenLid);
+                }
+                kinds.push(SubtaskKind::Place { object: x });
+                if self.spec.variant == Variant::PlaceAndClose {
+                    kinds.push(SubtaskKind::CloseLid);
+                }
+            }
+            Variant::StackPlaceLidClosed | Variant::StackPlaceLidOpen => {
+                kinds.push(SubtaskKind::Stack { top: x, bottom: y });
+                if !open {
+                    kinds.push(SubtaskKind::OpenLid);
+                }
+                kinds.push(SubtaskKind::PlaceStack { top: x, bottom: y });
+            }
+        }
+        kinds.into_iter().map(|k| self.subtask(k)).collect()
+    }
+
+    /// Whether a subtask's effect holds in the world.
+    pub fn subtask_done(&self, w: &World, s: &Subtask) -> bool {
+        match s.kind {
+            SubtaskKind::OpenLid => pred::lid_open(w),
+            SubtaskKind::CloseLid => pred::lid_closed(w),
+            SubtaskKind::Stack { top, bottom } => pred::on_top(w, top, bottom),
+            SubtaskKind::Pour { from: _, to } => pred::liquid_fraction(w, to) >= 0.8,
+            SubtaskKind::Place { object } => pred::in_container(w, object),
+            SubtaskKind::PlaceStack { top, bottom } => pred::in_container(w, bottom) && pred::in_container(w, top),
+        }
+    }
+
+    /// Whether the goal holds: the variant's success check.
+    pub fn success(&self, w: &World) -> bool {
+        let x = self.object.unwrap_or(ObjectId(0));
+        let y = self.target.unwrap_or(ObjectId(0));
+        match self.spec.variant {
+            Variant::OpenLid => pred::lid_open(w),
+            Variant::CloseLid => pred::lid_closed(w),
+            Variant::Stack => pred::on_top(w, x, y),
+            Variant::PourCupToCup | Variant::PourCupToContainer => pred::liquid_fraction(w, y) >= 0.8,
+            Variant::PlaceAndClose => pred::in_container(w, x) && pred::lid_closed(w),
+            Variant::PlaceLidClosed | Variant::PlaceLidOpen => pred::in_container(w, x),
+            Variant::StackPlaceLidClosed | Variant::StackPlaceLidOpen => {
+                pred::in_container(w, x) && pred::in_container(w, y) && pred::on_top(w, x, y)
+            }
+        }
+    }
+}
