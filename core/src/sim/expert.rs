@@ -37,6 +37,8 @@ struct Waypoint {
     /// Actions to wait once the pose is reached.
     hold: u32,
     speed: f64,
+    /// Rotation speed, rad/s.
+    turn: f64,
 }
 
 /// The label of one action of a demonstration.
@@ -118,7 +120,7 @@ impl Expert {
         for _ in 0..CHUNK_LEN {
             let next = match self.queue.front().copied() {
                 Some(wp) => {
-                    let (p, reached) = step_towards(&pose, &wp.pose, wp.speed * dt, TURN * dt);
+                    let (p, reached) = step_towards(&pose, &wp.pose, wp.speed * dt, wp.turn * dt);
                     gripper = wp.gripper;
                     if reached {
                         if self.held >= wp.hold {
@@ -222,7 +224,7 @@ impl Expert {
 }
 
 fn wp(pos: na::Vector3<f64>, rot: na::UnitQuaternion<f64>, gripper: f32, hold: u32, speed: f64) -> Waypoint {
-    Waypoint { pose: EePose { pos, rot }, gripper, hold, speed }
+    Waypoint { pose: EePose { pos, rot }, gripper, hold, speed, turn: TURN }
 }
 
 /// Heading of a pose about world z.
@@ -309,6 +311,16 @@ fn pick_stack(w: &World, q: &mut VecDeque<Waypoint>, bottom: ObjectId, _top: Obj
 fn pick_at(w: &World, q: &mut VecDeque<Waypoint>, obj: ObjectId, offset: f64) {
     let (xy, z) = centre_of(w, obj);
     let rot = down_rotation(grasp_yaw(w, obj));
+    if w.grasped() == Some(obj) {
+        // Retrying with the object still in hand: just lift it.
+        let p = w.commanded.pos;
+        q.push_back(wp(na::Vector3::new(p.x, p.y, CARRY_Z), w.commanded.rot, CLOSED, 0, SLOW));
+        return;
+    }
+    if w.grasped().is_some() {
+        // Holding something else: put it down where it is first.
+        q.push_back(wp(w.commanded.pos, w.commanded.rot, OPEN, 6, SLOW));
+    }
     let grasp = na::Vector3::new(xy.x, xy.y, z + offset);
     let above = na::Vector3::new(xy.x, xy.y, (z + offset + 0.09).max(CARRY_Z - 0.04));
     q.push_back(wp(above, rot, OPEN, 0, FAST));
@@ -329,31 +341,89 @@ fn release(q: &mut VecDeque<Waypoint>, xy: na::Vector2<f64>, z: f64, settle: f64
     q.push_back(wp(na::Vector3::new(xy.x, xy.y, CARRY_Z), rot, OPEN, 4, SLOW));
 }
 
-/// Carry the held cup over the target, tilt it about the horizontal axis across the
-/// pouring direction, wait for the liquid to run out, and tilt it back.
+/// Carry the held cup next to the target and tilt it about the horizontal axis across
+/// the radial direction (the UR3's wrist-1 axis), pivoting about the cup's lip so that
+/// the lip stays above the target; wait for the liquid to run out; tilt back.
 fn pour(w: &World, q: &mut VecDeque<Waypoint>, from: ObjectId, to: ObjectId) {
-    let (src, _) = centre_of(w, from);
     let (dst, _) = centre_of(w, to);
-    let (_, top) = top_of(w, to);
-    let d = dst - src;
-    let dir = if d.norm() > 1e-6 { d / d.norm() } else { na::Vector2::new(1.0, 0.0) };
-    let rot = q.back().map(|w| w.pose.rot).unwrap_or_else(|| down_rotation(0.0));
-    let cup_h = w.bodies[from.0 as usize].desc.dims.height() as f64;
-    let z = (top + 0.035 + cup_h - 0.022).max(CARRY_Z);
-    let at = na::Vector3::new(dst.x - dir.x * POUR_BACK, dst.y - dir.y * POUR_BACK, z);
-    q.push_back(wp(at, rot, CLOSED, 2, FAST));
-    let axis = na::Unit::new_normalize(na::Vector3::new(-dir.y, dir.x, 0.0));
-    let tilt = |a: f64| na::UnitQuaternion::from_axis_angle(&axis, a) * rot;
-    for (a, hold) in [(0.9, 0), (1.6, 6), (POUR_TILT, 30)] {
-        q.push_back(Waypoint { pose: EePose { pos: at, rot: tilt(a) }, gripper: CLOSED, hold, speed: SLOW });
+    let radial = na::Vector3::new(dst.x, dst.y, 0.0);
+    let radial = if radial.norm() > 1e-6 { radial.normalize() } else { na::Vector3::x() };
+    let tangent = na::Vector3::z().cross(&radial);
+    // Pour away from the base if the arm can, else along another horizontal direction.
+    for d in [radial, tangent, -tangent, -radial] {
+        let mut trial = q.clone();
+        pour_along(w, &mut trial, from, to, d);
+        if reachable(w, &trial) {
+            *q = trial;
+            return;
+        }
     }
-    q.push_back(Waypoint { pose: EePose { pos: at, rot }, gripper: CLOSED, hold: 4, speed: SLOW });
+    pour_along(w, q, from, to, radial);
 }
 
-/// How far short of the target centre the TCP stops before tilting, metres.
-const POUR_BACK: f64 = 0.03;
+/// Whether the arm can follow the waypoints from its current joints without leaving
+/// its IK branch (checked every 2 cm / 0.1 rad).
+fn reachable(w: &World, q: &VecDeque<Waypoint>) -> bool {
+    let mut joints = w.arm.joints;
+    let mut pose = w.commanded;
+    for wp in q {
+        loop {
+            let (next, reached) = step_towards(&pose, &wp.pose, 0.02, 0.1);
+            let flange = crate::sim::world::flange_of_tcp(&next.to_isometry());
+            match w.arm.kin.ik_nearest(&flange, &joints) {
+                Ok(j) if j.iter().zip(&joints).all(|(a, b)| (a - b).abs() < 0.5) => joints = j,
+                _ => return false,
+            }
+            pose = next;
+            if reached {
+                break;
+            }
+        }
+    }
+    true
+}
+
+fn pour_along(w: &World, q: &mut VecDeque<Waypoint>, from: ObjectId, to: ObjectId, d: na::Vector3<f64>) {
+    let (dst, _) = centre_of(w, to);
+    let (_, top) = top_of(w, to);
+    let rot = q.back().map(|w| w.pose.rot).unwrap_or_else(|| down_rotation(0.0));
+    let desc = &w.bodies[from.0 as usize].desc;
+    let (r, h) = (desc.dims.half[0] as f64, desc.dims.height() as f64);
+    let offset = grasp_height(w, from);
+    // Lip relative to the TCP in the upright cup, and where the lip should hang.
+    let lip = d * r + na::Vector3::z() * (h - offset);
+    let lip_at = |z: f64| na::Vector3::new(dst.x, dst.y, z) - d * POUR_BACK;
+    let axis = na::Unit::new_normalize(na::Vector3::z().cross(&d));
+    let tilted = |a: f64, z: f64| {
+        let t = na::UnitQuaternion::from_axis_angle(&axis, a);
+        EePose { pos: lip_at(z) - t * lip, rot: t * rot }
+    };
+    // Upright, the whole cup clears the target's rim; from PRE_TILT on only the lip is low.
+    let (high, low) = (top + h + 0.015, top + POUR_CLEARANCE);
+    let upright = tilted(0.0, high);
+    q.push_back(Waypoint { pose: EePose { pos: upright.pos + na::Vector3::z() * 0.03, ..upright }, gripper: CLOSED, hold: 0, speed: FAST, turn: TURN });
+    q.push_back(Waypoint { pose: upright, gripper: CLOSED, hold: 2, speed: SLOW, turn: TURN });
+    q.push_back(Waypoint { pose: tilted(PRE_TILT, high), gripper: CLOSED, hold: 0, speed: SLOW, turn: POUR_TURN });
+    let steps = 6;
+    for k in 1..=steps {
+        let f = k as f64 / steps as f64;
+        let pose = tilted(PRE_TILT + (POUR_TILT - PRE_TILT) * f, high + (low - high) * f);
+        q.push_back(Waypoint { pose, gripper: CLOSED, hold: if k == steps { 40 } else { 0 }, speed: SLOW, turn: POUR_TURN });
+    }
+    q.push_back(Waypoint { pose: tilted(PRE_TILT, high), gripper: CLOSED, hold: 0, speed: SLOW, turn: POUR_TURN });
+    q.push_back(Waypoint { pose: upright, gripper: CLOSED, hold: 4, speed: SLOW, turn: TURN });
+}
+
+/// Tilting speed while pouring, rad/s.
+const POUR_TURN: f64 = 0.9;
+/// Tilt reached before the lip is lowered towards the rim, radians.
+const PRE_TILT: f64 = 0.7;
+/// How far short of the target centre the lip hangs, metres.
+const POUR_BACK: f64 = 0.012;
+/// Height of the lip above the target's rim, metres.
+const POUR_CLEARANCE: f64 = 0.035;
 /// Final tilt of the cup, radians.
-const POUR_TILT: f64 = 2.2;
+const POUR_TILT: f64 = 2.0;
 
 /// One bounded step from `from` towards `to`; also says whether `to` was reached.
 fn step_towards(from: &EePose, to: &EePose, max_dist: f64, max_angle: f64) -> (EePose, bool) {

@@ -61,7 +61,7 @@ impl Observation {
             let n = drops.len() as f32;
             let mean = drops.iter().fold(Vec3::ZERO, |a, b| a + *b) / n;
             let var = drops.iter().fold(Vec3::ZERO, |a, b| a + (*b - mean) * (*b - mean)) / n;
-            let spread = [2.0 * var.x.sqrt(), 2.0 * var.y.sqrt(), 2.0 * var.z.sqrt()];
+            let spread = [2.0 * libm::sqrtf(var.x), 2.0 * libm::sqrtf(var.y), 2.0 * libm::sqrtf(var.z)];
             overhead.push(token(ObjectId(w.bodies.len() as u16), Shape::Liquid, Colour::Water, spread, &Pose::from_translation(mean)));
         }
         let tcp = crate::sim::world::to_pose(&w.tcp().to_isometry());

@@ -1,7 +1,5 @@
 //! Predicates over the world state, for scoring and for labelling demonstrations.
 //! Every predicate reads geometry only (poses, hinge angle), never a stored flag.
-#[allow(unused_imports)]
-use crate::prelude::*;
 use crate::sim::object::{ObjectId, Shape};
 use crate::sim::world::World;
 use rapier3d::prelude::*;
@@ -85,7 +83,7 @@ pub fn liquid_fraction(w: &World, target: ObjectId) -> f32 {
         .filter(|d| {
             let p = local(w, target, **d);
             let within = match t.desc.shape {
-                Shape::Cup => (p.x * p.x + p.y * p.y).sqrt() < h[0],
+                Shape::Cup => libm::sqrtf(p.x * p.x + p.y * p.y) < h[0],
                 _ => p.x.abs() < h[0] && p.y.abs() < h[1],
             };
             within && p.z > -0.005 && p.z < 2.0 * h[2] + 0.01

@@ -56,7 +56,8 @@ impl Monitor {
         let tcp = w.tcp().pos;
         let mover = if stacked { bottom } else { x };
         let p = w.pose(if stacked { x } else { mover }).translation;
-        let d = ((tcp.x as f32 - p.x).powi(2) + (tcp.y as f32 - p.y).powi(2)).sqrt();
+        let (dx, dy) = (tcp.x as f32 - p.x, tcp.y as f32 - p.y);
+        let d = libm::sqrtf(dx * dx + dy * dy);
         self.min_reach = self.min_reach.min(d);
         if w.grasped() == Some(x) {
             self.max_lift = self.max_lift.max(pred::lift(w, x));

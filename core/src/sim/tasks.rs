@@ -308,6 +308,7 @@ impl Task {
                 y = Some(1);
             }
         }
+        let n_required = objects.len();
         let n_distract = spec.distractors.unwrap_or_else(|| rng.random_range(1..=2));
         for _ in 0..n_distract {
             let c = take_colour(&mut colours, &mut rng, None);
@@ -330,10 +331,10 @@ impl Task {
         }
         let mut placements = Vec::new();
         for (i, d) in objects.iter().enumerate() {
-            let radius = d.dims.half[0].max(d.dims.half[1]) + 0.035;
+            let radius = d.dims.half[0].max(d.dims.half[1]) + 0.028;
             let mut found = None;
             for _ in 0..200 {
-                let px = rng.random_range(0.17..0.34);
+                let px = rng.random_range(0.16..0.35);
                 let py = if has_container { -side * rng.random_range(-0.06..0.2) } else { rng.random_range(-0.18..0.18) };
                 let ok = placed.iter().all(|(qx, qy, qr)| {
                     let (dx, dy) = (px - qx, py - qy);
@@ -344,11 +345,18 @@ impl Task {
                     break;
                 }
             }
-            let (px, py) = found.ok_or_else(|| TaskError::Unsatisfiable(format!("no room on the table for object {i}")))?;
+            let Some((px, py)) = found else {
+                // A drawn distractor that does not fit is left out; a required object is an error.
+                if i >= n_required && spec.distractors.is_none() {
+                    break;
+                }
+                return Err(TaskError::Unsatisfiable(format!("no room on the table for object {i}")));
+            };
             placed.push((px, py, radius));
             let yaw = if d.shape == Shape::Cup { 0.0 } else { rng.random_range(-0.6..0.6) };
             placements.push(Placement { x: px, y: py, yaw });
         }
+        objects.truncate(placements.len());
         let n = objects.len() as u16;
         let container_id = has_container.then_some(ObjectId(n));
         let lid_id = has_container.then_some(ObjectId(n + 1));

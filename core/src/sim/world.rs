@@ -29,6 +29,8 @@ pub const LID_MAX_ANGLE: f32 = 1.95;
 pub const HANDLE_RISE: f32 = 0.026;
 /// Distance of the handle from the lid's front edge, metres.
 pub const HANDLE_INSET: f32 = 0.022;
+/// Half thickness of a cup's wall, metres.
+const CUP_WALL: f32 = 0.0045;
 /// Radius of one liquid drop, metres.
 pub const DROP_RADIUS: f32 = 0.0055;
 
@@ -579,10 +581,10 @@ fn insert_object(phys: &mut PhysicsWorld, desc: &ObjectDesc, p: &Placement, tag:
             // A cup: a floor disc and 12 wall staves.
             let r = h[0];
             let height = 2.0 * h[2];
-            let wall = 0.0035;
-            let mut parts = vec![ColliderBuilder::cylinder(0.003, r)
+            let wall = CUP_WALL;
+            let mut parts = vec![ColliderBuilder::cylinder(0.004, r)
                 .rotation(Vec3::new(core::f32::consts::FRAC_PI_2, 0.0, 0.0))
-                .translation(Vec3::new(0.0, 0.0, 0.003))];
+                .translation(Vec3::new(0.0, 0.0, 0.004))];
             let n = 12;
             for i in 0..n {
                 let a = i as f32 * core::f32::consts::TAU / n as f32;
@@ -670,7 +672,7 @@ fn insert_container(phys: &mut PhysicsWorld, bodies: &mut Vec<Body>, p: &Placeme
 }
 
 fn insert_drops(phys: &mut PhysicsWorld, cup: &ObjectDesc, p: &Placement, n: usize) -> Vec<RigidBodyHandle> {
-    let inner = cup.dims.half[0] - 0.0035 - DROP_RADIUS - 0.001;
+    let inner = cup.dims.half[0] - 2.0 * CUP_WALL - DROP_RADIUS - 0.001;
     let per_layer = 7;
     let mut out = Vec::with_capacity(n);
     for i in 0..n {
@@ -682,11 +684,12 @@ fn insert_drops(phys: &mut PhysicsWorld, cup: &ObjectDesc, p: &Placement, n: usi
             let a = (k as f32 + 0.5 * layer as f32) * core::f32::consts::TAU / (per_layer - 1) as f32;
             (inner * libm::cosf(a), inner * libm::sinf(a))
         };
-        let z = 0.006 + DROP_RADIUS + layer as f32 * (2.0 * DROP_RADIUS + 0.0015);
+        let z = 0.009 + DROP_RADIUS + layer as f32 * (2.0 * DROP_RADIUS + 0.0015);
         let (h, _) = phys.insert(
             RigidBodyBuilder::dynamic()
                 .translation(Vec3::new(p.x + dx, p.y + dy, z))
                 .user_data(TAG_DROP)
+                .ccd_enabled(true)
                 .linear_damping(0.05),
             ColliderBuilder::ball(DROP_RADIUS).density(1000.0).friction(0.05).restitution(0.0),
         );

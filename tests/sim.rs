@@ -1,0 +1,142 @@
+//! The simulator, the task suite and the scripted expert, as a user meets them.
+use istar_core::robot::chunk::{CHUNK_LEN, SUBSTEPS};
+use istar_core::sim::episode::{run_episode, EpisodeConfig, ExpertPolicy};
+use istar_core::sim::observation::Observation;
+use istar_core::sim::tasks::{ObjectName, Task, TaskError, TaskSpec, Variant};
+use istar_core::sim::Shape;
+use istar_tests::expert_episode;
+
+/// A sample of the 100-episode measurement (`istar sim expert`): the expert solves
+/// every variant on every sampled seed.
+#[test]
+fn expert_solves_every_variant_on_a_sample_of_seeds() {
+    let mut failures = Vec::new();
+    for v in Variant::ALL {
+        for seed in [1000, 1001, 1002] {
+            let ep = expert_episode(&TaskSpec::new(v, seed));
+            if !ep.success {
+                failures.push(format!("{v} seed {seed}: plan {:?}", ep.plan));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "expert failed: {failures:#?}");
+}
+
+#[test]
+fn staged_score_is_full_for_expert_place_episodes() {
+    for v in [Variant::PlaceLidClosed, Variant::PlaceLidOpen, Variant::StackPlaceLidClosed] {
+        let ep = expert_episode(&TaskSpec::new(v, 3));
+        assert!(ep.success, "{v}");
+        assert_eq!(ep.score.total(), 100, "{v}: {:?} {:?}", ep.score, ep.monitor);
+        assert_eq!(ep.monitor.redundant_opens, 0);
+    }
+}
+
+#[test]
+fn same_seed_gives_the_same_episode_bit_for_bit() {
+    let spec = TaskSpec::new(Variant::StackPlaceLidClosed, 42);
+    let a = serde_json::to_string(&expert_episode(&spec)).unwrap();
+    let b = serde_json::to_string(&expert_episode(&spec)).unwrap();
+    assert_eq!(a, b);
+    let other = serde_json::to_string(&expert_episode(&TaskSpec::new(Variant::StackPlaceLidClosed, 43))).unwrap();
+    assert_ne!(a, other, "different seeds should give different scenes");
+}
+
+#[test]
+fn the_lid_state_changes_the_subtasks_for_the_same_goal_prompt() {
+    for seed in 0..4 {
+        let closed = expert_episode(&TaskSpec::new(Variant::PlaceLidClosed, seed));
+        let open = expert_episode(&TaskSpec::new(Variant::PlaceLidOpen, seed));
+        assert!(closed.prompt.starts_with("put the ") && closed.prompt.ends_with(" into the container"));
+        assert!(open.prompt.starts_with("put the ") && open.prompt.ends_with(" into the container"));
+        assert_eq!(closed.plan.first().map(String::as_str), Some("open the lid"));
+        assert_eq!(closed.plan.len(), 2);
+        assert_eq!(open.plan.len(), 1);
+        assert!(open.plan[0].starts_with("put the "));
+        // The expert's labels follow the plan, action by action.
+        let labels: Vec<usize> = closed.queries.iter().flat_map(|q| q.labels.iter().flatten().map(|l| l.index)).collect();
+        assert_eq!(labels.first(), Some(&0));
+        assert_eq!(labels.last(), Some(&1));
+        assert!(labels.windows(2).all(|w| w[0] <= w[1]), "subtasks run in order");
+    }
+}
+
+#[test]
+fn stack_and_place_plans_follow_the_lid() {
+    let closed = expert_episode(&TaskSpec::new(Variant::StackPlaceLidClosed, 5));
+    let open = expert_episode(&TaskSpec::new(Variant::StackPlaceLidOpen, 5));
+    assert_eq!(closed.plan.len(), 3);
+    assert_eq!(closed.plan[1], "open the lid");
+    assert_eq!(open.plan.len(), 2);
+    assert_eq!(closed.plan[2], "put the stacked objects into the container");
+}
+
+#[test]
+fn every_chunk_runs_25_actions_at_125_hz() {
+    let spec = TaskSpec::new(Variant::OpenLid, 9);
+    let mut policy = ExpertPolicy::new();
+    let cfg = EpisodeConfig { max_chunks: 3, settle_ticks: 0 };
+    let ep = run_episode(&spec, &mut policy, &cfg, &mut |_, _| {}).unwrap();
+    assert_eq!(ep.queries.len(), 3);
+    assert!(ep.queries.iter().all(|q| q.actions.len() == CHUNK_LEN));
+    assert_eq!(ep.ticks, (3 * CHUNK_LEN * SUBSTEPS) as u64);
+    // Observations are taken once per chunk: 125 control ticks apart.
+    let ticks: Vec<u64> = ep.queries.iter().map(|q| q.observation.tick).collect();
+    assert_eq!(ticks, vec![0, 125, 250]);
+}
+
+#[test]
+fn observations_carry_geometry_not_a_lid_flag() {
+    let closed = Task::new(&TaskSpec::new(Variant::PlaceLidClosed, 11)).unwrap();
+    let open = Task::new(&TaskSpec::new(Variant::PlaceLidOpen, 11)).unwrap();
+    let oc = Observation::of(&closed.build().unwrap());
+    let oo = Observation::of(&open.build().unwrap());
+    let lid = |o: &Observation| o.overhead.iter().find(|t| t.shape == Shape::Lid).cloned().unwrap();
+    let (lc, lo) = (lid(&oc), lid(&oo));
+    // Same tokens otherwise, but the open lid stands higher and is turned.
+    assert!(lo.position[2] > lc.position[2] + 0.03, "{:?} vs {:?}", lo.position, lc.position);
+    assert_ne!(lo.orientation, lc.orientation);
+    let json = serde_json::to_string(&oc).unwrap();
+    assert!(!json.contains("open"), "no symbolic lid state in an observation");
+    assert_eq!(oc.proprio().len(), 7);
+}
+
+#[test]
+fn pour_needs_most_of_the_liquid_in_the_target() {
+    let ep = expert_episode(&TaskSpec::new(Variant::PourCupToContainer, 2));
+    assert!(ep.success);
+    let task = Task::new(&TaskSpec::new(Variant::PourCupToContainer, 2)).unwrap();
+    let w = task.build().unwrap();
+    // Before pouring, the liquid is in the source cup, not in the container.
+    let target = task.target.unwrap();
+    assert!(istar_core::sim::predicates::liquid_fraction(&w, target) < 0.01);
+    assert!(istar_core::sim::predicates::liquid_fraction(&w, task.object.unwrap()) > 0.95);
+    assert!(w.drops.len() >= 30);
+}
+
+#[test]
+fn bad_task_specs_are_refused_with_a_message() {
+    assert!(matches!("push-lid".parse::<Variant>(), Err(TaskError::UnknownVariant(_))));
+    assert!(matches!("red banana".parse::<ObjectName>(), Err(TaskError::UnknownObject(_))));
+    assert!(matches!("grey cube".parse::<ObjectName>(), Err(TaskError::UnknownObject(_))));
+    let mut s = TaskSpec::new(Variant::Stack, 0);
+    s.distractors = Some(9);
+    assert!(matches!(Task::new(&s), Err(TaskError::OutOfRange(_))));
+    let mut s = TaskSpec::new(Variant::PourCupToCup, 0);
+    s.drops = 5;
+    let e = Task::new(&s).unwrap_err();
+    assert!(e.to_string().contains("drops"), "{e}");
+    let mut s = TaskSpec::new(Variant::Stack, 0);
+    s.object = Some("red cube".parse().unwrap());
+    s.target = Some("red cube".parse().unwrap());
+    assert!(matches!(Task::new(&s), Err(TaskError::Unsatisfiable(_))));
+    let mut s = TaskSpec::new(Variant::OpenLid, 0);
+    s.object = Some("red cube".parse().unwrap());
+    assert!(matches!(Task::new(&s), Err(TaskError::Unsatisfiable(_))));
+    // A named object is the one the prompt refers to.
+    let mut s = TaskSpec::new(Variant::PlaceLidOpen, 0);
+    s.object = Some("green brick".parse().unwrap());
+    let ep = expert_episode(&s);
+    assert_eq!(ep.prompt, "put the green brick into the container");
+    assert!(ep.success);
+}
