@@ -168,10 +168,7 @@ impl Expert {
                     release(&mut q, xy, 0.006 + offset + 0.008, 0.04);
                 }
             }
-            SubtaskKind::Pour { from, to } => {
-                pick(w, &mut q, from);
-                pour(w, &mut q, from, to);
-            }
+            SubtaskKind::Pour { from, to } => pour(w, &mut q, from, to),
         }
         q
     }
@@ -296,7 +293,7 @@ fn top_of(w: &World, obj: ObjectId) -> (na::Vector2<f64>, f64) {
 /// Approach, grasp and lift an object; returns the TCP height above its base.
 fn pick(w: &World, q: &mut VecDeque<Waypoint>, obj: ObjectId) -> f64 {
     let offset = grasp_height(w, obj);
-    pick_at(w, q, obj, offset);
+    pick_at(w, q, obj, offset, None);
     offset
 }
 
@@ -304,13 +301,15 @@ fn pick(w: &World, q: &mut VecDeque<Waypoint>, obj: ObjectId) -> f64 {
 fn pick_stack(w: &World, q: &mut VecDeque<Waypoint>, bottom: ObjectId, _top: ObjectId) -> f64 {
     let h = w.bodies[bottom.0 as usize].desc.dims.height() as f64;
     let offset = (h - 0.012).max(0.016);
-    pick_at(w, q, bottom, offset);
+    pick_at(w, q, bottom, offset, None);
     offset
 }
 
-fn pick_at(w: &World, q: &mut VecDeque<Waypoint>, obj: ObjectId, offset: f64) {
+/// Approach, grasp and lift at `offset` above the object's base, with the gripper
+/// heading `yaw` (or the one that suits the object's shape).
+fn pick_at(w: &World, q: &mut VecDeque<Waypoint>, obj: ObjectId, offset: f64, yaw: Option<f64>) {
     let (xy, z) = centre_of(w, obj);
-    let rot = down_rotation(grasp_yaw(w, obj));
+    let rot = down_rotation(yaw.unwrap_or_else(|| grasp_yaw(w, obj)));
     if w.grasped() == Some(obj) {
         // Retrying with the object still in hand: just lift it.
         let p = w.commanded.pos;
@@ -341,7 +340,8 @@ fn release(q: &mut VecDeque<Waypoint>, xy: na::Vector2<f64>, z: f64, settle: f64
     q.push_back(wp(na::Vector3::new(xy.x, xy.y, CARRY_Z), rot, OPEN, 4, SLOW));
 }
 
-/// Carry the held cup next to the target and tilt it about the horizontal axis across
+/// Grasp the cup with the fingers across the pouring direction (so that the liquid
+/// runs over the rim, not over a finger), carry it next to the target and tilt it about the horizontal axis across
 /// the radial direction (the UR3's wrist-1 axis), pivoting about the cup's lip so that
 /// the lip stays above the target; wait for the liquid to run out; tilt back.
 fn pour(w: &World, q: &mut VecDeque<Waypoint>, from: ObjectId, to: ObjectId) {
@@ -352,12 +352,14 @@ fn pour(w: &World, q: &mut VecDeque<Waypoint>, from: ObjectId, to: ObjectId) {
     // Pour away from the base if the arm can, else along another horizontal direction.
     for d in [radial, tangent, -tangent, -radial] {
         let mut trial = q.clone();
+        pick_at(w, &mut trial, from, grasp_height(w, from), Some(wrap_half_turn(libm::atan2(d.y, d.x))));
         pour_along(w, &mut trial, from, to, d);
         if reachable(w, &trial) {
             *q = trial;
             return;
         }
     }
+    pick_at(w, q, from, grasp_height(w, from), Some(wrap_half_turn(libm::atan2(radial.y, radial.x))));
     pour_along(w, q, from, to, radial);
 }
 
@@ -419,9 +421,9 @@ const POUR_TURN: f64 = 0.9;
 /// Tilt reached before the lip is lowered towards the rim, radians.
 const PRE_TILT: f64 = 0.7;
 /// How far short of the target centre the lip hangs, metres.
-const POUR_BACK: f64 = 0.012;
+const POUR_BACK: f64 = 0.015;
 /// Height of the lip above the target's rim, metres.
-const POUR_CLEARANCE: f64 = 0.035;
+const POUR_CLEARANCE: f64 = 0.022;
 /// Final tilt of the cup, radians.
 const POUR_TILT: f64 = 2.0;
 
