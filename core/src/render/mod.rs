@@ -770,12 +770,7 @@ pub fn render_strip(
 
 /// Encode a pixmap as PNG bytes.
 pub fn encode_png(p: &Pixmap) -> std::io::Result<Vec<u8>> {
-    p.encode_png().map_err(|e| {
-        std::io::Error::new(
-            std::io::ErrorKind::Other,
-            format!("PNG encoding failed: {e}"),
-        )
-    })
+    p.encode_png().map_err(|e| std::io::Error::other(format!("PNG encoding failed: {e}")))
 }
 
 /// Encode a pixmap as PNG and write it to `path`.

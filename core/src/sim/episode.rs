@@ -103,7 +103,7 @@ pub fn run_episode(
     let mut world = task.build()?;
     policy.reset(&task, &world);
     let plan: Vec<String> = task.plan(&world).iter().map(|s| s.prompt.text(&world)).collect();
-    let mut monitor = Monitor::new(&task, &world);
+    let mut monitor = Monitor::new(&world);
     let mut queries = Vec::new();
     for _ in 0..cfg.max_chunks {
         let obs = Observation::of(&world);

@@ -56,7 +56,7 @@ impl World {
                 continue;
             }
             out.push(Drawable {
-                shape: Primitive::Capsule { a: a.coords.into(), b: b.coords.into(), radius: 0.028 },
+                shape: Primitive::Capsule { a: a.coords.into(), b: b.coords.into(), radius: 0.022 },
                 pose: na::Isometry3::identity(),
                 rgb: ARM_RGB,
             });

@@ -43,8 +43,7 @@ impl StagedScore {
 }
 
 impl Monitor {
-    pub fn new(task: &Task, w: &World) -> Monitor {
-        let _ = task;
+    pub fn new(w: &World) -> Monitor {
         Monitor { lid_initially_open: pred::lid_open(w), min_reach: f32::INFINITY, ..Default::default() }
     }
 

@@ -271,10 +271,7 @@ impl World {
             bodies.push(Body { desc: desc.clone(), handle });
         }
 
-        let container = match spec.container {
-            Some((p, open)) => Some(insert_container(&mut phys, &mut bodies, &p, open)),
-            None => None,
-        };
+        let container = spec.container.map(|(p, open)| insert_container(&mut phys, &mut bodies, &p, open));
 
         let mut drops = Vec::new();
         if let Some(cup) = spec.liquid_in {
@@ -292,7 +289,7 @@ impl World {
         );
         let kin = Ur3::new();
         // Elbow up, wrist down, facing +x: the configuration the tabletop work stays in.
-        let seed: Joints = [2.6, -2.0, 1.7, -1.3, -1.5708, -2.1];
+        let seed: Joints = [2.6, -2.0, 1.7, -1.3, -core::f64::consts::FRAC_PI_2, -2.1];
         let joints = kin
             .ik_nearest(&flange_of_tcp(&home), &seed)
             .map_err(|_| SceneError::HomeUnreachable(spec.home))?;
@@ -378,7 +375,7 @@ impl World {
         let rel = c.rotation.inverse() * l.rotation;
         // Rotation about the container's y axis: angle of the lid's x axis in the xz plane.
         let x = rel * Vec3::X;
-        Some(libm::atan2f(-x.z, x.x).max(0.0).min(core::f32::consts::PI))
+        Some(libm::atan2f(-x.z, x.x).clamp(0.0, core::f32::consts::PI))
     }
 
     /// Tool centre point pose the arm actually has.
