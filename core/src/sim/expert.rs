@@ -152,6 +152,16 @@ impl Expert {
             SubtaskKind::Stack { top, bottom } => {
                 let offset = pick(w, &mut q, top);
                 let (xy, top_z) = top_of(w, bottom);
+                // Turn the held object to line its faces up with the object below.
+                let grip = grasp_yaw(w, top);
+                let rel = yaw_of(&w.pose(top)) as f64 - grip;
+                let want = yaw_of(&w.pose(bottom)) as f64 - rel;
+                let quarter = core::f64::consts::FRAC_PI_2;
+                let k = libm::round((grip - want) / quarter);
+                let yaw = want + k * quarter;
+                if let Some(last) = q.back_mut() {
+                    last.pose.rot = down_rotation(yaw);
+                }
                 release(&mut q, xy, top_z + offset + 0.008, 0.0);
             }
             SubtaskKind::Place { object } => {

@@ -462,11 +462,20 @@ impl World {
                 }
             }
         }
-        touched[0].iter().find(|h| touched[1].contains(h)).and_then(|h| {
-            let id = self.bodies.iter().position(|b| b.handle == *h)?;
+        // Both pads on several objects (a stack): the gripper holds the lowest one.
+        let mut best: Option<(f32, ObjectId)> = None;
+        for h in touched[0].iter().filter(|h| touched[1].contains(h)) {
+            let Some(id) = self.bodies.iter().position(|b| b.handle == *h) else { continue };
             let shape = self.bodies[id].desc.shape;
-            (shape.graspable() || shape == Shape::Lid).then_some(ObjectId(id as u16))
-        })
+            if !(shape.graspable() || shape == Shape::Lid) {
+                continue;
+            }
+            let z = self.phys.bodies.get(*h).map(|b| b.translation().z).unwrap_or(f32::INFINITY);
+            if best.is_none_or(|(bz, _)| z < bz) {
+                best = Some((z, ObjectId(id as u16)));
+            }
+        }
+        best.map(|(_, id)| id)
     }
 
     fn grasp(&mut self, obj: ObjectId, tcp: &Pose) {
