@@ -15,6 +15,8 @@ use serde::{Deserialize, Serialize};
 use crate::robot::chunk::CONTROL_HZ;
 /// Largest joint change to an IK solution that still counts as the same branch, radians.
 const MAX_BRANCH_JUMP: f64 = 0.6;
+/// Contact solver iterations per physics step.
+const SOLVER_ITERATIONS: usize = 2;
 /// Physics steps per control tick.
 pub const PHYSICS_SUBSTEPS: usize = 2;
 /// Distance from the UR3 flange to the tool centre point, metres.
@@ -258,6 +260,8 @@ impl World {
         let mut phys = PhysicsWorld::new();
         phys.gravity = Vec3::new(0.0, 0.0, -9.81);
         phys.integration_parameters.dt = 1.0 / (CONTROL_HZ as f32 * PHYSICS_SUBSTEPS as f32);
+        // The 4 ms step is short enough that two solver iterations hold stacks and liquid.
+        phys.integration_parameters.num_solver_iterations = SOLVER_ITERATIONS;
 
         // The table: a fixed slab whose top face is z = 0.
         phys.insert(
@@ -695,7 +699,6 @@ fn insert_drops(phys: &mut PhysicsWorld, cup: &ObjectDesc, p: &Placement, n: usi
             RigidBodyBuilder::dynamic()
                 .translation(Vec3::new(p.x + dx, p.y + dy, z))
                 .user_data(TAG_DROP)
-                .ccd_enabled(true)
                 .linear_damping(0.05),
             ColliderBuilder::ball(DROP_RADIUS).density(1000.0).friction(0.05).restitution(0.0),
         );

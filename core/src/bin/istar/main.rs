@@ -91,9 +91,9 @@ struct BenchArgs {
     /// Expert episodes to time (over the variants in turn).
     #[arg(long, default_value_t = 20)]
     episodes: u64,
-    /// Physics ticks to time on the full scene.
-    #[arg(long, default_value_t = 2000)]
-    ticks: u64,
+    /// Expert pour episodes to time on the fullest scene.
+    #[arg(long, default_value_t = 5)]
+    pour_episodes: u64,
     /// Repetitions; medians are reported.
     #[arg(long, default_value_t = 3)]
     repeats: usize,

@@ -1,7 +1,7 @@
 //! `istar sim ...`: expert success table, pictures, simulator speed.
 use super::{expert_episode, median, BenchArgs, ExpertArgs, RenderArgs};
 use istar_core::render::{self, View};
-use istar_core::robot::chunk::Setpoint;
+use istar_core::sim::world::PHYSICS_SUBSTEPS;
 use istar_core::sim::tasks::{Task, TaskSpec, Variant};
 use istar_core::sim::World;
 use serde_json::json;
@@ -115,29 +115,30 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
     Ok(())
 }
 
-/// `istar sim bench`: physics steps per second on the fullest scene, and expert episodes per second.
+/// `istar sim bench`: physics steps per second on the fullest scene while the expert
+/// pours (drops moving, arm moving: the whole closed loop, planning included), and
+/// expert episodes per second over the ten variants.
 pub fn bench(a: BenchArgs) -> Result<(), String> {
-    if a.repeats == 0 || a.ticks == 0 || a.episodes == 0 {
-        return Err("--repeats, --ticks and --episodes must be at least 1".into());
+    if a.repeats == 0 || a.episodes == 0 {
+        return Err("--repeats and --episodes must be at least 1".into());
     }
     let mut steps_per_s = Vec::new();
     let mut eps_per_s = Vec::new();
-    let mut ticks_per_s = Vec::new();
     // The fullest scene: pour into the container (cup, liquid drops, container, lid, distractors).
-    let mut spec = TaskSpec::new(Variant::PourCupToContainer, 7);
-    spec.distractors = Some(3);
+    let full = |seed: u64| {
+        let mut spec = TaskSpec::new(Variant::PourCupToContainer, seed);
+        spec.distractors = Some(2);
+        spec
+    };
     for _ in 0..a.repeats {
-        let task = Task::new(&spec).map_err(|e| e.to_string())?;
-        let mut w = task.build().map_err(|e| e.to_string())?;
-        let hold = Setpoint { pose: w.commanded, gripper: 0.0 };
-        let t = Instant::now();
-        for _ in 0..a.ticks {
-            w.control_tick(&hold);
+        let (mut ticks, mut secs) = (0u64, 0.0f64);
+        for i in 0..a.pour_episodes {
+            let t = Instant::now();
+            let ep = expert_episode(&full(i), &mut |_, _| {})?;
+            secs += t.elapsed().as_secs_f64();
+            ticks += ep.ticks;
         }
-        let secs = t.elapsed().as_secs_f64();
-        ticks_per_s.push(a.ticks as f64 / secs);
-        steps_per_s.push((a.ticks as usize * istar_core::sim::world::PHYSICS_SUBSTEPS) as f64 / secs);
-
+        steps_per_s.push((ticks as usize * PHYSICS_SUBSTEPS) as f64 / secs);
         let t = Instant::now();
         for i in 0..a.episodes {
             let v = Variant::ALL[(i as usize) % Variant::ALL.len()];
@@ -146,28 +147,26 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
         eps_per_s.push(a.episodes as f64 / t.elapsed().as_secs_f64());
     }
     let bodies = {
-        let task = Task::new(&spec).map_err(|e| e.to_string())?;
-        let w = task.build().map_err(|e| e.to_string())?;
-        w.phys.bodies.len()
+        let task = Task::new(&full(0)).map_err(|e| e.to_string())?;
+        task.build().map_err(|e| e.to_string())?.phys.bodies.len()
     };
     let machine = machine();
-    let (s, t, e) = (median(steps_per_s.clone()), median(ticks_per_s.clone()), median(eps_per_s.clone()));
+    let (s, e) = (median(steps_per_s.clone()), median(eps_per_s.clone()));
     if a.json {
         println!(
             "{}",
             serde_json::json!({
                 "command": "sim bench", "machine": machine, "threads": 1, "repeats": a.repeats,
-                "scene": { "variant": spec.variant.name(), "rigid_bodies": bodies },
+                "scene": { "variant": "pour-cup-to-container", "rigid_bodies": bodies, "episodes": a.pour_episodes },
                 "physics_steps_per_s": { "median": s, "runs": steps_per_s },
-                "control_ticks_per_s": { "median": t, "runs": ticks_per_s },
-                "expert_episodes_per_s": { "median": e, "runs": eps_per_s },
+                "control_hz_realtime_factor": s / (PHYSICS_SUBSTEPS as f64 * 125.0),
+                "expert_episodes_per_s": { "median": e, "runs": eps_per_s, "episodes": a.episodes },
             })
         );
     } else {
         println!("machine: {machine}");
-        println!("scene: {} with {} rigid bodies, 1 thread, median of {} runs", spec.variant.name(), bodies, a.repeats);
-        println!("physics steps/s   {s:>10.0}   (dt = 4 ms; 2 per 125 Hz control tick)");
-        println!("control ticks/s   {t:>10.0}");
+        println!("scene: pour-cup-to-container, {bodies} rigid bodies, expert pouring; 1 thread; median of {} runs", a.repeats);
+        println!("physics steps/s   {s:>10.0}   (dt = 4 ms, 2 per 125 Hz tick; closed loop incl. IK and expert: {:.0}x real time)", s / 250.0);
         println!("expert episodes/s {e:>10.2}   (over all ten variants)");
     }
     Ok(())
