@@ -1,0 +1,258 @@
+//! Configuration: sizes, method, loss weights.
+
+use burn::config::Config;
+
+use super::ModelError;
+
+/// The methods of the paper's comparison, as configurations of one code path.
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum Method {
+    /// Full iSTAR: pre-action backbone + concept graph + projector; the policy is conditioned on
+    /// goal ++ projected subprompts.
+    Istar,
+    /// No pre-action module; the policy sees the goal prompt only.
+    Goal,
+    /// No pre-action module; the policy sees goal ++ a canonical subtask list given by the caller.
+    Subs,
+    /// A pre-action backbone copy stacked on the policy: its node outputs become extra prompt
+    /// tokens through a linear map. No graph, no subtask supervision.
+    Stacked,
+    /// iSTAR without the concept graph: the projector reads the concepts directly.
+    NoGraph,
+    /// iSTAR without the alignment term of eq. 7.
+    NoAlign,
+    /// iSTAR without the order-entropy term of eq. 7 (λ = 0).
+    NoEntropy,
+}
+
+impl Method {
+    /// All methods, in the paper's table order.
+    pub const ALL: [Method; 7] = [
+        Method::Goal,
+        Method::Subs,
+        Method::Stacked,
+        Method::Istar,
+        Method::NoGraph,
+        Method::NoAlign,
+        Method::NoEntropy,
+    ];
+    /// Uses the pre-action backbone (eq. 1).
+    pub fn has_pre_action(self) -> bool {
+        !matches!(self, Method::Goal | Method::Subs)
+    }
+    /// Uses the concept graph (eqs. 2–6) and hence the structure loss (eq. 7).
+    pub fn has_graph(self) -> bool {
+        matches!(self, Method::Istar | Method::NoAlign | Method::NoEntropy)
+    }
+    /// Uses the subtask prompt projector (and the subprompt loss).
+    pub fn has_projector(self) -> bool {
+        self.has_graph() || self == Method::NoGraph
+    }
+    /// Feeds the pre-action node outputs to the policy through a linear map.
+    pub fn has_stack_bridge(self) -> bool {
+        self == Method::Stacked
+    }
+    /// Keeps the alignment (softmax-over-nodes) term of eq. 7.
+    pub fn has_alignment(self) -> bool {
+        self.has_graph() && self != Method::NoAlign
+    }
+    /// Keeps the order-entropy term of eq. 7.
+    pub fn has_entropy(self) -> bool {
+        self.has_graph() && self != Method::NoEntropy
+    }
+    /// Short name as in the tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Istar => "istar",
+            Method::Goal => "goal",
+            Method::Subs => "subs",
+            Method::Stacked => "stacked",
+            Method::NoGraph => "no-graph",
+            Method::NoAlign => "no-align",
+            Method::NoEntropy => "no-entropy",
+        }
+    }
+}
+
+/// Subtask prompt projector variant.
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum ProjectorKind {
+    /// S learned queries cross-attend to the graph output in one pass (paper default).
+    Enc,
+    /// Autoregressive: each of S steps attends to the graph output and the tokens so far.
+    EncDec,
+}
+
+/// Action head variant.
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum HeadKind {
+    /// OpenVLA-OFT style: MLP-ResNet → K × action_dim continuous actions, L1 loss.
+    Chunk,
+    /// VIMA style: pick and place poses as discrete bins, cross-entropy.
+    Primitive,
+}
+
+/// Everything that sizes and weighs the model.
+#[derive(Config, Debug)]
+pub struct IstarConfig {
+    /// Which method this model implements.
+    pub method: Method,
+    /// Closed word vocabulary size.
+    #[config(default = 128)]
+    pub vocab_size: usize,
+    /// Maximum goal prompt length (also the maximum length of a caller-given subtask list).
+    #[config(default = 32)]
+    pub max_prompt_len: usize,
+    /// Maximum number of object slots.
+    #[config(default = 8)]
+    pub max_objects: usize,
+    /// Features per object slot; the first 3 are its position.
+    #[config(default = 16)]
+    pub obj_feat_dim: usize,
+    /// Proprioception size.
+    #[config(default = 7)]
+    pub proprio_dim: usize,
+    /// Model width (backbones, concepts, prompt embeddings).
+    #[config(default = 192)]
+    pub d_model: usize,
+    /// Attention heads of the backbones.
+    #[config(default = 6)]
+    pub n_heads: usize,
+    /// Transformer layers per backbone.
+    #[config(default = 4)]
+    pub n_layers: usize,
+    /// Feed-forward width of the backbones.
+    #[config(default = 768)]
+    pub d_ff: usize,
+    /// Attention heads of the concept graph (eq. 6) and projector.
+    #[config(default = 4)]
+    pub graph_heads: usize,
+    /// Hidden width of the edge MLP.
+    #[config(default = 32)]
+    pub edge_hidden: usize,
+    /// Use pairwise edge embeddings E in eq. 6.
+    #[config(default = true)]
+    pub use_edges: bool,
+    /// Subprompt length S.
+    #[config(default = 15)]
+    pub subprompt_len: usize,
+    /// Projector variant.
+    #[config(default = "ProjectorKind::Enc")]
+    pub projector: ProjectorKind,
+    /// Action head variant.
+    #[config(default = "HeadKind::Chunk")]
+    pub head: HeadKind,
+    /// Action chunk length K.
+    #[config(default = 25)]
+    pub chunk_len: usize,
+    /// Action dimension.
+    #[config(default = 7)]
+    pub action_dim: usize,
+    /// Hidden width of the action head.
+    #[config(default = 256)]
+    pub head_hidden: usize,
+    /// Position bins along x (primitive head).
+    #[config(default = 50)]
+    pub x_bins: usize,
+    /// Position bins along y (primitive head).
+    #[config(default = 100)]
+    pub y_bins: usize,
+    /// Rotation bins (primitive head).
+    #[config(default = 50)]
+    pub rot_bins: usize,
+    /// Poses per primitive (pick, place).
+    #[config(default = 2)]
+    pub n_poses: usize,
+    /// Weight of the action loss.
+    #[config(default = 1.0)]
+    pub w_action: f64,
+    /// Weight of the structure loss (eq. 7).
+    #[config(default = 0.1)]
+    pub w_structure: f64,
+    /// Weight of the subprompt loss.
+    #[config(default = 0.1)]
+    pub w_subprompt: f64,
+    /// λ of eq. 7 (order-gate entropy).
+    #[config(default = 0.01)]
+    pub lambda_entropy: f64,
+    /// Temperature of sim(·,·) in eq. 7 (cosine / temperature).
+    #[config(default = 0.1)]
+    pub temperature: f64,
+}
+
+impl IstarConfig {
+    /// VIMA-Small-like size: ≈ 2M parameters for `Goal`.
+    pub fn small(method: Method) -> Self {
+        Self::new(method)
+    }
+
+    /// VIMA-Large-like size: ≈ 4M parameters for `Goal` (≈ iSTAR on the small backbone).
+    pub fn large(method: Method) -> Self {
+        Self::new(method)
+            .with_d_model(256)
+            .with_n_heads(8)
+            .with_n_layers(5)
+            .with_d_ff(1024)
+    }
+
+    /// A tiny model for tests.
+    pub fn tiny(method: Method) -> Self {
+        Self::new(method)
+            .with_vocab_size(32)
+            .with_max_prompt_len(8)
+            .with_max_objects(4)
+            .with_obj_feat_dim(6)
+            .with_d_model(32)
+            .with_n_heads(2)
+            .with_n_layers(1)
+            .with_d_ff(64)
+            .with_graph_heads(2)
+            .with_edge_hidden(8)
+            .with_subprompt_len(4)
+            .with_chunk_len(3)
+            .with_head_hidden(32)
+            .with_x_bins(5)
+            .with_y_bins(6)
+            .with_rot_bins(4)
+    }
+
+    /// Graph nodes N = object slots + one action node.
+    pub fn n_nodes(&self) -> usize {
+        self.max_objects + 1
+    }
+
+    /// Output width of the action head.
+    pub fn head_out(&self) -> usize {
+        match self.head {
+            HeadKind::Chunk => self.chunk_len * self.action_dim,
+            HeadKind::Primitive => self.n_poses * (self.x_bins + self.y_bins + self.rot_bins),
+        }
+    }
+
+    /// Checks that the sizes fit together.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        let bad = |m: &str| Err(ModelError::BadConfig(m.to_string()));
+        if self.d_model % self.n_heads != 0 {
+            return bad("d_model must be divisible by n_heads");
+        }
+        if self.d_model % self.graph_heads != 0 {
+            return bad("d_model must be divisible by graph_heads");
+        }
+        if self.use_edges && self.obj_feat_dim < 3 {
+            return bad("edges need obj_feat_dim >= 3 (the first 3 features are the position)");
+        }
+        if self.vocab_size == 0
+            || self.max_prompt_len == 0
+            || self.max_objects == 0
+            || self.subprompt_len == 0
+            || self.chunk_len == 0
+            || self.action_dim == 0
+        {
+            return bad("sizes must be positive");
+        }
+        if self.temperature <= 0.0 {
+            return bad("temperature must be positive");
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,136 @@
+//! Prompt encoder and the transformer backbone shared (as a family) by the pre-action module
+//! and the action policy.
+
+use burn::module::Module;
+use burn::nn::transformer::{TransformerEncoder, TransformerEncoderConfig, TransformerEncoderInput};
+use burn::nn::{Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
+use burn::tensor::{Bool, Device, Int, Tensor};
+
+use super::tensors::{SceneBatch, TokenBatch};
+use super::IstarConfig;
+
+/// Embeds multimodal prompts: words by a lookup table, object references by a linear map of the
+/// referenced slot's features, plus a learned positional embedding. Also the target space of the
+/// subtask prompt projector.
+#[derive(Module, Debug)]
+pub struct PromptEncoder {
+    pub word: Embedding,
+    pub object: Linear,
+    pub position: Embedding,
+}
+
+impl PromptEncoder {
+    pub fn init(cfg: &IstarConfig, device: &Device) -> Self {
+        Self {
+            word: EmbeddingConfig::new(cfg.vocab_size, cfg.d_model).init(device),
+            object: LinearConfig::new(cfg.obj_feat_dim, cfg.d_model).init(device),
+            position: EmbeddingConfig::new(cfg.max_prompt_len.max(cfg.subprompt_len), cfg.d_model)
+                .init(device),
+        }
+    }
+
+    /// Token embeddings, zero at padding. Output `[B, L, d]`.
+    pub fn forward(&self, tokens: &TokenBatch) -> Tensor<3> {
+        let [b, l] = tokens.word_ids.dims();
+        let device = tokens.word_ids.device();
+        let words = self.word.forward(tokens.word_ids.clone()); // [B, L, d]
+        let d = words.dims()[2];
+        let objects = self.object.forward(tokens.ref_feats.clone()); // [B, L, d]
+        let pos_ids = Tensor::<1, Int>::arange(0..l as i64, &device).reshape([1, l]);
+        let pos = self.position.forward(pos_ids).repeat_dim(0, b); // [B, L, d]
+        let x = words * tokens.is_word.clone().repeat_dim(2, d)
+            + objects * tokens.is_object.clone().repeat_dim(2, d)
+            + pos; // [B, L, d]
+        let valid = tokens.valid.clone().reshape([b, l, 1]).repeat_dim(2, d);
+        x * valid // [B, L, d]
+    }
+
+    /// Mean of the real tokens' embeddings. Output `[B, d]`.
+    pub fn mean_pooled(&self, tokens: &TokenBatch) -> Tensor<2> {
+        masked_mean(self.forward(tokens), tokens.valid.clone())
+    }
+}
+
+/// Mean over dim 1 of `x [B, L, d]` where `valid [B, L]` is 1. Output `[B, d]`.
+pub fn masked_mean(x: Tensor<3>, valid: Tensor<2>) -> Tensor<2> {
+    let [b, l, d] = x.dims();
+    let w = valid.reshape([b, l, 1]);
+    let n = w.clone().sum_dim(1).clamp_min(1.0).reshape([b, 1]); // [B, 1]
+    let s = (x * w.repeat_dim(2, d)).sum_dim(1).reshape([b, d]); // [B, d]
+    s / n.repeat_dim(1, d)
+}
+
+/// One backbone instance: a pre-LN transformer encoder over
+/// `prompt ++ object tokens ++ proprio token ++ extra tokens`.
+#[derive(Module, Debug)]
+pub struct Backbone {
+    pub object_in: Linear,
+    pub proprio_in: Linear,
+    /// Segment embeddings: 0 prompt, 1 object, 2 proprio, 3 extra.
+    pub segment: Embedding,
+    /// Slot identity of object tokens (graph node i is slot i at every step).
+    pub slot: Embedding,
+    pub encoder: TransformerEncoder,
+    pub norm: LayerNorm,
+}
+
+impl Backbone {
+    pub fn init(cfg: &IstarConfig, device: &Device) -> Self {
+        Self {
+            object_in: LinearConfig::new(cfg.obj_feat_dim, cfg.d_model).init(device),
+            proprio_in: LinearConfig::new(cfg.proprio_dim, cfg.d_model).init(device),
+            segment: EmbeddingConfig::new(4, cfg.d_model).init(device),
+            slot: EmbeddingConfig::new(cfg.max_objects, cfg.d_model).init(device),
+            encoder: TransformerEncoderConfig::new(cfg.d_model, cfg.d_ff, cfg.n_heads, cfg.n_layers)
+                .with_dropout(0.0)
+                .with_norm_first(true)
+                .init(device),
+            norm: LayerNormConfig::new(cfg.d_model).init(device),
+        }
+    }
+
+    fn segment_row(&self, i: usize, b: usize, n: usize) -> Tensor<3> {
+        let w = self.segment.weight.val(); // [4, d]
+        let d = w.dims()[1];
+        w.slice([i..i + 1, 0..d]).reshape([1, 1, d]).repeat_dim(0, b).repeat_dim(1, n)
+    }
+
+    /// Runs the backbone. `prompt [B, L, d]` with `prompt_pad [B, L]` (true = padding), the scene,
+    /// and `extra [B, E, d]` tokens appended last (always valid). Output `[B, L + M + 1 + E, d]`.
+    pub fn forward(
+        &self,
+        prompt: Tensor<3>,
+        prompt_pad: Tensor<2, Bool>,
+        scene: &SceneBatch,
+        extra: Option<Tensor<3>>,
+    ) -> Tensor<3> {
+        let [b, l, _d] = prompt.dims();
+        let [_, m, _f] = scene.obj_feats.dims();
+        let device = prompt.device();
+        let prompt = prompt + self.segment_row(0, b, l); // [B, L, d]
+        let slot_ids = Tensor::<1, Int>::arange(0..m as i64, &device).reshape([1, m]);
+        let objects = self.object_in.forward(scene.obj_feats.clone())
+            + self.slot.forward(slot_ids).repeat_dim(0, b)
+            + self.segment_row(1, b, m); // [B, M, d]
+        let proprio = self.proprio_in.forward(scene.proprio.clone()).unsqueeze_dim::<3>(1)
+            + self.segment_row(2, b, 1); // [B, 1, d]
+        let mut parts = vec![prompt, objects, proprio];
+        let mut pads = vec![
+            prompt_pad,
+            scene.obj_pad.clone(),
+            Tensor::<2, Bool>::from_bool(burn::tensor::TensorData::new(vec![false; b], [b, 1]), &device),
+        ];
+        if let Some(extra) = extra {
+            let e = extra.dims()[1];
+            parts.push(extra + self.segment_row(3, b, e)); // [B, E, d]
+            pads.push(Tensor::<2, Bool>::from_bool(
+                burn::tensor::TensorData::new(vec![false; b * e], [b, e]),
+                &device,
+            ));
+        }
+        let x = Tensor::cat(parts, 1); // [B, T, d]
+        let pad = Tensor::cat(pads, 1); // [B, T]
+        let x = self.encoder.forward(TransformerEncoderInput::new(x).mask_pad(pad)); // [B, T, d]
+        self.norm.forward(x) // [B, T, d]
+    }
+}

@@ -1,0 +1,492 @@
+//! The top-level model: every method of the comparison as a configuration of one code path.
+
+use burn::module::Module;
+use burn::nn::{Linear, LinearConfig};
+use burn::tensor::{Bool, Device, Int, Tensor, TensorData};
+
+use super::encoder::{masked_mean, Backbone, PromptEncoder};
+use super::graph::{ConceptGraph, GraphOutput};
+use super::loss::{
+    bins_cross_entropy, chunk_l1_loss, structure_loss, subprompt_loss, ActionTarget, Losses,
+    StepTarget,
+};
+use super::policy::{ActionHead, ActionPolicy};
+use super::projector::SubpromptProjector;
+use super::tensors::{
+    float3, int2, scene_batch, to_vec, token_batch, validate_batch, validate_tokens, SceneBatch,
+};
+use super::{HeadKind, IstarConfig, ModelError, PromptToken, ProjectorKind, StepInput};
+
+/// State carried across control steps by the caller.
+#[derive(Clone, Debug)]
+pub struct GraphState {
+    /// GRU hidden per node (eq. 3), `[B, N, d]`; `None` for methods without the graph.
+    pub hidden: Option<Tensor<3>>,
+    /// The action concept a_t = v_act_t (eq. 1), `[B, d]`.
+    pub action: Tensor<2>,
+}
+
+impl GraphState {
+    /// Cuts the autodiff graph (truncated backpropagation through time).
+    pub fn detach(self) -> Self {
+        Self { hidden: self.hidden.map(|h| h.detach()), action: self.action.detach() }
+    }
+}
+
+/// Per-call side inputs.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct StepExtras<'a> {
+    /// `Subs`: the canonical subtask list per sample (appended to the goal prompt).
+    pub subtasks: Option<&'a [Vec<PromptToken>]>,
+    /// `EncDec` projector: the true subprompts for teacher forcing (training only).
+    pub teacher_subprompts: Option<&'a [Vec<PromptToken>]>,
+}
+
+/// The action head's prediction.
+#[derive(Clone, Debug)]
+pub enum ActionPrediction {
+    /// `[B, K, A]` continuous action chunk.
+    Chunk(Tensor<3>),
+    /// Logits per component, in the order `[x, y, rot]` per pose: `[B, bins]` each.
+    Bins(Vec<Tensor<2>>),
+}
+
+/// Everything one step computes.
+#[derive(Clone, Debug)]
+pub struct StepOutput {
+    pub action: ActionPrediction,
+    /// Projected subprompt embeddings `[B, S, d]` (methods with a projector).
+    pub subprompt: Option<Tensor<3>>,
+    /// Concept nodes V = object concepts ++ action concept, `[B, N, d]` (pre-action methods).
+    pub nodes: Option<Tensor<3>>,
+    /// True at empty object slots, `[B, N]`.
+    pub node_pad: Option<Tensor<2, Bool>>,
+    /// Gates, fused nodes, attention weights (graph methods).
+    pub graph: Option<GraphOutput>,
+    /// State for the next step (pre-action methods).
+    pub state: Option<GraphState>,
+}
+
+/// Parameter counts by component.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ParamCounts {
+    pub prompt_encoder: usize,
+    /// Pre-action backbone (+ the `Stacked` bridge).
+    pub pre_action: usize,
+    pub graph: usize,
+    pub projector: usize,
+    /// Action backbone + readout token.
+    pub action_backbone: usize,
+    pub head: usize,
+    pub total: usize,
+}
+
+/// iSTAR and its baselines/ablations.
+#[derive(Module, Debug)]
+pub struct IstarModel {
+    pub prompt: PromptEncoder,
+    pub pre_action: Option<Backbone>,
+    /// `Stacked`: node outputs → extra prompt tokens.
+    pub bridge: Option<Linear>,
+    pub graph: Option<ConceptGraph>,
+    pub projector: Option<SubpromptProjector>,
+    pub policy: ActionPolicy,
+    pub head: ActionHead,
+    #[module(skip)]
+    pub cfg: IstarConfig,
+}
+
+/// Concept extraction (eq. 1): (v_obj_t, v_act_t) = Enc(c, o_t, a_{t-1}); a_0 = 0.
+/// Returns object concepts `[B, M, d]` and the action concept `[B, d]`.
+pub fn concept_extraction(
+    encoder: &Backbone,
+    prompt: Tensor<3>,
+    prompt_pad: Tensor<2, Bool>,
+    scene: &SceneBatch,
+    prev_action: Tensor<2>,
+) -> (Tensor<3>, Tensor<2>) {
+    let [b, l, d] = prompt.dims();
+    let m = scene.obj_feats.dims()[1];
+    let y = encoder.forward(prompt, prompt_pad, scene, Some(prev_action.unsqueeze_dim::<3>(1)));
+    let v_obj = y.clone().slice([0..b, l..l + m, 0..d]); // [B, M, d]
+    let t = y.dims()[1];
+    let v_act = y.slice([0..b, t - 1..t, 0..d]).reshape([b, d]); // [B, d]
+    (v_obj, v_act)
+}
+
+impl IstarModel {
+    /// Builds the model for `cfg.method`; unused modules are `None`.
+    pub fn init(cfg: &IstarConfig, device: &Device) -> Result<Self, ModelError> {
+        cfg.validate()?;
+        let m = cfg.method;
+        Ok(Self {
+            prompt: PromptEncoder::init(cfg, device),
+            pre_action: m.has_pre_action().then(|| Backbone::init(cfg, device)),
+            bridge: m
+                .has_stack_bridge()
+                .then(|| LinearConfig::new(cfg.d_model, cfg.d_model).init(device)),
+            graph: m.has_graph().then(|| ConceptGraph::init(cfg, device)),
+            projector: m.has_projector().then(|| SubpromptProjector::init(cfg, device)),
+            policy: ActionPolicy::init(cfg, device),
+            head: ActionHead::init(cfg, device),
+            cfg: cfg.clone(),
+        })
+    }
+
+    /// The device the parameters live on.
+    pub fn device(&self) -> Device {
+        self.prompt.word.weight.val().device()
+    }
+
+    /// Parameter counts by component.
+    pub fn param_counts(&self) -> ParamCounts {
+        let opt = |n: Option<usize>| n.unwrap_or(0);
+        let c = ParamCounts {
+            prompt_encoder: self.prompt.num_params(),
+            pre_action: opt(self.pre_action.as_ref().map(|m| m.num_params()))
+                + opt(self.bridge.as_ref().map(|m| m.num_params())),
+            graph: opt(self.graph.as_ref().map(|m| m.num_params())),
+            projector: opt(self.projector.as_ref().map(|m| m.num_params())),
+            action_backbone: self.policy.num_params(),
+            head: self.head.num_params(),
+            total: 0,
+        };
+        ParamCounts {
+            total: c.prompt_encoder + c.pre_action + c.graph + c.projector + c.action_backbone + c.head,
+            ..c
+        }
+    }
+
+    /// Encodes per-sample token lists (validated against each sample's objects, at most
+    /// `max_len` tokens) with the prompt encoder. Returns `[B, L, d]` and the padding `[B, L]`.
+    fn encode_tokens(
+        &self,
+        batch: &[StepInput],
+        tokens: &[Vec<PromptToken>],
+        max_len: usize,
+    ) -> Result<(Tensor<3>, super::tensors::TokenBatch), ModelError> {
+        if tokens.len() != batch.len() {
+            return Err(ModelError::BatchMismatch {
+                what: "token lists",
+                got: tokens.len(),
+                expected: batch.len(),
+            });
+        }
+        for (i, (t, s)) in tokens.iter().zip(batch).enumerate() {
+            validate_tokens(&self.cfg, t, s.objects.len(), i, max_len)?;
+        }
+        let toks: Vec<&[PromptToken]> = tokens.iter().map(|t| t.as_slice()).collect();
+        let objs: Vec<&[Vec<f32>]> = batch.iter().map(|s| s.objects.as_slice()).collect();
+        let tb = token_batch(&self.cfg, &toks, &objs, &self.device());
+        Ok((self.prompt.forward(&tb), tb))
+    }
+
+    /// Subprompt targets: the prompt encoder applied to the true subprompts (detached), padded to
+    /// S. Returns embeddings `[B, S, d]` and the token mask `[B, S]` (1 = real token).
+    pub fn subprompt_targets(
+        &self,
+        batch: &[StepInput],
+        subprompts: &[Vec<PromptToken>],
+    ) -> Result<(Tensor<3>, Tensor<2>), ModelError> {
+        let s = self.cfg.subprompt_len;
+        let (emb, tb) = self.encode_tokens(batch, subprompts, s)?;
+        let [b, l, d] = emb.dims();
+        let device = emb.device();
+        let emb = emb.detach();
+        if l == s {
+            return Ok((emb, tb.valid));
+        }
+        let emb = Tensor::cat(vec![emb, Tensor::zeros([b, s - l, d], &device)], 1);
+        let valid = Tensor::cat(vec![tb.valid, Tensor::zeros([b, s - l], &device)], 1);
+        Ok((emb, valid))
+    }
+
+    /// One control step for a batch. `state` is the previous step's [`GraphState`] (`None` at
+    /// t = 1: a_0 = 0, h_0 = 0).
+    pub fn step(
+        &self,
+        batch: &[StepInput],
+        state: Option<GraphState>,
+        extras: StepExtras<'_>,
+    ) -> Result<StepOutput, ModelError> {
+        let cfg = &self.cfg;
+        validate_batch(cfg, batch)?;
+        let device = self.device();
+        let (b, d, n) = (batch.len(), cfg.d_model, cfg.n_nodes());
+        let scene = scene_batch(cfg, batch, &device);
+        let goals: Vec<Vec<PromptToken>> = batch.iter().map(|s| s.prompt.clone()).collect();
+        let (goal, goal_tb) = self.encode_tokens(batch, &goals, cfg.max_prompt_len)?; // [B, L, d]
+        let goal_pad = goal_tb.pad.clone(); // [B, L]
+        if let Some(st) = &state {
+            let got = st.action.dims()[0];
+            if got != b {
+                return Err(ModelError::BatchMismatch { what: "graph state", got, expected: b });
+            }
+        }
+
+        // Pre-action module: concept nodes V = v_obj ++ v_act.                 [B, N, d]
+        let mut nodes = None;
+        let mut node_pad = None;
+        let mut new_action = None;
+        if let Some(pre) = &self.pre_action {
+            let prev_action = state
+                .as_ref()
+                .map(|s| s.action.clone())
+                .unwrap_or_else(|| Tensor::zeros([b, d], &device)); // a_{t-1}, [B, d]
+            let (v_obj, v_act) =
+                concept_extraction(pre, goal.clone(), goal_pad.clone(), &scene, prev_action);
+            let v = Tensor::cat(vec![v_obj, v_act.clone().unsqueeze_dim::<3>(1)], 1); // [B, N, d]
+            let act_pad = Tensor::<2, Bool>::from_data(TensorData::new(vec![false; b], [b, 1]), &device);
+            node_pad = Some(Tensor::cat(vec![scene.obj_pad.clone(), act_pad], 1)); // [B, N]
+            nodes = Some(v);
+            new_action = Some(v_act);
+        }
+
+        // Concept graph (eqs. 2–6).                                             [B, N, d]
+        let graph_out = match (&self.graph, &nodes, &node_pad) {
+            (Some(graph), Some(v), Some(pad)) => {
+                let h_prev = state
+                    .as_ref()
+                    .and_then(|s| s.hidden.clone())
+                    .unwrap_or_else(|| Tensor::zeros([b, n, d], &device)); // h_{t-1}, [B, N, d]
+                Some(graph.forward(v.clone(), pad.clone(), h_prev, &scene))
+            }
+            _ => None,
+        };
+
+        // Subtask prompt projector: graph output (or raw concepts) → subprompt.  [B, S, d]
+        let subprompt = match (&self.projector, &nodes, &node_pad) {
+            (Some(proj), Some(v), Some(pad)) => {
+                let memory = graph_out.as_ref().map(|g| g.out.clone()).unwrap_or_else(|| v.clone());
+                let teacher = match (cfg.projector, extras.teacher_subprompts) {
+                    (ProjectorKind::EncDec, Some(t)) => Some(self.subprompt_targets(batch, t)?.0),
+                    _ => None,
+                };
+                Some(proj.forward(memory, pad.clone(), teacher))
+            }
+            _ => None,
+        };
+
+        // Conditioning of the action policy: goal ++ (subtasks | subprompt | bridged nodes).
+        let (cond, cond_pad) = match cfg.method {
+            super::Method::Goal => (goal, goal_pad), // [B, L, d]
+            super::Method::Subs => {
+                let subs = extras.subtasks.ok_or(ModelError::Missing("subtask list for Subs"))?;
+                let (sub, sub_tb) = self.encode_tokens(batch, subs, cfg.max_prompt_len)?;
+                (Tensor::cat(vec![goal, sub], 1), Tensor::cat(vec![goal_pad, sub_tb.pad], 1))
+            }
+            super::Method::Stacked => {
+                let bridge = self.bridge.as_ref().expect("Stacked has a bridge");
+                let extra = bridge.forward(nodes.clone().expect("Stacked has nodes")); // [B, N, d]
+                let pad = node_pad.clone().expect("Stacked has nodes");
+                (Tensor::cat(vec![goal, extra], 1), Tensor::cat(vec![goal_pad, pad], 1))
+            }
+            _ => {
+                let sp = subprompt.clone().expect("projector methods have a subprompt"); // [B, S, d]
+                let s = sp.dims()[1];
+                let pad = Tensor::<2, Bool>::from_data(TensorData::new(vec![false; b * s], [b, s]), &device);
+                (Tensor::cat(vec![goal, sp], 1), Tensor::cat(vec![goal_pad, pad], 1))
+            }
+        }; // [B, L', d]
+
+        // Action policy + head.
+        let readout = self.policy.forward(cond, cond_pad, &scene); // [B, d]
+        let raw = self.head.forward(readout); // [B, head_out]
+        let action = match cfg.head {
+            HeadKind::Chunk => ActionPrediction::Chunk(raw.reshape([b, cfg.chunk_len, cfg.action_dim])),
+            HeadKind::Primitive => {
+                let mut parts = Vec::new();
+                let mut at = 0;
+                for _ in 0..cfg.n_poses {
+                    for w in [cfg.x_bins, cfg.y_bins, cfg.rot_bins] {
+                        parts.push(raw.clone().slice([0..b, at..at + w])); // [B, bins]
+                        at += w;
+                    }
+                }
+                ActionPrediction::Bins(parts)
+            }
+        };
+
+        let state = new_action.map(|a| GraphState {
+            hidden: graph_out.as_ref().map(|g| g.hidden.clone()),
+            action: a,
+        });
+        Ok(StepOutput { action, subprompt, nodes, node_pad, graph: graph_out, state })
+    }
+
+    /// Weighted losses of a step against per-sample targets.
+    pub fn losses(
+        &self,
+        batch: &[StepInput],
+        out: &StepOutput,
+        targets: &[StepTarget],
+    ) -> Result<Losses, ModelError> {
+        let cfg = &self.cfg;
+        let device = self.device();
+        let b = batch.len();
+        if targets.len() != b {
+            return Err(ModelError::BatchMismatch { what: "targets", got: targets.len(), expected: b });
+        }
+
+        // Action loss.
+        let action = match &out.action {
+            ActionPrediction::Chunk(pred) => {
+                let k = cfg.chunk_len * cfg.action_dim;
+                let mut flat = Vec::with_capacity(b * k);
+                for (i, t) in targets.iter().enumerate() {
+                    match &t.action {
+                        ActionTarget::Chunk(v) if v.len() == k => flat.extend_from_slice(v),
+                        ActionTarget::Chunk(_) => {
+                            return Err(ModelError::BadTarget { sample: i, what: "chunk length" })
+                        }
+                        _ => return Err(ModelError::Missing("chunk target for the chunk head")),
+                    }
+                }
+                let target = float3(flat, [b, cfg.chunk_len, cfg.action_dim], &device);
+                chunk_l1_loss(pred.clone(), target)
+            }
+            ActionPrediction::Bins(logits) => {
+                let c = logits.len();
+                let mut flat = Vec::with_capacity(b * c);
+                for (i, t) in targets.iter().enumerate() {
+                    match &t.action {
+                        ActionTarget::Bins(v) if v.len() == c => {
+                            for (k, &bin) in v.iter().enumerate() {
+                                if bin as usize >= logits[k].dims()[1] {
+                                    return Err(ModelError::BadTarget { sample: i, what: "bin index" });
+                                }
+                                flat.push(bin as i64);
+                            }
+                        }
+                        ActionTarget::Bins(_) => {
+                            return Err(ModelError::BadTarget { sample: i, what: "number of bins" })
+                        }
+                        _ => return Err(ModelError::Missing("bin targets for the primitive head")),
+                    }
+                }
+                bins_cross_entropy(logits, int2(flat, [b, c], &device))
+            }
+        };
+        let mut total = action.clone().mul_scalar(cfg.w_action);
+
+        // Subprompt targets (projector and graph methods).
+        let needs_sub = out.subprompt.is_some() || out.graph.is_some();
+        let sub_targets = if needs_sub {
+            let subs: Vec<Vec<PromptToken>> = targets
+                .iter()
+                .map(|t| t.subprompt.clone().ok_or(ModelError::Missing("target subprompt")))
+                .collect::<Result<_, _>>()?;
+            Some(self.subprompt_targets(batch, &subs)?)
+        } else {
+            None
+        };
+
+        // Structure loss (eq. 7).
+        let structure = match (&out.graph, &out.node_pad, &sub_targets) {
+            (Some(g), Some(pad), Some((emb, valid))) => {
+                let align = cfg.method.has_alignment();
+                let lambda = if cfg.method.has_entropy() { cfg.lambda_entropy } else { 0.0 };
+                let mut nodes = Vec::with_capacity(b);
+                for (i, (t, s)) in targets.iter().zip(batch).enumerate() {
+                    let node = match (t.node, align) {
+                        (Some(nd), _) => nd,
+                        (None, false) => 0,
+                        (None, true) => return Err(ModelError::Missing("target node")),
+                    };
+                    if node != cfg.max_objects && node >= s.objects.len() {
+                        return Err(ModelError::BadTarget { sample: i, what: "node index" });
+                    }
+                    nodes.push(node as i64);
+                }
+                let p = masked_mean(emb.clone(), valid.clone()); // p_t, [B, d]
+                let loss = structure_loss(
+                    g.gated.clone(),
+                    pad.clone(),
+                    g.order_gate.clone(),
+                    p,
+                    int2(nodes, [b, 1], &device),
+                    cfg.temperature,
+                    lambda,
+                    align,
+                );
+                total = total + loss.clone().mul_scalar(cfg.w_structure);
+                Some(loss)
+            }
+            _ => None,
+        };
+
+        // Subprompt loss.
+        let subprompt = match (&out.subprompt, &sub_targets) {
+            (Some(pred), Some((emb, valid))) => {
+                let loss = subprompt_loss(pred.clone(), emb.clone(), valid.clone());
+                total = total + loss.clone().mul_scalar(cfg.w_subprompt);
+                Some(loss)
+            }
+            _ => None,
+        };
+
+        Ok(Losses { total, action, structure, subprompt })
+    }
+
+    /// Training step forward: `step` (with teacher forcing for `EncDec`) + `losses`.
+    pub fn forward_train(
+        &self,
+        batch: &[StepInput],
+        state: Option<GraphState>,
+        subtasks: Option<&[Vec<PromptToken>]>,
+        targets: &[StepTarget],
+    ) -> Result<(StepOutput, Losses), ModelError> {
+        let teacher: Option<Vec<Vec<PromptToken>>> = (self.cfg.projector == ProjectorKind::EncDec
+            && self.projector.is_some())
+        .then(|| targets.iter().map(|t| t.subprompt.clone().unwrap_or_default()).collect());
+        let extras = StepExtras { subtasks, teacher_subprompts: teacher.as_deref() };
+        let out = self.step(batch, state, extras)?;
+        let losses = self.losses(batch, &out, targets)?;
+        Ok((out, losses))
+    }
+
+    /// Read-back: for each sample, the index of the candidate subprompt nearest to the projected
+    /// one and its cosine similarity. Both sides are mean-pooled over the candidate's length
+    /// (the projection over its first `len` tokens, since only real target tokens are supervised).
+    pub fn read_back(
+        &self,
+        batch: &[StepInput],
+        subprompt: &Tensor<3>,
+        candidates: &[Vec<PromptToken>],
+    ) -> Result<Vec<(usize, f32)>, ModelError> {
+        let [b, s, d] = subprompt.dims();
+        if b != batch.len() {
+            return Err(ModelError::BatchMismatch { what: "subprompt", got: b, expected: batch.len() });
+        }
+        if candidates.is_empty() {
+            return Err(ModelError::Missing("candidate subprompts"));
+        }
+        let pred = to_vec(subprompt.clone().detach()); // [B, S, d]
+        let mut result = Vec::with_capacity(b);
+        for (bi, sample) in batch.iter().enumerate() {
+            let reps: Vec<StepInput> = candidates.iter().map(|_| sample.clone()).collect();
+            let (emb, tb) = self.encode_tokens(&reps, candidates, s)?;
+            let cand = to_vec(masked_mean(emb, tb.valid).detach()); // [C, d]
+            let mut best = (0usize, f32::NEG_INFINITY);
+            for (ci, c) in candidates.iter().enumerate() {
+                let len = c.len().min(s);
+                let mut pooled = vec![0f32; d];
+                for t in 0..len {
+                    let row = &pred[(bi * s + t) * d..(bi * s + t + 1) * d];
+                    pooled.iter_mut().zip(row).for_each(|(p, r)| *p += r / len as f32);
+                }
+                let cv = &cand[ci * d..(ci + 1) * d];
+                let dot: f32 = pooled.iter().zip(cv).map(|(a, b)| a * b).sum();
+                let na = pooled.iter().map(|a| a * a).sum::<f32>().sqrt();
+                let nb = cv.iter().map(|a| a * a).sum::<f32>().sqrt();
+                let sim = dot / (na * nb).max(1e-8);
+                if sim > best.1 {
+                    best = (ci, sim);
+                }
+            }
+            result.push(best);
+        }
+        Ok(result)
+    }
+}
+

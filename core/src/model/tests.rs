@@ -1,0 +1,317 @@
+//! Fast tests on a tiny config with the Flex backend.
+
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::{Device, Tensor};
+
+use super::graph::ConceptGraph;
+use super::loss::order_gate_entropy;
+use super::tensors::{scene_batch, to_vec};
+use super::*;
+
+fn device() -> Device {
+    Device::flex().autodiff()
+}
+
+/// Deterministic pseudo-random numbers in [-1, 1).
+struct Lcg(u64);
+impl Lcg {
+    fn next(&mut self) -> f32 {
+        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((self.0 >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+    }
+    fn vec(&mut self, n: usize) -> Vec<f32> {
+        (0..n).map(|_| self.next()).collect()
+    }
+}
+
+fn sample(cfg: &IstarConfig, rng: &mut Lcg, n_obj: usize, prompt: Vec<PromptToken>) -> StepInput {
+    StepInput {
+        prompt,
+        objects: (0..n_obj).map(|_| rng.vec(cfg.obj_feat_dim)).collect(),
+        proprio: rng.vec(cfg.proprio_dim),
+    }
+}
+
+fn toy_batch(cfg: &IstarConfig) -> Vec<StepInput> {
+    let mut rng = Lcg(7);
+    vec![
+        sample(cfg, &mut rng, 3, vec![PromptToken::Word(1), PromptToken::Object(0), PromptToken::Word(2)]),
+        sample(cfg, &mut rng, 2, vec![PromptToken::Word(3), PromptToken::Object(1)]),
+    ]
+}
+
+fn toy_targets(cfg: &IstarConfig, n: usize) -> Vec<StepTarget> {
+    let mut rng = Lcg(11);
+    (0..n)
+        .map(|i| StepTarget {
+            action: ActionTarget::Chunk(rng.vec(cfg.chunk_len * cfg.action_dim)),
+            subprompt: Some(vec![PromptToken::Word(4 + i as u32), PromptToken::Object(0)]),
+            node: Some(i % 2),
+        })
+        .collect()
+}
+
+#[test]
+fn gates_lie_in_unit_interval_and_scale_their_input() {
+    let cfg = IstarConfig::tiny(Method::Istar);
+    let model = IstarModel::init(&cfg, &device()).unwrap();
+    let batch = toy_batch(&cfg);
+    let out = model.step(&batch, None, StepExtras::default()).unwrap();
+    let g = out.graph.expect("istar has a graph");
+    for gate in [to_vec(g.attr_gate.clone()), to_vec(g.order_gate.clone())] {
+        assert!(gate.iter().all(|&x| x > 0.0 && x < 1.0), "gate outside (0, 1)");
+    }
+    let v = to_vec(out.nodes.unwrap());
+    let vt = to_vec(g.gated);
+    let ga = to_vec(g.attr_gate);
+    for i in 0..v.len() {
+        assert!((vt[i] - v[i] * ga[i]).abs() < 1e-5, "ṽ ≠ v ⊙ g");
+        assert!(vt[i].abs() <= v[i].abs() + 1e-6, "|ṽ| > |v|");
+    }
+}
+
+#[test]
+fn carried_gru_state_changes_the_fused_nodes() {
+    let cfg = IstarConfig::tiny(Method::Istar);
+    let dev = device();
+    let model = IstarModel::init(&cfg, &dev).unwrap();
+    let batch = toy_batch(&cfg);
+    let first = model.step(&batch, None, StepExtras::default()).unwrap();
+    let fresh = model.step(&batch, None, StepExtras::default()).unwrap();
+    let mut state = first.state.clone().unwrap();
+    // Same a_{t-1} as the fresh call, different GRU hidden: only eq. 3's state differs.
+    state.action = Tensor::zeros([batch.len(), cfg.d_model], &dev);
+    let carried = model.step(&batch, Some(state), StepExtras::default()).unwrap();
+    let a = to_vec(fresh.graph.unwrap().fused);
+    let b = to_vec(carried.graph.unwrap().fused);
+    let diff: f32 = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).sum();
+    assert!(diff > 1e-3, "GRU state has no effect (diff {diff})");
+    // And the state's action concept feeds eq. 1.
+    let with_action = model.step(&batch, first.state, StepExtras::default()).unwrap();
+    let c = to_vec(with_action.nodes.unwrap());
+    let f = to_vec(fresh.nodes.unwrap());
+    assert!(c.iter().zip(&f).map(|(x, y)| (x - y).abs()).sum::<f32>() > 1e-3);
+}
+
+fn entropy_after_training(lambda: f64) -> f32 {
+    let cfg = IstarConfig::tiny(Method::Istar).with_lambda_entropy(lambda).with_w_structure(1.0);
+    let dev = device();
+    dev.seed(3);
+    let mut model = IstarModel::init(&cfg, &dev).unwrap();
+    let batch = toy_batch(&cfg);
+    let targets = toy_targets(&cfg, batch.len());
+    let mut optim = AdamConfig::new().init();
+    for _ in 0..15 {
+        let (_, losses) = model.forward_train(&batch, None, None, &targets).unwrap();
+        let grads = GradientsParams::from_grads(losses.total.backward(), &model);
+        model = optim.step(1e-2, model, grads);
+    }
+    let out = model.step(&batch, None, StepExtras::default()).unwrap();
+    let valid = out.node_pad.unwrap().bool_not().float();
+    order_gate_entropy(out.graph.unwrap().order_gate, valid).into_scalar::<f32>()
+}
+
+#[test]
+fn entropy_term_raises_order_gate_entropy() {
+    let with = entropy_after_training(10.0);
+    let without = entropy_after_training(0.0);
+    assert!(with > without, "entropy with λ: {with}, without: {without}");
+}
+
+#[test]
+fn edge_embeddings_change_attention() {
+    let cfg = IstarConfig::tiny(Method::Istar);
+    let dev = device();
+    let graph = ConceptGraph::init(&cfg, &dev);
+    let batch = toy_batch(&cfg);
+    let scene = scene_batch(&cfg, &batch, &dev);
+    let n = cfg.n_nodes();
+    let nodes = Tensor::<3>::random([2, n, cfg.d_model], burn::tensor::Distribution::Normal(0.0, 1.0), &dev);
+    let act_pad = Tensor::<2, burn::tensor::Bool>::from_data(burn::tensor::TensorData::new(vec![false; 2], [2, 1]), &dev);
+    let pad = Tensor::cat(vec![scene.obj_pad.clone(), act_pad], 1);
+    let edges = graph.edges.as_ref().unwrap().forward(&scene, n);
+    let (with, w_with) = graph.relational_reasoning(nodes.clone(), Some(edges), pad.clone());
+    let (without, w_without) = graph.relational_reasoning(nodes, None, pad);
+    let d1: f32 = to_vec(with).iter().zip(to_vec(without)).map(|(a, b)| (a - b).abs()).sum();
+    let d2: f32 = to_vec(w_with.clone()).iter().zip(to_vec(w_without)).map(|(a, b)| (a - b).abs()).sum();
+    assert!(d1 > 1e-3 && d2 > 1e-4, "edges had no effect ({d1}, {d2})");
+    // Padded slots get no attention.
+    let w = to_vec(w_with); // [B, H, N, N]; sample 1 has 2 objects: slots 2, 3 empty
+    let (h, nn) = (cfg.graph_heads, n);
+    for hi in 0..h {
+        for i in 0..nn {
+            for j in 2..cfg.max_objects {
+                assert!(w[((h + hi) * nn + i) * nn + j] < 1e-6);
+            }
+        }
+    }
+}
+
+#[test]
+fn each_ablation_removes_exactly_its_component() {
+    let dev = device();
+    let count = |m| IstarModel::init(&IstarConfig::tiny(m), &dev).unwrap().param_counts();
+    let istar = count(Method::Istar);
+    assert!(istar.pre_action > 0 && istar.graph > 0 && istar.projector > 0);
+    let goal = count(Method::Goal);
+    assert_eq!((goal.pre_action, goal.graph, goal.projector), (0, 0, 0));
+    assert_eq!(goal.total, istar.total - istar.pre_action - istar.graph - istar.projector);
+    let subs = count(Method::Subs);
+    assert_eq!(subs, goal);
+    let no_graph = count(Method::NoGraph);
+    assert_eq!(no_graph.graph, 0);
+    assert_eq!(no_graph.total, istar.total - istar.graph);
+    let stacked = count(Method::Stacked);
+    assert_eq!((stacked.graph, stacked.projector), (0, 0));
+    assert_eq!(stacked.pre_action, istar.pre_action + cfg_bridge(&IstarConfig::tiny(Method::Stacked)));
+    assert_eq!(count(Method::NoAlign), istar);
+    assert_eq!(count(Method::NoEntropy), istar);
+    // Edge MLP is optional.
+    let no_edges = IstarModel::init(&IstarConfig::tiny(Method::Istar).with_use_edges(false), &dev)
+        .unwrap()
+        .param_counts();
+    assert!(no_edges.graph < istar.graph);
+}
+
+fn cfg_bridge(cfg: &IstarConfig) -> usize {
+    cfg.d_model * cfg.d_model + cfg.d_model
+}
+
+#[test]
+fn istar_overfits_a_handful_of_samples_and_reads_back_its_subprompt() {
+    let cfg = IstarConfig::tiny(Method::Istar);
+    let dev = device();
+    dev.seed(5);
+    let mut model = IstarModel::init(&cfg, &dev).unwrap();
+    let mut rng = Lcg(42);
+    let n = 4;
+    let batch: Vec<StepInput> = (0..n)
+        .map(|i| sample(&cfg, &mut rng, 3, vec![PromptToken::Word(1 + i as u32), PromptToken::Object(i % 3)]))
+        .collect();
+    let subs: Vec<Vec<PromptToken>> = (0..n)
+        .map(|i| vec![PromptToken::Word(10 + i as u32), PromptToken::Word(20 + (i as u32 % 2)), PromptToken::Object(i % 3)])
+        .collect();
+    let targets: Vec<StepTarget> = (0..n)
+        .map(|i| StepTarget {
+            action: ActionTarget::Chunk(rng.vec(cfg.chunk_len * cfg.action_dim)),
+            subprompt: Some(subs[i].clone()),
+            node: Some(i % 3),
+        })
+        .collect();
+    let mut optim = AdamConfig::new().init();
+    let mut first = None;
+    let mut last = 0.0;
+    for _ in 0..150 {
+        let (_, losses) = model.forward_train(&batch, None, None, &targets).unwrap();
+        last = losses.action.clone().into_scalar::<f32>();
+        first.get_or_insert(last);
+        let grads = GradientsParams::from_grads(losses.total.backward(), &model);
+        model = optim.step(3e-3, model, grads);
+    }
+    let first = first.unwrap();
+    assert!(last < 0.3 * first, "action loss {first} → {last}");
+    let out = model.step(&batch, None, StepExtras::default()).unwrap();
+    let read = model.read_back(&batch, out.subprompt.as_ref().unwrap(), &subs).unwrap();
+    for (i, (idx, sim)) in read.iter().enumerate() {
+        assert_eq!(*idx, i, "sample {i} read back {idx} (sim {sim})");
+    }
+}
+
+#[test]
+fn enc_dec_projector_runs_teacher_forced_and_free() {
+    let cfg = IstarConfig::tiny(Method::Istar).with_projector(ProjectorKind::EncDec).with_head(HeadKind::Primitive);
+    let model = IstarModel::init(&cfg, &device()).unwrap();
+    let batch = toy_batch(&cfg);
+    let targets: Vec<StepTarget> = toy_targets(&cfg, 2)
+        .into_iter()
+        .map(|t| StepTarget { action: ActionTarget::Bins(vec![1, 2, 3, 0, 5, 1]), ..t })
+        .collect();
+    let (out, losses) = model.forward_train(&batch, None, None, &targets).unwrap();
+    assert_eq!(out.subprompt.unwrap().dims(), [2, cfg.subprompt_len, cfg.d_model]);
+    let (total, _, s, p) = losses.values();
+    assert!(total.is_finite() && s.is_some() && p.is_some());
+    let free = model.step(&batch, None, StepExtras::default()).unwrap();
+    assert_eq!(free.subprompt.unwrap().dims(), [2, cfg.subprompt_len, cfg.d_model]);
+    match free.action {
+        ActionPrediction::Bins(l) => assert_eq!(l.len(), 6),
+        _ => panic!("primitive head gives bins"),
+    }
+}
+
+#[test]
+fn every_method_steps_and_computes_losses() {
+    let dev = device();
+    for m in Method::ALL {
+        let cfg = IstarConfig::tiny(m);
+        let model = IstarModel::init(&cfg, &dev).unwrap();
+        let batch = toy_batch(&cfg);
+        let subs = vec![vec![PromptToken::Word(5)], vec![PromptToken::Word(6), PromptToken::Object(1)]];
+        let given = (m == Method::Subs).then_some(subs.as_slice());
+        let (_, losses) = model.forward_train(&batch, None, given, &toy_targets(&cfg, 2)).unwrap();
+        let (total, _, s, p) = losses.values();
+        assert!(total.is_finite(), "{m:?}");
+        assert_eq!(s.is_some(), m.has_graph(), "{m:?}");
+        assert_eq!(p.is_some(), m.has_projector(), "{m:?}");
+    }
+    let subs_model = IstarModel::init(&IstarConfig::tiny(Method::Subs), &dev).unwrap();
+    assert!(matches!(
+        subs_model.step(&toy_batch(&IstarConfig::tiny(Method::Subs)), None, StepExtras::default()),
+        Err(ModelError::Missing(_))
+    ));
+}
+
+#[test]
+fn bad_input_gives_clear_errors() {
+    let cfg = IstarConfig::tiny(Method::Istar);
+    let model = IstarModel::init(&cfg, &device()).unwrap();
+    let good = toy_batch(&cfg);
+    let run = |b: Vec<StepInput>| model.step(&b, None, StepExtras::default()).err().unwrap();
+
+    let mut b = good.clone();
+    b[1].objects[0].pop();
+    let e = run(b);
+    assert!(matches!(e, ModelError::ObjectFeatureLength { sample: 1, object: 0, .. }), "{e}");
+    assert!(e.to_string().contains("features"));
+
+    let mut b = good.clone();
+    b[0].prompt.clear();
+    assert_eq!(run(b), ModelError::EmptyPrompt { sample: 0 });
+
+    let mut b = good.clone();
+    b[0].objects = vec![vec![0.0; cfg.obj_feat_dim]; cfg.max_objects + 1];
+    assert!(matches!(run(b), ModelError::TooManyObjects { .. }));
+
+    let mut b = good.clone();
+    b[0].prompt.push(PromptToken::Word(cfg.vocab_size as u32));
+    assert!(matches!(run(b), ModelError::WordOutOfVocab { .. }));
+
+    let mut b = good.clone();
+    b[1].prompt.push(PromptToken::Object(5));
+    assert!(matches!(run(b), ModelError::MissingObject { sample: 1, slot: 5, objects: 2 }));
+
+    let mut b = good.clone();
+    b[0].proprio.push(0.0);
+    assert!(matches!(run(b), ModelError::ProprioLength { .. }));
+
+    assert_eq!(run(vec![]), ModelError::EmptyBatch);
+}
+
+#[test]
+#[ignore = "prints the parameter table; run with --ignored --nocapture"]
+fn print_param_counts() {
+    let dev = Device::flex();
+    for (size, mk) in [("small", IstarConfig::small as fn(Method) -> IstarConfig), ("large", IstarConfig::large)] {
+        for head in [HeadKind::Chunk, HeadKind::Primitive] {
+            for m in Method::ALL {
+                let c = IstarModel::init(&mk(m).with_head(head), &dev).unwrap().param_counts();
+                println!("{size} {head:?} {:<10} {c:?}", m.name());
+            }
+        }
+    }
+}
+
+#[allow(dead_code)]
+fn _module_is_clonable(m: &IstarModel) -> IstarModel {
+    m.clone().no_grad()
+}
