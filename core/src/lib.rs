@@ -14,6 +14,8 @@ extern crate alloc;
 #[cfg(feature = "std")]
 extern crate std;
 
+pub mod data;
+pub mod model;
 pub mod prelude;
 pub mod robot;
 pub mod sim;

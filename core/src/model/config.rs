@@ -1,5 +1,7 @@
 //! Configuration: sizes, method, loss weights.
 
+#[allow(unused_imports)]
+use crate::prelude::*;
 use burn::config::Config;
 
 use super::ModelError;
@@ -181,18 +183,18 @@ pub struct IstarConfig {
 }
 
 impl IstarConfig {
-    /// VIMA-Small-like size: ≈ 2M parameters for `Goal`.
+    /// VIMA-Small-like size: ≈ 2.0M parameters for `Goal`.
     pub fn small(method: Method) -> Self {
         Self::new(method)
     }
 
-    /// VIMA-Large-like size: ≈ 4M parameters for `Goal` (≈ iSTAR on the small backbone).
+    /// VIMA-Large-like size: ≈ 4.5M parameters for `Goal`, ≈ iSTAR on the small backbone (4.6M).
     pub fn large(method: Method) -> Self {
         Self::new(method)
             .with_d_model(256)
             .with_n_heads(8)
             .with_n_layers(5)
-            .with_d_ff(1024)
+            .with_d_ff(1152)
     }
 
     /// A tiny model for tests.

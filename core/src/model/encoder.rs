@@ -1,6 +1,8 @@
 //! Prompt encoder and the transformer backbone shared (as a family) by the pre-action module
 //! and the action policy.
 
+#[allow(unused_imports)]
+use crate::prelude::*;
 use burn::module::Module;
 use burn::nn::transformer::{TransformerEncoder, TransformerEncoderConfig, TransformerEncoderInput};
 use burn::nn::{Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};

@@ -1,6 +1,8 @@
 //! Dynamic implicit concept graph (paper §3.2): attribute gate (eq. 2), dynamic positional
 //! encoding (eq. 3), order gate (eq. 4), fusion (eq. 5), relational reasoning (eq. 6).
 
+#[allow(unused_imports)]
+use crate::prelude::*;
 use burn::module::Module;
 use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::tensor::activation::{gelu, sigmoid, softmax};

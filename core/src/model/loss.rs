@@ -1,5 +1,7 @@
 //! Losses: structure loss (eq. 7), subprompt alignment, action losses.
 
+#[allow(unused_imports)]
+use crate::prelude::*;
 use burn::tensor::activation::log_softmax;
 use burn::tensor::{Bool, Int, Tensor};
 

@@ -1,8 +1,10 @@
 //! The top-level model: every method of the comparison as a configuration of one code path.
 
+#[allow(unused_imports)]
+use crate::prelude::*;
 use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
-use burn::tensor::{Bool, Device, Int, Tensor, TensorData};
+use burn::tensor::{Bool, Device, Tensor, TensorData};
 
 use super::encoder::{masked_mean, Backbone, PromptEncoder};
 use super::graph::{ConceptGraph, GraphOutput};

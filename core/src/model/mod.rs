@@ -6,6 +6,8 @@
 //! Every equation of the paper lives in exactly one function whose doc comment names it
 //! (`grep -i "(eq. " core/src/model`).
 
+#[allow(unused_imports)]
+use crate::prelude::*;
 pub mod config;
 pub mod encoder;
 pub mod graph;
@@ -14,6 +16,7 @@ pub mod method;
 pub mod policy;
 pub mod projector;
 pub mod tensors;
+pub mod weights;
 
 #[cfg(test)]
 mod tests;
@@ -115,4 +118,4 @@ impl fmt::Display for ModelError {
     }
 }
 
-impl std::error::Error for ModelError {}
+impl core::error::Error for ModelError {}

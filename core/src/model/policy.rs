@@ -1,6 +1,8 @@
 //! Action policy: a second backbone instance conditioned on prompt embeddings, a readout token,
 //! and an action head (OFT-style chunk or VIMA-style primitive bins).
 
+#[allow(unused_imports)]
+use crate::prelude::*;
 use burn::module::{Module, Param};
 use burn::nn::{Initializer, LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::tensor::activation::relu;

@@ -1,6 +1,8 @@
 //! Subtask prompt projector (paper §3.3): maps structure-aware concepts into the action policy's
 //! prompt-embedding space as S subprompt tokens.
 
+#[allow(unused_imports)]
+use crate::prelude::*;
 use burn::module::{Module, Param};
 use burn::nn::{Initializer, LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::tensor::activation::gelu;

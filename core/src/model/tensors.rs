@@ -1,5 +1,7 @@
 //! Validation of plain inputs and their padding into tensors + masks.
 
+#[allow(unused_imports)]
+use crate::prelude::*;
 use burn::tensor::{Bool, Device, Int, Tensor, TensorData};
 
 use super::{IstarConfig, ModelError, PromptToken, StepInput};
@@ -26,7 +28,7 @@ pub fn int2(v: Vec<i64>, shape: [usize; 2], device: &Device) -> Tensor<2, Int> {
 
 /// Reads a float tensor back as a flat vector.
 pub fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data().convert::<f32>().to_vec::<f32>().expect("f32 tensor data")
+    t.into_data().convert::<f32>().try_to_vec::<f32>().expect("f32 tensor data")
 }
 
 /// Validates one token list against the vocabulary and the sample's object slots.

@@ -99,6 +99,9 @@ fn entropy_after_training(lambda: f64) -> f32 {
     let dev = device();
     dev.seed(3);
     let mut model = IstarModel::init(&cfg, &dev).unwrap();
+    // Start from a committed order gate (σ(3) ≈ 0.95, entropy ≈ 0.2 nats) so both directions show.
+    let graph = model.graph.as_mut().unwrap();
+    graph.w_order.bias = Some(burn::module::Param::from_tensor(Tensor::full([cfg.d_model], 3.0, &dev)));
     let batch = toy_batch(&cfg);
     let targets = toy_targets(&cfg, batch.len());
     let mut optim = AdamConfig::new().init();
@@ -116,7 +119,8 @@ fn entropy_after_training(lambda: f64) -> f32 {
 fn entropy_term_raises_order_gate_entropy() {
     let with = entropy_after_training(10.0);
     let without = entropy_after_training(0.0);
-    assert!(with > without, "entropy with λ: {with}, without: {without}");
+    eprintln!("order-gate entropy: λ=10 → {with}, λ=0 → {without}");
+    assert!(with > without + 0.05, "entropy with λ: {with}, without: {without}");
 }
 
 #[test]
@@ -210,6 +214,7 @@ fn istar_overfits_a_handful_of_samples_and_reads_back_its_subprompt() {
         model = optim.step(3e-3, model, grads);
     }
     let first = first.unwrap();
+    eprintln!("overfit action loss {first} → {last}");
     assert!(last < 0.3 * first, "action loss {first} → {last}");
     let out = model.step(&batch, None, StepExtras::default()).unwrap();
     let read = model.read_back(&batch, out.subprompt.as_ref().unwrap(), &subs).unwrap();

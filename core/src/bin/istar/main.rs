@@ -7,6 +7,7 @@ use istar_core::sim::World;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+mod model_cmd;
 mod sim_cmd;
 
 #[derive(Parser)]
@@ -21,6 +22,19 @@ enum Command {
     /// The tabletop simulator: run the scripted expert, draw pictures, measure speed.
     #[command(subcommand)]
     Sim(SimCommand),
+    /// The model: configuration and parameter counts.
+    #[command(subcommand)]
+    Model(ModelCommand),
+}
+
+#[derive(Subcommand)]
+enum ModelCommand {
+    /// Parameter counts by component for every method and size.
+    Info {
+        /// Print one JSON document (with each full configuration) instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 #[derive(Subcommand)]
@@ -107,6 +121,7 @@ fn main() -> ExitCode {
         Command::Sim(SimCommand::Expert(a)) => sim_cmd::expert(a),
         Command::Sim(SimCommand::Render(a)) => sim_cmd::render(a),
         Command::Sim(SimCommand::Bench(a)) => sim_cmd::bench(a),
+        Command::Model(ModelCommand::Info { json }) => model_cmd::info(json),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,140 @@
+//! Weight files: the model's configuration and its parameters (a burnpack record), in one
+//! checked container. Loading refuses a truncated, corrupted or mismatched file with a
+//! message that says which.
+//!
+//! Layout (little endian): `b"ISTARWT1"`, `u32` config length, the configuration as JSON,
+//! `u64` burnpack length, the burnpack bytes, `u64` FNV-1a checksum of everything before it.
+#[allow(unused_imports)]
+use crate::prelude::*;
+use burn::module::Module;
+use burn::store::ModuleRecord;
+use burn::tensor::{Bytes, Device};
+use core::fmt;
+
+use super::{IstarConfig, IstarModel};
+
+/// First bytes of every weight file.
+pub const MAGIC: &[u8; 8] = b"ISTARWT1";
+
+/// Why weights could not be written or read.
+#[derive(Clone, Debug, PartialEq)]
+pub enum WeightsError {
+    /// Not an istar-rs weight file.
+    BadMagic,
+    /// The file ends before its declared contents.
+    Truncated { needed: usize, got: usize },
+    /// The checksum does not match: the file is corrupted.
+    Corrupted,
+    /// The embedded configuration cannot be read.
+    BadConfig(String),
+    /// The file holds another model than the one asked for.
+    Mismatch { expected: String, found: String },
+    /// The parameters do not fit the configuration.
+    Record(String),
+    /// Reading or writing the file failed.
+    Io(String),
+}
+
+impl fmt::Display for WeightsError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            WeightsError::BadMagic => write!(f, "not an istar-rs weight file (bad magic bytes)"),
+            WeightsError::Truncated { needed, got } => {
+                write!(f, "weight file is truncated: needs at least {needed} bytes, has {got}")
+            }
+            WeightsError::Corrupted => write!(f, "weight file is corrupted (checksum mismatch)"),
+            WeightsError::BadConfig(e) => write!(f, "weight file has an unreadable configuration: {e}"),
+            WeightsError::Mismatch { expected, found } => {
+                write!(f, "weight file holds a different model: expected {expected}, found {found}")
+            }
+            WeightsError::Record(e) => write!(f, "weight file parameters do not fit the model: {e}"),
+            WeightsError::Io(e) => write!(f, "weight file: {e}"),
+        }
+    }
+}
+
+impl core::error::Error for WeightsError {}
+
+/// FNV-1a, 64 bit: cheap, deterministic, enough to catch corruption.
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ *b as u64).wrapping_mul(0x0000_0100_0000_01b3))
+}
+
+fn describe(cfg: &IstarConfig) -> String {
+    serde_json::to_string(cfg).unwrap_or_else(|_| format!("{cfg:?}"))
+}
+
+/// Serialises a model: configuration + parameters.
+pub fn to_bytes(model: &IstarModel) -> Result<Vec<u8>, WeightsError> {
+    let cfg = serde_json::to_vec(&model.cfg).map_err(|e| WeightsError::BadConfig(e.to_string()))?;
+    let pack = model.clone().into_record().into_bytes().map_err(|e| WeightsError::Record(format!("{e:?}")))?;
+    let mut out = Vec::with_capacity(8 + 4 + cfg.len() + 8 + pack.len() + 8);
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&(cfg.len() as u32).to_le_bytes());
+    out.extend_from_slice(&cfg);
+    out.extend_from_slice(&(pack.len() as u64).to_le_bytes());
+    out.extend_from_slice(&pack);
+    let sum = fnv1a(&out);
+    out.extend_from_slice(&sum.to_le_bytes());
+    Ok(out)
+}
+
+/// The configuration stored in a weight file, after checking the container.
+pub fn read_config(bytes: &[u8]) -> Result<IstarConfig, WeightsError> {
+    parse(bytes).map(|(cfg, _)| cfg)
+}
+
+fn take<'a>(bytes: &'a [u8], at: &mut usize, n: usize) -> Result<&'a [u8], WeightsError> {
+    let end = at.checked_add(n).ok_or(WeightsError::Truncated { needed: usize::MAX, got: bytes.len() })?;
+    let s = bytes.get(*at..end).ok_or(WeightsError::Truncated { needed: end, got: bytes.len() })?;
+    *at = end;
+    Ok(s)
+}
+
+fn parse(bytes: &[u8]) -> Result<(IstarConfig, &[u8]), WeightsError> {
+    if bytes.len() < MAGIC.len() || &bytes[..MAGIC.len()] != MAGIC {
+        return Err(WeightsError::BadMagic);
+    }
+    let mut at = MAGIC.len();
+    let cfg_len = u32::from_le_bytes(take(bytes, &mut at, 4)?.try_into().unwrap_or([0; 4])) as usize;
+    let cfg_bytes = take(bytes, &mut at, cfg_len)?;
+    let pack_len = u64::from_le_bytes(take(bytes, &mut at, 8)?.try_into().unwrap_or([0; 8]));
+    let pack_len = usize::try_from(pack_len).map_err(|_| WeightsError::Truncated { needed: usize::MAX, got: bytes.len() })?;
+    let pack = take(bytes, &mut at, pack_len)?;
+    let body_end = at;
+    let sum = u64::from_le_bytes(take(bytes, &mut at, 8)?.try_into().unwrap_or([0; 8]));
+    if fnv1a(&bytes[..body_end]) != sum {
+        return Err(WeightsError::Corrupted);
+    }
+    let cfg: IstarConfig = serde_json::from_slice(cfg_bytes).map_err(|e| WeightsError::BadConfig(e.to_string()))?;
+    cfg.validate().map_err(|e| WeightsError::BadConfig(e.to_string()))?;
+    Ok((cfg, pack))
+}
+
+/// Loads a model from a weight file's bytes. With `expect`, the file must hold exactly
+/// that configuration.
+pub fn from_bytes(bytes: &[u8], device: &Device, expect: Option<&IstarConfig>) -> Result<IstarModel, WeightsError> {
+    let (cfg, pack) = parse(bytes)?;
+    if let Some(e) = expect {
+        if describe(e) != describe(&cfg) {
+            return Err(WeightsError::Mismatch { expected: describe(e), found: describe(&cfg) });
+        }
+    }
+    let model = IstarModel::init(&cfg, device).map_err(|e| WeightsError::BadConfig(e.to_string()))?;
+    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(pack.to_vec())).map_err(|e| WeightsError::Record(format!("{e:?}")))?;
+    model.try_load_record(record).map_err(|e| WeightsError::Record(format!("{e:?}")))
+}
+
+/// Writes a weight file.
+#[cfg(feature = "std")]
+pub fn save(model: &IstarModel, path: &std::path::Path) -> Result<(), WeightsError> {
+    let bytes = to_bytes(model)?;
+    std::fs::write(path, bytes).map_err(|e| WeightsError::Io(format!("writing {}: {e}", path.display())))
+}
+
+/// Reads a weight file.
+#[cfg(feature = "std")]
+pub fn load(path: &std::path::Path, device: &Device, expect: Option<&IstarConfig>) -> Result<IstarModel, WeightsError> {
+    let bytes = std::fs::read(path).map_err(|e| WeightsError::Io(format!("reading {}: {e}", path.display())))?;
+    from_bytes(&bytes, device, expect)
+}
