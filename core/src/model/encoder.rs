@@ -31,20 +31,32 @@ impl PromptEncoder {
         }
     }
 
-    /// Token embeddings, zero at padding. Output `[B, L, d]`.
+    /// Token embeddings with positions, zero at padding. Output `[B, L, d]`.
     pub fn forward(&self, tokens: &TokenBatch) -> Tensor<3> {
         let [b, l] = tokens.word_ids.dims();
-        let device = tokens.word_ids.device();
+        let x = self.content(tokens) + self.positions(b, l, &tokens.word_ids.device()); // [B, L, d]
+        let d = x.dims()[2];
+        let valid = tokens.valid.clone().reshape([b, l, 1]).repeat_dim(2, d);
+        x * valid // [B, L, d]
+    }
+
+    /// What the tokens say, without their positions (words and object references), zero
+    /// at padding: the space in which subprompts are predicted and read back. `[B, L, d]`.
+    pub fn content(&self, tokens: &TokenBatch) -> Tensor<3> {
+        let [b, l] = tokens.word_ids.dims();
         let words = self.word.forward(tokens.word_ids.clone()); // [B, L, d]
         let d = words.dims()[2];
         let objects = self.object.forward(tokens.ref_feats.clone()); // [B, L, d]
-        let pos_ids = Tensor::<1, Int>::arange(0..l as i64, &device).reshape([1, l]);
-        let pos = self.position.forward(pos_ids).repeat_dim(0, b); // [B, L, d]
         let x = words * tokens.is_word.clone().repeat_dim(2, d)
-            + objects * tokens.is_object.clone().repeat_dim(2, d)
-            + pos; // [B, L, d]
+            + objects * tokens.is_object.clone().repeat_dim(2, d); // [B, L, d]
         let valid = tokens.valid.clone().reshape([b, l, 1]).repeat_dim(2, d);
-        x * valid // [B, L, d]
+        x * valid
+    }
+
+    /// Learned position embeddings of positions `0..l`. `[B, l, d]`.
+    pub fn positions(&self, b: usize, l: usize, device: &Device) -> Tensor<3> {
+        let pos_ids = Tensor::<1, Int>::arange(0..l as i64, device).reshape([1, l]);
+        self.position.forward(pos_ids).repeat_dim(0, b)
     }
 
     /// Mean of the real tokens' embeddings. Output `[B, d]`.

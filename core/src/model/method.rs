@@ -98,6 +98,14 @@ pub struct IstarModel {
     pub cfg: IstarConfig,
 }
 
+/// Cosine similarity of two vectors.
+fn cosine(a: &[f32], b: &[f32]) -> f32 {
+    let dot: f32 = a.iter().zip(b).map(|(x, y)| x * y).sum();
+    let na = a.iter().map(|x| x * x).sum::<f32>().sqrt();
+    let nb = b.iter().map(|x| x * x).sum::<f32>().sqrt();
+    dot / (na * nb).max(1e-8)
+}
+
 /// Concept extraction (eq. 1): (v_obj_t, v_act_t) = Enc(c, o_t, a_{t-1}); a_0 = 0.
 /// Returns object concepts `[B, M, d]` and the action concept `[B, d]`.
 pub fn concept_extraction(
@@ -166,6 +174,7 @@ impl IstarModel {
         batch: &[StepInput],
         tokens: &[Vec<PromptToken>],
         max_len: usize,
+        with_position: bool,
     ) -> Result<(Tensor<3>, super::tensors::TokenBatch), ModelError> {
         if tokens.len() != batch.len() {
             return Err(ModelError::BatchMismatch {
@@ -180,7 +189,8 @@ impl IstarModel {
         let toks: Vec<&[PromptToken]> = tokens.iter().map(|t| t.as_slice()).collect();
         let objs: Vec<&[Vec<f32>]> = batch.iter().map(|s| s.objects.as_slice()).collect();
         let tb = token_batch(&self.cfg, &toks, &objs, &self.device());
-        Ok((self.prompt.forward(&tb), tb))
+        let emb = if with_position { self.prompt.forward(&tb) } else { self.prompt.content(&tb) };
+        Ok((emb, tb))
     }
 
     /// Subprompt targets: the prompt encoder applied to the true subprompts (detached), padded to
@@ -191,7 +201,7 @@ impl IstarModel {
         subprompts: &[Vec<PromptToken>],
     ) -> Result<(Tensor<3>, Tensor<2>), ModelError> {
         let s = self.cfg.subprompt_len;
-        let (emb, tb) = self.encode_tokens(batch, subprompts, s)?;
+        let (emb, tb) = self.encode_tokens(batch, subprompts, s, false)?;
         let [b, l, d] = emb.dims();
         let device = emb.device();
         let emb = emb.detach();
@@ -217,7 +227,7 @@ impl IstarModel {
         let (b, d, n) = (batch.len(), cfg.d_model, cfg.n_nodes());
         let scene = scene_batch(cfg, batch, &device);
         let goals: Vec<Vec<PromptToken>> = batch.iter().map(|s| s.prompt.clone()).collect();
-        let (goal, goal_tb) = self.encode_tokens(batch, &goals, cfg.max_prompt_len)?; // [B, L, d]
+        let (goal, goal_tb) = self.encode_tokens(batch, &goals, cfg.max_prompt_len, true)?; // [B, L, d]
         let goal_pad = goal_tb.pad.clone(); // [B, L]
         if let Some(st) = &state {
             let got = st.action.dims()[0];
@@ -274,7 +284,7 @@ impl IstarModel {
             super::Method::Goal => (goal, goal_pad), // [B, L, d]
             super::Method::Subs => {
                 let subs = extras.subtasks.ok_or(ModelError::Missing("subtask list for Subs"))?;
-                let (sub, sub_tb) = self.encode_tokens(batch, subs, cfg.max_prompt_len)?;
+                let (sub, sub_tb) = self.encode_tokens(batch, subs, cfg.max_prompt_len, true)?;
                 (Tensor::cat(vec![goal, sub], 1), Tensor::cat(vec![goal_pad, sub_tb.pad], 1))
             }
             super::Method::Stacked => {
@@ -286,6 +296,8 @@ impl IstarModel {
             _ => {
                 let sp = subprompt.clone().expect("projector methods have a subprompt"); // [B, S, d]
                 let s = sp.dims()[1];
+                // Subprompts are predicted as content; the policy reads them in order.
+                let sp = sp + self.prompt.positions(b, s, &device); // [B, S, d]
                 let pad = Tensor::<2, Bool>::from_data(TensorData::new(vec![false; b * s], [b, s]), &device);
                 (Tensor::cat(vec![goal, sp], 1), Tensor::cat(vec![goal_pad, pad], 1))
             }
@@ -467,21 +479,20 @@ impl IstarModel {
         let mut result = Vec::with_capacity(b);
         for (bi, sample) in batch.iter().enumerate() {
             let reps: Vec<StepInput> = candidates.iter().map(|_| sample.clone()).collect();
-            let (emb, tb) = self.encode_tokens(&reps, candidates, s)?;
-            let cand = to_vec(masked_mean(emb, tb.valid).detach()); // [C, d]
+            let (emb, _) = self.encode_tokens(&reps, candidates, s, false)?;
+            let sc = emb.dims()[1];
+            let cand = to_vec(emb.detach()); // [C, sc, d]
+            // Token by token: the mean cosine over the candidate's own tokens, so that a
+            // short subprompt is not compared with the free tail of a longer prediction.
             let mut best = (0usize, f32::NEG_INFINITY);
             for (ci, c) in candidates.iter().enumerate() {
-                let len = c.len().min(s);
-                let mut pooled = vec![0f32; d];
+                let len = c.len().min(s).min(sc);
+                let mut sim = 0.0f32;
                 for t in 0..len {
-                    let row = &pred[(bi * s + t) * d..(bi * s + t + 1) * d];
-                    pooled.iter_mut().zip(row).for_each(|(p, r)| *p += r / len as f32);
+                    let p = &pred[(bi * s + t) * d..(bi * s + t + 1) * d];
+                    let q = &cand[(ci * sc + t) * d..(ci * sc + t + 1) * d];
+                    sim += cosine(p, q) / len as f32;
                 }
-                let cv = &cand[ci * d..(ci + 1) * d];
-                let dot: f32 = pooled.iter().zip(cv).map(|(a, b)| a * b).sum();
-                let na = pooled.iter().map(|a| a * a).sum::<f32>().sqrt();
-                let nb = cv.iter().map(|a| a * a).sum::<f32>().sqrt();
-                let sim = dot / (na * nb).max(1e-8);
                 if sim > best.1 {
                     best = (ci, sim);
                 }

@@ -1,6 +1,6 @@
 //! Fast tests on a tiny config with the Flex backend.
 
-use burn::module::Module;
+use std::eprintln;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Tensor};
 
@@ -300,23 +300,4 @@ fn bad_input_gives_clear_errors() {
     assert!(matches!(run(b), ModelError::ProprioLength { .. }));
 
     assert_eq!(run(vec![]), ModelError::EmptyBatch);
-}
-
-#[test]
-#[ignore = "prints the parameter table; run with --ignored --nocapture"]
-fn print_param_counts() {
-    let dev = Device::flex();
-    for (size, mk) in [("small", IstarConfig::small as fn(Method) -> IstarConfig), ("large", IstarConfig::large)] {
-        for head in [HeadKind::Chunk, HeadKind::Primitive] {
-            for m in Method::ALL {
-                let c = IstarModel::init(&mk(m).with_head(head), &dev).unwrap().param_counts();
-                println!("{size} {head:?} {:<10} {c:?}", m.name());
-            }
-        }
-    }
-}
-
-#[allow(dead_code)]
-fn _module_is_clonable(m: &IstarModel) -> IstarModel {
-    m.clone().no_grad()
 }

@@ -1,0 +1,173 @@
+//! The model on the simulator's own data: demonstrations from the scripted expert,
+//! encoded with the suite's vocabulary and features; weight files.
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::Device;
+use istar_core::data::features::{encode, suite_config, ModelSize, MAX_OBJECTS, OBJ_FEAT_DIM};
+use istar_core::data::vocab::{PromptError, Vocab};
+use istar_core::model::tensors::to_vec;
+use istar_core::model::weights::{self, WeightsError};
+use istar_core::model::{ActionTarget, IstarConfig, IstarModel, Method, PromptToken, StepExtras, StepInput, StepTarget};
+use istar_core::sim::episode::{run_episode, EpisodeConfig, ExpertPolicy};
+use istar_core::sim::observation::Observation;
+use istar_core::sim::prompt::Prompt;
+use istar_core::sim::tasks::{Task, TaskSpec, Variant};
+
+/// A small model on the suite's vocabulary and features.
+fn small_cfg(method: Method) -> IstarConfig {
+    IstarConfig::tiny(method)
+        .with_vocab_size(Vocab::suite().len())
+        .with_obj_feat_dim(OBJ_FEAT_DIM)
+        .with_max_objects(MAX_OBJECTS)
+        .with_max_prompt_len(16)
+        .with_subprompt_len(8)
+        .with_d_model(48)
+        .with_chunk_len(istar_core::robot::chunk::CHUNK_LEN)
+        .with_action_dim(istar_core::robot::chunk::ACTION_DIM)
+}
+
+struct Sample {
+    input: StepInput,
+    target: StepTarget,
+    /// Encoded candidate subprompts of the task, and which one is right.
+    candidates: Vec<Vec<PromptToken>>,
+    truth: usize,
+    texts: Vec<String>,
+}
+
+/// Expert demonstrations of "put X into the container" with the lid closed and open.
+fn demo_samples(vocab: &Vocab) -> Vec<Sample> {
+    let mut out = Vec::new();
+    for variant in [Variant::PlaceLidClosed, Variant::PlaceLidOpen] {
+        let spec = TaskSpec::new(variant, 21);
+        let task = Task::new(&spec).unwrap();
+        let world = task.build().unwrap();
+        // The task's subtask vocabulary: open the lid, put X into the container.
+        let x = task.object.unwrap();
+        let cands: Vec<Prompt> = vec![
+            Prompt::from_template("open {0}", &[task.lid.unwrap()]),
+            Prompt::from_template("put {0} into {1}", &[x, task.container.unwrap()]),
+        ];
+        let texts: Vec<String> = cands.iter().map(|p| p.text(&world)).collect();
+        let mut policy = ExpertPolicy::new();
+        let ep = run_episode(&spec, &mut policy, &EpisodeConfig::default(), &mut |_, _| {}).unwrap();
+        assert!(ep.success);
+        // Every third query: a handful of steps across both subtasks.
+        for q in ep.queries.iter().step_by(3) {
+            let obs: &Observation = &q.observation;
+            let label = &q.labels.as_ref().unwrap()[0];
+            let sub = vocab.encode(&label.subtask.prompt, obs).unwrap();
+            let candidates: Vec<Vec<PromptToken>> = cands.iter().map(|p| vocab.encode(p, obs).unwrap()).collect();
+            let truth = candidates.iter().position(|c| *c == sub).unwrap();
+            let node = obs.overhead.iter().position(|t| t.slot == label.subtask.about.0).unwrap();
+            let chunk: Vec<f32> = q.actions.iter().flat_map(|a| {
+                // Positions in cm and rotations in deci-radians, so all dimensions weigh alike.
+                let v = a.to_array();
+                [v[0] * 100.0, v[1] * 100.0, v[2] * 100.0, v[3] * 10.0, v[4] * 10.0, v[5] * 10.0, v[6]]
+            }).collect();
+            out.push(Sample {
+                input: encode(vocab, &task.prompt, obs).unwrap(),
+                target: StepTarget { action: ActionTarget::Chunk(chunk), subprompt: Some(sub), node: Some(node) },
+                candidates,
+                truth,
+                texts: texts.clone(),
+            });
+        }
+    }
+    out
+}
+
+#[test]
+fn istar_overfits_expert_demonstrations_and_names_the_next_subtask() {
+    let vocab = Vocab::suite();
+    let samples = demo_samples(&vocab);
+    assert!(samples.len() >= 6, "a handful of demonstration steps: {}", samples.len());
+    assert!(samples.iter().any(|s| s.truth == 0) && samples.iter().any(|s| s.truth == 1));
+    // The subprompt term weighs as much as the action term here: the test asks whether the
+    // network can name the subtask from the lid's pose, not how the default weights trade off.
+    let cfg = small_cfg(Method::Istar).with_w_subprompt(1.0);
+    let dev = Device::flex().autodiff();
+    dev.seed(3);
+    let mut model = IstarModel::init(&cfg, &dev).unwrap();
+    let batch: Vec<StepInput> = samples.iter().map(|s| s.input.clone()).collect();
+    let targets: Vec<StepTarget> = samples.iter().map(|s| s.target.clone()).collect();
+    let mut optim = AdamConfig::new().init();
+    let (mut first, mut last, mut sub_last) = (None, 0.0, 0.0);
+    for _ in 0..400 {
+        let (_, losses) = model.forward_train(&batch, None, None, &targets).unwrap();
+        last = losses.action.clone().into_scalar::<f32>();
+        first.get_or_insert(last);
+        sub_last = losses.subprompt.clone().map(|l| l.into_scalar::<f32>()).unwrap_or(0.0);
+        let grads = GradientsParams::from_grads(losses.total.backward(), &model);
+        model = optim.step(3e-3, model, grads);
+    }
+    let first = first.unwrap();
+    eprintln!("action loss {first} -> {last}, subprompt loss -> {sub_last}");
+    assert!(last < 0.4 * first, "action loss {first} -> {last}");
+    let out = model.step(&batch, None, StepExtras::default()).unwrap();
+    let sub = out.subprompt.as_ref().unwrap();
+    for (i, s) in samples.iter().enumerate() {
+        let read = model.read_back(&batch[i..i + 1], &sub.clone().slice([i..i + 1]), &s.candidates).unwrap();
+        assert_eq!(read[0].0, s.truth, "step {i}: read back '{}' instead of '{}'", s.texts[read[0].0], s.texts[s.truth]);
+    }
+}
+
+#[test]
+fn weights_round_trip_and_bad_files_are_refused() {
+    let dev = Device::flex();
+    let cfg = small_cfg(Method::Istar);
+    let model = IstarModel::init(&cfg, &dev).unwrap();
+    let bytes = weights::to_bytes(&model).unwrap();
+    let loaded = weights::from_bytes(&bytes, &dev, Some(&cfg)).unwrap();
+    let vocab = Vocab::suite();
+    let s = &demo_samples(&vocab)[0];
+    let a = model.step(std::slice::from_ref(&s.input), None, StepExtras::default()).unwrap();
+    let b = loaded.step(std::slice::from_ref(&s.input), None, StepExtras::default()).unwrap();
+    let (va, vb) = match (a.action, b.action) {
+        (istar_core::model::ActionPrediction::Chunk(x), istar_core::model::ActionPrediction::Chunk(y)) => {
+            (to_vec(x), to_vec(y))
+        }
+        _ => panic!("chunk head expected"),
+    };
+    assert_eq!(va, vb, "loaded weights give the same actions");
+
+    assert_eq!(weights::from_bytes(b"hello", &dev, None).unwrap_err(), WeightsError::BadMagic);
+    let truncated = &bytes[..bytes.len() / 2];
+    assert!(matches!(weights::from_bytes(truncated, &dev, None), Err(WeightsError::Truncated { .. })));
+    let mut corrupted = bytes.clone();
+    let mid = corrupted.len() / 2;
+    corrupted[mid] ^= 0x55;
+    assert_eq!(weights::from_bytes(&corrupted, &dev, None).unwrap_err(), WeightsError::Corrupted);
+    let goal = small_cfg(Method::Goal);
+    let e = weights::from_bytes(&bytes, &dev, Some(&goal)).unwrap_err();
+    assert!(matches!(e, WeightsError::Mismatch { .. }));
+    assert!(e.to_string().contains("different model"), "{e}");
+}
+
+#[test]
+fn suite_sizes_match_the_paper() {
+    let dev = Device::flex();
+    let count = |m, s| IstarModel::init(&suite_config(m, s), &dev).unwrap().param_counts().total as f64;
+    let goal_small = count(Method::Goal, ModelSize::Small);
+    let goal_large = count(Method::Goal, ModelSize::Large);
+    let istar_small = count(Method::Istar, ModelSize::Small);
+    assert!((1.7e6..2.4e6).contains(&goal_small), "{goal_small}");
+    assert!((3.5e6..5.0e6).contains(&goal_large), "{goal_large}");
+    // iSTAR on the small backbone totals about the large goal-only model.
+    assert!((istar_small / goal_large - 1.0).abs() < 0.1, "{istar_small} vs {goal_large}");
+}
+
+#[test]
+fn prompts_with_unknown_words_are_reported_not_dropped() {
+    let vocab = Vocab::suite();
+    let task = Task::new(&TaskSpec::new(Variant::PlaceLidClosed, 4)).unwrap();
+    let world = task.build().unwrap();
+    let obs = Observation::of(&world);
+    let text = task.prompt.text(&world);
+    let parsed = vocab.parse(&text, &obs).unwrap();
+    assert_eq!(parsed, vocab.encode(&task.prompt, &obs).unwrap(), "free text parses like the structured prompt");
+    let e = vocab.parse("put the block gently into the container", &obs).unwrap_err();
+    assert_eq!(e, PromptError::UnknownWord { word: "block".into(), position: 2 });
+    assert!(e.to_string().contains("'block'"));
+    assert!(matches!(vocab.parse("put the purple cylinder into the container", &obs), Err(PromptError::UnknownObject { .. }) | Ok(_)));
+    assert_eq!(vocab.parse("   ", &obs).unwrap_err(), PromptError::Empty);
+}
