@@ -234,10 +234,10 @@ impl IstarConfig {
     /// Checks that the sizes fit together.
     pub fn validate(&self) -> Result<(), ModelError> {
         let bad = |m: &str| Err(ModelError::BadConfig(m.to_string()));
-        if self.d_model % self.n_heads != 0 {
+        if !self.d_model.is_multiple_of(self.n_heads) {
             return bad("d_model must be divisible by n_heads");
         }
-        if self.d_model % self.graph_heads != 0 {
+        if !self.d_model.is_multiple_of(self.graph_heads) {
             return bad("d_model must be divisible by graph_heads");
         }
         if self.use_edges && self.obj_feat_dim < 3 {
