@@ -171,8 +171,8 @@ impl Expert {
                     release(&mut q, xy, 0.006 + offset + 0.01, 0.0);
                 }
             }
-            SubtaskKind::PlaceStack { top, bottom } => {
-                let offset = pick_stack(w, &mut q, bottom, top);
+            SubtaskKind::PlaceStack { bottom, .. } => {
+                let offset = pick_stack(w, &mut q, bottom);
                 if let Some(c) = self.task.container {
                     let (xy, _) = centre_of(w, c);
                     release(&mut q, xy, 0.006 + offset + 0.008, 0.04);
@@ -308,7 +308,7 @@ fn pick(w: &World, q: &mut VecDeque<Waypoint>, obj: ObjectId) -> f64 {
 }
 
 /// Grasp the bottom object of a stack high enough that the palm clears the top one.
-fn pick_stack(w: &World, q: &mut VecDeque<Waypoint>, bottom: ObjectId, _top: ObjectId) -> f64 {
+fn pick_stack(w: &World, q: &mut VecDeque<Waypoint>, bottom: ObjectId) -> f64 {
     let h = w.bodies[bottom.0 as usize].desc.dims.height() as f64;
     let offset = (h - 0.012).max(0.016);
     pick_at(w, q, bottom, offset, None);
@@ -381,10 +381,9 @@ fn reachable(w: &World, q: &VecDeque<Waypoint>) -> bool {
     for wp in q {
         loop {
             let (next, reached) = step_towards(&pose, &wp.pose, 0.02, 0.1);
-            let flange = crate::sim::world::flange_of_tcp(&next.to_isometry());
-            match w.arm.kin.ik_nearest(&flange, &joints) {
-                Ok(j) if j.iter().zip(&joints).all(|(a, b)| (a - b).abs() < 0.5) => joints = j,
-                _ => return false,
+            match w.arm.same_branch_ik(&next, &joints) {
+                Some(j) => joints = j,
+                None => return false,
             }
             pose = next;
             if reached {

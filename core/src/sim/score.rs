@@ -53,8 +53,7 @@ impl Monitor {
         let bottom = task.target.unwrap_or(ObjectId(0));
         let stacked = matches!(task.spec.variant, Variant::StackPlaceLidClosed | Variant::StackPlaceLidOpen);
         let tcp = w.tcp().pos;
-        let mover = if stacked { bottom } else { x };
-        let p = w.pose(if stacked { x } else { mover }).translation;
+        let p = w.pose(x).translation;
         let (dx, dy) = (tcp.x as f32 - p.x, tcp.y as f32 - p.y);
         let d = libm::sqrtf(dx * dx + dy * dy);
         self.min_reach = self.min_reach.min(d);

@@ -135,6 +135,14 @@ impl Arm {
     pub fn tcp(&self) -> EePose {
         EePose::from_isometry(&tcp_of_flange(&self.kin.fk(&self.joints)))
     }
+
+    /// The IK solution for a TCP pose nearest `from`, if it lies on the same branch (no
+    /// joint further than [`MAX_BRANCH_JUMP`]). A nearest solution far away means another
+    /// branch: the arm holds still rather than swing through the workspace.
+    pub fn same_branch_ik(&self, tcp: &EePose, from: &Joints) -> Option<Joints> {
+        let q = self.kin.ik_nearest(&flange_of_tcp(&tcp.to_isometry()), from).ok()?;
+        q.iter().zip(from).all(|(a, b)| (a - b).abs() < MAX_BRANCH_JUMP).then_some(q)
+    }
 }
 
 /// Flange pose → TCP pose.
@@ -392,11 +400,8 @@ impl World {
     pub fn control_tick(&mut self, sp: &Setpoint) {
         self.commanded = sp.pose;
         let dt = 1.0 / CONTROL_HZ;
-        let target = flange_of_tcp(&sp.pose.to_isometry());
-        match self.arm.kin.ik_nearest(&target, &self.arm.joints) {
-            // A nearest solution far from the current joints means another IK branch:
-            // hold still rather than swing the arm through the workspace.
-            Ok(q) if q.iter().zip(&self.arm.joints).all(|(a, b)| (a - b).abs() < MAX_BRANCH_JUMP) => {
+        match self.arm.same_branch_ik(&sp.pose, &self.arm.joints) {
+            Some(q) => {
                 let mut next = self.arm.joints;
                 for j in 0..6 {
                     let max = self.arm.kin.limits.max_speed[j] * dt;
@@ -404,7 +409,7 @@ impl World {
                 }
                 self.arm.joints = next;
             }
-            _ => self.arm.ik_failures += 1,
+            None => self.arm.ik_failures += 1,
         }
         let tcp = to_pose(&self.arm.tcp().to_isometry());
         self.update_gripper(sp.gripper, &tcp);

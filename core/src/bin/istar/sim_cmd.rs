@@ -59,8 +59,10 @@ pub fn expert(a: ExpertArgs) -> Result<(), String> {
 
 /// `istar sim render`: a seeded expert episode drawn as pictures.
 pub fn render(a: RenderArgs) -> Result<(), String> {
-    let variant = a.task.variants()?.first().copied().unwrap_or(Variant::PlaceLidClosed);
-    let variant = if a.task.variant.is_none() { Variant::PlaceLidClosed } else { variant };
+    let variant = match &a.task.variant {
+        Some(v) => v.parse::<Variant>().map_err(|e| e.to_string())?,
+        None => Variant::PlaceLidClosed,
+    };
     let spec = a.task.spec(variant, a.seed)?;
     std::fs::create_dir_all(&a.out).map_err(|e| format!("creating {}: {e}", a.out.display()))?;
     let mut frames = Vec::new();
