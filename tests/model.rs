@@ -2,7 +2,7 @@
 //! encoded with the suite's vocabulary and features; weight files.
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::Device;
-use istar_core::data::features::{encode, suite_config, ModelSize, MAX_OBJECTS, OBJ_FEAT_DIM};
+use istar_core::data::features::{chunk_target, encode, suite_config, ModelSize, MAX_OBJECTS, OBJ_FEAT_DIM, PROPRIO_DIM};
 use istar_core::data::vocab::{PromptError, Vocab};
 use istar_core::model::tensors::to_vec;
 use istar_core::model::weights::{self, WeightsError};
@@ -18,6 +18,7 @@ fn small_cfg(method: Method) -> IstarConfig {
         .with_vocab_size(Vocab::suite().len())
         .with_obj_feat_dim(OBJ_FEAT_DIM)
         .with_max_objects(MAX_OBJECTS)
+        .with_proprio_dim(PROPRIO_DIM)
         .with_max_prompt_len(16)
         .with_subprompt_len(8)
         .with_d_model(48)
@@ -59,11 +60,7 @@ fn demo_samples(vocab: &Vocab) -> Vec<Sample> {
             let candidates: Vec<Vec<PromptToken>> = cands.iter().map(|p| vocab.encode(p, obs).unwrap()).collect();
             let truth = candidates.iter().position(|c| *c == sub).unwrap();
             let node = obs.overhead.iter().position(|t| t.slot == label.subtask.about.0).unwrap();
-            let chunk: Vec<f32> = q.actions.iter().flat_map(|a| {
-                // Positions in cm and rotations in deci-radians, so all dimensions weigh alike.
-                let v = a.to_array();
-                [v[0] * 100.0, v[1] * 100.0, v[2] * 100.0, v[3] * 10.0, v[4] * 10.0, v[5] * 10.0, v[6]]
-            }).collect();
+            let chunk = chunk_target(&q.actions);
             out.push(Sample {
                 input: encode(vocab, &task.prompt, obs).unwrap(),
                 target: StepTarget { action: ActionTarget::Chunk(chunk), subprompt: Some(sub), node: Some(node) },

@@ -75,7 +75,7 @@ fn stack_and_place_plans_follow_the_lid() {
 fn every_chunk_runs_25_actions_at_125_hz() {
     let spec = TaskSpec::new(Variant::OpenLid, 9);
     let mut policy = ExpertPolicy::new();
-    let cfg = EpisodeConfig { max_chunks: 3, settle_ticks: 0 };
+    let cfg = EpisodeConfig { max_chunks: 3, settle_ticks: 0, ..EpisodeConfig::default() };
     let ep = run_episode(&spec, &mut policy, &cfg, &mut |_, _| {}).unwrap();
     assert_eq!(ep.queries.len(), 3);
     assert!(ep.queries.iter().all(|q| q.actions.len() == CHUNK_LEN));

@@ -3,6 +3,9 @@
 use crate::data::vocab::{PromptError, Vocab};
 use crate::model::{IstarConfig, Method, PromptToken, StepInput};
 use crate::prelude::*;
+use crate::robot::chunk::{Action, ACTION_DIM, CHUNK_LEN};
+use crate::robot::ur3::Ur3;
+use crate::sim::world::tcp_of_flange;
 use crate::sim::object::{Colour, Shape};
 use crate::sim::observation::{Observation, ObjectToken};
 use crate::sim::prompt::Prompt;
@@ -24,13 +27,62 @@ pub enum ModelSize {
     Large,
 }
 
+/// Proprioception: six joint angles, gripper width, and the tool centre point computed from
+/// the joints (position, and orientation as the first two columns of its rotation matrix), as
+/// a UR controller reports `actual_TCP_pose` next to `actual_q`.
+pub const PROPRIO_DIM: usize = 7 + 3 + 6;
+
+/// Action chunk targets are scaled so that every dimension weighs alike in the L1 loss:
+/// translations in centimetres, rotations in deci-radians, the gripper as is.
+pub const ACTION_SCALE: [f32; ACTION_DIM] = [100.0, 100.0, 100.0, 10.0, 10.0, 10.0, 1.0];
+
 /// The model configuration for the real-world suite.
 pub fn suite_config(method: Method, size: ModelSize) -> IstarConfig {
     let base = match size {
         ModelSize::Small => IstarConfig::small(method),
         ModelSize::Large => IstarConfig::large(method),
     };
-    base.with_vocab_size(Vocab::suite().len()).with_obj_feat_dim(OBJ_FEAT_DIM).with_max_objects(MAX_OBJECTS)
+    base.with_vocab_size(Vocab::suite().len())
+        .with_obj_feat_dim(OBJ_FEAT_DIM)
+        .with_max_objects(MAX_OBJECTS)
+        .with_proprio_dim(PROPRIO_DIM)
+        .with_chunk_len(CHUNK_LEN)
+        .with_action_dim(ACTION_DIM)
+}
+
+/// The proprioception vector of an observation ([`PROPRIO_DIM`] values).
+pub fn proprio(obs: &Observation) -> Vec<f32> {
+    let q = obs.joints.map(f64::from);
+    let tcp = tcp_of_flange(&Ur3::new().fk(&q));
+    let r = tcp.rotation.to_rotation_matrix();
+    let m = r.matrix();
+    let mut p = obs.proprio().to_vec();
+    p.extend(tcp.translation.vector.iter().map(|v| *v as f32));
+    for c in 0..2 {
+        for row in 0..3 {
+            p.push(m[(row, c)] as f32);
+        }
+    }
+    p
+}
+
+/// An action chunk as the model's (scaled, flat) target.
+pub fn chunk_target(actions: &[Action]) -> Vec<f32> {
+    actions.iter().flat_map(|a| {
+        let v = a.to_array();
+        core::array::from_fn::<f32, ACTION_DIM, _>(|i| v[i] * ACTION_SCALE[i])
+    }).collect()
+}
+
+/// The model's (scaled, flat) chunk output as actions; the gripper is clamped to [0, 1].
+pub fn chunk_actions(flat: &[f32]) -> Vec<Action> {
+    flat.chunks_exact(ACTION_DIM)
+        .map(|c| {
+            let mut v: [f32; ACTION_DIM] = core::array::from_fn(|i| c[i] / ACTION_SCALE[i]);
+            v[6] = v[6].clamp(0.0, 1.0);
+            Action::from_array(v)
+        })
+        .collect()
 }
 
 /// The feature vector of one object token.
@@ -58,7 +110,7 @@ pub fn step_input(obs: &Observation, prompt: Vec<PromptToken>) -> StepInput {
         .iter()
         .map(|t| object_features(t, obs.wrist.iter().find(|w| w.slot == t.slot)))
         .collect();
-    StepInput { prompt, objects, proprio: obs.proprio().to_vec() }
+    StepInput { prompt, objects, proprio: proprio(obs) }
 }
 
 /// Encodes a structured prompt against an observation and builds the step input.

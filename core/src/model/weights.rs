@@ -125,11 +125,20 @@ pub fn from_bytes(bytes: &[u8], device: &Device, expect: Option<&IstarConfig>) -
     model.try_load_record(record).map_err(|e| WeightsError::Record(format!("{e:?}")))
 }
 
-/// Writes a weight file.
+/// Writes a weight file: to a temporary file next to it, then renamed over it, so that a
+/// crash or a full disk never leaves a half-written file under the final name.
 #[cfg(feature = "std")]
 pub fn save(model: &IstarModel, path: &std::path::Path) -> Result<(), WeightsError> {
     let bytes = to_bytes(model)?;
-    std::fs::write(path, bytes).map_err(|e| WeightsError::Io(format!("writing {}: {e}", path.display())))
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".partial");
+    let tmp = std::path::PathBuf::from(tmp);
+    let io = |what: &str, e: std::io::Error| WeightsError::Io(format!("{what} {}: {e}", path.display()));
+    std::fs::write(&tmp, bytes).map_err(|e| io("writing", e))?;
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        io("renaming into place", e)
+    })
 }
 
 /// Reads a weight file.

@@ -59,11 +59,15 @@ pub struct EpisodeConfig {
     pub max_chunks: usize,
     /// Control ticks to let the scene settle after the last chunk.
     pub settle_ticks: usize,
+    /// End the episode as soon as the task's success check holds after a chunk (the
+    /// environment's "done", as in VIMA-Bench); a learned policy has no stop signal of its own.
+    #[serde(default)]
+    pub stop_on_success: bool,
 }
 
 impl Default for EpisodeConfig {
     fn default() -> Self {
-        EpisodeConfig { max_chunks: 45, settle_ticks: 100 }
+        EpisodeConfig { max_chunks: 45, settle_ticks: 100, stop_on_success: false }
     }
 }
 
@@ -115,6 +119,9 @@ pub fn run_episode(
             monitor.observe(&task, &world);
         }
         queries.push(Query { observation: obs, actions: decision.chunk.actions().to_vec(), labels: decision.labels });
+        if cfg.stop_on_success && task.success(&world) {
+            break;
+        }
     }
     let hold = crate::robot::chunk::Setpoint { pose: world.commanded, gripper: world.gripper.command };
     for _ in 0..cfg.settle_ticks {

@@ -452,6 +452,57 @@ impl Task {
         kinds.into_iter().map(|k| self.subtask(k)).collect()
     }
 
+    /// The subtask list an instruction-following baseline is given (`subs`): the family's full
+    /// structure with every prerequisite, written for the lid closed. It does not adapt to the
+    /// scene, which is the point of the comparison: with the lid open its "open" is redundant.
+    pub fn full_plan(&self) -> Vec<Subtask> {
+        let x = self.object.unwrap_or(ObjectId(0));
+        let y = self.target.unwrap_or(ObjectId(0));
+        let kinds = match self.spec.variant {
+            Variant::OpenLid => vec![SubtaskKind::OpenLid],
+            Variant::CloseLid => vec![SubtaskKind::CloseLid],
+            Variant::Stack => vec![SubtaskKind::Stack { top: x, bottom: y }],
+            Variant::PourCupToCup => vec![SubtaskKind::Pour { from: x, to: y }],
+            Variant::PourCupToContainer => vec![SubtaskKind::OpenLid, SubtaskKind::Pour { from: x, to: y }],
+            Variant::PlaceAndClose => {
+                vec![SubtaskKind::OpenLid, SubtaskKind::Place { object: x }, SubtaskKind::CloseLid]
+            }
+            Variant::PlaceLidClosed | Variant::PlaceLidOpen => {
+                vec![SubtaskKind::OpenLid, SubtaskKind::Place { object: x }]
+            }
+            Variant::StackPlaceLidClosed | Variant::StackPlaceLidOpen => vec![
+                SubtaskKind::Stack { top: x, bottom: y },
+                SubtaskKind::OpenLid,
+                SubtaskKind::PlaceStack { top: x, bottom: y },
+            ],
+        };
+        kinds.into_iter().map(|k| self.subtask(k)).collect()
+    }
+
+    /// The task's subtask vocabulary: every subtask its roles allow, whatever the lid state.
+    /// Labellers choose a segment's label from it and read-back compares with it.
+    pub fn vocabulary(&self) -> Vec<Subtask> {
+        let mut kinds = Vec::new();
+        if self.lid.is_some() {
+            kinds.extend([SubtaskKind::OpenLid, SubtaskKind::CloseLid]);
+        }
+        let v = self.spec.variant;
+        match (self.object, self.target) {
+            (Some(x), Some(y)) if matches!(v, Variant::PourCupToCup | Variant::PourCupToContainer) => {
+                kinds.push(SubtaskKind::Pour { from: x, to: y })
+            }
+            (Some(x), Some(y)) => {
+                kinds.push(SubtaskKind::Stack { top: x, bottom: y });
+                if self.container.is_some() && self.container != Some(y) {
+                    kinds.push(SubtaskKind::PlaceStack { top: x, bottom: y });
+                }
+            }
+            (Some(x), None) if self.container.is_some() => kinds.push(SubtaskKind::Place { object: x }),
+            _ => {}
+        }
+        kinds.into_iter().map(|k| self.subtask(k)).collect()
+    }
+
     /// Whether a subtask's effect holds in the world.
     pub fn subtask_done(&self, w: &World, s: &Subtask) -> bool {
         match s.kind {

@@ -1,0 +1,318 @@
+//! A trained model as a [`Policy`]: the goal prompt and each observation in, a 25-action chunk
+//! out, plus what the model inferred on the way (the read-back subprompt, the gates and the
+//! attention over concept nodes) for the demo's panels and the evaluation's subtask accuracy.
+//!
+//! The policy reads the observation only, never the simulator, so the same code runs in the
+//! simulator, in the browser and on an RTDE client that drives a real or virtual UR3.
+use crate::data::features::{chunk_actions, step_input};
+use crate::data::vocab::{PromptError, Vocab};
+use crate::model::tensors::to_vec;
+use crate::model::weights::{self, WeightsError};
+use crate::model::{ActionPrediction, GraphState, IstarModel, Method, ModelError, PromptToken, StepExtras};
+use crate::prelude::*;
+use crate::robot::chunk::ActionChunk;
+use crate::sim::episode::{Decision, Policy};
+use crate::sim::object::Shape;
+use crate::sim::observation::{ObjectToken, Observation};
+use crate::sim::prompt::Prompt;
+use crate::sim::tasks::{Task, SUBTASK_TEMPLATES};
+use crate::sim::world::World;
+use burn::tensor::Device;
+use core::fmt;
+use serde::{Deserialize, Serialize};
+
+/// Why the policy could not start or answer.
+#[derive(Clone, Debug, PartialEq)]
+pub enum AgentError {
+    Weights(WeightsError),
+    Prompt(PromptError),
+    Model(ModelError),
+    /// `next` before `begin_*`.
+    NotStarted,
+    /// The model's chunk is not executable (wrong length, NaN or infinity).
+    Chunk(String),
+}
+
+impl fmt::Display for AgentError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            AgentError::Weights(e) => write!(f, "{e}"),
+            AgentError::Prompt(e) => write!(f, "{e}"),
+            AgentError::Model(e) => write!(f, "model: {e}"),
+            AgentError::NotStarted => write!(f, "the policy has no prompt yet: start an episode first"),
+            AgentError::Chunk(e) => write!(f, "the model's action chunk is not executable: {e}"),
+        }
+    }
+}
+
+impl core::error::Error for AgentError {}
+
+impl From<WeightsError> for AgentError {
+    fn from(e: WeightsError) -> Self {
+        AgentError::Weights(e)
+    }
+}
+impl From<PromptError> for AgentError {
+    fn from(e: PromptError) -> Self {
+        AgentError::Prompt(e)
+    }
+}
+impl From<ModelError> for AgentError {
+    fn from(e: ModelError) -> Self {
+        AgentError::Model(e)
+    }
+}
+
+/// What the model inferred at one query.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Insight {
+    /// The read-back subprompt (nearest candidate of the task's subtask vocabulary), e.g.
+    /// "open the lid"; `None` for methods without a projector.
+    pub subprompt: Option<String>,
+    /// Index of that candidate in [`Insight::candidates`].
+    pub subprompt_index: Option<usize>,
+    /// Cosine similarity of the read-back.
+    pub similarity: f32,
+    /// The candidates read back against.
+    pub candidates: Vec<String>,
+    /// Node labels: one per object token ("the red cube", …), then "action".
+    pub nodes: Vec<String>,
+    /// Attribute gate per node (eq. 2), averaged over channels; empty without the graph.
+    pub attribute_gate: Vec<f32>,
+    /// Order gate per node (eq. 4), averaged over channels.
+    pub order_gate: Vec<f32>,
+    /// Attention over nodes (eq. 6), `nodes × nodes`, averaged over heads.
+    pub attention: Vec<Vec<f32>>,
+}
+
+/// The episode's prompt, encoded once against the first observation (object slots are stable).
+#[derive(Clone, Debug)]
+struct Started {
+    goal: Vec<PromptToken>,
+    /// `Subs`: the canonical subtask list, concatenated.
+    subtasks: Option<Vec<PromptToken>>,
+    /// The subtask vocabulary: encoded candidates and their texts.
+    candidates: Vec<(Vec<PromptToken>, String)>,
+}
+
+/// A trained model driving the arm.
+pub struct ModelPolicy {
+    model: IstarModel,
+    vocab: Vocab,
+    started: Option<Started>,
+    state: Option<GraphState>,
+    last: Option<Insight>,
+}
+
+/// The name of an object token as prompts say it.
+pub fn token_name(t: &ObjectToken) -> String {
+    match t.shape {
+        Shape::Container | Shape::Lid | Shape::Liquid => format!("the {}", t.shape.noun()),
+        _ => format!("the {} {}", t.colour.adjective(), t.shape.noun()),
+    }
+}
+
+/// A subtask template instantiated with object slots, as tokens and text.
+fn instantiate(vocab: &Vocab, template: &str, slots: &[usize], obs: &Observation) -> (Vec<PromptToken>, String) {
+    let mut tokens = Vec::new();
+    let mut words = Vec::new();
+    for w in template.split_whitespace() {
+        let slot = w.strip_prefix('{').and_then(|r| r.strip_suffix('}')).and_then(|n| n.parse::<usize>().ok());
+        match slot.and_then(|i| slots.get(i)) {
+            Some(&s) => {
+                tokens.push(PromptToken::Object(s));
+                words.push(token_name(&obs.overhead[s]));
+            }
+            None => {
+                if let Some(id) = vocab.id(w) {
+                    tokens.push(PromptToken::Word(id));
+                }
+                words.push(w.to_string());
+            }
+        }
+    }
+    (tokens, words.join(" "))
+}
+
+impl ModelPolicy {
+    pub fn new(model: IstarModel) -> Self {
+        Self { model, vocab: Vocab::suite(), started: None, state: None, last: None }
+    }
+
+    /// From the bytes of a weight file.
+    pub fn from_bytes(bytes: &[u8], device: &Device) -> Result<Self, AgentError> {
+        Ok(Self::new(weights::from_bytes(bytes, device, None)?))
+    }
+
+    /// From a weight file.
+    #[cfg(feature = "std")]
+    pub fn load(path: &std::path::Path, device: &Device) -> Result<Self, AgentError> {
+        Ok(Self::new(weights::load(path, device, None)?))
+    }
+
+    pub fn method(&self) -> Method {
+        self.model.cfg.method
+    }
+
+    pub fn model(&self) -> &IstarModel {
+        &self.model
+    }
+
+    /// What the model inferred at the last query.
+    pub fn last_insight(&self) -> Option<&Insight> {
+        self.last.as_ref()
+    }
+
+    /// Starts an episode of a task (what [`Policy::reset`] does).
+    pub fn begin_task(&mut self, task: &Task, world: &World) -> Result<(), AgentError> {
+        let obs = Observation::of(world);
+        let goal = self.vocab.encode(&task.prompt, &obs)?;
+        let text = |p: &Prompt| p.text(world);
+        let mut subtasks = Vec::new();
+        for s in task.full_plan() {
+            subtasks.extend(self.vocab.encode(&s.prompt, &obs)?);
+        }
+        let mut candidates = Vec::new();
+        for s in task.vocabulary() {
+            candidates.push((self.vocab.encode(&s.prompt, &obs)?, text(&s.prompt)));
+        }
+        self.start(Started { goal, subtasks: Some(subtasks), candidates });
+        Ok(())
+    }
+
+    /// Starts an episode from free text ("put the red cube into the container"), resolved
+    /// against the first observation. The subtask vocabulary (for read-back and for `subs`)
+    /// follows from the goal's form and the objects it names, as for a task.
+    pub fn begin_text(&mut self, text: &str, obs: &Observation) -> Result<(), AgentError> {
+        let goal = self.vocab.parse(text, obs)?;
+        let objects: Vec<usize> = goal
+            .iter()
+            .filter_map(|t| match t {
+                PromptToken::Object(s) => Some(*s),
+                PromptToken::Word(_) => None,
+            })
+            .collect();
+        let slot_of = |shape: Shape| obs.overhead.iter().position(|t| t.shape == shape);
+        let lid = slot_of(Shape::Lid);
+        let container = slot_of(Shape::Container);
+        let movable: Vec<usize> =
+            objects.iter().copied().filter(|&s| !matches!(obs.overhead[s].shape, Shape::Container | Shape::Lid)).collect();
+        let first_word = text.split_whitespace().next().unwrap_or("").to_lowercase();
+        let v = &self.vocab;
+        let inst = |t: usize, slots: &[usize]| instantiate(v, SUBTASK_TEMPLATES[t], slots, obs);
+        let (open, close) = (lid.map(|l| inst(0, &[l])), lid.map(|l| inst(1, &[l])));
+        let mut candidates = Vec::new();
+        candidates.extend(open.clone());
+        candidates.extend(close.clone());
+        let mut plan = Vec::new();
+        match (first_word.as_str(), movable.as_slice()) {
+            ("pour", [from, ..]) => {
+                let to = objects.last().copied().unwrap_or(*from);
+                if Some(to) == container {
+                    plan.extend(open.clone());
+                }
+                let pour = inst(3, &[*from, to]);
+                candidates.push(pour.clone());
+                plan.push(pour);
+            }
+            ("stack", [top, bottom, ..]) => {
+                let stack = inst(2, &[*top, *bottom]);
+                candidates.push(stack.clone());
+                plan.push(stack);
+                if let Some(c) = container.filter(|c| objects.contains(c)) {
+                    let place = inst(5, &[c]);
+                    candidates.push(place.clone());
+                    plan.extend(open.clone());
+                    plan.push(place);
+                }
+            }
+            ("stack", [top]) => {
+                let bottom = objects.iter().copied().find(|s| s != top).unwrap_or(*top);
+                let stack = inst(2, &[*top, bottom]);
+                candidates.push(stack.clone());
+                plan.push(stack);
+            }
+            ("put", [x, ..]) => {
+                if let Some(c) = container {
+                    let place = inst(4, &[*x, c]);
+                    candidates.push(place.clone());
+                    plan.extend(open.clone());
+                    plan.push(place);
+                    if text.contains("close") {
+                        plan.extend(close.clone());
+                    }
+                }
+            }
+            ("open", _) => plan.extend(open.clone()),
+            ("close", _) => plan.extend(close.clone()),
+            _ => {}
+        }
+        let subtasks = plan.iter().flat_map(|(t, _)| t.iter().copied()).collect();
+        self.start(Started { goal, subtasks: Some(subtasks), candidates });
+        Ok(())
+    }
+
+    fn start(&mut self, s: Started) {
+        self.started = Some(s);
+        self.state = None;
+        self.last = None;
+    }
+
+    /// One policy query: the next chunk of actions and what the model inferred.
+    pub fn next(&mut self, obs: &Observation) -> Result<(Decision, Insight), AgentError> {
+        let started = self.started.as_ref().ok_or(AgentError::NotStarted)?;
+        let input = step_input(obs, started.goal.clone());
+        let batch = core::slice::from_ref(&input);
+        let subs = started.subtasks.clone().filter(|_| self.model.cfg.method == Method::Subs).map(|s| vec![s]);
+        let extras = StepExtras { subtasks: subs.as_deref(), teacher_subprompts: None };
+        let out = self.model.step(batch, self.state.take(), extras)?;
+        let chunk = match &out.action {
+            ActionPrediction::Chunk(t) => chunk_actions(&to_vec(t.clone())),
+            ActionPrediction::Bins(_) => return Err(ModelError::Missing("a chunk head for closed-loop control").into()),
+        };
+        let mut insight = Insight {
+            candidates: started.candidates.iter().map(|(_, t)| t.clone()).collect(),
+            nodes: obs.overhead.iter().map(token_name).chain(core::iter::once("action".to_string())).collect(),
+            ..Insight::default()
+        };
+        if let (Some(sub), false) = (&out.subprompt, started.candidates.is_empty()) {
+            let cands: Vec<Vec<PromptToken>> = started.candidates.iter().map(|(t, _)| t.clone()).collect();
+            let (i, sim) = self.model.read_back(batch, sub, &cands)?[0];
+            insight.subprompt = Some(started.candidates[i].1.clone());
+            insight.subprompt_index = Some(i);
+            insight.similarity = sim;
+        }
+        if let Some(g) = &out.graph {
+            let n_obj = obs.overhead.len();
+            let keep = |i: usize| i < n_obj || i == self.model.cfg.max_objects;
+            let per_node = |t: &burn::tensor::Tensor<3>| -> Vec<f32> {
+                let [_, n, d] = t.dims();
+                let v = to_vec(t.clone());
+                (0..n).filter(|&i| keep(i)).map(|i| v[i * d..(i + 1) * d].iter().sum::<f32>() / d as f32).collect()
+            };
+            insight.attribute_gate = per_node(&g.attr_gate);
+            insight.order_gate = per_node(&g.order_gate);
+            let [_, h, n, _] = g.attention.dims();
+            let a = to_vec(g.attention.clone());
+            let rows: Vec<usize> = (0..n).filter(|&i| keep(i)).collect();
+            insight.attention = rows
+                .iter()
+                .map(|&i| rows.iter().map(|&j| (0..h).map(|k| a[(k * n + i) * n + j]).sum::<f32>() / h as f32).collect())
+                .collect();
+        }
+        self.state = out.state.map(GraphState::detach);
+        self.last = Some(insight.clone());
+        Ok((Decision { chunk: ActionChunk::new(chunk).map_err(|e| AgentError::Chunk(format!("{e}")))?, labels: None }, insight))
+    }
+}
+
+impl Policy for ModelPolicy {
+    fn reset(&mut self, task: &Task, world: &World) {
+        if self.begin_task(task, world).is_err() {
+            self.started = None;
+        }
+    }
+    fn act(&mut self, obs: &Observation, _world: &World) -> Option<Decision> {
+        self.next(obs).ok().map(|(d, _)| d)
+    }
+}
