@@ -23,3 +23,5 @@ pub mod sim;
 
 #[cfg(feature = "cli")]
 pub mod render;
+#[cfg(feature = "train")]
+pub mod train;

@@ -12,8 +12,10 @@ use crate::sim::prompt::Prompt;
 
 /// Features per object: position (3, first: the graph's edges read it), orientation
 /// quaternion (4), size (3), shape one-hot (7), colour one-hot (10), seen by the wrist
-/// camera (1), position in the gripper frame (3, zero when not seen).
-pub const OBJ_FEAT_DIM: usize = 3 + 4 + 3 + Shape::ALL.len() + Colour::ALL.len() + 1 + 3;
+/// camera (1), position in the gripper frame (3, zero when not seen), and the offset from the
+/// tool centre point to the object in the base frame, in decimetres (3): the quantity a
+/// reaching motion is proportional to.
+pub const OBJ_FEAT_DIM: usize = 3 + 4 + 3 + Shape::ALL.len() + Colour::ALL.len() + 1 + 3 + 3;
 /// Object slots the models take (the suite's scenes have at most 8 tokens).
 pub const MAX_OBJECTS: usize = 10;
 
@@ -25,12 +27,36 @@ pub enum ModelSize {
     Small,
     /// ≈ 4.5M for the goal-only policy (VIMA-Large-like).
     Large,
+    /// A few hundred thousand parameters: for tests and quick runs.
+    Tiny,
+}
+
+impl ModelSize {
+    pub const ALL: [ModelSize; 3] = [ModelSize::Small, ModelSize::Large, ModelSize::Tiny];
+    pub fn name(self) -> &'static str {
+        match self {
+            ModelSize::Small => "small",
+            ModelSize::Large => "large",
+            ModelSize::Tiny => "tiny",
+        }
+    }
+}
+
+impl core::str::FromStr for ModelSize {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        ModelSize::ALL.iter().copied().find(|m| m.name() == s).ok_or_else(|| format!("unknown size '{s}' (known: small, large, tiny)"))
+    }
 }
 
 /// Proprioception: six joint angles, gripper width, and the tool centre point computed from
 /// the joints (position, and orientation as the first two columns of its rotation matrix), as
 /// a UR controller reports `actual_TCP_pose` next to `actual_q`.
 pub const PROPRIO_DIM: usize = 7 + 3 + 6;
+
+/// Subprompt length S of the suite: its longest subprompt ("pour the liquid from {0} into
+/// {1}") has 7 tokens.
+pub const SUBPROMPT_LEN: usize = 8;
 
 /// Action chunk targets are scaled so that every dimension weighs alike in the L1 loss:
 /// translations in centimetres, rotations in deci-radians, the gripper as is.
@@ -41,11 +67,13 @@ pub fn suite_config(method: Method, size: ModelSize) -> IstarConfig {
     let base = match size {
         ModelSize::Small => IstarConfig::small(method),
         ModelSize::Large => IstarConfig::large(method),
+        ModelSize::Tiny => IstarConfig::tiny(method).with_d_model(48).with_max_prompt_len(32).with_head_hidden(64),
     };
     base.with_vocab_size(Vocab::suite().len())
         .with_obj_feat_dim(OBJ_FEAT_DIM)
         .with_max_objects(MAX_OBJECTS)
         .with_proprio_dim(PROPRIO_DIM)
+        .with_subprompt_len(SUBPROMPT_LEN)
         .with_chunk_len(CHUNK_LEN)
         .with_action_dim(ACTION_DIM)
 }
@@ -85,8 +113,8 @@ pub fn chunk_actions(flat: &[f32]) -> Vec<Action> {
         .collect()
 }
 
-/// The feature vector of one object token.
-pub fn object_features(t: &ObjectToken, wrist: Option<&ObjectToken>) -> Vec<f32> {
+/// The feature vector of one object token; `tcp` is the tool centre point's position.
+pub fn object_features(t: &ObjectToken, wrist: Option<&ObjectToken>, tcp: [f32; 3]) -> Vec<f32> {
     let mut f = Vec::with_capacity(OBJ_FEAT_DIM);
     f.extend_from_slice(&t.position);
     f.extend_from_slice(&t.orientation);
@@ -100,17 +128,20 @@ pub fn object_features(t: &ObjectToken, wrist: Option<&ObjectToken>) -> Vec<f32>
         }
         None => f.extend_from_slice(&[0.0; 4]),
     }
+    f.extend((0..3).map(|i| 10.0 * (t.position[i] - tcp[i])));
     f
 }
 
 /// The model's input for one observation and an already encoded prompt.
 pub fn step_input(obs: &Observation, prompt: Vec<PromptToken>) -> StepInput {
+    let proprio = proprio(obs);
+    let tcp = [proprio[7], proprio[8], proprio[9]];
     let objects = obs
         .overhead
         .iter()
-        .map(|t| object_features(t, obs.wrist.iter().find(|w| w.slot == t.slot)))
+        .map(|t| object_features(t, obs.wrist.iter().find(|w| w.slot == t.slot), tcp))
         .collect();
-    StepInput { prompt, objects, proprio: proprio(obs) }
+    StepInput { prompt, objects, proprio }
 }
 
 /// Encodes a structured prompt against an observation and builds the step input.

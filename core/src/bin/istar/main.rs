@@ -9,6 +9,7 @@ use std::process::ExitCode;
 
 mod model_cmd;
 mod sim_cmd;
+mod train_cmd;
 
 #[derive(Parser)]
 #[command(name = "istar", version, about = "iSTAR: structured task reasoning for VLA policies, with a tabletop UR3 simulator")]
@@ -25,6 +26,10 @@ enum Command {
     /// The model: configuration and parameter counts.
     #[command(subcommand)]
     Model(ModelCommand),
+    /// Train methods on the expert's demonstrations (progress bar, checkpoints, metrics, plots).
+    Train(train_cmd::TrainArgs),
+    /// Evaluate trained weights in closed loop on held-out seeds and write a report.
+    Eval(train_cmd::EvalArgs),
 }
 
 #[derive(Subcommand)]
@@ -122,6 +127,8 @@ fn main() -> ExitCode {
         Command::Sim(SimCommand::Render(a)) => sim_cmd::render(a),
         Command::Sim(SimCommand::Bench(a)) => sim_cmd::bench(a),
         Command::Model(ModelCommand::Info { json }) => model_cmd::info(json),
+        Command::Train(a) => train_cmd::train(a),
+        Command::Eval(a) => train_cmd::evaluate(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

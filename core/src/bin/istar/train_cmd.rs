@@ -1,0 +1,311 @@
+//! `istar train` and `istar eval`: behaviour cloning on the expert's demonstrations with the
+//! paper's subtask supervision, and closed-loop evaluation with a report.
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use istar_core::data::demos::{self, DemoConfig, Labeller, NoisyLabeller, PredicateLabeller};
+use istar_core::data::features::ModelSize;
+use istar_core::model::{weights, Method};
+use istar_core::sim::tasks::Variant;
+use istar_core::train::eval::{self, EvalConfig, EpisodeResult};
+use istar_core::train::{Trainer, TrainConfig, TrainSummary};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Args)]
+pub struct TrainArgs {
+    /// Methods to train, one after the other on the same demonstrations (istar, goal, subs,
+    /// stacked, no-graph, no-align, no-entropy).
+    #[arg(long, value_delimiter = ',', default_value = "istar")]
+    method: Vec<String>,
+    /// Model size: small, large, or tiny (for quick runs).
+    #[arg(long, default_value = "small")]
+    size: String,
+    /// Training seed (initialisation and episode order).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Optimizer steps per method.
+    #[arg(long, default_value_t = 1500)]
+    steps: usize,
+    /// Episodes played side by side (the batch size).
+    #[arg(long, default_value_t = 32)]
+    lanes: usize,
+    /// Peak learning rate.
+    #[arg(long, default_value_t = 1e-3)]
+    lr: f64,
+    /// Weight of the structure loss (eq. 7); the authors' release uses 0.1.
+    #[arg(long, default_value_t = 0.1)]
+    w_structure: f64,
+    /// Weight of the subprompt loss; the authors' release uses 0.1.
+    #[arg(long, default_value_t = 0.1)]
+    w_subprompt: f64,
+    /// λ of eq. 7 (order-gate entropy).
+    #[arg(long, default_value_t = 0.01)]
+    lambda: f64,
+    /// Demonstrations per variant: "paper" (10+10, 30, 10+10, 20+30+30, 30+30) or one number
+    /// for every variant.
+    #[arg(long, default_value = "paper")]
+    demos: String,
+    /// Seed of the first demonstration of each variant.
+    #[arg(long, default_value_t = 0)]
+    demo_seed: u64,
+    /// Drift (metres, standard deviation per chunk) injected into the executed expert chunks.
+    #[arg(long, default_value_t = 0.006)]
+    demo_noise: f32,
+    /// Label noise of the annotator (0 = the predicate labeller as is).
+    #[arg(long, default_value_t = 0.0)]
+    label_noise: f64,
+    /// Annotator samples per segment, majority-voted.
+    #[arg(long, default_value_t = 5)]
+    votes: usize,
+    /// Output folder; each method trains into `<out>/<method>-<size>-s<seed>`.
+    #[arg(long, default_value = "runs")]
+    out: PathBuf,
+    /// Continue from the checkpoints in the output folders.
+    #[arg(long)]
+    resume: bool,
+    /// Steps between checkpoints.
+    #[arg(long, default_value_t = 500)]
+    checkpoint_every: usize,
+    /// Print one JSON document instead of the progress bar and table.
+    #[arg(long)]
+    json: bool,
+}
+
+fn parse_method(s: &str) -> Result<Method, String> {
+    Method::ALL
+        .iter()
+        .copied()
+        .find(|m| m.name() == s)
+        .ok_or_else(|| format!("unknown method '{s}' (known: istar, goal, subs, stacked, no-graph, no-align, no-entropy)"))
+}
+
+fn parse_size(s: &str) -> Result<ModelSize, String> {
+    s.parse()
+}
+
+fn size_name(s: ModelSize) -> &'static str {
+    s.name()
+}
+
+fn bar(len: u64, quiet: bool, what: &str) -> ProgressBar {
+    if quiet {
+        return ProgressBar::hidden();
+    }
+    let pb = ProgressBar::new(len);
+    pb.set_style(
+        ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} {msg} ({elapsed}, eta {eta})")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    pb.set_prefix(what.to_string());
+    pb
+}
+
+/// The run folder of a method.
+pub fn run_dir(out: &Path, method: Method, size: ModelSize, seed: u64) -> PathBuf {
+    out.join(format!("{}-{}-s{}", method.name(), size_name(size), seed))
+}
+
+pub fn train(a: TrainArgs) -> Result<(), String> {
+    let methods: Vec<Method> = a.method.iter().map(|m| parse_method(m)).collect::<Result<_, _>>()?;
+    let size = parse_size(&a.size)?;
+    if !(0.0..=1.0).contains(&a.label_noise) {
+        return Err(format!("--label-noise must be in [0, 1], got {}", a.label_noise));
+    }
+    if !(a.demo_noise >= 0.0 && a.demo_noise < 0.05) {
+        return Err(format!("--demo-noise must be in [0, 0.05) metres, got {}", a.demo_noise));
+    }
+    let counts = match a.demos.as_str() {
+        "paper" => demos::paper_counts(),
+        n => {
+            let n: usize = n.parse().map_err(|_| format!("--demos must be 'paper' or a number, got '{n}'"))?;
+            Variant::ALL.iter().map(|v| (*v, n)).collect()
+        }
+    };
+    // Check every configuration before the long part.
+    let configs: Vec<TrainConfig> = methods
+        .iter()
+        .map(|m| {
+            let mut c = TrainConfig::new(*m, size, a.seed);
+            c.steps = a.steps;
+            c.lanes = a.lanes;
+            c.lr = a.lr;
+            c.w_structure = a.w_structure;
+            c.w_subprompt = a.w_subprompt;
+            c.lambda_entropy = a.lambda;
+            c.checkpoint_every = a.checkpoint_every;
+            c.validate().map_err(|e| e.to_string()).map(|_| c)
+        })
+        .collect::<Result<_, _>>()?;
+    std::fs::create_dir_all(&a.out).map_err(|e| format!("cannot create output folder {}: {e}", a.out.display()))?;
+    if a.resume {
+        for c in &configs {
+            let ck = Trainer::checkpoint_path(&run_dir(&a.out, c.method, size, a.seed));
+            if !ck.join("progress.json").exists() {
+                return Err(format!("--resume: no checkpoint at {}", ck.display()));
+            }
+        }
+    }
+
+    let t0 = Instant::now();
+    let dcfg = DemoConfig { counts, seed: a.demo_seed, noise: a.demo_noise };
+    let total: usize = dcfg.counts.iter().map(|c| c.1).sum();
+    let pb = bar(total as u64, a.json, "demos");
+    let (demos, failed) = demos::collect(&dcfg, &mut |_, _| pb.inc(1)).map_err(|e| e.to_string())?;
+    pb.finish_and_clear();
+    let demo_s = t0.elapsed().as_secs_f64();
+    let mut base = PredicateLabeller;
+    let mut noisy = NoisyLabeller::new(PredicateLabeller, a.label_noise, a.seed ^ 0x1abe1);
+    let labeller: &mut dyn Labeller = if a.label_noise > 0.0 { &mut noisy } else { &mut base };
+    let votes = if a.label_noise > 0.0 { a.votes } else { 1 };
+    let mut data = demos::label(&demos, labeller, votes).map_err(|e| e.to_string())?;
+    data.report.failed_demos = failed;
+    let label_path = a.out.join(format!("labels-noise{}-s{}.json", a.label_noise, a.seed));
+    std::fs::write(&label_path, serde_json::to_vec_pretty(&data.report).expect("serialises"))
+        .map_err(|e| format!("cannot write {}: {e}", label_path.display()))?;
+    if !a.json {
+        eprintln!(
+            "{} demonstrations ({} expert failures left out), {} queries, {} segments, labels {:.1}% right, {} segments flagged ({} of them wrong) in {:.0} s",
+            data.report.episodes, failed, data.report.queries, data.report.segments,
+            100.0 * data.report.query_accuracy, data.report.flagged_segments, data.report.flagged_wrong, demo_s
+        );
+    }
+
+    let mut summaries: Vec<(TrainSummary, f64)> = Vec::new();
+    for c in configs {
+        let dir = run_dir(&a.out, c.method, size, a.seed);
+        let trainer = Trainer::new(c.clone(), &data, &dir).map_err(|e| e.to_string())?;
+        let pb = bar(c.steps as u64, a.json, c.method.name());
+        let t = Instant::now();
+        let summary = trainer
+            .run(a.resume, &mut |r| {
+                pb.set_position(r.step as u64);
+                pb.set_message(format!("L1 {:.3}", r.action));
+            })
+            .map_err(|e| e.to_string())?;
+        pb.finish_and_clear();
+        summaries.push((summary, t.elapsed().as_secs_f64()));
+    }
+    let total_s = t0.elapsed().as_secs_f64();
+    if a.json {
+        let runs: Vec<_> = summaries.iter().map(|(s, wall)| json!({ "summary": s, "wall_s": wall })).collect();
+        println!("{}", json!({
+            "command": "train", "demos": data.report, "demo_seconds": demo_s, "runs": runs, "total_seconds": total_s
+        }));
+    } else {
+        println!("{:<11} {:>7} {:>10} {:>10} {:>10} {:>9} {:>9}  weights", "method", "steps", "L1", "structure", "subprompt", "params", "time (s)");
+        for (s, wall) in &summaries {
+            let r = s.final_record.as_ref();
+            let f = |v: Option<f64>| v.map(|x| format!("{x:.4}")).unwrap_or_else(|| "-".into());
+            println!(
+                "{:<11} {:>7} {:>10} {:>10} {:>10} {:>9} {:>9.0}  {}",
+                s.config.method.name(), s.steps, f(r.map(|r| r.action)), f(r.and_then(|r| r.structure)),
+                f(r.and_then(|r| r.subprompt)), s.params, wall, s.weights
+            );
+        }
+        println!("total {total_s:.0} s (demonstrations {demo_s:.0} s)");
+    }
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct EvalArgs {
+    /// Weight files to evaluate; files of the same method are its training seeds.
+    #[arg(long, num_args = 1.., required = true)]
+    weights: Vec<PathBuf>,
+    /// Episodes per variant and weight file.
+    #[arg(long, default_value_t = 50)]
+    episodes: usize,
+    /// Variants (comma-separated; all when not given).
+    #[arg(long, value_delimiter = ',')]
+    variant: Vec<String>,
+    /// First evaluation seed (demonstrations use seeds from 0).
+    #[arg(long, default_value_t = eval::EVAL_SEED_BASE)]
+    seed: u64,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Write the report as `<report>.md` and `<report>.json`.
+    #[arg(long)]
+    report: Option<PathBuf>,
+    /// The command line to quote in the report (default: this one).
+    #[arg(long)]
+    command: Option<String>,
+    /// A markdown file whose text goes into the report (setup, timings, observations).
+    #[arg(long)]
+    notes: Option<PathBuf>,
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn evaluate(a: EvalArgs) -> Result<(), String> {
+    let mut cfg = EvalConfig { episodes: a.episodes, seed_base: a.seed, ..EvalConfig::default() };
+    if a.episodes == 0 {
+        return Err("--episodes must be at least 1".into());
+    }
+    if !a.variant.is_empty() {
+        cfg.variants = a.variant.iter().map(|v| v.parse::<Variant>().map_err(|e| e.to_string())).collect::<Result<_, _>>()?;
+    }
+    if let Some(t) = a.threads {
+        cfg.threads = t.max(1);
+    }
+    // Read and check every file first.
+    let mut files: Vec<(PathBuf, Vec<u8>, Method)> = Vec::new();
+    for p in &a.weights {
+        let bytes = std::fs::read(p).map_err(|e| format!("cannot read weights {}: {e}", p.display()))?;
+        let c = weights::read_config(&bytes).map_err(|e| format!("{}: {e}", p.display()))?;
+        files.push((p.clone(), bytes, c.method));
+    }
+    let notes = match &a.notes {
+        Some(p) => std::fs::read_to_string(p).map_err(|e| format!("cannot read notes {}: {e}", p.display()))?,
+        None => String::new(),
+    };
+    if let Some(r) = &a.report {
+        if let Some(parent) = r.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent).map_err(|e| format!("cannot create {}: {e}", parent.display()))?;
+        }
+    }
+    let mut by_method: Vec<(Method, Vec<String>, Vec<Vec<EpisodeResult>>)> = Vec::new();
+    let t0 = Instant::now();
+    for (path, bytes, method) in &files {
+        let n = cfg.variants.len() * cfg.episodes;
+        let pb = bar(n as u64, a.json, method.name());
+        let results = eval::evaluate(bytes, &cfg, &|_, _| pb.inc(1)).map_err(|e| format!("{}: {e}", path.display()))?;
+        pb.finish_and_clear();
+        match by_method.iter_mut().find(|(m, _, _)| m == method) {
+            Some(e) => {
+                e.1.push(path.display().to_string());
+                e.2.push(results);
+            }
+            None => by_method.push((*method, vec![path.display().to_string()], vec![results])),
+        }
+    }
+    let seconds = t0.elapsed().as_secs_f64();
+    let reports: Vec<_> = by_method
+        .iter()
+        .map(|(m, _, runs)| eval::report(*m, &(0..runs.len() as u64).collect::<Vec<_>>(), runs))
+        .collect();
+    let command = a.command.clone().unwrap_or_else(|| std::env::args().collect::<Vec<_>>().join(" "));
+    let md = eval::markdown(&reports, cfg.episodes, &command, &notes);
+    let doc = json!({
+        "command": "eval", "invocation": command, "config": cfg, "seconds": seconds,
+        "weights": by_method.iter().map(|(m, f, _)| json!({ "method": m.name(), "files": f })).collect::<Vec<_>>(),
+        "reports": reports,
+        "episodes": by_method.iter().map(|(m, _, r)| json!({ "method": m.name(), "runs": r })).collect::<Vec<_>>(),
+    });
+    if let Some(r) = &a.report {
+        let md_path = r.with_extension("md");
+        let json_path = r.with_extension("json");
+        std::fs::write(&md_path, &md).map_err(|e| format!("cannot write {}: {e}", md_path.display()))?;
+        std::fs::write(&json_path, serde_json::to_vec_pretty(&doc).expect("serialises"))
+            .map_err(|e| format!("cannot write {}: {e}", json_path.display()))?;
+    }
+    if a.json {
+        println!("{doc}");
+    } else {
+        println!("{md}");
+        println!("evaluated in {seconds:.0} s");
+    }
+    Ok(())
+}

@@ -1,0 +1,486 @@
+//! Demonstrations and their subtask supervision, built as the paper builds it: expert
+//! episodes are cut into segments at gripper grasp/release events, 8 keyframes are taken per
+//! segment, and a labeller assigns each segment one subtask of the task's vocabulary. The
+//! default labeller reads the simulator's predicates at the keyframes; a noisy one (a stand-in
+//! for a VLM annotator) is sampled 5 times per segment and majority-voted, and segments whose
+//! votes disagree are flagged (the paper's uncertainty-aware refinement).
+use crate::data::features::{chunk_target, step_input};
+use crate::data::vocab::{PromptError, Vocab};
+use crate::model::PromptToken;
+use crate::prelude::*;
+use crate::robot::chunk::{Action, ActionChunk};
+use crate::sim::episode::{run_episode, Decision, EpisodeConfig, ExpertPolicy, Policy};
+use crate::sim::observation::Observation;
+use crate::sim::tasks::{Subtask, Task, TaskError, TaskSpec, Variant};
+use crate::sim::world::World;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// Keyframes per segment the labeller sees.
+pub const KEYFRAMES: usize = 8;
+/// Votes per segment of a sampled labeller.
+pub const VOTES: usize = 5;
+/// Queries of holding still appended after the expert is done, so the policy learns to stop.
+pub const HOLD_QUERIES: usize = 1;
+
+/// Demonstrations per variant, the paper's real-world counts (Open/Close 10+10, Stack 30,
+/// Pour 10+10, Place 20+30+30, Stack & Place 30+30).
+pub fn paper_counts() -> Vec<(Variant, usize)> {
+    Variant::ALL.iter().map(|v| (*v, v.paper_demos())).collect()
+}
+
+/// How demonstrations are collected.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct DemoConfig {
+    pub counts: Vec<(Variant, usize)>,
+    /// Seed of the first episode; episode `i` of a variant uses `seed + i` (held-out evaluation
+    /// seeds start far away, see the evaluation).
+    pub seed: u64,
+    /// Standard deviation (metres) of a drift added to the executed chunk (the expert's clean
+    /// chunk stays the target), so the demonstrations show recoveries from small errors
+    /// (DART-style noise injection). 0 = none.
+    pub noise: f32,
+}
+
+impl Default for DemoConfig {
+    fn default() -> Self {
+        DemoConfig { counts: paper_counts(), seed: 0, noise: 0.006 }
+    }
+}
+
+/// Which simulator facts hold at a keyframe: one flag per subtask of the task's vocabulary
+/// ("its effect holds").
+pub type Facts = Vec<bool>;
+
+/// One demonstration, with what a labeller needs.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Demo {
+    pub spec: TaskSpec,
+    /// Observation at each query, then the final one (after the episode).
+    pub observations: Vec<Observation>,
+    /// The expert's clean chunk at each query (what the policy learns to output).
+    pub actions: Vec<Vec<Action>>,
+    /// Facts at each observation.
+    pub facts: Vec<Facts>,
+    /// The task's subtask vocabulary.
+    pub vocabulary: Vec<Subtask>,
+    /// The canonical subtask list (`subs` baseline), as indices into `vocabulary`.
+    pub full_plan: Vec<usize>,
+    /// The expert's own label per query, as an index into `vocabulary` (ground truth to
+    /// measure labellers against).
+    pub expert_labels: Vec<usize>,
+    /// Subtask texts of the vocabulary.
+    pub texts: Vec<String>,
+}
+
+/// A run of queries between gripper events: `start..end` (query indices).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Segment {
+    pub start: usize,
+    pub end: usize,
+}
+
+impl Segment {
+    /// [`KEYFRAMES`] observation indices spread evenly over the segment (repeated when it is
+    /// shorter), the last one the observation right after the segment.
+    pub fn keyframes(&self) -> [usize; KEYFRAMES] {
+        let span = (self.end - self.start) as f32;
+        core::array::from_fn(|k| self.start + libm::roundf(span * k as f32 / (KEYFRAMES - 1) as f32) as usize)
+    }
+}
+
+/// Cuts a demonstration at gripper grasp/release events: a segment ends with the query whose
+/// chunk closes or opens the gripper.
+pub fn segments(demo: &Demo) -> Vec<Segment> {
+    let mut out = Vec::new();
+    let mut start = 0;
+    let mut closed = false;
+    for (q, chunk) in demo.actions.iter().enumerate() {
+        let mut event = false;
+        for a in chunk {
+            let c = a.gripper > 0.5;
+            if c != closed {
+                closed = c;
+                event = true;
+            }
+        }
+        if event {
+            out.push(Segment { start, end: q + 1 });
+            start = q + 1;
+        }
+    }
+    if start < demo.actions.len() {
+        out.push(Segment { start, end: demo.actions.len() });
+    }
+    out
+}
+
+/// Assigns a segment one subtask of the demo's vocabulary.
+pub trait Labeller {
+    /// The index into `demo.vocabulary` of segment `index` of `segs`.
+    fn label(&mut self, demo: &Demo, segs: &[Segment], index: usize) -> usize;
+}
+
+/// Reads the simulator's predicates at the keyframes: a segment is labelled with the first
+/// subtask whose effect becomes true from its first keyframe on (looking on into the
+/// following segments for a reaching segment that changes nothing itself); a last segment
+/// that changes nothing keeps the previous segment's label.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PredicateLabeller;
+
+impl Labeller for PredicateLabeller {
+    fn label(&mut self, demo: &Demo, segs: &[Segment], index: usize) -> usize {
+        let first = segs[index].keyframes()[0];
+        let before = &demo.facts[first];
+        for seg in &segs[index..] {
+            for k in seg.keyframes() {
+                let now = &demo.facts[k];
+                if let Some(i) = (0..now.len()).find(|&i| now[i] && !before[i]) {
+                    return i;
+                }
+            }
+        }
+        if index > 0 {
+            return self.label(demo, segs, index - 1);
+        }
+        demo.full_plan.first().copied().unwrap_or(0)
+    }
+}
+
+/// A labeller that is wrong at a given rate: with probability `rate` it names another subtask
+/// of the vocabulary, drawn uniformly. Every draw comes from its seed.
+pub struct NoisyLabeller<L: Labeller> {
+    pub base: L,
+    pub rate: f64,
+    rng: ChaCha8Rng,
+}
+
+impl<L: Labeller> NoisyLabeller<L> {
+    pub fn new(base: L, rate: f64, seed: u64) -> Self {
+        Self { base, rate, rng: ChaCha8Rng::seed_from_u64(seed) }
+    }
+}
+
+impl<L: Labeller> Labeller for NoisyLabeller<L> {
+    fn label(&mut self, demo: &Demo, segs: &[Segment], index: usize) -> usize {
+        let truth = self.base.label(demo, segs, index);
+        let n = demo.vocabulary.len();
+        if n > 1 && self.rng.random_bool(self.rate.clamp(0.0, 1.0)) {
+            let other = self.rng.random_range(0..n - 1);
+            if other >= truth { other + 1 } else { other }
+        } else {
+            truth
+        }
+    }
+}
+
+/// A segment's label after voting.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Vote {
+    pub label: usize,
+    /// Share of the votes that disagree with the majority.
+    pub disagreement: f32,
+    /// High disagreement: the segment is flagged for review.
+    pub flagged: bool,
+}
+
+/// Samples a labeller `votes` times on a segment and takes the majority (ties go to the
+/// label seen first). Flagged when at most 3 of 5 agree.
+pub fn vote(labeller: &mut dyn Labeller, demo: &Demo, segs: &[Segment], index: usize, votes: usize) -> Vote {
+    let votes = votes.max(1);
+    let mut seen: Vec<(usize, usize)> = Vec::new();
+    for _ in 0..votes {
+        let l = labeller.label(demo, segs, index);
+        match seen.iter_mut().find(|(x, _)| *x == l) {
+            Some(e) => e.1 += 1,
+            None => seen.push((l, 1)),
+        }
+    }
+    let (label, count) = seen.iter().fold((0, 0), |best, &(l, c)| if c > best.1 { (l, c) } else { best });
+    let disagreement = 1.0 - count as f32 / votes as f32;
+    Vote { label, disagreement, flagged: votes > 1 && disagreement >= 0.4 - 1e-6 }
+}
+
+/// An expert that executes its chunks with a drift added (the clean chunks are kept).
+struct DriftingExpert {
+    inner: ExpertPolicy,
+    rng: ChaCha8Rng,
+    sigma: f32,
+    clean: Vec<Vec<Action>>,
+}
+
+fn gaussian(rng: &mut ChaCha8Rng) -> f32 {
+    // Box–Muller.
+    let u1: f32 = rng.random_range(1e-7..1.0);
+    let u2: f32 = rng.random_range(0.0..1.0);
+    libm::sqrtf(-2.0 * libm::logf(u1)) * libm::cosf(core::f32::consts::TAU * u2)
+}
+
+impl Policy for DriftingExpert {
+    fn reset(&mut self, task: &Task, world: &World) {
+        self.inner.reset(task, world);
+        self.clean.clear();
+    }
+    fn act(&mut self, obs: &Observation, world: &World) -> Option<Decision> {
+        let d = self.inner.act(obs, world)?;
+        let clean = d.chunk.actions().to_vec();
+        self.clean.push(clean.clone());
+        let g0 = clean[0].gripper;
+        let steady = clean.iter().all(|a| (a.gripper - g0).abs() < 1e-6);
+        // No drift while the gripper closes or opens: grasps stay clean, approaches vary.
+        if self.sigma <= 0.0 || !steady || !self.rng.random_bool(0.5) {
+            return Some(d);
+        }
+        let drift: [f32; 3] = core::array::from_fn(|_| self.sigma * gaussian(&mut self.rng));
+        let n = clean.len() as f32;
+        let noisy: Vec<Action> = clean
+            .iter()
+            .map(|a| {
+                let mut a = *a;
+                for i in 0..3 {
+                    a.dpos[i] += drift[i] / n;
+                }
+                a
+            })
+            .collect();
+        Some(Decision { chunk: ActionChunk::new(noisy).ok()?, labels: d.labels })
+    }
+}
+
+/// Why demonstrations could not be built.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum DemoError {
+    #[error("task: {0}")]
+    Task(#[from] TaskError),
+    #[error("prompt: {0}")]
+    Prompt(String),
+}
+
+impl From<PromptError> for DemoError {
+    fn from(e: PromptError) -> Self {
+        DemoError::Prompt(e.to_string())
+    }
+}
+
+fn facts(task: &Task, vocab: &[Subtask], w: &World) -> Facts {
+    vocab.iter().map(|s| task.subtask_done(w, s)).collect()
+}
+
+/// Records one expert demonstration (successful or not; the caller filters).
+pub fn record(spec: &TaskSpec, noise: f32) -> Result<(Demo, bool), DemoError> {
+    let task = Task::new(spec)?;
+    let vocabulary = task.vocabulary();
+    let world0 = task.build()?;
+    let texts: Vec<String> = vocabulary.iter().map(|s| s.prompt.text(&world0)).collect();
+    let full_plan: Vec<usize> = task
+        .full_plan()
+        .iter()
+        .filter_map(|s| vocabulary.iter().position(|v| v.prompt == s.prompt))
+        .collect();
+    let mut policy = DriftingExpert {
+        inner: ExpertPolicy::new(),
+        rng: ChaCha8Rng::seed_from_u64(spec.seed ^ 0x5eed_d1f7),
+        sigma: noise,
+        clean: Vec::new(),
+    };
+    let mut fact_log: Vec<Facts> = Vec::new();
+    let mut final_obs = None;
+    let cfg = EpisodeConfig::default();
+    let ep = run_episode(spec, &mut policy, &cfg, &mut |w, d| {
+        fact_log.push(facts(&task, &vocabulary, w));
+        if d.is_none() {
+            final_obs = Some(Observation::of(w));
+        }
+    })?;
+    let mut observations: Vec<Observation> = ep.queries.iter().map(|q| q.observation.clone()).collect();
+    let mut actions = policy.clean;
+    let mut expert_labels: Vec<usize> = ep
+        .queries
+        .iter()
+        .map(|q| {
+            let s = &q.labels.as_ref().expect("the expert labels its actions")[0].subtask;
+            vocabulary.iter().position(|v| v.prompt == s.prompt).unwrap_or(0)
+        })
+        .collect();
+    // Holding still at the end: the final observation, zero motion, the gripper as it is.
+    if let (Some(obs), Some(last)) = (final_obs, actions.last().cloned()) {
+        let g = last.last().map(|a| a.gripper).unwrap_or(0.0);
+        let hold = vec![Action { dpos: [0.0; 3], drot: [0.0; 3], gripper: g }; last.len()];
+        let final_facts = fact_log.last().cloned().unwrap_or_default();
+        let label = expert_labels.last().copied().unwrap_or(0);
+        for _ in 0..HOLD_QUERIES {
+            observations.push(obs.clone());
+            actions.push(hold.clone());
+            fact_log.push(final_facts.clone());
+            expert_labels.push(label);
+        }
+        observations.push(obs);
+    }
+    let demo = Demo { spec: spec.clone(), observations, actions, facts: fact_log, vocabulary, full_plan, expert_labels, texts };
+    Ok((demo, ep.success))
+}
+
+/// One training sample: a query of a demonstration with its targets.
+#[derive(Clone, Debug)]
+pub struct Sample {
+    pub input: crate::model::StepInput,
+    /// The scaled chunk target.
+    pub chunk: Vec<f32>,
+    /// The labelled subprompt.
+    pub subprompt: Vec<PromptToken>,
+    /// The node the subprompt is about.
+    pub node: usize,
+    /// `subs`: the canonical subtask list.
+    pub subtasks: Vec<PromptToken>,
+    /// Label index into the episode's vocabulary, and whether it matches the expert's.
+    pub label: usize,
+    pub label_correct: bool,
+}
+
+/// A labelled dataset: samples grouped by episode, in time order.
+#[derive(Clone, Debug, Default)]
+pub struct Dataset {
+    pub samples: Vec<Sample>,
+    /// `start..end` of each episode in `samples`.
+    pub episodes: Vec<(usize, usize)>,
+    pub report: LabelReport,
+}
+
+/// What labelling did.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct LabelReport {
+    pub episodes: usize,
+    /// Expert episodes that failed and were left out.
+    pub failed_demos: usize,
+    pub segments: usize,
+    pub flagged_segments: usize,
+    /// Flagged segments whose voted label was wrong.
+    pub flagged_wrong: usize,
+    /// Queries whose label matches the expert's own label.
+    pub query_accuracy: f64,
+    pub queries: usize,
+    /// The first few flagged segments: variant, seed, segment, votes' majority and truth.
+    pub flagged: Vec<FlaggedSegment>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct FlaggedSegment {
+    pub variant: Variant,
+    pub seed: u64,
+    pub start: usize,
+    pub end: usize,
+    pub label: String,
+    pub expert: String,
+    pub disagreement: f32,
+}
+
+/// Labels demonstrations and turns them into samples.
+pub fn label(demos: &[Demo], labeller: &mut dyn Labeller, votes: usize) -> Result<Dataset, DemoError> {
+    let vocab = Vocab::suite();
+    let mut ds = Dataset::default();
+    let mut correct = 0usize;
+    for demo in demos {
+        let segs = segments(demo);
+        let obs0 = &demo.observations[0];
+        let task = Task::new(&demo.spec)?;
+        let goal = vocab.encode(&task.prompt, obs0)?;
+        let mut subtasks = Vec::new();
+        for &i in &demo.full_plan {
+            subtasks.extend(vocab.encode(&demo.vocabulary[i].prompt, obs0)?);
+        }
+        let encoded: Vec<Vec<PromptToken>> =
+            demo.vocabulary.iter().map(|s| vocab.encode(&s.prompt, obs0)).collect::<Result<_, _>>()?;
+        let start = ds.samples.len();
+        for (si, seg) in segs.iter().enumerate() {
+            let v = vote(labeller, demo, &segs, si, votes);
+            ds.report.segments += 1;
+            let truth = demo.expert_labels[seg.start];
+            if v.flagged {
+                ds.report.flagged_segments += 1;
+                if v.label != truth {
+                    ds.report.flagged_wrong += 1;
+                }
+                if ds.report.flagged.len() < 20 {
+                    ds.report.flagged.push(FlaggedSegment {
+                        variant: demo.spec.variant,
+                        seed: demo.spec.seed,
+                        start: seg.start,
+                        end: seg.end,
+                        label: demo.texts[v.label].clone(),
+                        expert: demo.texts[truth].clone(),
+                        disagreement: v.disagreement,
+                    });
+                }
+            }
+            for q in seg.start..seg.end {
+                let obs = &demo.observations[q];
+                let about = demo.vocabulary[v.label].about;
+                let node = obs.overhead.iter().position(|t| t.slot == about.0).unwrap_or(0);
+                let ok = v.label == demo.expert_labels[q];
+                correct += ok as usize;
+                ds.samples.push(Sample {
+                    input: step_input(obs, goal.clone()),
+                    chunk: chunk_target(&demo.actions[q]),
+                    subprompt: encoded[v.label].clone(),
+                    node,
+                    subtasks: subtasks.clone(),
+                    label: v.label,
+                    label_correct: ok,
+                });
+            }
+        }
+        ds.episodes.push((start, ds.samples.len()));
+        ds.report.episodes += 1;
+    }
+    ds.report.queries = ds.samples.len();
+    ds.report.query_accuracy = correct as f64 / ds.samples.len().max(1) as f64;
+    Ok(ds)
+}
+
+/// Collects the demonstrations of a configuration (failed expert episodes are left out and
+/// counted), calling `progress` after each episode.
+pub fn collect(cfg: &DemoConfig, progress: &mut dyn FnMut(usize, usize)) -> Result<(Vec<Demo>, usize), DemoError> {
+    let total: usize = cfg.counts.iter().map(|(_, n)| n).sum();
+    let mut demos = Vec::with_capacity(total);
+    let mut failed = 0;
+    let mut done = 0;
+    for (variant, n) in &cfg.counts {
+        for i in 0..*n {
+            let spec = TaskSpec::new(*variant, cfg.seed + i as u64);
+            let (demo, ok) = record(&spec, cfg.noise)?;
+            if ok {
+                demos.push(demo);
+            } else {
+                failed += 1;
+            }
+            done += 1;
+            progress(done, total);
+        }
+    }
+    Ok((demos, failed))
+}
+
+/// Sanity check used by tests and the training command: every observation has a query.
+pub fn check(demo: &Demo) -> bool {
+    demo.observations.len() == demo.actions.len() + 1 && demo.facts.len() == demo.observations.len()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn place_lid_closed_segments_are_labelled_open_then_place() {
+        let (demo, ok) = record(&TaskSpec::new(Variant::PlaceLidClosed, 3), 0.0).unwrap();
+        assert!(ok && check(&demo));
+        let segs = segments(&demo);
+        assert!(segs.len() >= 4, "reach lid, open, reach object, place (+ retreat): {segs:?}");
+        let labels: Vec<usize> = (0..segs.len()).map(|i| PredicateLabeller.label(&demo, &segs, i)).collect();
+        let open = demo.texts.iter().position(|t| t.starts_with("open")).unwrap();
+        let put = demo.texts.iter().position(|t| t.starts_with("put")).unwrap();
+        assert_eq!(labels[0], open);
+        assert_eq!(labels[1], open);
+        assert!(labels[2..].iter().all(|&l| l == put), "{labels:?} {:?}", demo.texts);
+    }
+}

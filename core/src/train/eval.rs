@@ -1,0 +1,352 @@
+//! Closed-loop evaluation in the simulator on held-out seeds, and its report: success rates
+//! per variant with 95% confidence intervals (the paper's real-world table), the staged score
+//! by initial lid state (its breakdown table), read-back subtask accuracy and redundant opens.
+use crate::agent::ModelPolicy;
+use crate::model::weights;
+use crate::model::Method;
+use crate::prelude::*;
+use crate::sim::episode::{run_episode, Decision, EpisodeConfig, ExpertPolicy, Policy};
+use crate::sim::observation::Observation;
+use crate::sim::tasks::{Subtask, Task, TaskSpec, Variant};
+use crate::sim::world::World;
+use burn::tensor::Device;
+use serde::{Deserialize, Serialize};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+/// Evaluation seeds start here; demonstrations use seeds from 0, far below.
+pub const EVAL_SEED_BASE: u64 = 1_000_000;
+
+/// What to evaluate.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct EvalConfig {
+    pub variants: Vec<Variant>,
+    /// Episodes per variant.
+    pub episodes: usize,
+    /// Seed of the first episode of each variant (`base + i`).
+    pub seed_base: u64,
+    /// Horizon: the expert's number of chunks on the same seed plus this many.
+    pub extra_chunks: usize,
+    /// Worker threads.
+    pub threads: usize,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        EvalConfig {
+            variants: Variant::ALL.to_vec(),
+            episodes: 50,
+            seed_base: EVAL_SEED_BASE,
+            extra_chunks: 8,
+            threads: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+        }
+    }
+}
+
+/// One evaluated episode.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct EpisodeResult {
+    pub variant: Variant,
+    pub seed: u64,
+    pub success: bool,
+    pub stages: [u32; 4],
+    pub redundant_opens: u32,
+    pub chunks: usize,
+    pub expert_chunks: usize,
+    /// Queries whose read-back subprompt named the subtask the scene needed next, of all
+    /// queries (methods with a projector).
+    pub subtask_correct: Option<(u32, u32)>,
+}
+
+/// Wraps a model policy and scores its read-back against the subtask the scene needs next.
+struct Scored {
+    inner: ModelPolicy,
+    task: Option<Task>,
+    plan: Vec<Subtask>,
+    texts: Vec<String>,
+    correct: u32,
+    total: u32,
+}
+
+impl Policy for Scored {
+    fn reset(&mut self, task: &Task, world: &World) {
+        self.inner.reset(task, world);
+        self.plan = task.plan(world);
+        self.texts = self.plan.iter().map(|s| s.prompt.text(world)).collect();
+        self.task = Some(task.clone());
+    }
+    fn act(&mut self, obs: &Observation, world: &World) -> Option<Decision> {
+        let d = self.inner.act(obs, world)?;
+        if let (Some(task), Some(insight)) = (&self.task, self.inner.last_insight()) {
+            if let Some(said) = &insight.subprompt {
+                let next = self.plan.iter().position(|s| !task.subtask_done(world, s));
+                let truth = next.or(self.plan.len().checked_sub(1)).map(|i| &self.texts[i]);
+                self.total += 1;
+                self.correct += (truth == Some(said)) as u32;
+            }
+        }
+        Some(d)
+    }
+}
+
+/// Evaluates one weight file; results in (variant, seed) order.
+pub fn evaluate(weights_bytes: &[u8], cfg: &EvalConfig, progress: &(dyn Fn(usize, usize) + Sync)) -> Result<Vec<EpisodeResult>, String> {
+    let device = Device::flex();
+    // Refuse a bad file before starting threads.
+    weights::from_bytes(weights_bytes, &device, None).map_err(|e| e.to_string())?;
+    let jobs: Vec<(Variant, u64)> = cfg
+        .variants
+        .iter()
+        .flat_map(|v| (0..cfg.episodes).map(move |i| (*v, cfg.seed_base + i as u64)))
+        .collect();
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<Result<EpisodeResult, String>>>> = Mutex::new(vec![None; jobs.len()]);
+    std::thread::scope(|s| {
+        for _ in 0..cfg.threads.max(1) {
+            s.spawn(|| {
+                let mut policy = match ModelPolicy::from_bytes(weights_bytes, &device) {
+                    Ok(p) => Scored { inner: p, task: None, plan: vec![], texts: vec![], correct: 0, total: 0 },
+                    Err(_) => return,
+                };
+                loop {
+                    let i = next.fetch_add(1, Ordering::SeqCst);
+                    let Some(&(variant, seed)) = jobs.get(i) else { break };
+                    let r = one(&mut policy, variant, seed, cfg.extra_chunks);
+                    results.lock().unwrap()[i] = Some(r);
+                    progress(done.fetch_add(1, Ordering::SeqCst) + 1, jobs.len());
+                }
+            });
+        }
+    });
+    results.into_inner().unwrap().into_iter().map(|r| r.unwrap_or_else(|| Err("worker failed".into()))).collect()
+}
+
+fn one(policy: &mut Scored, variant: Variant, seed: u64, extra: usize) -> Result<EpisodeResult, String> {
+    let spec = TaskSpec::new(variant, seed);
+    let expert = run_episode(&spec, &mut ExpertPolicy::new(), &EpisodeConfig::default(), &mut |_, _| {})
+        .map_err(|e| e.to_string())?;
+    let cfg = EpisodeConfig { max_chunks: expert.queries.len() + extra, stop_on_success: true, ..EpisodeConfig::default() };
+    policy.correct = 0;
+    policy.total = 0;
+    let ep = run_episode(&spec, policy, &cfg, &mut |_, _| {}).map_err(|e| e.to_string())?;
+    Ok(EpisodeResult {
+        variant,
+        seed,
+        success: ep.success,
+        stages: ep.score.stages,
+        redundant_opens: ep.monitor.redundant_opens,
+        chunks: ep.queries.len(),
+        expert_chunks: expert.queries.len(),
+        subtask_correct: (policy.total > 0).then_some((policy.correct, policy.total)),
+    })
+}
+
+/// A proportion with its Wilson 95% interval.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Rate {
+    pub k: usize,
+    pub n: usize,
+    pub rate: f64,
+    pub lo: f64,
+    pub hi: f64,
+}
+
+impl Rate {
+    pub fn wilson(k: usize, n: usize) -> Rate {
+        if n == 0 {
+            return Rate { k, n, rate: 0.0, lo: 0.0, hi: 0.0 };
+        }
+        let z = 1.959964f64;
+        let (nf, p) = (n as f64, k as f64 / n as f64);
+        let den = 1.0 + z * z / nf;
+        let centre = (p + z * z / (2.0 * nf)) / den;
+        let half = z * (p * (1.0 - p) / nf + z * z / (4.0 * nf * nf)).sqrt() / den;
+        Rate { k, n, rate: p, lo: (centre - half).max(0.0), hi: (centre + half).min(1.0) }
+    }
+}
+
+/// A mean with its normal 95% interval.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Mean {
+    pub n: usize,
+    pub mean: f64,
+    pub half_width: f64,
+}
+
+impl Mean {
+    pub fn of(xs: &[f64]) -> Mean {
+        let n = xs.len();
+        if n == 0 {
+            return Mean { n, mean: 0.0, half_width: 0.0 };
+        }
+        let m = xs.iter().sum::<f64>() / n as f64;
+        let var = if n > 1 { xs.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (n - 1) as f64 } else { 0.0 };
+        Mean { n, mean: m, half_width: 1.959964 * (var / n as f64).sqrt() }
+    }
+}
+
+/// One method's results, over its training seeds.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct MethodReport {
+    pub method: Method,
+    /// Training seeds evaluated.
+    pub seeds: Vec<u64>,
+    /// Success per variant, pooled over seeds.
+    pub success: Vec<(Variant, Rate)>,
+    /// Success per family (the paper's table rows), pooled.
+    pub families: Vec<(String, Rate)>,
+    /// Average over variants (equal weight), with a normal interval.
+    pub average: Mean,
+    /// Average success of each training seed.
+    pub per_seed_average: Vec<f64>,
+    /// Staged score per stage for the staged variants: mean points with intervals.
+    pub stages: Vec<(Variant, [Mean; 4], Mean)>,
+    /// Read-back subtask accuracy over all queries.
+    pub subtask_accuracy: Option<Rate>,
+    /// Redundant opens per episode on the lid-open variants.
+    pub redundant_opens: Option<Mean>,
+}
+
+/// Aggregates the episodes of one method (one vector per training seed).
+pub fn report(method: Method, seeds: &[u64], runs: &[Vec<EpisodeResult>]) -> MethodReport {
+    let all: Vec<&EpisodeResult> = runs.iter().flatten().collect();
+    let mut variants: Vec<Variant> = Vec::new();
+    for r in &all {
+        if !variants.contains(&r.variant) {
+            variants.push(r.variant);
+        }
+    }
+    let rate = |f: &dyn Fn(&EpisodeResult) -> bool| {
+        let sel: Vec<&&EpisodeResult> = all.iter().filter(|r| f(r)).collect();
+        Rate::wilson(sel.iter().filter(|r| r.success).count(), sel.len())
+    };
+    let success: Vec<(Variant, Rate)> = variants.iter().map(|v| (*v, rate(&|r| r.variant == *v))).collect();
+    let mut families: Vec<(String, Rate)> = Vec::new();
+    for v in &variants {
+        let f = v.family();
+        if !families.iter().any(|(n, _)| n == f) {
+            families.push((f.to_string(), rate(&|r| r.variant.family() == f)));
+        }
+    }
+    let nv = success.len().max(1) as f64;
+    let mean = success.iter().map(|(_, r)| r.rate).sum::<f64>() / nv;
+    let var = success.iter().map(|(_, r)| r.rate * (1.0 - r.rate) / r.n.max(1) as f64).sum::<f64>() / (nv * nv);
+    let average = Mean { n: all.len(), mean, half_width: 1.959964 * var.sqrt() };
+    let per_seed_average = runs
+        .iter()
+        .map(|run| {
+            let per: Vec<f64> = variants
+                .iter()
+                .map(|v| {
+                    let sel: Vec<&EpisodeResult> = run.iter().filter(|r| r.variant == *v).collect();
+                    sel.iter().filter(|r| r.success).count() as f64 / sel.len().max(1) as f64
+                })
+                .collect();
+            per.iter().sum::<f64>() / per.len().max(1) as f64
+        })
+        .collect();
+    let stages = variants
+        .iter()
+        .filter(|v| v.staged())
+        .map(|v| {
+            let sel: Vec<&&EpisodeResult> = all.iter().filter(|r| r.variant == *v).collect();
+            let st: [Mean; 4] = core::array::from_fn(|k| Mean::of(&sel.iter().map(|r| r.stages[k] as f64).collect::<Vec<_>>()));
+            let total = Mean::of(&sel.iter().map(|r| r.stages.iter().sum::<u32>() as f64).collect::<Vec<_>>());
+            (*v, st, total)
+        })
+        .collect();
+    let (c, t) = all.iter().filter_map(|r| r.subtask_correct).fold((0usize, 0usize), |(a, b), (c, t)| (a + c as usize, b + t as usize));
+    let open: Vec<f64> = all.iter().filter(|r| r.variant.lid_open() == Some(true) && r.variant.staged()).map(|r| r.redundant_opens as f64).collect();
+    MethodReport {
+        method,
+        seeds: seeds.to_vec(),
+        success,
+        families,
+        average,
+        per_seed_average,
+        stages,
+        subtask_accuracy: (t > 0).then(|| Rate::wilson(c, t)),
+        redundant_opens: (!open.is_empty()).then(|| Mean::of(&open)),
+    }
+}
+
+fn pct(r: &Rate) -> String {
+    format!("{:.1} [{:.1}, {:.1}]", 100.0 * r.rate, 100.0 * r.lo, 100.0 * r.hi)
+}
+
+/// The markdown report.
+pub fn markdown(reports: &[MethodReport], episodes: usize, command: &str, notes: &str) -> String {
+    let mut s = String::new();
+    s.push_str("# Real-world suite in simulation: goal-only vs subtask-concatenating vs iSTAR\n\n");
+    s.push_str(&format!("Produced by:\n\n```\n{command}\n```\n\n"));
+    s.push_str(notes);
+    s.push_str(&format!(
+        "\n## Success rate (%) per variant, {} episodes per variant and training seed, pooled; 95% Wilson intervals\n\n",
+        episodes
+    ));
+    s.push_str("| Variant |");
+    for r in reports {
+        s.push_str(&format!(" {} |", r.method.name()));
+    }
+    s.push_str("\n|---|");
+    for _ in reports {
+        s.push_str("---|");
+    }
+    s.push('\n');
+    if let Some(first) = reports.first() {
+        for (i, (v, _)) in first.success.iter().enumerate() {
+            s.push_str(&format!("| {} |", v.name()));
+            for r in reports {
+                s.push_str(&format!(" {} |", r.success.get(i).map(|x| pct(&x.1)).unwrap_or_default()));
+            }
+            s.push('\n');
+        }
+        s.push_str("| **Average SR** |");
+        for r in reports {
+            s.push_str(&format!(" **{:.1}** ± {:.1} |", 100.0 * r.average.mean, 100.0 * r.average.half_width));
+        }
+        s.push_str("\n| per-seed averages |");
+        for r in reports {
+            let v: Vec<String> = r.per_seed_average.iter().map(|x| format!("{:.1}", 100.0 * x)).collect();
+            s.push_str(&format!(" {} |", v.join(" / ")));
+        }
+        s.push_str("\n\n## Success rate (%) per family (the paper's Table \"Real-world task success rates\")\n\n| Task |");
+        for r in reports {
+            s.push_str(&format!(" {} |", r.method.name()));
+        }
+        s.push_str("\n|---|");
+        for _ in reports {
+            s.push_str("---|");
+        }
+        s.push('\n');
+        for (i, (f, _)) in first.families.iter().enumerate() {
+            s.push_str(&format!("| {f} |"));
+            for r in reports {
+                s.push_str(&format!(" {} |", r.families.get(i).map(|x| pct(&x.1)).unwrap_or_default()));
+            }
+            s.push('\n');
+        }
+        s.push_str("\n## Staged score (mean points, ± 95% half-width), the paper's Table \"Detailed performance breakdown\"\n\n");
+        s.push_str("| Variant (initial lid) | Method | Stage 1 (20) | Stage 2 (20) | Stage 3 reasoning (30) | Stage 4 (30) | Total (100) |\n|---|---|---|---|---|---|---|\n");
+        for (i, (v, _, _)) in first.stages.iter().enumerate() {
+            for r in reports {
+                if let Some((_, st, tot)) = r.stages.get(i) {
+                    let lid = if v.lid_open() == Some(true) { "open" } else { "closed" };
+                    s.push_str(&format!("| {} ({lid}) | {} |", v.name(), r.method.name()));
+                    for m in st {
+                        s.push_str(&format!(" {:.1} ± {:.1} |", m.mean, m.half_width));
+                    }
+                    s.push_str(&format!(" **{:.1}** ± {:.1} |\n", tot.mean, tot.half_width));
+                }
+            }
+        }
+        s.push_str("\n## Reasoning\n\n| Method | read-back subtask accuracy (%) | redundant opens per lid-open episode |\n|---|---|---|\n");
+        for r in reports {
+            let acc = r.subtask_accuracy.as_ref().map(pct).unwrap_or_else(|| "n/a (no projector)".into());
+            let red = r.redundant_opens.map(|m| format!("{:.2} ± {:.2}", m.mean, m.half_width)).unwrap_or_default();
+            s.push_str(&format!("| {} | {acc} | {red} |\n", r.method.name()));
+        }
+    }
+    s
+}

@@ -1,0 +1,489 @@
+//! Training (std, native): behaviour cloning of the expert's chunks with the paper's subtask
+//! supervision, for any method and size, with checkpoints that can be resumed exactly.
+//!
+//! Batches are built from `lanes` episodes played side by side: each lane walks one
+//! demonstration from its first query to its last, carrying the concept graph's state
+//! (eq. 3's GRU hidden and a_{t-1}) as at inference, with the gradient cut between queries
+//! (truncated backpropagation through time), then takes the next episode of a seeded shuffle.
+//! Lanes start staggered, so a batch mixes early and late queries of different tasks.
+pub mod eval;
+pub mod metrics;
+
+use crate::data::demos::Dataset;
+use crate::data::features::{suite_config, ModelSize};
+use crate::model::tensors::to_vec;
+use crate::model::weights::{self, WeightsError};
+use crate::model::{ActionTarget, GraphState, IstarConfig, IstarModel, Method, ModelError, PromptToken, StepInput, StepTarget};
+use burn::grad_clipping::GradientClippingConfig;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+use std::vec::Vec;
+use crate::prelude::*;
+
+pub use metrics::{MetricsLog, Record};
+
+/// Everything that decides a training run. Defaults: the authors' release weighs the
+/// structure (order) and subprompt terms at 0.1 against the action term at 1.0, λ = 0.01.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct TrainConfig {
+    pub method: Method,
+    pub size: ModelSize,
+    /// Optimizer steps.
+    pub steps: usize,
+    /// Episodes played side by side = batch size.
+    pub lanes: usize,
+    /// Peak learning rate (Adam), after a linear warm-up, then cosine decay to `min_lr`.
+    pub lr: f64,
+    pub warmup: usize,
+    pub min_lr: f64,
+    /// Gradient norm clipping.
+    pub grad_clip: f32,
+    pub w_action: f64,
+    pub w_structure: f64,
+    pub w_subprompt: f64,
+    /// λ of eq. 7.
+    pub lambda_entropy: f64,
+    /// Seed of the initialisation and of the episode order.
+    pub seed: u64,
+    /// Steps between checkpoints (0 = only at the end).
+    pub checkpoint_every: usize,
+    /// Steps between metric records.
+    pub log_every: usize,
+}
+
+impl TrainConfig {
+    pub fn new(method: Method, size: ModelSize, seed: u64) -> Self {
+        TrainConfig {
+            method,
+            size,
+            steps: 1500,
+            lanes: 32,
+            lr: 1e-3,
+            warmup: 100,
+            min_lr: 2e-5,
+            grad_clip: 1.0,
+            w_action: 1.0,
+            w_structure: 0.1,
+            w_subprompt: 0.1,
+            lambda_entropy: 0.01,
+            seed,
+            checkpoint_every: 500,
+            log_every: 25,
+        }
+    }
+
+    /// The model configuration this run trains.
+    pub fn model_config(&self) -> IstarConfig {
+        suite_config(self.method, self.size)
+            .with_w_action(self.w_action)
+            .with_w_structure(self.w_structure)
+            .with_w_subprompt(self.w_subprompt)
+            .with_lambda_entropy(self.lambda_entropy)
+    }
+
+    /// Learning rate at a step: linear warm-up, then cosine decay.
+    pub fn lr_at(&self, step: usize) -> f64 {
+        if step < self.warmup {
+            return self.lr * (step + 1) as f64 / self.warmup as f64;
+        }
+        let span = (self.steps.saturating_sub(self.warmup)).max(1) as f64;
+        let t = ((step - self.warmup) as f64 / span).min(1.0);
+        self.min_lr + 0.5 * (self.lr - self.min_lr) * (1.0 + (core::f64::consts::PI * t).cos())
+    }
+
+    pub fn validate(&self) -> Result<(), TrainError> {
+        let bad = |m: &str| Err(TrainError::Config(m.into()));
+        if self.steps == 0 || self.lanes == 0 || self.log_every == 0 {
+            return bad("steps, lanes and log_every must be positive");
+        }
+        if !(self.lr > 0.0 && self.lr.is_finite()) || self.min_lr < 0.0 || self.min_lr > self.lr {
+            return bad("need 0 <= min_lr <= lr and lr > 0");
+        }
+        for (n, w) in [("w_action", self.w_action), ("w_structure", self.w_structure), ("w_subprompt", self.w_subprompt), ("lambda_entropy", self.lambda_entropy)] {
+            if !(w >= 0.0 && w.is_finite()) {
+                return Err(TrainError::Config(format!("{n} must be a finite number >= 0, got {w}")));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Why training stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error("bad training configuration: {0}")]
+    Config(String),
+    #[error("the dataset has no episodes")]
+    EmptyData,
+    #[error("model: {0}")]
+    Model(#[from] ModelError),
+    #[error("{0}")]
+    Weights(#[from] WeightsError),
+    #[error("checkpoint {path}: {what}")]
+    Checkpoint { path: String, what: String },
+    #[error("{path}: {err}")]
+    Io { path: String, err: std::io::Error },
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
+    move |err| TrainError::Io { path: path.display().to_string(), err }
+}
+
+/// Where each lane is.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+struct Lane {
+    episode: usize,
+    query: usize,
+}
+
+/// The resumable part of a run besides the weights and the optimizer.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct Progress {
+    config: TrainConfig,
+    step: usize,
+    epoch: u64,
+    cursor: usize,
+    lanes: Vec<Lane>,
+    /// Whether each lane's state must be reset before its next query.
+    fresh: Vec<bool>,
+    elapsed_s: f64,
+    /// Episodes and samples of the dataset it was trained on (checked on resume).
+    data_episodes: usize,
+    data_samples: usize,
+}
+
+/// The episode order of an epoch.
+fn order(seed: u64, epoch: u64, n: usize) -> Vec<usize> {
+    let mut o: Vec<usize> = (0..n).collect();
+    o.shuffle(&mut ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ epoch));
+    o
+}
+
+/// The outcome of a run.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TrainSummary {
+    pub config: TrainConfig,
+    pub steps: usize,
+    pub samples_seen: usize,
+    pub seconds: f64,
+    pub final_record: Option<Record>,
+    pub params: usize,
+    pub weights: String,
+}
+
+/// A training run writing into `out` (checkpoints, metrics, the final weights).
+pub struct Trainer<'a> {
+    cfg: TrainConfig,
+    data: &'a Dataset,
+    out: PathBuf,
+}
+
+/// Name of the final weight file in the output folder.
+pub const FINAL_WEIGHTS: &str = "model.istar";
+const CHECKPOINT_DIR: &str = "checkpoint";
+
+impl<'a> Trainer<'a> {
+    pub fn new(cfg: TrainConfig, data: &'a Dataset, out: &Path) -> Result<Self, TrainError> {
+        cfg.validate()?;
+        if data.episodes.is_empty() {
+            return Err(TrainError::EmptyData);
+        }
+        std::fs::create_dir_all(out).map_err(io(out))?;
+        // Fail now, not after an hour, if the folder is not writable.
+        let probe = out.join(".write-test");
+        std::fs::write(&probe, b"").map_err(io(&probe))?;
+        let _ = std::fs::remove_file(&probe);
+        Ok(Self { cfg, data, out: out.to_path_buf() })
+    }
+
+    /// The checkpoint folder of a run's output folder.
+    pub fn checkpoint_path(out: &Path) -> PathBuf {
+        out.join(CHECKPOINT_DIR)
+    }
+
+    /// Runs to `cfg.steps`, from the checkpoint in the output folder if `resume` is set.
+    /// `on_record` sees each metrics record (for a progress bar).
+    pub fn run(&self, resume: bool, on_record: &mut dyn FnMut(&Record)) -> Result<TrainSummary, TrainError> {
+        self.run_until(resume, None, on_record)
+    }
+
+    /// As [`Trainer::run`], but stops (with a checkpoint, as if interrupted) after step `until`.
+    pub fn run_until(&self, resume: bool, until: Option<usize>, on_record: &mut dyn FnMut(&Record)) -> Result<TrainSummary, TrainError> {
+        let cfg = &self.cfg;
+        let last = until.unwrap_or(cfg.steps).min(cfg.steps);
+        let mcfg = cfg.model_config();
+        let dev = Device::flex().autodiff();
+        let n_eps = self.data.episodes.len();
+        let mut optim = AdamConfig::new()
+            .with_grad_clipping(Some(GradientClippingConfig::Norm(cfg.grad_clip)))
+            .init();
+        let ckpt = Self::checkpoint_path(&self.out);
+        let (mut model, mut progress, mut states) = if resume {
+            let (m, o, p, s) = load_checkpoint(&ckpt, &dev, cfg, &mcfg)?;
+            if p.data_episodes != n_eps || p.data_samples != self.data.samples.len() {
+                return Err(TrainError::Checkpoint {
+                    path: ckpt.display().to_string(),
+                    what: format!(
+                        "it was trained on {} episodes / {} samples, this dataset has {} / {}: use the same demonstrations",
+                        p.data_episodes, p.data_samples, n_eps, self.data.samples.len()
+                    ),
+                });
+            }
+            optim = optim.from_bytes(o).map_err(|e| TrainError::Checkpoint {
+                path: ckpt.display().to_string(),
+                what: format!("optimizer state: {e:?}"),
+            })?;
+            (m, p, s)
+        } else {
+            dev.seed(cfg.seed);
+            let m = IstarModel::init(&mcfg, &dev)?;
+            let o = order(cfg.seed, 0, n_eps);
+            // Staggered start: lane i begins i/lanes of the way into its first episode.
+            let lanes: Vec<Lane> = (0..cfg.lanes)
+                .map(|i| {
+                    let episode = o[i % n_eps];
+                    let (a, b) = self.data.episodes[episode];
+                    Lane { episode, query: (b - a) * i / cfg.lanes }
+                })
+                .collect();
+            let p = Progress {
+                config: cfg.clone(),
+                step: 0,
+                epoch: 0,
+                cursor: cfg.lanes.min(n_eps),
+                fresh: vec![true; cfg.lanes],
+                lanes,
+                elapsed_s: 0.0,
+                data_episodes: n_eps,
+                data_samples: self.data.samples.len(),
+            };
+            (m, p, None)
+        };
+        let mut log = MetricsLog::open(&self.out, resume && progress.step > 0)?;
+        log.truncate_after(progress.step)?;
+        let t0 = Instant::now();
+        let base_elapsed = progress.elapsed_s;
+        let mut acc = metrics::Accumulator::default();
+        let stateful = cfg.method.has_pre_action();
+        let b = cfg.lanes;
+        let (n, d) = (mcfg.n_nodes(), mcfg.d_model);
+        while progress.step < last {
+            let step = progress.step;
+            // The batch: the current query of every lane.
+            let mut inputs: Vec<StepInput> = Vec::with_capacity(b);
+            let mut targets: Vec<StepTarget> = Vec::with_capacity(b);
+            let mut subtasks: Vec<Vec<PromptToken>> = Vec::with_capacity(b);
+            for lane in &progress.lanes {
+                let (a, _) = self.data.episodes[lane.episode];
+                let s = &self.data.samples[a + lane.query];
+                inputs.push(s.input.clone());
+                subtasks.push(s.subtasks.clone());
+                targets.push(StepTarget {
+                    action: ActionTarget::Chunk(s.chunk.clone()),
+                    subprompt: Some(s.subprompt.clone()),
+                    node: Some(s.node),
+                });
+            }
+            // Lanes that start an episode begin from h_0 = 0, a_0 = 0.
+            let state = if stateful {
+                states.take().map(|st: GraphState| {
+                    let keep: Vec<f32> = progress.fresh.iter().map(|f| if *f { 0.0 } else { 1.0 }).collect();
+                    let mask2 = Tensor::<2>::from_data(TensorData::new(keep.clone(), [b, 1]), &dev);
+                    let mask3 = Tensor::<3>::from_data(TensorData::new(keep, [b, 1, 1]), &dev);
+                    GraphState {
+                        hidden: st.hidden.map(|h| h * mask3.expand([b, n, d])),
+                        action: st.action * mask2.expand([b, d]),
+                    }
+                })
+            } else {
+                None
+            };
+            let subs = (cfg.method == Method::Subs).then_some(subtasks.as_slice());
+            let (out, losses) = model.forward_train(&inputs, state, subs, &targets)?;
+            states = out.state.map(GraphState::detach);
+            let rec = metrics::StepLosses::read(&losses);
+            let grads = GradientsParams::from_grads(losses.total.backward(), &model);
+            let lr = cfg.lr_at(step);
+            model = optim.step(lr, model, grads);
+            acc.add(&rec, b);
+
+            // Advance the lanes.
+            for (i, lane) in progress.lanes.iter_mut().enumerate() {
+                let (a, e) = self.data.episodes[lane.episode];
+                lane.query += 1;
+                progress.fresh[i] = false;
+                if a + lane.query >= e {
+                    if progress.cursor >= n_eps {
+                        progress.epoch += 1;
+                        progress.cursor = 0;
+                    }
+                    lane.episode = order(cfg.seed, progress.epoch, n_eps)[progress.cursor];
+                    lane.query = 0;
+                    progress.cursor += 1;
+                    progress.fresh[i] = true;
+                }
+            }
+            progress.step += 1;
+            progress.elapsed_s = base_elapsed + t0.elapsed().as_secs_f64();
+            if progress.step % cfg.log_every == 0 || progress.step == cfg.steps {
+                let r = acc.take(progress.step, progress.epoch, lr, progress.elapsed_s);
+                log.write(&r)?;
+                on_record(&r);
+            }
+            let at_checkpoint = cfg.checkpoint_every > 0 && progress.step % cfg.checkpoint_every == 0;
+            if at_checkpoint || progress.step == last {
+                let o = optim.into_bytes().map_err(|e| TrainError::Checkpoint {
+                    path: ckpt.display().to_string(),
+                    what: format!("optimizer state: {e:?}"),
+                })?;
+                save_checkpoint(&ckpt, &model, &o, &progress, states.as_ref())?;
+            }
+        }
+        let weights_path = self.out.join(FINAL_WEIGHTS);
+        if progress.step == cfg.steps {
+            weights::save(&model, &weights_path)?;
+        }
+        log.plot(&self.out)?;
+        Ok(TrainSummary {
+            config: cfg.clone(),
+            steps: progress.step,
+            samples_seen: progress.step * b,
+            seconds: progress.elapsed_s,
+            final_record: log.last().cloned(),
+            params: model.param_counts().total,
+            weights: weights_path.display().to_string(),
+        })
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TrainError> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".partial");
+    let tmp = PathBuf::from(tmp);
+    std::fs::write(&tmp, bytes).map_err(io(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(io(path))
+}
+
+fn state_bytes(state: Option<&GraphState>) -> Vec<u8> {
+    let mut out = Vec::new();
+    let mut put = |v: Option<Vec<f32>>, dims: Vec<usize>| {
+        let v = v.unwrap_or_default();
+        out.extend_from_slice(&(dims.len() as u32).to_le_bytes());
+        for d in &dims {
+            out.extend_from_slice(&(*d as u64).to_le_bytes());
+        }
+        out.extend_from_slice(&(v.len() as u64).to_le_bytes());
+        for x in v {
+            out.extend_from_slice(&x.to_le_bytes());
+        }
+    };
+    match state {
+        Some(s) => {
+            put(s.hidden.as_ref().map(|h| to_vec(h.clone())), s.hidden.as_ref().map(|h| h.dims().to_vec()).unwrap_or_default());
+            put(Some(to_vec(s.action.clone())), s.action.dims().to_vec());
+        }
+        None => {
+            put(None, vec![]);
+            put(None, vec![]);
+        }
+    }
+    out
+}
+
+fn read_state(bytes: &[u8], dev: &Device) -> Option<Option<GraphState>> {
+    let mut at = 0usize;
+    let mut take = |n: usize| -> Option<&[u8]> {
+        let s = bytes.get(at..at + n)?;
+        at += n;
+        Some(s)
+    };
+    let mut parts: Vec<(Vec<usize>, Vec<f32>)> = Vec::new();
+    for _ in 0..2 {
+        let rank = u32::from_le_bytes(take(4)?.try_into().ok()?) as usize;
+        if rank > 4 {
+            return None;
+        }
+        let mut dims = Vec::new();
+        for _ in 0..rank {
+            dims.push(u64::from_le_bytes(take(8)?.try_into().ok()?) as usize);
+        }
+        let len = u64::from_le_bytes(take(8)?.try_into().ok()?) as usize;
+        if len != dims.iter().product::<usize>() && !(rank == 0 && len == 0) {
+            return None;
+        }
+        let raw = take(len.checked_mul(4)?)?;
+        parts.push((dims, raw.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect()));
+    }
+    let (hd, hv) = parts[0].clone();
+    let (ad, av) = parts[1].clone();
+    if ad.is_empty() {
+        return Some(None);
+    }
+    let hidden = (hd.len() == 3).then(|| Tensor::<3>::from_data(TensorData::new(hv, [hd[0], hd[1], hd[2]]), dev));
+    let action = Tensor::<2>::from_data(TensorData::new(av, [*ad.first()?, *ad.get(1)?]), dev);
+    Some(Some(GraphState { hidden, action }))
+}
+
+/// A checkpoint is a folder: weights, optimizer state, lane states and `progress.json`. It is
+/// written as `<folder>.partial` and renamed into place, so it is whole or absent.
+fn save_checkpoint(dir: &Path, model: &IstarModel, optim: &[u8], progress: &Progress, states: Option<&GraphState>) -> Result<(), TrainError> {
+    let mut tmp = dir.as_os_str().to_owned();
+    tmp.push(".partial");
+    let tmp = PathBuf::from(tmp);
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).map_err(io(&tmp))?;
+    }
+    std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
+    std::fs::write(tmp.join("model.istar"), weights::to_bytes(model)?).map_err(io(&tmp))?;
+    std::fs::write(tmp.join("optimizer.bpk"), optim).map_err(io(&tmp))?;
+    std::fs::write(tmp.join("lanes.bin"), state_bytes(states)).map_err(io(&tmp))?;
+    let json = serde_json::to_vec_pretty(progress).expect("progress serialises");
+    std::fs::write(tmp.join("progress.json"), json).map_err(io(&tmp))?;
+    let old = dir.with_extension("old");
+    if dir.exists() {
+        if old.exists() {
+            std::fs::remove_dir_all(&old).map_err(io(&old))?;
+        }
+        std::fs::rename(dir, &old).map_err(io(dir))?;
+    }
+    std::fs::rename(&tmp, dir).map_err(io(dir))?;
+    if old.exists() {
+        std::fs::remove_dir_all(&old).map_err(io(&old))?;
+    }
+    Ok(())
+}
+
+type Loaded = (IstarModel, burn::tensor::Bytes, Progress, Option<GraphState>);
+
+fn load_checkpoint(dir: &Path, dev: &Device, cfg: &TrainConfig, mcfg: &IstarConfig) -> Result<Loaded, TrainError> {
+    let bad = |what: String| TrainError::Checkpoint { path: dir.display().to_string(), what };
+    if !dir.join("progress.json").exists() {
+        return Err(bad("no checkpoint here (progress.json missing); train without --resume first".into()));
+    }
+    let read = |name: &str| std::fs::read(dir.join(name)).map_err(|e| bad(format!("{name}: {e}")));
+    let progress: Progress =
+        serde_json::from_slice(&read("progress.json")?).map_err(|e| bad(format!("progress.json: {e}")))?;
+    let mut want = progress.config.clone();
+    want.steps = cfg.steps;
+    if want != *cfg {
+        return Err(bad(format!(
+            "it was written by another configuration (only --steps may change on resume): checkpoint has {}, asked for {}",
+            serde_json::to_string(&progress.config).unwrap_or_default(),
+            serde_json::to_string(cfg).unwrap_or_default()
+        )));
+    }
+    if progress.lanes.len() != cfg.lanes || progress.fresh.len() != cfg.lanes {
+        return Err(bad("lane count does not match".into()));
+    }
+    let model = weights::from_bytes(&read("model.istar")?, dev, Some(mcfg))?;
+    let optim = burn::tensor::Bytes::from_bytes_vec(read("optimizer.bpk")?);
+    let states = read_state(&read("lanes.bin")?, dev).ok_or_else(|| bad("lanes.bin is malformed".into()))?;
+    Ok((model, optim, progress, states))
+}

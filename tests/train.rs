@@ -1,0 +1,154 @@
+//! Training and evaluation: subtask supervision from segmented demonstrations, checkpoints
+//! that resume exactly, refusals of bad checkpoints and folders, closed-loop evaluation.
+use istar_core::data::demos::{self, DemoConfig, NoisyLabeller, PredicateLabeller};
+use istar_core::data::features::ModelSize;
+use istar_core::model::tensors::to_vec;
+use istar_core::model::{weights, ActionPrediction, Method, StepExtras};
+use istar_core::sim::tasks::Variant;
+use istar_core::train::eval::{self, EvalConfig, Rate};
+use istar_core::train::{TrainConfig, Trainer, FINAL_WEIGHTS};
+use std::path::PathBuf;
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("istar-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn small_demos() -> Vec<demos::Demo> {
+    let cfg = DemoConfig {
+        counts: vec![(Variant::PlaceLidClosed, 2), (Variant::PlaceLidOpen, 1), (Variant::StackPlaceLidClosed, 1)],
+        seed: 0,
+        noise: 0.006,
+    };
+    let (d, failed) = demos::collect(&cfg, &mut |_, _| {}).unwrap();
+    assert_eq!(failed, 0);
+    d
+}
+
+fn tiny_cfg(method: Method) -> TrainConfig {
+    let mut c = TrainConfig::new(method, ModelSize::Tiny, 7);
+    c.steps = 6;
+    c.lanes = 3;
+    c.warmup = 2;
+    c.log_every = 2;
+    c.checkpoint_every = 3;
+    c
+}
+
+#[test]
+fn predicate_labels_agree_with_the_expert_and_noise_is_voted_down_and_flagged() {
+    let demos = small_demos();
+    let clean = demos::label(&demos, &mut PredicateLabeller, 1).unwrap();
+    assert!(clean.report.query_accuracy > 0.85, "predicate labels vs the expert's: {:?}", clean.report);
+    assert_eq!(clean.report.flagged_segments, 0);
+    // Every demonstration of lid-closed Place is labelled "open" before "put".
+    for (e, demo) in clean.episodes.iter().zip(&demos).filter(|(_, d)| d.spec.variant == Variant::PlaceLidClosed) {
+        let labels: Vec<&str> = clean.samples[e.0..e.1].iter().map(|s| demo.texts[s.label].as_str()).collect();
+        let first_put = labels.iter().position(|t| t.starts_with("put")).unwrap();
+        assert!(labels[0].starts_with("open") && labels[first_put..].iter().all(|t| t.starts_with("put")), "{labels:?}");
+    }
+    // 30% label noise: one vote is wrong about that often; five votes mostly are not, and the
+    // segments where they disagree are flagged.
+    let one = demos::label(&demos, &mut NoisyLabeller::new(PredicateLabeller, 0.3, 1), 1).unwrap();
+    let five = demos::label(&demos, &mut NoisyLabeller::new(PredicateLabeller, 0.3, 1), 5).unwrap();
+    assert!(one.report.query_accuracy < clean.report.query_accuracy - 0.1, "{:?}", one.report);
+    assert!(five.report.query_accuracy > one.report.query_accuracy, "{:?} vs {:?}", five.report, one.report);
+    assert!(five.report.flagged_segments > 0);
+}
+
+#[test]
+fn training_resumes_from_a_checkpoint_exactly() {
+    let data = demos::label(&small_demos(), &mut PredicateLabeller, 1).unwrap();
+    let cfg = tiny_cfg(Method::Istar);
+    // Straight through.
+    let a = scratch("straight");
+    Trainer::new(cfg.clone(), &data, &a).unwrap().run(false, &mut |_| {}).unwrap();
+    // Stopped at the checkpoint (step 3), then resumed to step 6.
+    let b = scratch("resumed");
+    Trainer::new(cfg.clone(), &data, &b).unwrap().run_until(false, Some(3), &mut |_| {}).unwrap();
+    assert!(!b.join(FINAL_WEIGHTS).exists(), "no final weights from an interrupted run");
+    let summary = Trainer::new(cfg.clone(), &data, &b).unwrap().run(true, &mut |_| {}).unwrap();
+    assert_eq!(summary.steps, 6);
+    // Same parameters: the same outputs, bit for bit (the files differ in parameter ids only).
+    let dev = burn::tensor::Device::flex();
+    let outputs = |dir: &PathBuf| {
+        let m = weights::load(&dir.join(FINAL_WEIGHTS), &dev, None).unwrap();
+        let out = m.step(std::slice::from_ref(&data.samples[5].input), None, StepExtras::default()).unwrap();
+        match out.action {
+            ActionPrediction::Chunk(t) => to_vec(t),
+            _ => unreachable!(),
+        }
+    };
+    assert_eq!(outputs(&a), outputs(&b), "resumed weights differ from an uninterrupted run");
+    let log = std::fs::read_to_string(b.join("metrics.jsonl")).unwrap();
+    let steps: Vec<usize> = log.lines().map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["step"].as_u64().unwrap() as usize).collect();
+    assert_eq!(steps, vec![2, 4, 6], "one metrics line per record, none repeated");
+    assert!(b.join("loss.svg").exists());
+    let _ = std::fs::remove_dir_all(&a);
+    let _ = std::fs::remove_dir_all(&b);
+}
+
+#[test]
+fn bad_checkpoints_configs_and_folders_are_refused_with_messages() {
+    let data = demos::label(&small_demos()[..1], &mut PredicateLabeller, 1).unwrap();
+    let cfg = tiny_cfg(Method::Goal);
+    let dir = scratch("bad");
+    // Resume without a checkpoint.
+    let e = Trainer::new(cfg.clone(), &data, &dir).unwrap().run(true, &mut |_| {}).unwrap_err();
+    assert!(e.to_string().contains("no checkpoint"), "{e}");
+    Trainer::new(cfg.clone(), &data, &dir).unwrap().run(false, &mut |_| {}).unwrap();
+    // Another configuration on the same checkpoint.
+    let mut other = cfg.clone();
+    other.lr *= 2.0;
+    let e = Trainer::new(other, &data, &dir).unwrap().run(true, &mut |_| {}).unwrap_err();
+    assert!(e.to_string().contains("another configuration"), "{e}");
+    // A corrupted checkpoint.
+    let w = dir.join("checkpoint").join("model.istar");
+    let mut bytes = std::fs::read(&w).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0xff;
+    std::fs::write(&w, bytes).unwrap();
+    let e = Trainer::new(cfg.clone(), &data, &dir).unwrap().run(true, &mut |_| {}).unwrap_err();
+    assert!(e.to_string().contains("corrupted"), "{e}");
+    // A bad configuration.
+    let mut bad = cfg.clone();
+    bad.lr = f64::NAN;
+    assert!(Trainer::new(bad, &data, &dir).is_err());
+    // An output folder that cannot be written (a file stands where the folder should be).
+    let file = scratch("file");
+    std::fs::write(&file, b"not a folder").unwrap();
+    assert!(Trainer::new(cfg, &data, &file.join("run")).is_err());
+    // No half-written files are left behind.
+    assert!(!dir.join("checkpoint.partial").exists() && !dir.join("model.istar.partial").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_file(&file);
+}
+
+#[test]
+fn evaluation_is_repeatable_and_refuses_bad_weights() {
+    let data = demos::label(&small_demos()[..1], &mut PredicateLabeller, 1).unwrap();
+    let dir = scratch("eval");
+    Trainer::new(tiny_cfg(Method::Istar), &data, &dir).unwrap().run(false, &mut |_| {}).unwrap();
+    let bytes = std::fs::read(dir.join(FINAL_WEIGHTS)).unwrap();
+    let cfg = EvalConfig { variants: vec![Variant::PlaceLidOpen], episodes: 2, extra_chunks: 1, threads: 2, ..EvalConfig::default() };
+    let a = eval::evaluate(&bytes, &cfg, &|_, _| {}).unwrap();
+    let b = eval::evaluate(&bytes, &cfg, &|_, _| {}).unwrap();
+    assert_eq!(a, b, "same weights, same seeds: same episodes");
+    assert_eq!(a.len(), 2);
+    assert!(a.iter().all(|r| r.subtask_correct.is_some()), "iSTAR's read-back is scored");
+    assert!(a.iter().all(|r| r.seed >= eval::EVAL_SEED_BASE), "held-out seeds");
+    let report = eval::report(Method::Istar, &[7], &[a]);
+    assert_eq!(report.success.len(), 1);
+    assert!(eval::evaluate(b"junk", &cfg, &|_, _| {}).unwrap_err().contains("not an istar-rs weight file"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn wilson_intervals_bracket_the_rate() {
+    let r = Rate::wilson(40, 50);
+    assert!(r.lo < 0.8 && 0.8 < r.hi && r.lo > 0.6 && r.hi < 0.9, "{r:?}");
+    let all = Rate::wilson(50, 50);
+    assert!(all.hi > 0.999 && all.lo > 0.9, "{all:?}");
+    assert_eq!(Rate::wilson(0, 0).n, 0);
+}
