@@ -1,9 +1,13 @@
 #!/usr/bin/env bash
-# The main job: runs a seeded episode of the lid-closed Place task with the scripted
-# expert and writes pictures of it (scene views before and after, and a frame strip).
-# Until the browser demo lands (issue 6), this is the demo.
+# The main job: the browser demo. Installs what it needs, builds the wasm (web/ → www/pkg/)
+# and serves www/ on 127.0.0.1, printing the URL (`istar demo`; Ctrl-C stops it).
+#   ISTAR_DEMO_ADDR=127.0.0.1:8000   where to serve
+#   ISTAR_DEMO_RELEASE=1             the optimised wasm (release + wasm-opt + gzip; ~30 min clean on 2 cores)
+# Extra arguments go to `istar demo` (e.g. --no-build).
+# The pictures of an expert episode that this command used to write: `istar sim render`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
-cargo run --release --locked -p istar-core --bin istar -- sim render \
-  --variant "${ISTAR_VARIANT:-place-lid-closed}" --seed "${ISTAR_SEED:-0}" --out "${ISTAR_OUT:-out/demo}" "$@"
+args=(--addr "${ISTAR_DEMO_ADDR:-127.0.0.1:8000}")
+[ "${ISTAR_DEMO_RELEASE:-0}" = 1 ] && args+=(--release)
+cargo run --release --locked -p istar-core --bin istar -- demo "${args[@]}" "$@"

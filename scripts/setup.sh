@@ -1,9 +1,50 @@
 #!/usr/bin/env bash
 # Installs what istar-rs needs on a fresh Debian bookworm machine with rustup.
 # Idempotent: safe to run again; skips what is already there.
+# ISTAR_SKIP_WEB=1 skips the browser demo's tools (wasm32, wasm-bindgen, chromium, npm).
 set -euo pipefail
+ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 
 # The bare no_std target the test suite builds `istar-core` for.
 if ! rustup target list --installed | grep -qx thumbv7em-none-eabihf; then
   rustup target add thumbv7em-none-eabihf
+fi
+
+[ "${ISTAR_SKIP_WEB:-0}" = 1 ] && exit 0
+
+# --- The browser demo (web/, www/, tests/browser/) ---------------------------------------
+# Tools that are not Debian packages or rustup targets go to one directory outside the
+# clone, so that they survive a fresh checkout on the same machine.
+TOOLS="${ISTAR_TOOLS:-$HOME/.cache/istar-tools}"
+mkdir -p "$TOOLS"
+
+as_root() { if [ "$(id -u)" = 0 ]; then "$@"; else sudo "$@"; fi; }
+apt_updated=0
+apt_install() {
+  if [ "$apt_updated" = 0 ]; then as_root apt-get update -qq; apt_updated=1; fi
+  DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq "$@"
+}
+
+# wasm32 for the web crate.
+if ! rustup target list --installed | grep -qx wasm32-unknown-unknown; then
+  rustup target add wasm32-unknown-unknown
+fi
+
+# wasm-bindgen-cli at exactly the wasm-bindgen version of web/Cargo.lock (about 6 min once).
+WB_VERSION="$(awk '/^name = "wasm-bindgen"$/ {getline; gsub(/version = |"/, ""); print; exit}' "$ROOT/web/Cargo.lock")"
+if [ "$("$TOOLS/bin/wasm-bindgen" --version 2>/dev/null | awk '{print $2}')" != "$WB_VERSION" ]; then
+  # Not --locked: its own lockfile pins a webpki-roots version the registry does not serve.
+  cargo install wasm-bindgen-cli --version "$WB_VERSION" --root "$TOOLS" --force
+fi
+
+# Headless Chromium (its SwiftShader gives WebGPU without a GPU) and node for the tests.
+command -v chromium >/dev/null || apt_install chromium
+command -v node >/dev/null && command -v npm >/dev/null || apt_install nodejs npm
+
+# three.js (the page's renderer), playwright-core (drives /usr/bin/chromium; it never
+# downloads a browser) and binaryen 132 (wasm-opt for the served build), from the lock file.
+if [ ! -f "$ROOT/www/node_modules/.package-lock.json" ] || \
+   ! cmp -s "$ROOT/www/package-lock.json" "$ROOT/www/node_modules/.istar-lock"; then
+  (cd "$ROOT/www" && PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 npm ci --no-audit --no-fund --loglevel=error)
+  cp "$ROOT/www/package-lock.json" "$ROOT/www/node_modules/.istar-lock"
 fi

@@ -7,6 +7,7 @@ use istar_core::sim::World;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+mod demo_cmd;
 mod model_cmd;
 mod sim_cmd;
 
@@ -25,6 +26,8 @@ enum Command {
     /// The model: configuration and parameter counts.
     #[command(subcommand)]
     Model(ModelCommand),
+    /// The browser demo: build the wasm and serve the page on 127.0.0.1 (prints the URL).
+    Demo(demo_cmd::DemoArgs),
 }
 
 #[derive(Subcommand)]
@@ -122,6 +125,7 @@ fn main() -> ExitCode {
         Command::Sim(SimCommand::Render(a)) => sim_cmd::render(a),
         Command::Sim(SimCommand::Bench(a)) => sim_cmd::bench(a),
         Command::Model(ModelCommand::Info { json }) => model_cmd::info(json),
+        Command::Demo(a) => demo_cmd::demo(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,57 @@
+#!/usr/bin/env bash
+# Builds the browser crate (web/) for wasm32 and puts the page's module in www/pkg/:
+#   www/pkg/istar_web.js, istar_web_bg.wasm   (wasm-bindgen --target web)
+#   www/weights/*.istar                       (the shipped weights, copied from weights/)
+# Options (environment):
+#   ISTAR_WEB_PROFILE=dev|release   dev (default: the tests' build, 5-7 min clean) or release (lto, ~25 min clean)
+#   ISTAR_WEB_FEATURES=webgpu|cpu   webgpu (default: WebGPU + CPU fallback) or cpu (CPU only, small;
+#                                   goes to www/pkg-cpu/, which browsers without WebGPU load instead)
+#   ISTAR_WASM_OPT=1                also run wasm-opt -O (binaryen 132 from npm; minutes) and gzip -9
+#   ISTAR_WEB_OUT=DIR               output folder (default www/pkg)
+# Needs `bash scripts/setup.sh` first (wasm32 target, wasm-bindgen-cli, npm packages).
+set -euo pipefail
+ROOT="$(cd "$(dirname "$0")/.." && pwd)"
+TOOLS="${ISTAR_TOOLS:-$HOME/.cache/istar-tools}"
+PROFILE="${ISTAR_WEB_PROFILE:-dev}"
+FEATURES="${ISTAR_WEB_FEATURES:-webgpu}"
+if [ "$FEATURES" = cpu ]; then OUT="${ISTAR_WEB_OUT:-$ROOT/www/pkg-cpu}"; else OUT="${ISTAR_WEB_OUT:-$ROOT/www/pkg}"; fi
+# A target directory of its own: a build inside `cargo test` must not wait on the test's lock.
+TARGET_DIR="${ISTAR_WEB_TARGET_DIR:-${CARGO_TARGET_DIR:-$ROOT/target}/web}"
+
+args=(build --manifest-path "$ROOT/web/Cargo.toml" --target wasm32-unknown-unknown --locked)
+[ "$PROFILE" = release ] && args+=(--release)
+case "$FEATURES" in
+  webgpu) ;;
+  cpu) args+=(--no-default-features) ;;
+  *) echo "ISTAR_WEB_FEATURES must be webgpu or cpu, not '$FEATURES'" >&2; exit 2 ;;
+esac
+dir=debug; [ "$PROFILE" = release ] && dir=release
+
+echo "building web/ ($PROFILE, $FEATURES) in $TARGET_DIR" >&2
+CARGO_TARGET_DIR="$TARGET_DIR" cargo "${args[@]}"
+WASM="$TARGET_DIR/wasm32-unknown-unknown/$dir/istar_web.wasm"
+
+WB="$TOOLS/bin/wasm-bindgen"
+[ -x "$WB" ] || { echo "wasm-bindgen is missing at $WB: run bash scripts/setup.sh" >&2; exit 1; }
+mkdir -p "$OUT"
+bindgen=(--target web --out-dir "$OUT" --out-name istar_web)
+[ "$PROFILE" = release ] && bindgen+=(--remove-name-section)
+"$WB" "${bindgen[@]}" "$WASM"
+
+if [ "${ISTAR_WASM_OPT:-0}" = 1 ]; then
+  # Debian's binaryen 108 breaks this module; binaryen 132 (npm) works. See TOOLCHAIN.md.
+  node "$ROOT/www/node_modules/binaryen/bin/wasm-opt" -O --enable-bulk-memory --enable-nontrapping-float-to-int \
+    --enable-sign-ext --enable-mutable-globals --enable-reference-types --enable-multivalue \
+    "$OUT/istar_web_bg.wasm" -o "$OUT/istar_web_bg.opt.wasm"
+  mv "$OUT/istar_web_bg.opt.wasm" "$OUT/istar_web_bg.wasm"
+  gzip -9 -k -f "$OUT/istar_web_bg.wasm"
+else
+  rm -f "$OUT/istar_web_bg.wasm.gz"
+fi
+
+mkdir -p "$ROOT/www/weights"
+rm -f "$ROOT"/www/weights/*.istar
+if compgen -G "$ROOT/weights/*.istar" >/dev/null; then
+  cp -f "$ROOT"/weights/*.istar "$ROOT/www/weights/"
+fi
+ls -l "$OUT/istar_web_bg.wasm" >&2

@@ -1,0 +1,121 @@
+// Benchmark of the browser demo (a command that prints figures; not a test):
+//   node tests/browser/bench.mjs [--queries 12] [--seconds 8] [--json]
+// In headless Chromium (SwiftShader's WebGPU on a machine without a GPU: a software GPU),
+// per backend (WebGPU, CPU): the policy latency of iSTAR per query (the first, which compiles
+// the shaders, apart), the physics time of one 1 s chunk (125 control ticks), then the page's
+// drawing frame rate while an episode plays, and the size of the wasm in www/pkg (raw, gzip).
+// Build first: bash scripts/build-web.sh (ISTAR_WEB_PROFILE=release ISTAR_WASM_OPT=1 for the served build).
+import fs from 'node:fs';
+import path from 'node:path';
+import zlib from 'node:zlib';
+import { ROOT, serve, launch, open, waitReady } from './harness.mjs';
+
+const arg = (name, dflt) => {
+  const i = process.argv.indexOf(`--${name}`);
+  return i >= 0 ? process.argv[i + 1] : dflt;
+};
+const QUERIES = Number(arg('queries', 12));
+const SECONDS = Number(arg('seconds', 8));
+const JSON_OUT = process.argv.includes('--json');
+const METHOD = arg('method', 'istar');
+// --weights FILE: time this weight file as the model (e.g. an untrained one of the same
+// architecture, out/browser/parity/init-istar.istar, written by the browser test) instead of
+// the shipped www/weights/<method>-small.istar. Latency depends on the architecture only.
+const WEIGHTS = arg('weights', null);
+
+const median = (xs) => { const s = [...xs].sort((a, b) => a - b); return s.length ? s[Math.floor(s.length / 2)] : null; };
+const mean = (xs) => (xs.length ? xs.reduce((a, b) => a + b, 0) / xs.length : null);
+
+const server = await serve({ extra: WEIGHTS ? path.dirname(path.resolve(WEIGHTS)) : undefined });
+const b = await launch({ webgpu: true });
+const report = { browser: 'headless Chromium, WebGPU adapter: SwiftShader (software)', method: METHOD, backends: {}, page: {}, wasm: {} };
+try {
+  const { page } = await open(b.ctx, `${server.url}/index.html?method=expert&compare=`);
+  await waitReady(page);
+  const rt = await page.evaluate(() => ({ backend: window.istar.rt.backend, models: Object.keys(window.istar.rt.models), wasmMs: window.istar.rt.wasmMs }));
+  report.page.backend = rt.backend;
+  report.page.wasm_init_ms = rt.wasmMs;
+  if (WEIGHTS) {
+    const info = await page.evaluate(async ({ file, name }) => {
+      const bytes = new Uint8Array(await (await fetch(`/__test/${file}`)).arrayBuffer());
+      const info = window.istar.rt.wasm.loadWeights(name, bytes);
+      window.istar.rt.models[name] = info;
+      return info;
+    }, { file: path.basename(WEIGHTS), name: METHOD });
+    report.weights = { file: WEIGHTS, method: info.method, parameters: info.parameters };
+    rt.models.push(METHOD);
+  }
+  if (!rt.models.includes(METHOD)) throw new Error(`no '${METHOD}' weights in www/weights (loaded: ${rt.models.join(', ') || 'none'})`);
+  for (const backend of rt.backend.backend === 'webgpu' ? ['webgpu', 'cpu'] : ['cpu']) {
+    const r = await page.evaluate(async ({ backend, n, method }) => {
+      const w = window.istar.rt.wasm;
+      const ep = new w.Episode({ task: 'place', lid: 'closed', seed: 0, method, backend, stop_on_success: false });
+      const lat = [], wall = [], physics = [];
+      for (let i = 0; i < n && !ep.done(); i++) {
+        const t0 = performance.now();
+        const rep = await ep.query();
+        wall.push(performance.now() - t0);
+        if (rep.ended) break;
+        lat.push(rep.latency_ms);
+        const t1 = performance.now();
+        ep.tick(ep.pendingTicks());
+        physics.push(performance.now() - t1);
+      }
+      ep.free();
+      return { lat, wall, physics };
+    }, { backend, n: QUERIES, method: METHOD });
+    const steady = r.lat.slice(1);
+    report.backends[backend] = {
+      queries: r.lat.length,
+      first_query_ms: r.lat[0],
+      latency_ms_median: median(steady),
+      latency_ms_mean: mean(steady),
+      latency_ms_min: Math.min(...steady),
+      latency_ms_max: Math.max(...steady),
+      query_rate_hz: 1000 / median(steady),
+      physics_ms_per_chunk_median: median(r.physics),
+      sim_realtime_factor: 1000 / (median(r.physics) + median(steady)),
+    };
+  }
+  // Drawing: the page plays two views at 1x (iSTAR and the goal baseline where shipped;
+  // otherwise the expert twice: the drawing cost is the same).
+  const shipped = fs.existsSync(path.join(ROOT, `www/weights/${METHOD}-small.istar`));
+  const cmp = shipped && rt.models.includes('goal') ? 'goal' : 'expert';
+  await page.goto(`${server.url}/index.html?method=${shipped ? METHOD : 'expert'}&compare=${cmp}&task=place&lid=closed&seed=0&autoplay`);
+  await waitReady(page);
+  await page.waitForTimeout(2000);
+  const f = await page.evaluate(async (seconds) => {
+    const t0 = performance.now(); let frames = 0;
+    await new Promise((res) => { const loop = (t) => { frames++; if (t - t0 < seconds * 1000) requestAnimationFrame(loop); else res(); }; requestAnimationFrame(loop); });
+    const ticks = window.istar.panels.map((p) => p.player.frame.tick);
+    return { fps: frames / ((performance.now() - t0) / 1000), views: window.istar.panels.length, ticks };
+  }, SECONDS);
+  report.page.frames_per_second = f.fps;
+  report.page.views = f.views;
+  report.page.note = 'frame rate of the whole page (3D views rendered by WebGL on SwiftShader, policy and physics in the same thread)';
+} finally {
+  await b.close();
+  await server.close();
+}
+const wasmPath = path.join(ROOT, 'www/pkg/istar_web_bg.wasm');
+if (fs.existsSync(wasmPath)) {
+  const buf = fs.readFileSync(wasmPath);
+  report.wasm = { path: 'www/pkg/istar_web_bg.wasm', bytes: buf.length, gzip9_bytes: zlib.gzipSync(buf, { level: 9 }).length,
+    brotli_bytes: zlib.brotliCompressSync(buf).length };
+}
+for (const extra of ['www/pkg-cpu/istar_web_bg.wasm']) {
+  const p = path.join(ROOT, extra);
+  if (fs.existsSync(p)) { const buf = fs.readFileSync(p); report.wasm_cpu_only = { path: extra, bytes: buf.length, gzip9_bytes: zlib.gzipSync(buf, { level: 9 }).length }; }
+}
+if (JSON_OUT) console.log(JSON.stringify(report));
+else {
+  const f = (x, d = 1) => (x === null || x === undefined ? '—' : x.toFixed(d));
+  console.log(`browser: ${report.browser}; page backend: ${report.page.backend.backend} (${report.page.backend.reason})`);
+  if (report.weights) console.log(`weights: ${report.weights.file} (${report.weights.method}, ${report.weights.parameters} parameters)`);
+  for (const [k, v] of Object.entries(report.backends)) {
+    console.log(`${k.padEnd(7)} ${METHOD}: first query ${f(v.first_query_ms)} ms; steady latency median ${f(v.latency_ms_median)} ms (min ${f(v.latency_ms_min)}, max ${f(v.latency_ms_max)}, ${v.queries - 1} queries) = ${f(v.query_rate_hz)} Hz; physics ${f(v.physics_ms_per_chunk_median)} ms per 1 s chunk`);
+  }
+  console.log(`page: ${f(report.page.frames_per_second)} frames/s with ${report.page.views} view(s) playing at 1x; wasm init ${f(report.page.wasm_init_ms, 0)} ms`);
+  if (report.wasm.bytes) console.log(`wasm: ${(report.wasm.bytes / 1e6).toFixed(2)} MB raw, ${(report.wasm.gzip9_bytes / 1e6).toFixed(2)} MB gzip -9, ${(report.wasm.brotli_bytes / 1e6).toFixed(2)} MB brotli (${report.wasm.path})`);
+  if (report.wasm_cpu_only) console.log(`wasm (CPU only): ${(report.wasm_cpu_only.bytes / 1e6).toFixed(2)} MB raw, ${(report.wasm_cpu_only.gzip9_bytes / 1e6).toFixed(2)} MB gzip -9`);
+}

@@ -1,0 +1,246 @@
+// The browser tests, in real headless Chromium (WebGPU from SwiftShader). Run by
+// tests/browser.rs (cargo test), which builds the wasm and writes the native parity reference
+// first; or by hand: node tests/browser/run.mjs [--only name,...].
+// Environment: ISTAR_ARTIFACTS (screenshots and results; default out/browser),
+// ISTAR_PARITY (folder with the native reference parity.json and its weight files).
+import fs from 'node:fs';
+import path from 'node:path';
+import { ROOT, serve, launch, open, waitReady } from './harness.mjs';
+
+const ART = path.resolve(process.env.ISTAR_ARTIFACTS ?? path.join(ROOT, 'out/browser'));
+const PARITY = process.env.ISTAR_PARITY ? path.resolve(process.env.ISTAR_PARITY) : null;
+fs.mkdirSync(ART, { recursive: true });
+const SEED = Number(process.env.ISTAR_BROWSER_SEED ?? 0);
+const HAVE_ISTAR = fs.existsSync(path.join(ROOT, 'www/weights/istar-small.istar'));
+const only = (process.argv.find((a) => a.startsWith('--only=')) ?? '').slice(7).split(',').filter(Boolean);
+
+const results = [];
+function check(cond, msg) { if (!cond) throw new Error(msg); }
+
+/** The page's first view's timeline, as shown: subtask texts in order. */
+async function shownTimeline(page, view = 0) {
+  return page.$$eval(`.view:nth-of-type(${view + 1}) .timeline li`, (lis) => lis.map((li) => li.dataset.subtask));
+}
+
+function openBeforePut(texts) {
+  const open = texts.findIndex((t) => t && t.startsWith('open'));
+  const put = texts.findIndex((t) => t && t.startsWith('put'));
+  return { open, put, ok: open >= 0 && put > open };
+}
+
+/** Runs the lid-closed Place episode in the page on the given backend and checks it. */
+async function placeEpisode(server, { webgpu, name }) {
+  const b = await launch({ webgpu });
+  try {
+    const method = HAVE_ISTAR ? 'istar' : 'expert';
+    const { page, problems } = await open(b.ctx, `${server.url}/index.html?task=place&lid=closed&seed=${SEED}&method=${method}&compare=`);
+    await waitReady(page);
+    const backend = await page.evaluate(() => window.istar.rt.backend);
+    if (webgpu) check(backend.backend === 'webgpu', `expected the WebGPU backend, got ${backend.backend}: ${backend.reason}`);
+    else {
+      check(backend.backend === 'cpu', `with WebGPU off the page must fall back to the CPU, got ${backend.backend}`);
+      const msg = await page.textContent('#messages');
+      check(/WebGPU is not in use/.test(msg), `the page must say why WebGPU is not used; messages: "${msg}"`);
+    }
+    const badge = await page.textContent('#backend');
+    check(badge.includes(webgpu ? 'WebGPU' : 'CPU'), `the badge must name the backend, shows "${badge}"`);
+    const t0 = Date.now();
+    const summary = await page.evaluate(() => window.istar.panels[0].player.runToEnd());
+    const seconds = (Date.now() - t0) / 1000;
+    await page.screenshot({ path: path.join(ART, `${name}.png`), fullPage: true });
+    check(summary && summary.success, `the ${method} episode (place, lid closed, seed ${SEED}) must succeed: ${JSON.stringify(summary && { success: summary.success, score: summary.score, chunks: summary.chunks, timeline: summary.timeline.map((e) => e.text) })}`);
+    const shown = await shownTimeline(page);
+    const order = openBeforePut(shown);
+    check(order.ok, `the timeline must show "open ..." before "put ...": shows ${JSON.stringify(shown)}`);
+    const card = await page.getAttribute('.view .card', 'data-success');
+    check(card === 'true', 'the score card must show the success');
+    check(problems.length === 0, `page errors: ${problems.join(' | ')}`);
+    return { method, backend: backend.backend, reason: backend.reason, success: summary.success, score: summary.score,
+      chunks: summary.chunks, timeline: shown, mean_latency_ms: summary.mean_latency_ms, seconds,
+      note: HAVE_ISTAR ? undefined : 'no shipped iSTAR weights in www/weights: ran the scripted expert instead' };
+  } finally { await b.close(); }
+}
+
+const TESTS = {
+  async webgpu_page(server) { return placeEpisode(server, { webgpu: true, name: 'page-webgpu' }); },
+
+  async cpu_fallback(server) { return placeEpisode(server, { webgpu: false, name: 'page-cpu-fallback' }); },
+
+  async side_by_side(server) {
+    // Two methods on the same seeded scene, one view each.
+    const b = await launch({ webgpu: true });
+    try {
+      const [m1, m2] = HAVE_ISTAR ? ['istar', 'goal'] : ['expert', 'expert'];
+      const { page, problems } = await open(b.ctx, `${server.url}/index.html?task=place&lid=closed&seed=${SEED}&method=${m1}&compare=${m2}`);
+      await waitReady(page);
+      const views = await page.$$eval('.view', (vs) => vs.map((v) => v.querySelector('.view-title').textContent));
+      check(views.length === 2, `two views expected, got ${views.length}`);
+      const same = await page.evaluate(() => {
+        const [a, b] = window.istar.panels.map((p) => p.player.episode);
+        return a.prompt() === b.prompt() && JSON.stringify(a.frame().poses) === JSON.stringify(b.frame().poses);
+      });
+      check(same, 'both views must start from the same seeded scene');
+      await page.click('#step');
+      await page.waitForFunction(() => window.istar.panels.every((p) => p.player.reports.length > 0), null, { timeout: 180000 });
+      await page.screenshot({ path: path.join(ART, 'side-by-side.png'), fullPage: true });
+      check(problems.length === 0, `page errors: ${problems.join(' | ')}`);
+      return { views };
+    } finally { await b.close(); }
+  },
+
+  async widgets(server) {
+    const b = await launch({ webgpu: true });
+    try {
+      const { page, problems } = await open(b.ctx, `${server.url}/embed.html`);
+      await page.waitForFunction(() => [...document.querySelectorAll('istar-demo')].every((w) => w.dataset.ready || w.dataset.error),
+        null, { timeout: 180000, polling: 200 });
+      const states = await page.$$eval('istar-demo', (ws) => ws.map((w) => ({ id: w.id, ready: w.dataset.ready, error: w.dataset.error })));
+      check(states.length === 2, `embed.html must hold two widgets, has ${states.length}`);
+      const missing = !HAVE_ISTAR;
+      for (const s of states) if (!missing) check(s.ready === '1', `widget ${s.id} did not start: ${s.error}`);
+      // Both run to their end (at full speed), independently, from one shared runtime.
+      const summaries = await page.evaluate(() => Promise.all([...document.querySelectorAll('istar-demo')]
+        .filter((w) => w.dataset.ready).map(async (w) => { w.player.pause(); const s = await w.runToEnd(); return { id: w.id, s }; })));
+      await page.screenshot({ path: path.join(ART, 'embed-two-widgets.png'), fullPage: true });
+      if (!missing) {
+        check(summaries.length === 2 && summaries.every((x) => x.s && x.s.chunks > 0), `both widgets must run an episode: ${JSON.stringify(summaries.map((x) => x.id))}`);
+        const canvases = await page.$$eval('istar-demo', (ws) => ws.map((w) => !!w.shadowRoot.querySelector('canvas')));
+        check(canvases.every(Boolean), 'each widget draws its own view');
+      }
+      check(problems.length === 0, `page errors: ${problems.join(' | ')}`);
+      return { widgets: summaries.map((x) => ({ id: x.id, method: x.s.method, success: x.s.success, chunks: x.s.chunks })) };
+    } finally { await b.close(); }
+  },
+
+  async bad_input(server) {
+    const b = await launch({ webgpu: true });
+    try {
+      // Weights that fail to load: the istar file arrives corrupted.
+      const { page, problems } = await open(b.ctx, 'about:blank');
+      await page.route('**/weights/istar-small.istar', (r) => r.fulfill({ status: 200, body: Buffer.from('this is not a weight file') }));
+      await page.route('**/weights/subs-small.istar', (r) => r.fulfill({ status: 404, body: 'gone' }));
+      await page.goto(`${server.url}/index.html?task=place&lid=closed&seed=${SEED}&compare=`);
+      await waitReady(page);
+      let msg = await page.textContent('#messages');
+      check(/weights 'istar' did not load/.test(msg), `a corrupted weight file must be reported; messages: "${msg}"`);
+      check(/weights 'subs' did not load/.test(msg), `a missing weight file must be reported; messages: "${msg}"`);
+      const methods = await page.$$eval('#method option', (os) => os.map((o) => o.value));
+      check(!methods.includes('istar') && methods.includes('expert'), `methods after a failed load: ${methods}`);
+      // A prompt with a word the models do not know: a visible message, nothing else changes.
+      const before = await page.evaluate(() => window.istar.panels[0].player.episode.prompt());
+      // The task's own prompt with its last word ("container") swapped for one no model knows.
+      const words = before.split(' ');
+      words[words.length - 1] = 'crate';
+      await page.fill('#prompt', words.join(' '));
+      await page.press('#prompt', 'Enter');
+      msg = await page.textContent('#messages');
+      check(msg.includes(`unknown word 'crate' at position ${words.length}`), `an unknown word must be named with its position; messages: "${msg}"`);
+      const bad = await page.getAttribute('#prompt', 'class');
+      check(/bad/.test(bad ?? ''), 'the prompt box is marked');
+      const after = await page.evaluate(() => window.istar.panels[0].player.episode.prompt());
+      check(after === before, `a refused prompt must leave the episode as it was (${before} → ${after})`);
+      await page.screenshot({ path: path.join(ART, 'bad-input.png'), fullPage: true });
+      // The page keeps working: the task's own prompt, one step.
+      await page.fill('#prompt', '');
+      await page.press('#prompt', 'Enter');
+      await page.click('#step');
+      await page.waitForFunction(() => window.istar.panels[0].player.reports.length > 0, null, { timeout: 120000 });
+      const shown = await shownTimeline(page);
+      check(shown.length > 0, 'after the errors a step still runs and shows in the timeline');
+      check(problems.length === 0, `page errors: ${problems.join(' | ')}`);
+      return { methods, timeline: shown };
+    } finally { await b.close(); }
+  },
+
+  async no_adapter(server) {
+    // WebGPU is there but yields no adapter (as on a machine whose GPU it cannot use):
+    // the page says so and runs the model on the CPU.
+    const b = await launch({ webgpu: true });
+    try {
+      const page = await b.ctx.newPage();
+      const problems = [];
+      page.on('pageerror', (e) => problems.push(`uncaught: ${e.message}`));
+      await page.addInitScript(() => {
+        if (navigator.gpu) navigator.gpu.requestAdapter = async () => null;
+      });
+      await page.goto(`${server.url}/index.html?task=place&lid=closed&seed=${SEED}&method=expert&compare=`);
+      await waitReady(page);
+      const backend = await page.evaluate(() => window.istar.rt.backend);
+      check(backend.backend === 'cpu', `without an adapter the CPU runs the model, got ${backend.backend}`);
+      const msg = await page.textContent('#messages');
+      check(/WebGPU is not in use/.test(msg), `the reason is shown; messages: "${msg}"`);
+      await page.click('#step');
+      await page.waitForFunction(() => window.istar.panels[0].player.reports.length > 0, null, { timeout: 120000 });
+      await page.screenshot({ path: path.join(ART, 'no-adapter.png'), fullPage: true });
+      check(problems.length === 0, `page errors: ${problems.join(' | ')}`);
+      return { backend: backend.backend, reason: backend.reason };
+    } finally { await b.close(); }
+  },
+
+  async parity(server) {
+    check(PARITY, 'ISTAR_PARITY is not set: tests/browser.rs writes the native reference');
+    const ref = JSON.parse(fs.readFileSync(path.join(PARITY, 'parity.json'), 'utf8'));
+    const b = await launch({ webgpu: true });
+    try {
+      const { page, problems } = await open(b.ctx, `${server.url}/index.html?method=expert&compare=`);
+      await waitReady(page);
+      const out = [];
+      for (const c of ref.cases) {
+        const got = await page.evaluate(async (c) => {
+          const bytes = new Uint8Array(await (await fetch(`/__test/${c.weights}`)).arrayBuffer());
+          const w = window.istar.rt.wasm;
+          w.loadWeights(c.name, bytes);
+          const res = {};
+          for (const backend of ['webgpu', 'cpu']) res[backend] = await w.probe(c.name, c.variant, BigInt(c.seed), backend);
+          return res;
+        }, c);
+        for (const backend of ['webgpu', 'cpu']) {
+          const g = got[backend];
+          // The same seeded scene gives the same model input (the simulator is deterministic).
+          check(JSON.stringify(g.input.prompt) === JSON.stringify(c.input.prompt), `${c.name}: prompt tokens differ: ${JSON.stringify(g.input.prompt)} vs native ${JSON.stringify(c.input.prompt)}`);
+          check(g.input.objects.length === c.input.objects.length, `${c.name}: ${g.input.objects.length} objects, native ${c.input.objects.length}`);
+          const inDiff = Math.max(maxDiff(g.input.objects.flat(), c.input.objects.flat()), maxDiff(g.input.proprio, c.input.proprio));
+          check(inDiff < 1e-5, `${c.name}: the browser's model input for ${c.variant} seed ${c.seed} differs from native by ${inDiff}`);
+          let worst = 0;
+          for (let t = 0; t < c.steps.length; t++) {
+            for (const k of ['action', 'subprompt', 'attr_gate', 'order_gate', 'attention']) {
+              check(g.steps[t][k].length === c.steps[t][k].length, `${c.name} ${backend} step ${t} ${k}: ${g.steps[t][k].length} values, native ${c.steps[t][k].length}`);
+              worst = Math.max(worst, maxDiff(g.steps[t][k], c.steps[t][k]));
+            }
+          }
+          check(worst <= 1e-3, `${c.name} on ${backend}: outputs differ from native by up to ${worst} (> 1e-3)`);
+          out.push({ model: c.name, backend, max_abs_diff: worst, values: c.steps.reduce((n, s) => n + s.action.length + s.subprompt.length + s.attr_gate.length + s.order_gate.length + s.attention.length, 0) });
+        }
+      }
+      check(problems.length === 0, `page errors: ${problems.join(' | ')}`);
+      return { cases: out };
+    } finally { await b.close(); }
+  },
+};
+
+function maxDiff(a, b) {
+  let m = 0;
+  for (let i = 0; i < a.length; i++) m = Math.max(m, Math.abs(a[i] - b[i]));
+  return m;
+}
+
+const server = await serve({ extra: PARITY ?? undefined });
+let failed = 0;
+for (const [name, fn] of Object.entries(TESTS)) {
+  if (only.length && !only.includes(name)) continue;
+  if (name === 'parity' && !PARITY) { results.push({ name, skipped: 'ISTAR_PARITY not set' }); continue; }
+  const t0 = Date.now();
+  try {
+    const r = await fn(server);
+    results.push({ name, ok: true, seconds: (Date.now() - t0) / 1000, ...r });
+    console.error(`ok   ${name} (${((Date.now() - t0) / 1000).toFixed(1)} s)`);
+  } catch (e) {
+    failed += 1;
+    results.push({ name, ok: false, error: e.message });
+    console.error(`FAIL ${name}: ${e.message}`);
+  }
+}
+await server.close();
+fs.writeFileSync(path.join(ART, 'results.json'), JSON.stringify(results, null, 2));
+console.log(JSON.stringify({ artifacts: ART, results }, null, 2));
+process.exit(failed ? 1 : 0);
