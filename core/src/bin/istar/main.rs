@@ -7,6 +7,7 @@ use istar_core::sim::World;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+mod demo_cmd;
 mod model_cmd;
 mod sim_cmd;
 mod train_cmd;
@@ -30,6 +31,8 @@ enum Command {
     Train(train_cmd::TrainArgs),
     /// Evaluate trained weights in closed loop on held-out seeds and write a report.
     Eval(train_cmd::EvalArgs),
+    /// The browser demo: build the wasm and serve the page on 127.0.0.1 (prints the URL).
+    Demo(demo_cmd::DemoArgs),
 }
 
 #[derive(Subcommand)]
@@ -129,6 +132,7 @@ fn main() -> ExitCode {
         Command::Model(ModelCommand::Info { json }) => model_cmd::info(json),
         Command::Train(a) => train_cmd::train(a),
         Command::Eval(a) => train_cmd::evaluate(a),
+        Command::Demo(a) => demo_cmd::demo(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
