@@ -19,6 +19,7 @@ pub mod data;
 pub mod model;
 pub mod prelude;
 pub mod robot;
+pub mod rtde;
 pub mod sim;
 
 #[cfg(feature = "cli")]

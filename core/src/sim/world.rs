@@ -13,8 +13,6 @@ use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::robot::chunk::CONTROL_HZ;
-/// Largest joint change to an IK solution that still counts as the same branch, radians.
-const MAX_BRANCH_JUMP: f64 = 0.6;
 /// Contact solver iterations per physics step.
 const SOLVER_ITERATIONS: usize = 2;
 /// Physics steps per control tick.
@@ -137,11 +135,10 @@ impl Arm {
     }
 
     /// The IK solution for a TCP pose nearest `from`, if it lies on the same branch (no
-    /// joint further than [`MAX_BRANCH_JUMP`]). A nearest solution far away means another
+    /// joint further than [`crate::robot::exec::MAX_BRANCH_JUMP`]). A nearest solution far away means another
     /// branch: the arm holds still rather than swing through the workspace.
     pub fn same_branch_ik(&self, tcp: &EePose, from: &Joints) -> Option<Joints> {
-        let q = self.kin.ik_nearest(&flange_of_tcp(&tcp.to_isometry()), from).ok()?;
-        q.iter().zip(from).all(|(a, b)| (a - b).abs() < MAX_BRANCH_JUMP).then_some(q)
+        crate::robot::exec::ChunkExecutor::same_branch_ik(&self.kin, TOOL_LENGTH, tcp, from)
     }
 }
 
@@ -399,20 +396,24 @@ impl World {
     /// joint-speed limits, gripper fingers and grasping, then physics.
     pub fn control_tick(&mut self, sp: &Setpoint) {
         self.commanded = sp.pose;
-        let dt = 1.0 / CONTROL_HZ;
-        match self.arm.same_branch_ik(&sp.pose, &self.arm.joints) {
-            Some(q) => {
-                let mut next = self.arm.joints;
-                for j in 0..6 {
-                    let max = self.arm.kin.limits.max_speed[j] * dt;
-                    next[j] += (q[j] - next[j]).clamp(-max, max);
-                }
-                self.arm.joints = next;
+        let target = match self.arm.same_branch_ik(&sp.pose, &self.arm.joints) {
+            Some(q) => q,
+            None => {
+                self.arm.ik_failures += 1;
+                self.arm.joints
             }
-            None => self.arm.ik_failures += 1,
-        }
+        };
+        self.servo_tick(&target, sp.gripper);
+    }
+
+    /// Advances one 125 Hz control tick towards joint targets (what `servoj` does on the
+    /// controller, each joint limited to its speed), gripper fingers and grasping, then
+    /// physics. The virtual UR3 drives the world through this.
+    pub fn servo_tick(&mut self, target: &Joints, gripper: f32) {
+        let dt = 1.0 / CONTROL_HZ;
+        self.arm.joints = crate::robot::exec::servo_step(&self.arm.joints, target, &self.arm.kin.limits, dt);
         let tcp = to_pose(&self.arm.tcp().to_isometry());
-        self.update_gripper(sp.gripper, &tcp);
+        self.update_gripper(gripper, &tcp);
         if let Some(rb) = self.phys.bodies.get_mut(self.gripper.body) {
             rb.set_next_kinematic_position(tcp);
         }

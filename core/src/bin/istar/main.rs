@@ -9,6 +9,7 @@ use std::process::ExitCode;
 
 mod model_cmd;
 mod sim_cmd;
+mod ur3_cmd;
 
 #[derive(Parser)]
 #[command(name = "istar", version, about = "iSTAR: structured task reasoning for VLA policies, with a tabletop UR3 simulator")]
@@ -25,6 +26,9 @@ enum Command {
     /// The model: configuration and parameter counts.
     #[command(subcommand)]
     Model(ModelCommand),
+    /// The UR3: serve a virtual UR3 over RTDE, run a policy on an RTDE host, time the control loop.
+    #[command(subcommand)]
+    Ur3(ur3_cmd::Ur3Command),
 }
 
 #[derive(Subcommand)]
@@ -122,6 +126,7 @@ fn main() -> ExitCode {
         Command::Sim(SimCommand::Render(a)) => sim_cmd::render(a),
         Command::Sim(SimCommand::Bench(a)) => sim_cmd::bench(a),
         Command::Model(ModelCommand::Info { json }) => model_cmd::info(json),
+        Command::Ur3(c) => ur3_cmd::run(c),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,263 @@
+//! The UR3 control stack end to end over TCP on loopback: a policy drives the virtual UR3
+//! through RTDE (the istar client, and UR's standard client library where installed),
+//! and the faults a user meets on a real robot stop the arm safely.
+use istar_core::robot::chunk::{Action, ActionChunk, CHUNK_LEN, SUBSTEPS};
+use istar_core::rtde::client::RtdeClient;
+use istar_core::rtde::codec::{ClientMessage, Level, ServerMessage, Value};
+use istar_core::rtde::registers::{command, ProgramState};
+use istar_core::rtde::session::{self, ChunkPolicy, ReplayPolicy, SessionConfig, StopReason, TcpCamera};
+use istar_core::rtde::virtual_ur3::{VirtualConfig, VirtualUr3};
+use istar_core::sim::episode::{run_episode, EpisodeConfig, ExpertPolicy};
+use istar_core::sim::observation::Observation;
+use istar_core::sim::tasks::{TaskSpec, Variant};
+use std::net::SocketAddr;
+use std::time::{Duration, Instant};
+
+mod ur3_support;
+use ur3_support::*;
+
+/// The expert's chunks of one seeded episode, recorded in the simulator.
+fn expert_chunks(spec: &TaskSpec) -> Vec<ActionChunk> {
+    let ep = run_episode(spec, &mut ExpertPolicy::new(), &EpisodeConfig::default(), &mut |_, _| {}).unwrap();
+    assert!(ep.success, "the expert solves {spec:?} in the simulator");
+    ep.queries.iter().map(|q| ActionChunk::new(q.actions.clone()).unwrap()).collect()
+}
+
+/// The virtual UR3 for episode tests: lockstep (faster than real time), a watchdog that
+/// tolerates a loaded CI machine.
+fn episode_robot(spec: TaskSpec) -> VirtualUr3 {
+    let cfg = VirtualConfig { lockstep: true, watchdog_cycles: 25, ..VirtualConfig::ephemeral(spec) };
+    VirtualUr3::start(cfg).unwrap()
+}
+
+fn run_policy(robot: &VirtualUr3, policy: &mut dyn ChunkPolicy, cfg: &SessionConfig) -> session::RunReport {
+    let mut camera = TcpCamera::connect(robot.camera_addr(), Duration::from_secs(2)).unwrap();
+    session::run(robot.rtde_addr(), &mut camera, policy, cfg).unwrap()
+}
+
+/// The expert's episode, recorded in process and replayed chunk by chunk over RTDE and
+/// the camera port, solves the task on the virtual UR3: the client's chunk execution
+/// (interpolation, IK with continuity, safety layer, 125 Hz loop) reproduces the simulator's.
+#[test]
+fn replayed_expert_episode_solves_place_lid_closed_over_rtde() {
+    let spec = TaskSpec::new(Variant::PlaceLidClosed, 0);
+    let chunks = expert_chunks(&spec);
+    let n = chunks.len();
+    let robot = episode_robot(spec);
+    let report = run_policy(&robot, &mut ReplayPolicy::new(chunks), &SessionConfig::default());
+    let status = robot.status();
+    assert_eq!(report.stop, None, "{:?}", report.messages);
+    assert_eq!(report.chunks, n);
+    assert_eq!(report.ik_failures, 0);
+    assert!(status.task_success, "task not solved over RTDE: {status:?}");
+    assert!(status.targets_executed >= (n * CHUNK_LEN * SUBSTEPS) as u64, "{status:?}");
+    assert_eq!(status.program, ProgramState::Hold, "the client leaves the arm held");
+    assert_eq!(report.policy_latency_s.len(), n);
+}
+
+/// A client that dies mid-motion (its socket closes, as when the process is killed) or
+/// hangs (the socket stays open, nothing comes) stops the arm within 2 control cycles of
+/// its last watchdog kick, and the arm does not move after that.
+#[test]
+fn a_killed_or_hung_client_stops_the_arm_within_two_cycles() {
+    for hang in [false, true] {
+        let robot = VirtualUr3::start(VirtualConfig { lockstep: true, ..VirtualConfig::ephemeral(TaskSpec::new(Variant::PlaceLidOpen, 1)) }).unwrap();
+        let mut c = RawServo::connect(robot.rtde_addr());
+        let start = c.q0;
+        // Servo the base joint slowly for 100 cycles.
+        for i in 0..100 {
+            let mut q = start;
+            q[0] += 0.002 * i as f64;
+            c.cycle(q, command::SERVO);
+        }
+        assert_eq!(robot.status().program, ProgramState::Servo);
+        let moving = robot.status().joints;
+        assert!((moving[0] - start[0]).abs() > 0.1, "the arm moved");
+        if hang {
+            std::thread::sleep(Duration::from_millis(200));
+        } else {
+            c.kill();
+            std::thread::sleep(Duration::from_millis(200));
+        }
+        let s = robot.status();
+        assert_eq!(s.program, ProgramState::WatchdogStop, "hang={hang}: {s:?}");
+        let (stop, kick) = (s.stop_cycle.unwrap(), s.last_kick_cycle.unwrap());
+        assert!(stop > kick && stop - kick <= 2, "hang={hang}: stopped at cycle {stop}, last kick {kick}");
+        std::thread::sleep(Duration::from_millis(100));
+        assert_eq!(robot.status().joints, s.joints, "the arm stays stopped");
+        assert!(s.cycle > stop + 5, "the controller kept cycling");
+    }
+}
+
+/// Malformed and out-of-order packets are refused with a text message saying what is
+/// wrong; the connection survives and a correct session follows on it. A stream that
+/// cannot be framed any more gets a message and is closed.
+#[test]
+fn malformed_and_out_of_order_packets_are_refused_with_a_message() {
+    let robot = VirtualUr3::start(VirtualConfig::ephemeral(TaskSpec::new(Variant::OpenLid, 2))).unwrap();
+    let mut raw = RawStream::connect(robot.rtde_addr());
+    let early = ClientMessage::SetupOutputs { frequency: 125.0, variables: vec!["actual_q".into()] }.encode().unwrap();
+    let cases: [(&[u8], &str); 5] = [
+        (&early, "protocol version 2 first"),
+        (&[0, 5, b'V', 0, 2], ""),
+        (&[0, 3, b'X'], "unknown packet type 0x58"),
+        (&[0, 4, b'S', 7], "payload"),
+        (&[0, 5, b'U', 9, 1], "recipe 9"),
+    ];
+    for (bytes, want) in cases {
+        raw.send(bytes);
+        match raw.receive() {
+            ServerMessage::Text(t) => {
+                assert_eq!(t.level, Level::Error);
+                assert!(t.message.contains(want), "{:?}: {}", bytes, t.message);
+            }
+            ServerMessage::ProtocolVersion { accepted } => assert!(accepted && want.is_empty()),
+            other => panic!("{other:?}"),
+        }
+    }
+    // Start before any recipe: refused with a reason.
+    raw.send(&ClientMessage::Start.encode().unwrap());
+    assert!(matches!(raw.receive(), ServerMessage::Text(t) if t.message.contains("recipe")));
+    assert_eq!(raw.receive(), ServerMessage::Start { accepted: false });
+    // An unknown variable is NOT_FOUND, a too-fast frequency is refused.
+    raw.send(&ClientMessage::SetupOutputs { frequency: 125.0, variables: vec!["actual_q".into(), "warp_drive".into()] }.encode().unwrap());
+    assert!(matches!(raw.receive(), ServerMessage::OutputSetup { recipe_id: 0, entries } if entries.len() == 2));
+    raw.send(&ClientMessage::SetupOutputs { frequency: 1000.0, variables: vec!["actual_q".into()] }.encode().unwrap());
+    assert!(matches!(raw.receive(), ServerMessage::Text(t) if t.message.contains("1000")));
+    assert!(matches!(raw.receive(), ServerMessage::OutputSetup { recipe_id: 0, .. }));
+    // The same connection then works.
+    raw.send(&ClientMessage::SetupOutputs { frequency: 125.0, variables: vec!["timestamp".into(), "actual_q".into()] }.encode().unwrap());
+    let ServerMessage::OutputSetup { recipe_id, .. } = raw.receive() else { panic!() };
+    assert!(recipe_id > 0);
+    raw.send(&ClientMessage::Start.encode().unwrap());
+    assert_eq!(raw.receive(), ServerMessage::Start { accepted: true });
+    assert!(matches!(raw.receive(), ServerMessage::Data(d) if d.recipe_id == recipe_id && d.payload.len() == 8 + 48));
+    // A size below the header: the stream cannot be framed; a message, then the close.
+    raw.send(&[0, 1, b'V']);
+    assert!(raw.until_text().contains("closing"));
+    assert!(raw.closed_within(Duration::from_secs(2)));
+    assert!(robot.status().refused_packets >= 6);
+}
+
+/// Unsafe setpoints are never executed. On the controller side, a target that jumps or is
+/// NaN puts the program into a protective stop with the reason, and the arm does not move
+/// towards it. On the client side, a chunk that would move the tool too fast is refused by
+/// the safety layer before anything of it is sent.
+#[test]
+fn unsafe_setpoints_are_never_executed() {
+    for bad in [0.5, f64::NAN] {
+        let robot = VirtualUr3::start(VirtualConfig { lockstep: true, ..VirtualConfig::ephemeral(TaskSpec::new(Variant::PlaceLidOpen, 3)) }).unwrap();
+        let mut c = RawServo::connect(robot.rtde_addr());
+        let start = c.q0;
+        for _ in 0..5 {
+            c.cycle(start, command::SERVO);
+        }
+        let mut q = start;
+        q[1] += bad;
+        for _ in 0..5 {
+            c.cycle(q, command::SERVO);
+        }
+        std::thread::sleep(Duration::from_millis(150));
+        for _ in 0..3 {
+            c.cycle(q, command::SERVO);
+        }
+        let s = robot.status();
+        assert_eq!(s.program, ProgramState::ProtectiveStop, "{s:?}");
+        let reason = s.stop_reason.unwrap();
+        assert!(reason.contains("joint 1") || reason.contains("not finite"), "{reason}");
+        assert!((s.joints[1] - start[1]).abs() < 1e-9, "the arm did not move towards the bad target");
+        assert!(c.client.messages.iter().any(|m| m.message.contains("protective stop")), "{:?}", c.client.messages);
+    }
+
+    // Client side: 5 cm per 40 ms action is 1.25 m/s, above the 1 m/s tool speed limit (and,
+    // this close to the base, above the joints' speed limits).
+    let robot = episode_robot(TaskSpec::new(Variant::PlaceLidOpen, 3));
+    let fast = ActionChunk::new(vec![Action { dpos: [0.0, 0.05, 0.0], ..Default::default() }; CHUNK_LEN]).unwrap();
+    let before = robot.status();
+    let report = run_policy(&robot, &mut ReplayPolicy::new(vec![fast]), &SessionConfig::default());
+    match &report.stop {
+        Some(StopReason::Safety(v)) => assert!(v.to_string().contains("/s, above"), "{v}"),
+        other => panic!("expected a protective stop, got {other:?}"),
+    }
+    let after = robot.status();
+    assert_eq!(after.program, ProgramState::ClientStop, "the client stopped the program");
+    let moved: f64 = (0..6).map(|j| (after.joints[j] - before.joints[j]).abs()).sum();
+    assert!(moved < 1e-9, "nothing of the unsafe chunk was executed (moved {moved} rad)");
+}
+
+/// The controller going away mid-episode (a server restart) leaves the client stopped with
+/// a reason, promptly; a new controller on the same address then serves a new run.
+#[test]
+fn a_server_restart_leaves_the_client_stopped_and_a_new_run_works() {
+    let spec = TaskSpec::new(Variant::PlaceLidOpen, 4);
+    let chunks = expert_chunks(&spec);
+    let robot = VirtualUr3::start(VirtualConfig { watchdog_cycles: 25, ..VirtualConfig::ephemeral(spec.clone()) }).unwrap();
+    let (rtde, camera) = (robot.rtde_addr(), robot.camera_addr());
+    let worker = std::thread::spawn(move || {
+        let mut cam = TcpCamera::connect(camera, Duration::from_secs(2)).unwrap();
+        let cfg = SessionConfig { timeout: Duration::from_millis(500), ..Default::default() };
+        session::run(rtde, &mut cam, &mut ReplayPolicy::new(chunks), &cfg)
+    });
+    std::thread::sleep(Duration::from_millis(1500));
+    let t0 = Instant::now();
+    robot.shutdown();
+    let report = worker.join().unwrap().unwrap();
+    let took = t0.elapsed();
+    match &report.stop {
+        Some(StopReason::Connection(m)) | Some(StopReason::Camera(m)) => assert!(!m.is_empty()),
+        other => panic!("expected a connection stop, got {other:?}"),
+    }
+    assert!(took < Duration::from_secs(3), "client stopped {took:?} after the server went away");
+    assert!(report.chunks >= 1);
+
+    let cfg = VirtualConfig { rtde_addr: rtde, camera_addr: camera, lockstep: true, watchdog_cycles: 25, ..VirtualConfig::ephemeral(spec.clone()) };
+    let robot = VirtualUr3::start(cfg).unwrap();
+    let chunks = expert_chunks(&spec);
+    let report = run_policy(&robot, &mut ReplayPolicy::new(chunks), &SessionConfig::default());
+    assert_eq!(report.stop, None);
+    assert!(robot.status().task_success);
+}
+
+/// The camera port answers observations, the task and the status as JSON lines, and
+/// refuses unknown requests with a message.
+#[test]
+fn camera_port_serves_observations_and_refuses_unknown_requests() {
+    let robot = VirtualUr3::start(VirtualConfig::ephemeral(TaskSpec::new(Variant::PlaceLidClosed, 5))).unwrap();
+    let mut cam = TcpCamera::connect(robot.camera_addr(), Duration::from_secs(2)).unwrap();
+    let obs: Observation = serde_json::from_str(&cam.request("observation").unwrap()).unwrap();
+    let truth = robot.with_world(Observation::of);
+    assert_eq!(obs.overhead.len(), truth.overhead.len());
+    assert!(cam.prompt().unwrap().starts_with("put the "));
+    let err: serde_json::Value = serde_json::from_str(&cam.request("teleport").unwrap()).unwrap();
+    assert!(err["error"].as_str().unwrap().contains("teleport"));
+}
+
+/// A standard RTDE client (SDU's ur_rtde, the library most UR users drive RTDE with,
+/// installed from PyPI by scripts/setup.sh) reads the virtual UR3's state at 125 Hz and
+/// writes its input registers.
+#[test]
+fn the_standard_ur_rtde_client_interoperates() {
+    let python = python_with_ur_rtde();
+    let spec = TaskSpec::new(Variant::OpenLid, 6);
+    // ur_rtde always dials port 30004: give the robot a loopback address of its own.
+    let (robot, host) = robot_on_port_30004(spec);
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("ur3_interop.py");
+    let out = std::process::Command::new(&python).arg(&script).arg(host.to_string()).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "ur_rtde script failed:\n{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    let q: Vec<f64> = serde_json::from_value(v["actual_q"].clone()).unwrap();
+    let truth = robot.status().joints;
+    for j in 0..6 {
+        assert!((q[j] - truth[j]).abs() < 1e-9, "joint {j}: {} vs {}", q[j], truth[j]);
+    }
+    let rate = v["rate_hz"].as_f64().unwrap();
+    assert!((100.0..150.0).contains(&rate), "state timestamps advance at {rate} Hz");
+    assert_eq!(v["program_state"].as_i64(), Some(ProgramState::Idle as i64));
+    // The register the script wrote through RTDEIOInterface is now the controller's.
+    let mut c = RtdeClient::connect(SocketAddr::new(host, 30004), Duration::from_secs(2)).unwrap();
+    c.setup_outputs(125.0, &["input_double_register_44".to_string()]).unwrap();
+    c.start().unwrap();
+    assert_eq!(c.receive_outputs(Duration::from_secs(2)).unwrap(), vec![Value::Double(0.25)]);
+}
+
