@@ -851,12 +851,13 @@ fn handle(shared: &Shared, session: &Arc<Session>, m: ClientMessage) {
         }
         ClientMessage::Start => {
             let ok = st.outputs.is_some() || !st.inputs.is_empty();
-            st.running |= ok;
             drop(st);
             if !ok {
                 refuse(shared, session, "set up an output or input recipe before start");
             }
+            // The reply goes out before the first data package.
             reply(shared, session, &ServerMessage::Start { accepted: ok });
+            lock(&session.state).running |= ok;
         }
         ClientMessage::Pause => {
             st.running = false;
