@@ -268,10 +268,9 @@ fn bench(a: BenchArgs) -> Result<(), String> {
         let report: RunReport = session::run(robot.rtde_addr(), &mut cam, policy.as_mut(), &cfg).map_err(|e| e.to_string())?;
         let status = robot.status();
         robot.shutdown();
-        if let Some(s) = &report.stop {
-            return Err(format!("the {hz} Hz run stopped: {s}"));
-        }
+        let stop = report.stop.as_ref().map(|s| s.to_string());
         rows.push(json!({
+            "stop": stop,
             "control_hz": hz, "chunks": report.chunks, "cycles": report.cycles,
             "cycle_time_s": percentiles(&report.cycle_times_s),
             "loop_work_s": percentiles(&report.loop_work_s),
@@ -292,6 +291,9 @@ fn bench(a: BenchArgs) -> Result<(), String> {
     println!("{:>6} {:>7} | {:>22} | {:>22} | {:>22} | {:>6} {:>6}", "rate", "cycles", "cycle time ms p50/p99/max", "loop work ms p50/p99/max", "policy ms p50/p99/max", "holds", "missed");
     let ms = |v: &serde_json::Value| format!("{:.3}/{:.3}/{:.3}", v["p50"].as_f64().unwrap_or(0.0) * 1e3, v["p99"].as_f64().unwrap_or(0.0) * 1e3, v["max"].as_f64().unwrap_or(0.0) * 1e3);
     for r in &rows {
+        if let Some(s) = r["stop"].as_str() {
+            println!("{:>4}Hz run stopped early: {s}", r["control_hz"]);
+        }
         println!(
             "{:>4}Hz {:>7} | {:>22} | {:>22} | {:>22} | {:>6.1} {:>6}",
             r["control_hz"], r["cycles"], ms(&r["cycle_time_s"]), ms(&r["loop_work_s"]), ms(&r["policy_latency_s"]),
