@@ -103,6 +103,10 @@ pub struct BenchArgs {
     /// Time a trained model (this weight file) instead of replaying the expert's chunks.
     #[arg(long)]
     weights: Option<std::path::PathBuf>,
+    /// The controller's watchdog, in control cycles (2 as on the robot; more keeps a loaded
+    /// machine's late cycles from ending the run, so that they are measured).
+    #[arg(long, default_value_t = 2)]
+    watchdog_cycles: u32,
     #[arg(long)]
     json: bool,
 }
@@ -251,7 +255,7 @@ fn bench(a: BenchArgs) -> Result<(), String> {
     let mut rows = Vec::new();
     for hz in [125.0, 500.0] {
         let any = SocketAddr::from(([127, 0, 0, 1], 0));
-        let cfg = VirtualConfig { rtde_addr: any, camera_addr: any, control_hz: hz, ..VirtualConfig::new(spec.clone()) };
+        let cfg = VirtualConfig { rtde_addr: any, camera_addr: any, control_hz: hz, watchdog_cycles: a.watchdog_cycles, ..VirtualConfig::new(spec.clone()) };
         let robot = VirtualUr3::start(cfg).map_err(|e| e.to_string())?;
         let mut cam = TcpCamera::connect(robot.camera_addr(), Duration::from_secs(2))?;
         let take: Vec<ActionChunk> = chunks.iter().take(a.chunks).cloned().collect();
@@ -284,7 +288,7 @@ fn bench(a: BenchArgs) -> Result<(), String> {
     let policy_name = if a.weights.is_some() { "model" } else { "expert-replay" };
     let machine = format!("{} cores, {} {}", std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0), std::env::consts::OS, std::env::consts::ARCH);
     if a.json {
-        println!("{}", json!({ "command": "ur3 bench", "machine": machine, "policy": policy_name, "weights": a.weights.as_ref().map(|w| w.display().to_string()), "variant": variant.name(), "seed": a.seed, "rates": rows }));
+        println!("{}", json!({ "command": "ur3 bench", "machine": machine, "watchdog_cycles": a.watchdog_cycles, "policy": policy_name, "weights": a.weights.as_ref().map(|w| w.display().to_string()), "variant": variant.name(), "seed": a.seed, "rates": rows }));
         return Ok(());
     }
     println!("machine: {machine}; virtual UR3 in real time on loopback, policy {policy_name} ({} seed {})", variant.name(), a.seed);
