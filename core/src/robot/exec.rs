@@ -92,10 +92,7 @@ pub fn upsample(from: &JointCommand, to: &JointCommand, n: usize) -> Vec<JointCo
     (1..=n)
         .map(|k| {
             let t = k as f64 / n as f64;
-            let mut q = from.q;
-            for j in 0..6 {
-                q[j] += (to.q[j] - from.q[j]) * t;
-            }
+            let q = core::array::from_fn(|j| from.q[j] + (to.q[j] - from.q[j]) * t);
             JointCommand { q, gripper: from.gripper + (to.gripper - from.gripper) * t }
         })
         .collect()

@@ -181,8 +181,8 @@ impl SafetyLayer {
         }
         let l = &self.limits;
         if let Some((prev, prev_tcp)) = &self.last {
-            for joint in 0..6 {
-                let speed = libm::fabs(cmd.q[joint] - prev[joint]) / dt;
+            for (joint, (now, before)) in cmd.q.iter().zip(prev).enumerate() {
+                let speed = libm::fabs(now - before) / dt;
                 let max = l.joints.max_speed[joint];
                 if speed > max {
                     return Some(Violation::JointSpeed { joint, speed, max });
@@ -214,7 +214,7 @@ mod tests {
     use super::*;
     use crate::prelude::*;
 
-    const Q: Joints = [2.6, -2.0, 1.7, -1.3, -1.5707963, -2.1];
+    const Q: Joints = [2.6, -2.0, 1.7, -1.3, -core::f64::consts::FRAC_PI_2, -2.1];
 
     fn layer() -> SafetyLayer {
         SafetyLayer::new(Ur3::new(), SafetyLimits::ur3(0.14, 125.0), Some(Q))

@@ -460,11 +460,7 @@ fn control_loop(
             break Some(stop);
         }
         match state.program {
-            Some(ProgramState::Servo) => {
-                if !l.servoing {
-                    l.servoing = true;
-                }
-            }
+            Some(ProgramState::Servo) => l.servoing = true,
             Some(p) if p.stopped() && started_servo && l.servoing => {
                 let why = client.messages.last().map(|m| m.message.clone()).unwrap_or_else(|| format!("{p:?}"));
                 drop(l);

@@ -371,7 +371,7 @@ fn control_loop(shared: &Shared) {
                 }
             }
             step_program(&mut sim, cfg.watchdog_cycles, cfg.control_hz);
-            if sim.cycle % ticks_per_world_step == 0 {
+            if sim.cycle.is_multiple_of(ticks_per_world_step) {
                 let (target, gripper) = match sim.program.state {
                     ProgramState::Servo => (sim.program.target, sim.program.gripper),
                     _ => (sim.world.arm.joints, sim.program.gripper),
@@ -627,7 +627,7 @@ fn outputs_due(shared: &Shared, sim: &Sim) -> Vec<(Arc<Session>, Vec<u8>)> {
     for s in sessions {
         let st = lock(&s.state);
         let Some((recipe, every)) = st.outputs.as_ref().filter(|_| st.running) else { continue };
-        if (sim.cycle - 1) % every != 0 {
+        if !(sim.cycle - 1).is_multiple_of(*every) {
             continue;
         }
         let values: Vec<Value> = recipe
