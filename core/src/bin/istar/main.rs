@@ -11,6 +11,7 @@ mod demo_cmd;
 mod model_cmd;
 mod sim_cmd;
 mod train_cmd;
+mod ur3_cmd;
 
 #[derive(Parser)]
 #[command(name = "istar", version, about = "iSTAR: structured task reasoning for VLA policies, with a tabletop UR3 simulator")]
@@ -33,6 +34,9 @@ enum Command {
     Eval(train_cmd::EvalArgs),
     /// The browser demo: build the wasm and serve the page on 127.0.0.1 (prints the URL).
     Demo(demo_cmd::DemoArgs),
+    /// The UR3: serve a virtual UR3 over RTDE, run a policy on an RTDE host, time the control loop.
+    #[command(subcommand)]
+    Ur3(ur3_cmd::Ur3Command),
 }
 
 #[derive(Subcommand)]
@@ -133,6 +137,7 @@ fn main() -> ExitCode {
         Command::Train(a) => train_cmd::train(a),
         Command::Eval(a) => train_cmd::evaluate(a),
         Command::Demo(a) => demo_cmd::demo(a),
+        Command::Ur3(c) => ur3_cmd::run(c),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
