@@ -461,6 +461,22 @@ pub fn collect(cfg: &DemoConfig, progress: &mut dyn FnMut(usize, usize)) -> Resu
     Ok((demos, failed))
 }
 
+/// The action L1 (scaled, as the training loss reports it) of a policy that never moves and
+/// always has the gripper right: what a trained model's action loss must beat by far.
+pub fn no_motion_l1(ds: &Dataset) -> f64 {
+    let a = crate::robot::chunk::ACTION_DIM;
+    let (mut sum, mut n) = (0.0f64, 0usize);
+    for s in &ds.samples {
+        for (i, v) in s.chunk.iter().enumerate() {
+            if i % a != a - 1 {
+                sum += libm::fabs(*v as f64);
+            }
+            n += 1;
+        }
+    }
+    sum / n.max(1) as f64
+}
+
 /// Sanity check used by tests and the training command: every observation has a query.
 pub fn check(demo: &Demo) -> bool {
     demo.observations.len() == demo.actions.len() + 1 && demo.facts.len() == demo.observations.len()

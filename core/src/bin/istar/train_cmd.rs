@@ -164,11 +164,12 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
     let label_path = a.out.join(format!("labels-noise{}-s{}.json", a.label_noise, a.seed));
     std::fs::write(&label_path, serde_json::to_vec_pretty(&data.report).expect("serialises"))
         .map_err(|e| format!("cannot write {}: {e}", label_path.display()))?;
+    let baseline = demos::no_motion_l1(&data);
     if !a.json {
         eprintln!(
-            "{} demonstrations ({} expert failures left out), {} queries, {} segments, labels {:.1}% right, {} segments flagged ({} of them wrong) in {:.0} s",
+            "{} demonstrations ({} expert failures left out), {} queries, {} segments, labels {:.1}% right, {} segments flagged ({} of them wrong) in {:.0} s; a policy that never moves has action L1 {:.4}",
             data.report.episodes, failed, data.report.queries, data.report.segments,
-            100.0 * data.report.query_accuracy, data.report.flagged_segments, data.report.flagged_wrong, demo_s
+            100.0 * data.report.query_accuracy, data.report.flagged_segments, data.report.flagged_wrong, demo_s, baseline
         );
     }
 
@@ -191,7 +192,7 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
     if a.json {
         let runs: Vec<_> = summaries.iter().map(|(s, wall)| json!({ "summary": s, "wall_s": wall })).collect();
         println!("{}", json!({
-            "command": "train", "demos": data.report, "demo_seconds": demo_s, "runs": runs, "total_seconds": total_s
+            "command": "train", "demos": data.report, "demo_seconds": demo_s, "no_motion_l1": baseline, "runs": runs, "total_seconds": total_s
         }));
     } else {
         println!("{:<11} {:>7} {:>10} {:>10} {:>10} {:>9} {:>9}  weights", "method", "steps", "L1", "structure", "subprompt", "params", "time (s)");
