@@ -94,20 +94,35 @@ pub fn proprio(obs: &Observation) -> Vec<f32> {
     p
 }
 
-/// An action chunk as the model's (scaled, flat) target.
+/// An action chunk as the model's (scaled, flat) target: the motion *accumulated* from the start
+/// of the chunk to each action (translation and rotation vectors summed), and the gripper
+/// command as is. Per 40 ms increments are under a millimetre; accumulated they reach the
+/// chunk's whole motion (up to ~10 cm), a signal the L1 loss can see.
 pub fn chunk_target(actions: &[Action]) -> Vec<f32> {
-    actions.iter().flat_map(|a| {
-        let v = a.to_array();
-        core::array::from_fn::<f32, ACTION_DIM, _>(|i| v[i] * ACTION_SCALE[i])
-    }).collect()
+    let mut acc = [0.0f32; ACTION_DIM];
+    actions
+        .iter()
+        .flat_map(|a| {
+            let v = a.to_array();
+            for i in 0..ACTION_DIM - 1 {
+                acc[i] += v[i];
+            }
+            acc[ACTION_DIM - 1] = v[ACTION_DIM - 1];
+            core::array::from_fn::<f32, ACTION_DIM, _>(|i| acc[i] * ACTION_SCALE[i])
+        })
+        .collect()
 }
 
-/// The model's (scaled, flat) chunk output as actions; the gripper is clamped to [0, 1].
+/// The model's (scaled, flat, accumulated) chunk output as actions: the inverse of
+/// [`chunk_target`]; the gripper is clamped to [0, 1].
 pub fn chunk_actions(flat: &[f32]) -> Vec<Action> {
+    let mut prev = [0.0f32; ACTION_DIM];
     flat.chunks_exact(ACTION_DIM)
         .map(|c| {
-            let mut v: [f32; ACTION_DIM] = core::array::from_fn(|i| c[i] / ACTION_SCALE[i]);
-            v[6] = v[6].clamp(0.0, 1.0);
+            let cur: [f32; ACTION_DIM] = core::array::from_fn(|i| c[i] / ACTION_SCALE[i]);
+            let mut v: [f32; ACTION_DIM] = core::array::from_fn(|i| cur[i] - prev[i]);
+            v[ACTION_DIM - 1] = cur[ACTION_DIM - 1].clamp(0.0, 1.0);
+            prev = cur;
             Action::from_array(v)
         })
         .collect()
@@ -147,4 +162,26 @@ pub fn step_input(obs: &Observation, prompt: Vec<PromptToken>) -> StepInput {
 /// Encodes a structured prompt against an observation and builds the step input.
 pub fn encode(vocab: &Vocab, prompt: &Prompt, obs: &Observation) -> Result<StepInput, PromptError> {
     Ok(step_input(obs, vocab.encode(prompt, obs)?))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn chunk_targets_accumulate_motion_and_convert_back() {
+        let actions: Vec<Action> = (0..CHUNK_LEN)
+            .map(|k| Action { dpos: [0.002, -0.001 * k as f32, 0.0], drot: [0.0, 0.0, 0.01], gripper: if k < 10 { 0.0 } else { 1.0 } })
+            .collect();
+        let t = chunk_target(&actions);
+        assert_eq!(t.len(), CHUNK_LEN * ACTION_DIM);
+        // The last action's target is the whole chunk's motion: 25 × 2 mm = 5 cm = 5 units.
+        assert!((t[(CHUNK_LEN - 1) * ACTION_DIM] - 5.0).abs() < 1e-4, "{}", t[(CHUNK_LEN - 1) * ACTION_DIM]);
+        assert_eq!(t[(CHUNK_LEN - 1) * ACTION_DIM + 6], 1.0, "the gripper is a command, not accumulated");
+        for (a, b) in chunk_actions(&t).iter().zip(&actions) {
+            for (x, y) in a.to_array().iter().zip(b.to_array()) {
+                assert!((x - y).abs() < 1e-5, "{a:?} vs {b:?}");
+            }
+        }
+    }
 }
