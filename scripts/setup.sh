@@ -5,6 +5,17 @@
 set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 
+as_root() { if [ "$(id -u)" = 0 ]; then "$@"; else sudo "$@"; fi; }
+apt_updated=0
+apt_install() {
+  if [ "$apt_updated" = 0 ]; then as_root apt-get update -qq; apt_updated=1; fi
+  DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq "$@"
+}
+
+# The training loss plots (plotters' text through font-kit) link fontconfig and need a font.
+pkg-config --exists fontconfig 2>/dev/null || apt_install pkg-config libfontconfig1-dev
+[ -n "$(fc-list 2>/dev/null | head -1)" ] || apt_install fontconfig fonts-dejavu-core
+
 # The bare no_std target the test suite builds `istar-core` for.
 if ! rustup target list --installed | grep -qx thumbv7em-none-eabihf; then
   rustup target add thumbv7em-none-eabihf
@@ -18,12 +29,6 @@ fi
 TOOLS="${ISTAR_TOOLS:-$HOME/.cache/istar-tools}"
 mkdir -p "$TOOLS"
 
-as_root() { if [ "$(id -u)" = 0 ]; then "$@"; else sudo "$@"; fi; }
-apt_updated=0
-apt_install() {
-  if [ "$apt_updated" = 0 ]; then as_root apt-get update -qq; apt_updated=1; fi
-  DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq "$@"
-}
 
 # wasm32 for the web crate.
 if ! rustup target list --installed | grep -qx wasm32-unknown-unknown; then

@@ -275,6 +275,19 @@ fn pct(r: &Rate) -> String {
     format!("{:.1} [{:.1}, {:.1}]", 100.0 * r.rate, 100.0 * r.lo, 100.0 * r.hi)
 }
 
+/// A table header: the first column, then one column per method.
+fn header(s: &mut String, first: &str, reports: &[MethodReport]) {
+    s.push_str(&format!("| {first} |"));
+    for r in reports {
+        s.push_str(&format!(" {} |", r.method.name()));
+    }
+    s.push_str("\n|---|");
+    for _ in reports {
+        s.push_str("---|");
+    }
+    s.push('\n');
+}
+
 /// The markdown report.
 pub fn markdown(reports: &[MethodReport], episodes: usize, command: &str, notes: &str) -> String {
     let mut s = String::new();
@@ -285,15 +298,7 @@ pub fn markdown(reports: &[MethodReport], episodes: usize, command: &str, notes:
         "\n## Success rate (%) per variant, {} episodes per variant and training seed, pooled; 95% Wilson intervals\n\n",
         episodes
     ));
-    s.push_str("| Variant |");
-    for r in reports {
-        s.push_str(&format!(" {} |", r.method.name()));
-    }
-    s.push_str("\n|---|");
-    for _ in reports {
-        s.push_str("---|");
-    }
-    s.push('\n');
+    header(&mut s, "Variant", reports);
     if let Some(first) = reports.first() {
         for (i, (v, _)) in first.success.iter().enumerate() {
             s.push_str(&format!("| {} |", v.name()));
@@ -311,15 +316,8 @@ pub fn markdown(reports: &[MethodReport], episodes: usize, command: &str, notes:
             let v: Vec<String> = r.per_seed_average.iter().map(|x| format!("{:.1}", 100.0 * x)).collect();
             s.push_str(&format!(" {} |", v.join(" / ")));
         }
-        s.push_str("\n\n## Success rate (%) per family (the paper's Table \"Real-world task success rates\")\n\n| Task |");
-        for r in reports {
-            s.push_str(&format!(" {} |", r.method.name()));
-        }
-        s.push_str("\n|---|");
-        for _ in reports {
-            s.push_str("---|");
-        }
-        s.push('\n');
+        s.push_str("\n\n## Success rate (%) per family (the paper's Table \"Real-world task success rates\")\n\n");
+        header(&mut s, "Task", reports);
         for (i, (f, _)) in first.families.iter().enumerate() {
             s.push_str(&format!("| {f} |"));
             for r in reports {
