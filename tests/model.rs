@@ -126,6 +126,18 @@ fn weights_round_trip_and_bad_files_are_refused() {
         _ => panic!("chunk head expected"),
     };
     assert_eq!(va, vb, "loaded weights give the same actions");
+    // Half precision (the shipped files): about half the size, loaded back as f32, and the
+    // actions differ only by rounding.
+    let half = weights::to_bytes_half(&model).unwrap();
+    assert!(half.len() * 10 < bytes.len() * 6, "half {} vs full {} bytes", half.len(), bytes.len());
+    let h = weights::from_bytes(&half, &dev, Some(&cfg)).unwrap();
+    let c = h.step(std::slice::from_ref(&s.input), None, StepExtras::default()).unwrap();
+    let vc = match c.action {
+        istar_core::model::ActionPrediction::Chunk(x) => to_vec(x),
+        _ => panic!("chunk head expected"),
+    };
+    let worst = va.iter().zip(&vc).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+    assert!(worst < 1e-2 && worst > 0.0, "half-precision actions differ by {worst}");
 
     assert_eq!(weights::from_bytes(b"hello", &dev, None).unwrap_err(), WeightsError::BadMagic);
     let truncated = &bytes[..bytes.len() / 2];

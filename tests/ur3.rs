@@ -51,7 +51,12 @@ fn replayed_expert_episode_solves_place_lid_closed_over_rtde() {
     assert_eq!(report.ik_failures, 0);
     assert!(status.task_success, "task not solved over RTDE: {status:?}");
     assert!(status.targets_executed >= (n * CHUNK_LEN * SUBSTEPS) as u64, "{status:?}");
-    assert_eq!(status.program, ProgramState::Hold, "the client leaves the arm held");
+    // The client's last command (hold) takes effect at the controller's next cycle.
+    let t0 = std::time::Instant::now();
+    while robot.status().program != ProgramState::Hold && t0.elapsed() < Duration::from_secs(2) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    assert_eq!(robot.status().program, ProgramState::Hold, "the client leaves the arm held");
     assert_eq!(report.policy_latency_s.len(), n);
 }
 
@@ -276,18 +281,17 @@ fn the_standard_ur_rtde_client_interoperates() {
 
 /// The shipped iSTAR policy solves the lid-closed Place variant on the virtual UR3, end to
 /// end over TCP: RTDE for the joints, the camera port for the object tokens, the task's
-/// prompt as free text. Ignored until `weights/istar-small.istar` is on main: then choose
-/// a seed the shipped policy solves in the simulator directly (`ISTAR_E2E_SEED`, default 0)
-/// and remove the `ignore`.
+/// prompt as free text. The seed (`ISTAR_E2E_SEED`) is a held-out scene the shipped policy
+/// solves in the simulator directly, in full and in half precision, so small numeric
+/// differences on the way through RTDE and JSON do not decide it.
 #[test]
-#[ignore = "needs the shipped weights/istar-small.istar"]
 fn shipped_istar_policy_solves_place_lid_closed_on_the_virtual_ur3() {
     use burn::tensor::Device;
     use istar_core::agent::ModelPolicy;
     use istar_core::rtde::session::PromptedModel;
     let weights = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../weights/istar-small.istar");
     let policy = ModelPolicy::load(&weights, &Device::flex()).unwrap();
-    let seed = std::env::var("ISTAR_E2E_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(0);
+    let seed = std::env::var("ISTAR_E2E_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(1_000_018);
     let robot = episode_robot(TaskSpec::new(Variant::PlaceLidClosed, seed));
     let prompt = robot.prompt();
     let cfg = SessionConfig { max_chunks: 45, stop_on_success: true, ..Default::default() };

@@ -10,7 +10,9 @@ import { ROOT, serve, launch, open, waitReady } from './harness.mjs';
 const ART = path.resolve(process.env.ISTAR_ARTIFACTS ?? path.join(ROOT, 'out/browser'));
 const PARITY = process.env.ISTAR_PARITY ? path.resolve(process.env.ISTAR_PARITY) : null;
 fs.mkdirSync(ART, { recursive: true });
-const SEED = Number(process.env.ISTAR_BROWSER_SEED ?? 0);
+// A held-out scene (evaluation seeds start at 1,000,000) that the shipped iSTAR and goal
+// weights both solve natively, in full and in half precision.
+const SEED = Number(process.env.ISTAR_BROWSER_SEED ?? 1000018);
 const HAVE_ISTAR = fs.existsSync(path.join(ROOT, 'www/weights/istar-small.istar'));
 const only = (process.argv.find((a) => a.startsWith('--only=')) ?? '').slice(7).split(',').filter(Boolean);
 

@@ -58,9 +58,11 @@ pub const PROPRIO_DIM: usize = 7 + 3 + 6;
 /// {1}") has 7 tokens.
 pub const SUBPROMPT_LEN: usize = 8;
 
-/// Action chunk targets are scaled so that every dimension weighs alike in the L1 loss:
-/// translations in centimetres, rotations in deci-radians, the gripper as is.
-pub const ACTION_SCALE: [f32; ACTION_DIM] = [100.0, 100.0, 100.0, 10.0, 10.0, 10.0, 1.0];
+/// Action chunk targets are scaled so that every dimension weighs alike in the L1 loss and
+/// stays of order one once accumulated over a chunk (up to 25 cm and 2 rad): translations in
+/// decimetres, rotations in deci-radians, the gripper as is. Larger targets (centimetres) sat
+/// behind the head's final LayerNorm out of reach of the optimizer for most of a run.
+pub const ACTION_SCALE: [f32; ACTION_DIM] = [10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 1.0];
 
 /// The model configuration for the real-world suite.
 pub fn suite_config(method: Method, size: ModelSize) -> IstarConfig {
@@ -175,8 +177,8 @@ mod tests {
             .collect();
         let t = chunk_target(&actions);
         assert_eq!(t.len(), CHUNK_LEN * ACTION_DIM);
-        // The last action's target is the whole chunk's motion: 25 × 2 mm = 5 cm = 5 units.
-        assert!((t[(CHUNK_LEN - 1) * ACTION_DIM] - 5.0).abs() < 1e-4, "{}", t[(CHUNK_LEN - 1) * ACTION_DIM]);
+        // The last action's target is the whole chunk's motion: 25 × 2 mm = 5 cm = 0.5 units.
+        assert!((t[(CHUNK_LEN - 1) * ACTION_DIM] - 0.5).abs() < 1e-5, "{}", t[(CHUNK_LEN - 1) * ACTION_DIM]);
         assert_eq!(t[(CHUNK_LEN - 1) * ACTION_DIM + 6], 1.0, "the gripper is a command, not accumulated");
         for (a, b) in chunk_actions(&t).iter().zip(&actions) {
             for (x, y) in a.to_array().iter().zip(b.to_array()) {

@@ -5,11 +5,15 @@
 use crate::prelude::*;
 use burn::module::Module;
 use burn::nn::transformer::{TransformerEncoder, TransformerEncoderConfig, TransformerEncoderInput};
-use burn::nn::{Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
+use burn::nn::{Initializer, Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::tensor::{Bool, Device, Int, Tensor};
 
 use super::tensors::{SceneBatch, TokenBatch};
 use super::IstarConfig;
+
+/// Initialisation of every embedding table (GPT-style N(0, 0.02)): burn's default N(0, 1)
+/// swamps the linear projections of the object features in the residual stream.
+pub const EMBED_INIT: Initializer = Initializer::Normal { mean: 0.0, std: 0.02 };
 
 /// Embeds multimodal prompts: words by a lookup table, object references by a linear map of the
 /// referenced slot's features, plus a learned positional embedding. Also the target space of the
@@ -24,9 +28,10 @@ pub struct PromptEncoder {
 impl PromptEncoder {
     pub fn init(cfg: &IstarConfig, device: &Device) -> Self {
         Self {
-            word: EmbeddingConfig::new(cfg.vocab_size, cfg.d_model).init(device),
+            word: EmbeddingConfig::new(cfg.vocab_size, cfg.d_model).with_initializer(EMBED_INIT).init(device),
             object: LinearConfig::new(cfg.obj_feat_dim, cfg.d_model).init(device),
             position: EmbeddingConfig::new(cfg.max_prompt_len.max(cfg.subprompt_len), cfg.d_model)
+                .with_initializer(EMBED_INIT)
                 .init(device),
         }
     }
@@ -93,8 +98,8 @@ impl Backbone {
         Self {
             object_in: LinearConfig::new(cfg.obj_feat_dim, cfg.d_model).init(device),
             proprio_in: LinearConfig::new(cfg.proprio_dim, cfg.d_model).init(device),
-            segment: EmbeddingConfig::new(4, cfg.d_model).init(device),
-            slot: EmbeddingConfig::new(cfg.max_objects, cfg.d_model).init(device),
+            segment: EmbeddingConfig::new(4, cfg.d_model).with_initializer(EMBED_INIT).init(device),
+            slot: EmbeddingConfig::new(cfg.max_objects, cfg.d_model).with_initializer(EMBED_INIT).init(device),
             encoder: TransformerEncoderConfig::new(cfg.d_model, cfg.d_ff, cfg.n_heads, cfg.n_layers)
                 .with_dropout(0.0)
                 .with_norm_first(true)

@@ -6,9 +6,9 @@
 //! `u64` burnpack length, the burnpack bytes, `u64` FNV-1a checksum of everything before it.
 #[allow(unused_imports)]
 use crate::prelude::*;
-use burn::module::Module;
+use burn::module::{Module, ModuleMapper, Param};
 use burn::store::ModuleRecord;
-use burn::tensor::{Bytes, Device};
+use burn::tensor::{Bytes, Device, FloatDType, Tensor};
 use core::fmt;
 
 use super::{IstarConfig, IstarModel};
@@ -79,6 +79,22 @@ pub fn to_bytes(model: &IstarModel) -> Result<Vec<u8>, WeightsError> {
     Ok(out)
 }
 
+/// Rounds every float parameter to IEEE half precision.
+struct ToHalf;
+
+impl ModuleMapper for ToHalf {
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        param.map(|t| t.cast(FloatDType::F16))
+    }
+}
+
+/// Serialises a model with its parameters stored in half precision: half the size, for the
+/// shipped weights. Loading casts them back to the model's f32 (see [`from_bytes`]); training
+/// checkpoints keep full precision ([`to_bytes`]) so that a resume is exact.
+pub fn to_bytes_half(model: &IstarModel) -> Result<Vec<u8>, WeightsError> {
+    to_bytes(&model.clone().map(&mut ToHalf))
+}
+
 /// The configuration stored in a weight file, after checking the container.
 pub fn read_config(bytes: &[u8]) -> Result<IstarConfig, WeightsError> {
     parse(bytes).map(|(cfg, _)| cfg)
@@ -111,8 +127,8 @@ fn parse(bytes: &[u8]) -> Result<(IstarConfig, &[u8]), WeightsError> {
     Ok((cfg, pack))
 }
 
-/// Loads a model from a weight file's bytes. With `expect`, the file must hold exactly
-/// that configuration.
+/// Loads a model from a weight file's bytes (full or half precision, always loaded as f32).
+/// With `expect`, the file must hold exactly that configuration.
 pub fn from_bytes(bytes: &[u8], device: &Device, expect: Option<&IstarConfig>) -> Result<IstarModel, WeightsError> {
     let (cfg, pack) = parse(bytes)?;
     if let Some(e) = expect {
@@ -121,7 +137,9 @@ pub fn from_bytes(bytes: &[u8], device: &Device, expect: Option<&IstarConfig>) -
         }
     }
     let model = IstarModel::init(&cfg, device).map_err(|e| WeightsError::BadConfig(e.to_string()))?;
-    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(pack.to_vec())).map_err(|e| WeightsError::Record(format!("{e:?}")))?;
+    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(pack.to_vec()))
+        .map_err(|e| WeightsError::Record(format!("{e:?}")))?
+        .cast_to_module_dtype();
     model.try_load_record(record).map_err(|e| WeightsError::Record(format!("{e:?}")))
 }
 
@@ -129,7 +147,17 @@ pub fn from_bytes(bytes: &[u8], device: &Device, expect: Option<&IstarConfig>) -
 /// crash or a full disk never leaves a half-written file under the final name.
 #[cfg(feature = "std")]
 pub fn save(model: &IstarModel, path: &std::path::Path) -> Result<(), WeightsError> {
-    let bytes = to_bytes(model)?;
+    write_file(&to_bytes(model)?, path)
+}
+
+/// As [`save`], with the parameters in half precision ([`to_bytes_half`]).
+#[cfg(feature = "std")]
+pub fn save_half(model: &IstarModel, path: &std::path::Path) -> Result<(), WeightsError> {
+    write_file(&to_bytes_half(model)?, path)
+}
+
+#[cfg(feature = "std")]
+fn write_file(bytes: &[u8], path: &std::path::Path) -> Result<(), WeightsError> {
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(".partial");
     let tmp = std::path::PathBuf::from(tmp);

@@ -46,6 +46,9 @@ pub struct TrainArgs {
     /// for every variant.
     #[arg(long, default_value = "paper")]
     demos: String,
+    /// Train on these variants only (comma-separated; all when not given).
+    #[arg(long, value_delimiter = ',')]
+    variants: Vec<String>,
     /// Seed of the first demonstration of each variant.
     #[arg(long, default_value_t = 0)]
     demo_seed: u64,
@@ -61,6 +64,10 @@ pub struct TrainArgs {
     /// Output folder; each method trains into `<out>/<method>-<size>-s<seed>`.
     #[arg(long, default_value = "runs")]
     out: PathBuf,
+    /// Also write each trained model, in half precision, as `<ship>/<method>-<size>.istar`
+    /// (how the default weights in `weights/` are made).
+    #[arg(long)]
+    ship: Option<PathBuf>,
     /// Continue from the checkpoints in the output folders.
     #[arg(long)]
     resume: bool,
@@ -123,6 +130,12 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
             Variant::ALL.iter().map(|v| (*v, n)).collect()
         }
     };
+    let counts = if a.variants.is_empty() {
+        counts
+    } else {
+        let keep: Vec<Variant> = a.variants.iter().map(|v| v.parse::<Variant>().map_err(|e| e.to_string())).collect::<Result<_, _>>()?;
+        counts.into_iter().filter(|(v, _)| keep.contains(v)).collect()
+    };
     // Check every configuration before the long part.
     let configs: Vec<TrainConfig> = methods
         .iter()
@@ -139,6 +152,9 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
         })
         .collect::<Result<_, _>>()?;
     std::fs::create_dir_all(&a.out).map_err(|e| format!("cannot create output folder {}: {e}", a.out.display()))?;
+    if let Some(ship) = &a.ship {
+        std::fs::create_dir_all(ship).map_err(|e| format!("cannot create --ship folder {}: {e}", ship.display()))?;
+    }
     if a.resume {
         for c in &configs {
             let ck = Trainer::checkpoint_path(&run_dir(&a.out, c.method, size, a.seed));
@@ -186,6 +202,11 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
             })
             .map_err(|e| e.to_string())?;
         pb.finish_and_clear();
+        if let Some(ship) = &a.ship {
+            let to = ship.join(format!("{}-{}.istar", c.method.name(), size_name(size)));
+            let model = weights::load(Path::new(&summary.weights), &burn::tensor::Device::flex(), None).map_err(|e| e.to_string())?;
+            weights::save_half(&model, &to).map_err(|e| e.to_string())?;
+        }
         summaries.push((summary, t.elapsed().as_secs_f64()));
     }
     let total_s = t0.elapsed().as_secs_f64();
