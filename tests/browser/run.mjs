@@ -14,7 +14,11 @@ fs.mkdirSync(ART, { recursive: true });
 // in full and in half precision and in the browser on WebGPU and on the CPU. (1000018, which
 // goal solves too, is lost by iSTAR on the wasm CPU: a closed loop amplifies rounding.)
 const SEED = Number(process.env.ISTAR_BROWSER_SEED ?? 1000010);
-const HAVE_ISTAR = fs.existsSync(path.join(ROOT, 'www/weights/istar-small.istar'));
+// The shipped weights are on main (weights/, copied into www/weights by scripts/build-web.sh):
+// without them the tests fail rather than fall back to the scripted expert.
+for (const w of ['istar-small.istar', 'goal-small.istar']) {
+  if (!fs.existsSync(path.join(ROOT, 'www/weights', w))) throw new Error(`www/weights/${w} is missing: run scripts/build-web.sh (it copies weights/)`);
+}
 const only = (process.argv.find((a) => a.startsWith('--only=')) ?? '').slice(7).split(',').filter(Boolean);
 
 const results = [];
@@ -35,7 +39,7 @@ function openBeforePut(texts) {
 async function placeEpisode(server, { webgpu, name }) {
   const b = await launch({ webgpu });
   try {
-    const method = HAVE_ISTAR ? 'istar' : 'expert';
+    const method = 'istar';
     const { page, problems } = await open(b.ctx, `${server.url}/index.html?task=place&lid=closed&seed=${SEED}&method=${method}&compare=`);
     await waitReady(page);
     const backend = await page.evaluate(() => window.istar.rt.backend);
@@ -59,8 +63,7 @@ async function placeEpisode(server, { webgpu, name }) {
     check(card === 'true', 'the score card must show the success');
     check(problems.length === 0, `page errors: ${problems.join(' | ')}`);
     return { method, backend: backend.backend, reason: backend.reason, success: summary.success, score: summary.score,
-      chunks: summary.chunks, timeline: shown, mean_latency_ms: summary.mean_latency_ms, seconds,
-      note: HAVE_ISTAR ? undefined : 'no shipped iSTAR weights in www/weights: ran the scripted expert instead' };
+      chunks: summary.chunks, timeline: shown, mean_latency_ms: summary.mean_latency_ms, seconds };
   } finally { await b.close(); }
 }
 
@@ -73,7 +76,7 @@ const TESTS = {
     // Two methods on the same seeded scene, one view each.
     const b = await launch({ webgpu: true });
     try {
-      const [m1, m2] = HAVE_ISTAR ? ['istar', 'goal'] : ['expert', 'expert'];
+      const [m1, m2] = ['istar', 'goal'];
       const { page, problems } = await open(b.ctx, `${server.url}/index.html?task=place&lid=closed&seed=${SEED}&method=${m1}&compare=${m2}`);
       await waitReady(page);
       const views = await page.$$eval('.view', (vs) => vs.map((v) => v.querySelector('.view-title').textContent));
@@ -99,8 +102,7 @@ const TESTS = {
         null, { timeout: 180000, polling: 200 });
       const states = await page.$$eval('istar-demo', (ws) => ws.map((w) => ({ id: w.id, ready: w.dataset.ready, error: w.dataset.error })));
       check(states.length === 2, `embed.html must hold two widgets, has ${states.length}`);
-      const missing = !HAVE_ISTAR;
-      for (const s of states) if (!missing) check(s.ready === '1', `widget ${s.id} did not start: ${s.error}`);
+      for (const s of states) check(s.ready === '1', `widget ${s.id} did not start: ${s.error}`);
       // Both step on (three more policy queries and chunks each), independently, from one
       // shared runtime. Not to the end: on SwiftShader an iSTAR query takes seconds.
       const summaries = await page.evaluate(() => Promise.all([...document.querySelectorAll('istar-demo')]
@@ -115,11 +117,9 @@ const TESTS = {
           return { id: w.id, s };
         })));
       await page.screenshot({ path: path.join(ART, 'embed-two-widgets.png'), fullPage: true });
-      if (!missing) {
-        check(summaries.length === 2 && summaries.every((x) => x.s.queries === 3 && !x.s.failed), `both widgets must step on their own: ${JSON.stringify(summaries)}`);
-        const canvases = await page.$$eval('istar-demo', (ws) => ws.map((w) => !!w.shadowRoot.querySelector('canvas')));
-        check(canvases.every(Boolean), 'each widget draws its own view');
-      }
+      check(summaries.length === 2 && summaries.every((x) => x.s.queries === 3 && !x.s.failed), `both widgets must step on their own: ${JSON.stringify(summaries)}`);
+      const canvases = await page.$$eval('istar-demo', (ws) => ws.map((w) => !!w.shadowRoot.querySelector('canvas')));
+      check(canvases.every(Boolean), 'each widget draws its own view');
       check(problems.length === 0, `page errors: ${problems.join(' | ')}`);
       return { widgets: summaries.map((x) => ({ id: x.id, method: x.s.method, queries: x.s.queries })) };
     } finally { await b.close(); }
