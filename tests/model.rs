@@ -109,6 +109,36 @@ fn istar_overfits_expert_demonstrations_and_names_the_next_subtask() {
 }
 
 #[test]
+fn batched_read_back_matches_one_sample_at_a_time_and_stages_run_in_order() {
+    let vocab = Vocab::suite();
+    // The lid-closed episode's queries: one candidate list for the whole batch.
+    let all = demo_samples(&vocab);
+    let texts = all[0].texts.clone();
+    let samples: Vec<Sample> = all.into_iter().filter(|s| s.texts == texts).collect();
+    assert!(samples.len() >= 3);
+    let dev = Device::flex();
+    dev.seed(11);
+    let model = IstarModel::init(&small_cfg(Method::Istar), &dev).unwrap();
+    let batch: Vec<StepInput> = samples.iter().map(|s| s.input.clone()).collect();
+    let mut stages = Vec::new();
+    let out = model.step_traced(&batch, None, StepExtras::default(), &mut |s| stages.push(s)).unwrap();
+    use istar_core::model::Stage::*;
+    assert_eq!(stages, vec![Inputs, Prompt, Concepts, Graph, Projector, Policy, Head]);
+    let sub = out.subprompt.unwrap();
+    let cands = &samples[0].candidates;
+    let all = model.read_back(&batch, &sub, cands).unwrap();
+    for i in 0..batch.len() {
+        let one = model.read_back(&batch[i..i + 1], &sub.clone().slice([i..i + 1]), cands).unwrap();
+        assert_eq!(one[0].0, all[i].0, "sample {i}");
+        assert!((one[0].1 - all[i].1).abs() < 1e-5, "sample {i}: {} vs {}", one[0].1, all[i].1);
+    }
+    let goal = IstarModel::init(&small_cfg(Method::Goal), &dev).unwrap();
+    let mut stages = Vec::new();
+    goal.step_traced(&batch, None, StepExtras::default(), &mut |s| stages.push(s)).unwrap();
+    assert_eq!(stages, vec![Inputs, Prompt, Policy, Head], "the goal-only policy has no pre-action module");
+}
+
+#[test]
 fn weights_round_trip_and_bad_files_are_refused() {
     let dev = Device::flex();
     let cfg = small_cfg(Method::Istar);

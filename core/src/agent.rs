@@ -8,7 +8,7 @@ use crate::data::features::{chunk_actions, step_input};
 use crate::data::vocab::{PromptError, Vocab};
 use crate::model::tensors::to_vec;
 use crate::model::weights::{self, WeightsError};
-use crate::model::{ActionPrediction, GraphState, IstarModel, Method, ModelError, PromptToken, StepExtras};
+use crate::model::{ActionPrediction, GraphState, IstarModel, Method, ModelError, PromptToken, Stage, StepExtras};
 use crate::prelude::*;
 use crate::robot::chunk::ActionChunk;
 use crate::sim::episode::{Decision, Policy};
@@ -260,12 +260,17 @@ impl ModelPolicy {
 
     /// One policy query: the next chunk of actions and what the model inferred.
     pub fn next(&mut self, obs: &Observation) -> Result<(Decision, Insight), AgentError> {
+        self.next_traced(obs, &mut |_| {})
+    }
+
+    /// [`ModelPolicy::next`], calling `mark(stage)` as each [`Stage`] ends (for `istar bench`).
+    pub fn next_traced(&mut self, obs: &Observation, mark: &mut dyn FnMut(Stage)) -> Result<(Decision, Insight), AgentError> {
         let started = self.started.as_ref().ok_or(AgentError::NotStarted)?;
         let input = step_input(obs, started.goal.clone());
         let batch = core::slice::from_ref(&input);
         let subs = started.subtasks.clone().filter(|_| self.model.cfg.method == Method::Subs).map(|s| vec![s]);
         let extras = StepExtras { subtasks: subs.as_deref(), teacher_subprompts: None };
-        let out = self.model.step(batch, self.state.take(), extras)?;
+        let out = self.model.step_traced(batch, self.state.take(), extras, mark)?;
         let chunk = match &out.action {
             ActionPrediction::Chunk(t) => chunk_actions(&to_vec(t.clone())),
             ActionPrediction::Bins(_) => return Err(ModelError::Missing("a chunk head for closed-loop control").into()),
@@ -281,6 +286,7 @@ impl ModelPolicy {
             insight.subprompt = Some(started.candidates[i].1.clone());
             insight.subprompt_index = Some(i);
             insight.similarity = sim;
+            mark(Stage::ReadBack);
         }
         if let Some(g) = &out.graph {
             let n_obj = obs.overhead.len();
@@ -299,6 +305,7 @@ impl ModelPolicy {
                 .iter()
                 .map(|&i| rows.iter().map(|&j| (0..h).map(|k| a[(k * n + i) * n + j]).sum::<f32>() / h as f32).collect())
                 .collect();
+            mark(Stage::Insight);
         }
         self.state = out.state.map(GraphState::detach);
         self.last = Some(insight.clone());

@@ -22,6 +22,8 @@ pub mod robot;
 pub mod rtde;
 pub mod sim;
 
+#[cfg(feature = "train")]
+pub mod bench;
 #[cfg(feature = "cli")]
 pub mod render;
 #[cfg(feature = "train")]

@@ -50,3 +50,66 @@ fn bad_input_is_refused_with_a_message_not_a_panic() {
         assert!(!err.contains("panicked"), "{args:?}: {err}");
     }
 }
+
+#[test]
+fn bench_json_times_every_component_of_the_policy_query() {
+    let out = istar(&[
+        "bench", "--methods", "goal,istar", "--sizes", "tiny", "--queries", "4", "--warmup", "1", "--runs", "1",
+        "--batch", "3", "--batch-reps", "1", "--train-batch", "2", "--train-steps", "1", "--no-sim", "--json",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("stdout is exactly one JSON document");
+    assert_eq!(v["threads"], 1);
+    let models = v["models"].as_array().unwrap();
+    assert_eq!(models.len(), 2);
+    let (goal, istar) = (&models[0], &models[1]);
+    assert_eq!(goal["method"], "goal");
+    let p50 = istar["query_batch1"]["p50_ms"].as_f64().unwrap();
+    assert!(p50 > 0.0 && p50 <= istar["query_batch1"]["p99_ms"].as_f64().unwrap());
+    assert_eq!(istar["query_batch1"]["runs"][0]["n"], 4);
+    // iSTAR runs every stage; the goal-only policy has no concepts, graph, projector or read-back.
+    for stage in ["inputs", "prompt", "concepts", "graph", "projector", "policy", "head", "read-back", "insight"] {
+        assert!(istar["components"][stage]["median_ms"].as_f64().unwrap() > 0.0, "iSTAR {stage}");
+    }
+    for stage in ["concepts", "graph", "projector", "read-back"] {
+        assert!(goal["components"][stage].is_null(), "goal {stage}");
+    }
+    assert!(istar["batch"]["queries_per_s"].as_f64().unwrap() > 0.0);
+    assert!(istar["train_step"]["median_ms"].as_f64().unwrap() > 0.0);
+    let ratio = v["targets"][0]["istar_over_goal"].as_f64().unwrap();
+    assert!((ratio - p50 / goal["query_batch1"]["p50_ms"].as_f64().unwrap()).abs() < 1e-9);
+}
+
+#[test]
+fn bench_describe_lists_every_parameter_tensor() {
+    let out = istar(&["bench", "--describe", "--methods", "istar,goal", "--sizes", "small"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON document");
+    let models = v["models"].as_array().unwrap();
+    assert_eq!(models.len(), 2);
+    for m in models {
+        let tensors = m["tensors"].as_array().unwrap();
+        let elements: u64 = tensors.iter().map(|t| t["shape"].as_array().unwrap().iter().map(|d| d.as_u64().unwrap()).product::<u64>()).sum();
+        assert_eq!(elements, m["params"]["total"].as_u64().unwrap(), "{}: the tensors are the whole model", m["method"]);
+        assert!(tensors.iter().all(|t| !t["path"].as_str().unwrap().is_empty() && !t["module"].as_str().unwrap().is_empty()));
+    }
+    let (istar, goal) = (&models[0], &models[1]);
+    let c = &istar["config"];
+    let (l, m, s) = (c["max_prompt_len"].as_u64().unwrap(), c["max_objects"].as_u64().unwrap(), c["subprompt_len"].as_u64().unwrap());
+    assert_eq!(istar["policy_sequence"]["tokens"], l + s + m + 2, "goal, subprompt, objects, proprio, readout");
+    assert_eq!(istar["pre_action_sequence"]["tokens"], l + m + 2, "goal, objects, proprio, a_(t-1)");
+    assert_eq!(goal["policy_sequence"]["tokens"], l + m + 2);
+    assert!(goal["pre_action_sequence"].is_null());
+    let paths: Vec<&str> = istar["tensors"].as_array().unwrap().iter().map(|t| t["path"].as_str().unwrap()).collect();
+    assert!(paths.iter().any(|p| p.starts_with("graph.gru.")), "{paths:?}");
+}
+
+#[test]
+fn bench_refuses_unknown_methods_and_empty_runs() {
+    for args in [vec!["bench", "--methods", "vima"], vec!["bench", "--sizes", "huge"], vec!["bench", "--runs", "0"]] {
+        let out = istar(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?}");
+        assert!(err.starts_with("error: ") && !err.contains("panicked"), "{args:?}: {err}");
+    }
+}

@@ -43,12 +43,14 @@ impl Losses {
     }
 }
 
-/// Cosine similarity along the last dim: `a, b [B, N, d]` → `[B, N]`.
+/// Cosine similarity along the last dim: `a, b [B, N, d]` → `[B, N]`. A zero vector (an empty
+/// graph slot) has similarity 0 and gradient 0: the squared norms are clamped before the square
+/// root, whose derivative is infinite at 0.
 pub fn cosine3(a: Tensor<3>, b: Tensor<3>) -> Tensor<2> {
     let [bs, n, _d] = a.dims();
     let dot = (a.clone() * b.clone()).sum_dim(2);
-    let na = a.square().sum_dim(2).sqrt();
-    let nb = b.square().sum_dim(2).sqrt();
+    let na = a.square().sum_dim(2).clamp_min(1e-16).sqrt();
+    let nb = b.square().sum_dim(2).clamp_min(1e-16).sqrt();
     (dot / (na * nb).clamp_min(1e-8)).reshape([bs, n])
 }
 

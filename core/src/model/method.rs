@@ -44,6 +44,57 @@ pub struct StepExtras<'a> {
     pub teacher_subprompts: Option<&'a [Vec<PromptToken>]>,
 }
 
+/// The parts of a policy query, in the order they run: `istar bench` times each one by
+/// synchronising the device at every mark of [`IstarModel::step_traced`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Stage {
+    /// Validation and the scene tensors.
+    Inputs,
+    /// The goal prompt (and `Subs`' subtask list) through the prompt encoder.
+    Prompt,
+    /// Concept extraction by the pre-action backbone (eq. 1).
+    Concepts,
+    /// The concept graph (eqs. 2–6).
+    Graph,
+    /// The subtask prompt projector.
+    Projector,
+    /// The action policy backbone over the conditioning and the scene.
+    Policy,
+    /// The action head.
+    Head,
+    /// Read-back of the projected subprompt against the candidates ([`IstarModel::read_back`]).
+    ReadBack,
+    /// Gates and attention copied out for display ([`crate::agent::Insight`]).
+    Insight,
+}
+
+impl Stage {
+    pub const ALL: [Stage; 9] = [
+        Stage::Inputs,
+        Stage::Prompt,
+        Stage::Concepts,
+        Stage::Graph,
+        Stage::Projector,
+        Stage::Policy,
+        Stage::Head,
+        Stage::ReadBack,
+        Stage::Insight,
+    ];
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Inputs => "inputs",
+            Stage::Prompt => "prompt",
+            Stage::Concepts => "concepts",
+            Stage::Graph => "graph",
+            Stage::Projector => "projector",
+            Stage::Policy => "policy",
+            Stage::Head => "head",
+            Stage::ReadBack => "read-back",
+            Stage::Insight => "insight",
+        }
+    }
+}
+
 /// The action head's prediction.
 #[derive(Clone, Debug)]
 pub enum ActionPrediction {
@@ -70,7 +121,7 @@ pub struct StepOutput {
 }
 
 /// Parameter counts by component.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct ParamCounts {
     pub prompt_encoder: usize,
     /// Pre-action backbone (+ the `Stacked` bridge).
@@ -221,14 +272,36 @@ impl IstarModel {
         state: Option<GraphState>,
         extras: StepExtras<'_>,
     ) -> Result<StepOutput, ModelError> {
+        self.step_traced(batch, state, extras, &mut |_| {})
+    }
+
+    /// [`IstarModel::step`], calling `mark(stage)` as each [`Stage`] ends (a stage the method
+    /// does not have is not marked).
+    pub fn step_traced(
+        &self,
+        batch: &[StepInput],
+        state: Option<GraphState>,
+        extras: StepExtras<'_>,
+        mark: &mut dyn FnMut(Stage),
+    ) -> Result<StepOutput, ModelError> {
         let cfg = &self.cfg;
         validate_batch(cfg, batch)?;
         let device = self.device();
         let (b, d, n) = (batch.len(), cfg.d_model, cfg.n_nodes());
         let scene = scene_batch(cfg, batch, &device);
+        mark(Stage::Inputs);
         let goals: Vec<Vec<PromptToken>> = batch.iter().map(|s| s.prompt.clone()).collect();
         let (goal, goal_tb) = self.encode_tokens(batch, &goals, cfg.max_prompt_len, true)?; // [B, L, d]
         let goal_pad = goal_tb.pad.clone(); // [B, L]
+        let subs = match cfg.method {
+            super::Method::Subs => {
+                let subs = extras.subtasks.ok_or(ModelError::Missing("subtask list for Subs"))?;
+                let (sub, sub_tb) = self.encode_tokens(batch, subs, cfg.max_prompt_len, true)?; // [B, L2, d]
+                Some((sub, sub_tb.pad))
+            }
+            _ => None,
+        };
+        mark(Stage::Prompt);
         if let Some(st) = &state {
             let got = st.action.dims()[0];
             if got != b {
@@ -246,12 +319,20 @@ impl IstarModel {
                 .map(|s| s.action.clone())
                 .unwrap_or_else(|| Tensor::zeros([b, d], &device)); // a_{t-1}, [B, d]
             let (v_obj, v_act) =
-                concept_extraction(pre, goal.clone(), goal_pad.clone(), &scene, prev_action);
-            let v = Tensor::cat(vec![v_obj, v_act.clone().unsqueeze_dim::<3>(1)], 1); // [B, N, d]
+                concept_extraction(pre, goal.clone(), goal_pad.clone(), &scene, prev_action); // [B, M', d]
+            // Every slot is a node; slots beyond the batch's objects are empty (zero, masked).
+            let m_tok = v_obj.dims()[1];
+            let mut parts = vec![v_obj];
+            if m_tok < cfg.max_objects {
+                parts.push(Tensor::zeros([b, cfg.max_objects - m_tok, d], &device));
+            }
+            parts.push(v_act.clone().unsqueeze_dim::<3>(1));
+            let v = Tensor::cat(parts, 1); // [B, N, d]
             let act_pad = Tensor::<2, Bool>::from_data(TensorData::new(vec![false; b], [b, 1]), &device);
-            node_pad = Some(Tensor::cat(vec![scene.obj_pad.clone(), act_pad], 1)); // [B, N]
+            node_pad = Some(Tensor::cat(vec![scene.slot_pad.clone(), act_pad], 1)); // [B, N]
             nodes = Some(v);
             new_action = Some(v_act);
+            mark(Stage::Concepts);
         }
 
         // Concept graph (eqs. 2–6).                                             [B, N, d]
@@ -261,7 +342,9 @@ impl IstarModel {
                     .as_ref()
                     .and_then(|s| s.hidden.clone())
                     .unwrap_or_else(|| Tensor::zeros([b, n, d], &device)); // h_{t-1}, [B, N, d]
-                Some(graph.forward(v.clone(), pad.clone(), h_prev, &scene))
+                let g = graph.forward(v.clone(), pad.clone(), h_prev, &scene);
+                mark(Stage::Graph);
+                Some(g)
             }
             _ => None,
         };
@@ -274,7 +357,9 @@ impl IstarModel {
                     (ProjectorKind::EncDec, Some(t)) => Some(self.subprompt_targets(batch, t)?.0),
                     _ => None,
                 };
-                Some(proj.forward(memory, pad.clone(), teacher))
+                let sp = proj.forward(memory, pad.clone(), teacher);
+                mark(Stage::Projector);
+                Some(sp)
             }
             _ => None,
         };
@@ -283,9 +368,8 @@ impl IstarModel {
         let (cond, cond_pad) = match cfg.method {
             super::Method::Goal => (goal, goal_pad), // [B, L, d]
             super::Method::Subs => {
-                let subs = extras.subtasks.ok_or(ModelError::Missing("subtask list for Subs"))?;
-                let (sub, sub_tb) = self.encode_tokens(batch, subs, cfg.max_prompt_len, true)?;
-                (Tensor::cat(vec![goal, sub], 1), Tensor::cat(vec![goal_pad, sub_tb.pad], 1))
+                let (sub, sub_pad) = subs.expect("Subs encodes its subtask list");
+                (Tensor::cat(vec![goal, sub], 1), Tensor::cat(vec![goal_pad, sub_pad], 1))
             }
             super::Method::Stacked => {
                 let bridge = self.bridge.as_ref().expect("Stacked has a bridge");
@@ -305,6 +389,7 @@ impl IstarModel {
 
         // Action policy + head.
         let readout = self.policy.forward(cond, cond_pad, &scene); // [B, d]
+        mark(Stage::Policy);
         let raw = self.head.forward(readout); // [B, head_out]
         let action = match cfg.head {
             HeadKind::Chunk => ActionPrediction::Chunk(raw.reshape([b, cfg.chunk_len, cfg.action_dim])),
@@ -321,6 +406,7 @@ impl IstarModel {
             }
         };
 
+        mark(Stage::Head);
         let state = new_action.map(|a| GraphState {
             hidden: graph_out.as_ref().map(|g| g.hidden.clone()),
             action: a,
@@ -476,21 +562,25 @@ impl IstarModel {
             return Err(ModelError::Missing("candidate subprompts"));
         }
         let pred = to_vec(subprompt.clone().detach()); // [B, S, d]
+        // Every sample's candidates in one batch (object references resolve per sample).
+        let c = candidates.len();
+        let reps: Vec<StepInput> = batch.iter().flat_map(|sample| (0..c).map(move |_| sample.clone())).collect();
+        let toks: Vec<Vec<PromptToken>> = (0..b).flat_map(|_| candidates.iter().cloned()).collect();
+        let (emb, _) = self.encode_tokens(&reps, &toks, s, false)?;
+        let sc = emb.dims()[1];
+        let cand = to_vec(emb.detach()); // [B·C, sc, d]
         let mut result = Vec::with_capacity(b);
-        for (bi, sample) in batch.iter().enumerate() {
-            let reps: Vec<StepInput> = candidates.iter().map(|_| sample.clone()).collect();
-            let (emb, _) = self.encode_tokens(&reps, candidates, s, false)?;
-            let sc = emb.dims()[1];
-            let cand = to_vec(emb.detach()); // [C, sc, d]
+        for bi in 0..b {
             // Token by token: the mean cosine over the candidate's own tokens, so that a
             // short subprompt is not compared with the free tail of a longer prediction.
             let mut best = (0usize, f32::NEG_INFINITY);
-            for (ci, c) in candidates.iter().enumerate() {
-                let len = c.len().min(s).min(sc);
+            for (ci, cand_tokens) in candidates.iter().enumerate() {
+                let row = bi * c + ci;
+                let len = cand_tokens.len().min(s).min(sc);
                 let mut sim = 0.0f32;
                 for t in 0..len {
                     let p = &pred[(bi * s + t) * d..(bi * s + t + 1) * d];
-                    let q = &cand[(ci * sc + t) * d..(ci * sc + t + 1) * d];
+                    let q = &cand[(row * sc + t) * d..(row * sc + t + 1) * d];
                     sim += cosine(p, q) / len as f32;
                 }
                 if sim > best.1 {

@@ -9,6 +9,7 @@
 #[allow(unused_imports)]
 use crate::prelude::*;
 pub mod config;
+pub mod describe;
 pub mod encoder;
 pub mod graph;
 pub mod loss;
@@ -25,7 +26,7 @@ pub use config::{HeadKind, IstarConfig, ProjectorKind};
 pub use encoder::{Backbone, PromptEncoder};
 pub use graph::{ConceptGraph, GraphOutput, GruCell, MultiHeadAttention};
 pub use loss::{Losses, StepTarget, ActionTarget};
-pub use method::{GraphState, IstarModel, ParamCounts, StepExtras, StepOutput, ActionPrediction};
+pub use method::{GraphState, IstarModel, ParamCounts, Stage, StepExtras, StepOutput, ActionPrediction};
 pub use config::Method;
 pub use policy::{ActionHead, ChunkHead, PrimitiveHead};
 pub use projector::SubpromptProjector;

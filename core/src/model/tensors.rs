@@ -157,31 +157,48 @@ pub fn token_batch(
     }
 }
 
-/// Object slots and proprio of a batch, padded to `cfg.max_objects` slots.
+/// Object slots and proprio of a batch. The backbones read the objects as tokens padded only
+/// to the most objects of any sample (`M'`): padded tokens are masked out of every attention,
+/// so the real tokens' outputs do not depend on them, and leaving them out saves their compute.
+/// The concept graph keeps all `cfg.max_objects` slots as nodes (its state has a fixed shape).
 #[derive(Clone, Debug)]
 pub struct SceneBatch {
-    /// `[B, M, F]`
+    /// `[B, M', F]`
     pub obj_feats: Tensor<3>,
-    /// True at empty slots. `[B, M]`
+    /// True at empty slots. `[B, M']`
     pub obj_pad: Tensor<2, Bool>,
+    /// True at empty slots, over all `cfg.max_objects` slots (graph nodes). `[B, M]`
+    pub slot_pad: Tensor<2, Bool>,
     /// `[B, P]`
     pub proprio: Tensor<2>,
     /// Number of real objects per sample.
     pub n_objects: Vec<usize>,
-    /// Flat copy of the features, `[B, M, F]` row-major (for edge geometry).
+    /// Flat copy of the features, `[B, M', F]` row-major (for edge geometry).
     pub feats_host: Vec<f32>,
 }
 
-/// Pads the scene part of a (validated) batch.
+/// Pads the scene part of a (validated) batch, object tokens to the batch's most objects.
 pub fn scene_batch(cfg: &IstarConfig, batch: &[StepInput], device: &Device) -> SceneBatch {
-    let (b, m, f, p) = (batch.len(), cfg.max_objects, cfg.obj_feat_dim, cfg.proprio_dim);
+    let most = batch.iter().map(|s| s.objects.len()).max().unwrap_or(0);
+    scene_batch_padded(cfg, batch, most, device)
+}
+
+/// [`scene_batch`] with the object tokens padded to `tokens` (clamped to
+/// `most objects..=cfg.max_objects`): `cfg.max_objects` gives the fixed-size layout that
+/// [`scene_batch`] improves on (`cargo bench` compares the two).
+pub fn scene_batch_padded(cfg: &IstarConfig, batch: &[StepInput], tokens: usize, device: &Device) -> SceneBatch {
+    let (b, f, p) = (batch.len(), cfg.obj_feat_dim, cfg.proprio_dim);
+    let most = batch.iter().map(|s| s.objects.len()).max().unwrap_or(0);
+    let m = tokens.max(most).clamp(1, cfg.max_objects);
     let mut feats = vec![0f32; b * m * f];
     let mut pad = vec![true; b * m];
+    let mut slot_pad = vec![true; b * cfg.max_objects];
     let mut prop = vec![0f32; b * p];
     for (bi, s) in batch.iter().enumerate() {
         for (oi, o) in s.objects.iter().enumerate() {
             let k = bi * m + oi;
             pad[k] = false;
+            slot_pad[bi * cfg.max_objects + oi] = false;
             feats[k * f..(k + 1) * f].copy_from_slice(o);
         }
         prop[bi * p..(bi + 1) * p].copy_from_slice(&s.proprio);
@@ -189,6 +206,7 @@ pub fn scene_batch(cfg: &IstarConfig, batch: &[StepInput], device: &Device) -> S
     SceneBatch {
         obj_feats: float3(feats.clone(), [b, m, f], device),
         obj_pad: bool2(pad, [b, m], device),
+        slot_pad: bool2(slot_pad, [b, cfg.max_objects], device),
         proprio: float2(prop, [b, p], device),
         n_objects: batch.iter().map(|s| s.objects.len()).collect(),
         feats_host: feats,

@@ -133,7 +133,7 @@ fn edge_embeddings_change_attention() {
     let n = cfg.n_nodes();
     let nodes = Tensor::<3>::random([2, n, cfg.d_model], burn::tensor::Distribution::Normal(0.0, 1.0), &dev);
     let act_pad = Tensor::<2, burn::tensor::Bool>::from_data(burn::tensor::TensorData::new(vec![false; 2], [2, 1]), &dev);
-    let pad = Tensor::cat(vec![scene.obj_pad.clone(), act_pad], 1);
+    let pad = Tensor::cat(vec![scene.slot_pad.clone(), act_pad], 1);
     let edges = graph.edges.as_ref().unwrap().forward(&scene, n);
     let (with, w_with) = graph.relational_reasoning(nodes.clone(), Some(edges), pad.clone());
     let (without, w_without) = graph.relational_reasoning(nodes, None, pad);
@@ -300,4 +300,42 @@ fn bad_input_gives_clear_errors() {
     assert!(matches!(run(b), ModelError::ProprioLength { .. }));
 
     assert_eq!(run(vec![]), ModelError::EmptyBatch);
+}
+
+#[test]
+fn a_sample_gets_the_same_outputs_alone_and_in_a_batch_with_more_objects() {
+    // Object tokens are padded only to the batch's most objects: sample 1 (2 objects) runs with
+    // 2 object tokens alone and with 3 (one masked) beside sample 0. Over two steps, graph
+    // state carried, every method's chunk and subprompt must agree.
+    let dev = Device::flex();
+    for method in Method::ALL {
+        let cfg = IstarConfig::tiny(method);
+        let model = IstarModel::init(&cfg, &dev).unwrap();
+        let batch = toy_batch(&cfg);
+        let subs: Vec<Vec<PromptToken>> = vec![vec![PromptToken::Word(5)]; 2];
+        let extras = |n: usize| StepExtras { subtasks: Some(&subs[..n]), teacher_subprompts: None };
+        let (mut both, mut alone) = (None, None);
+        for step in 0..2 {
+            let a = model.step(&batch, both.take(), extras(2)).unwrap();
+            let s = model.step(&batch[1..], alone.take(), extras(1)).unwrap();
+            let flat = |p: &ActionPrediction| match p {
+                ActionPrediction::Chunk(t) => to_vec(t.clone()),
+                ActionPrediction::Bins(_) => unreachable!(),
+            };
+            let (fa, fs) = (flat(&a.action), flat(&s.action));
+            let k = fs.len();
+            for (x, y) in fa[k..].iter().zip(&fs) {
+                assert!((x - y).abs() < 1e-5, "{method:?} step {step}: chunk {x} vs {y}");
+            }
+            if let (Some(pa), Some(ps)) = (&a.subprompt, &s.subprompt) {
+                let (pa, ps) = (to_vec(pa.clone()), to_vec(ps.clone()));
+                let k = ps.len();
+                for (x, y) in pa[k..].iter().zip(&ps) {
+                    assert!((x - y).abs() < 1e-5, "{method:?} step {step}: subprompt {x} vs {y}");
+                }
+            }
+            both = a.state;
+            alone = s.state;
+        }
+    }
 }

@@ -15,7 +15,7 @@ use crate::model::tensors::to_vec;
 use crate::model::weights::{self, WeightsError};
 use crate::model::{ActionTarget, GraphState, IstarConfig, IstarModel, Method, ModelError, PromptToken, StepInput, StepTarget};
 use burn::grad_clipping::GradientClippingConfig;
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
@@ -142,6 +142,30 @@ struct Lane {
     query: usize,
 }
 
+/// The optimizer of a run: Adam with gradient-norm clipping.
+pub fn optimizer(cfg: &TrainConfig) -> ModuleOptimizer {
+    AdamConfig::new().with_grad_clipping(Some(GradientClippingConfig::Norm(cfg.grad_clip))).init()
+}
+
+/// One optimizer step at learning rate `lr`: forward with the losses, backward, Adam. Returns
+/// the updated model, the graph state for the next step (detached: truncated BPTT) and the
+/// losses as numbers.
+pub fn train_step(
+    model: IstarModel,
+    optim: &mut ModuleOptimizer,
+    lr: f64,
+    inputs: &[StepInput],
+    state: Option<GraphState>,
+    subtasks: Option<&[Vec<PromptToken>]>,
+    targets: &[StepTarget],
+) -> Result<(IstarModel, Option<GraphState>, metrics::StepLosses), ModelError> {
+    let (out, losses) = model.forward_train(inputs, state, subtasks, targets)?;
+    let next = out.state.map(GraphState::detach);
+    let rec = metrics::StepLosses::read(&losses);
+    let grads = GradientsParams::from_grads(losses.total.backward(), &model);
+    Ok((optim.step(lr, model, grads), next, rec))
+}
+
 /// The resumable part of a run besides the weights and the optimizer.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 struct Progress {
@@ -220,9 +244,7 @@ impl<'a> Trainer<'a> {
         let mcfg = cfg.model_config();
         let dev = Device::flex().autodiff();
         let n_eps = self.data.episodes.len();
-        let mut optim = AdamConfig::new()
-            .with_grad_clipping(Some(GradientClippingConfig::Norm(cfg.grad_clip)))
-            .init();
+        let mut optim = optimizer(cfg);
         let ckpt = Self::checkpoint_path(&self.out);
         let (mut model, mut progress, mut states) = if resume {
             let (m, o, p, s) = load_checkpoint(&ckpt, &dev, cfg, &mcfg)?;
@@ -305,12 +327,9 @@ impl<'a> Trainer<'a> {
                 None
             };
             let subs = (cfg.method == Method::Subs).then_some(subtasks.as_slice());
-            let (out, losses) = model.forward_train(&inputs, state, subs, &targets)?;
-            states = out.state.map(GraphState::detach);
-            let rec = metrics::StepLosses::read(&losses);
-            let grads = GradientsParams::from_grads(losses.total.backward(), &model);
             let lr = cfg.lr_at(step);
-            model = optim.step(lr, model, grads);
+            let (m, next_states, rec) = train_step(model, &mut optim, lr, &inputs, state, subs, &targets)?;
+            (model, states) = (m, next_states);
             acc.add(&rec, b);
 
             // Advance the lanes.

@@ -7,6 +7,7 @@ use istar_core::sim::World;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+mod bench_cmd;
 mod demo_cmd;
 mod model_cmd;
 mod sim_cmd;
@@ -32,6 +33,9 @@ enum Command {
     Train(train_cmd::TrainArgs),
     /// Evaluate trained weights in closed loop on held-out seeds and write a report.
     Eval(train_cmd::EvalArgs),
+    /// Time policy queries (batch 1 by component, batch 64), a training step and the simulator;
+    /// `--describe` prints the full model description.
+    Bench(bench_cmd::BenchArgs),
     /// The browser demo: build the wasm and serve the page on 127.0.0.1 (prints the URL).
     Demo(demo_cmd::DemoArgs),
     /// The UR3: serve a virtual UR3 over RTDE, run a policy on an RTDE host, time the control loop.
@@ -136,6 +140,7 @@ fn main() -> ExitCode {
         Command::Model(ModelCommand::Info { json }) => model_cmd::info(json),
         Command::Train(a) => train_cmd::train(a),
         Command::Eval(a) => train_cmd::evaluate(a),
+        Command::Bench(a) => bench_cmd::bench(a),
         Command::Demo(a) => demo_cmd::demo(a),
         Command::Ur3(c) => ur3_cmd::run(c),
     };

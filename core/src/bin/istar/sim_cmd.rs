@@ -1,8 +1,9 @@
 //! `istar sim ...`: expert success table, pictures, simulator speed.
 use super::{expert_episode, median, BenchArgs, ExpertArgs, RenderArgs};
 use istar_core::render::{self, View};
+use istar_core::bench as istar_bench;
 use istar_core::sim::world::PHYSICS_SUBSTEPS;
-use istar_core::sim::tasks::{Task, TaskSpec, Variant};
+use istar_core::sim::tasks::Variant;
 use istar_core::sim::World;
 use serde_json::json;
 use std::time::Instant;
@@ -121,38 +122,19 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
 /// pours (drops moving, arm moving: the whole closed loop, planning included), and
 /// expert episodes per second over the ten variants.
 pub fn bench(a: BenchArgs) -> Result<(), String> {
-    if a.repeats == 0 || a.episodes == 0 {
-        return Err("--repeats and --episodes must be at least 1".into());
+    if a.repeats == 0 || a.episodes == 0 || a.pour_episodes == 0 {
+        return Err("--repeats, --episodes and --pour-episodes must be at least 1".into());
     }
     let mut steps_per_s = Vec::new();
     let mut eps_per_s = Vec::new();
-    // The fullest scene: pour into the container (cup, liquid drops, container, lid, distractors).
-    let full = |seed: u64| {
-        let mut spec = TaskSpec::new(Variant::PourCupToContainer, seed);
-        spec.distractors = Some(2);
-        spec
-    };
+    let mut bodies = 0;
     for _ in 0..a.repeats {
-        let (mut ticks, mut secs) = (0u64, 0.0f64);
-        for i in 0..a.pour_episodes {
-            let t = Instant::now();
-            let ep = expert_episode(&full(i), &mut |_, _| {})?;
-            secs += t.elapsed().as_secs_f64();
-            ticks += ep.ticks;
-        }
-        steps_per_s.push((ticks as usize * PHYSICS_SUBSTEPS) as f64 / secs);
-        let t = Instant::now();
-        for i in 0..a.episodes {
-            let v = Variant::ALL[(i as usize) % Variant::ALL.len()];
-            expert_episode(&TaskSpec::new(v, i), &mut |_, _| {})?;
-        }
-        eps_per_s.push(a.episodes as f64 / t.elapsed().as_secs_f64());
+        let speed = istar_bench::sim_speed(a.pour_episodes, a.episodes)?;
+        steps_per_s.push(speed.physics_steps_per_s);
+        eps_per_s.push(speed.expert_episodes_per_s);
+        bodies = speed.rigid_bodies;
     }
-    let bodies = {
-        let task = Task::new(&full(0)).map_err(|e| e.to_string())?;
-        task.build().map_err(|e| e.to_string())?.phys.bodies.len()
-    };
-    let machine = machine();
+    let machine = istar_bench::machine();
     let (s, e) = (median(steps_per_s.clone()), median(eps_per_s.clone()));
     if a.json {
         println!(
@@ -174,12 +156,3 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
     Ok(())
 }
 
-/// A one-line description of the machine.
-fn machine() -> String {
-    let cpu = std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string()))
-        .unwrap_or_else(|| "unknown CPU".into());
-    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    format!("{cpu}, {cores} cores, {} {}", std::env::consts::OS, std::env::consts::ARCH)
-}

@@ -286,7 +286,7 @@ fn bench(a: BenchArgs) -> Result<(), String> {
         }));
     }
     let policy_name = if a.weights.is_some() { "model" } else { "expert-replay" };
-    let machine = format!("{} cores, {} {}", std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0), std::env::consts::OS, std::env::consts::ARCH);
+    let machine = istar_core::bench::machine();
     if a.json {
         println!("{}", json!({ "command": "ur3 bench", "machine": machine, "watchdog_cycles": a.watchdog_cycles, "policy": policy_name, "weights": a.weights.as_ref().map(|w| w.display().to_string()), "variant": variant.name(), "seed": a.seed, "rates": rows }));
         return Ok(());
