@@ -126,42 +126,49 @@ fn ms(since: Instant) -> f64 {
     since.elapsed().as_secs_f64() * 1e3
 }
 
-/// Times `queries` policy queries at batch 1 along the trajectory, restarting the episode at
-/// its end (the first query of an episode has no graph state), after `warmup` untimed ones;
-/// then as many traced queries for the per-stage times.
-pub fn time_queries(policy: &mut ModelPolicy, traj: &Trajectory, warmup: usize, queries: usize) -> Result<QueryTimes, AgentError> {
+/// Times `queries` policy queries at batch 1 for each policy along the trajectory, restarting
+/// the episode at its end (the first query of an episode has no graph state), after `warmup`
+/// untimed ones; then as many traced queries for the per-stage times. The policies take turns
+/// query by query, so that they all see the same machine (a shared machine's slow spells
+/// would otherwise land on whichever policy ran during them).
+pub fn time_queries(policies: &mut [ModelPolicy], traj: &Trajectory, warmup: usize, queries: usize) -> Result<Vec<QueryTimes>, AgentError> {
     let n = traj.observations.len();
-    let device = policy.model().device();
-    let mut times = QueryTimes::default();
-    policy.begin_task(&traj.task, &traj.start)?;
-    for i in 0..warmup + queries {
-        if i > 0 && i % n == 0 {
-            policy.begin_task(&traj.task, &traj.start)?;
+    let mut times = vec![QueryTimes::default(); policies.len()];
+    for traced in [false, true] {
+        for p in policies.iter_mut() {
+            p.begin_task(&traj.task, &traj.start)?;
         }
-        let t = Instant::now();
-        policy.next(&traj.observations[i % n])?;
-        if i >= warmup {
-            times.total.push(ms(t));
+        let skip = if traced { 0 } else { warmup };
+        for i in 0..skip + queries {
+            for (p, t) in policies.iter_mut().zip(times.iter_mut()) {
+                if i > 0 && i % n == 0 {
+                    p.begin_task(&traj.task, &traj.start)?;
+                }
+                let obs = &traj.observations[i % n];
+                if !traced {
+                    let t0 = Instant::now();
+                    p.next(obs)?;
+                    if i >= skip {
+                        t.total.push(ms(t0));
+                    }
+                    continue;
+                }
+                let device = p.model().device();
+                let t0 = Instant::now();
+                let mut last = t0;
+                let mut marked = 0.0;
+                let stages = &mut t.stages;
+                p.next_traced(obs, &mut |stage| {
+                    let _ = device.sync();
+                    let now = Instant::now();
+                    let dt = (now - last).as_secs_f64() * 1e3;
+                    stages.entry(stage).or_default().push(dt);
+                    marked += dt;
+                    last = now;
+                })?;
+                t.other.push((ms(t0) - marked).max(0.0));
+            }
         }
-    }
-    policy.begin_task(&traj.task, &traj.start)?;
-    for i in 0..queries {
-        if i > 0 && i % n == 0 {
-            policy.begin_task(&traj.task, &traj.start)?;
-        }
-        let t0 = Instant::now();
-        let mut last = t0;
-        let mut marked = 0.0;
-        let stages = &mut times.stages;
-        policy.next_traced(&traj.observations[i % n], &mut |stage| {
-            let _ = device.sync();
-            let now = Instant::now();
-            let dt = (now - last).as_secs_f64() * 1e3;
-            stages.entry(stage).or_default().push(dt);
-            marked += dt;
-            last = now;
-        })?;
-        times.other.push((ms(t0) - marked).max(0.0));
     }
     Ok(times)
 }
@@ -250,17 +257,20 @@ pub fn run_policy_backbone(model: &IstarModel, input: &BackboneInput) -> burn::t
     y
 }
 
-/// Milliseconds per [`run_policy_backbone`], `reps` after `warmup`.
-pub fn time_policy_backbone(model: &IstarModel, input: &BackboneInput, warmup: usize, reps: usize) -> Vec<f64> {
-    let mut out = Vec::with_capacity(reps);
+/// Milliseconds per [`run_policy_backbone`] over `a` and over `b`, taking turns, `reps` each
+/// after `warmup`.
+pub fn time_policy_backbone(model: &IstarModel, a: &BackboneInput, b: &BackboneInput, warmup: usize, reps: usize) -> (Vec<f64>, Vec<f64>) {
+    let (mut ta, mut tb) = (Vec::with_capacity(reps), Vec::with_capacity(reps));
     for i in 0..warmup + reps {
-        let t = Instant::now();
-        core::hint::black_box(run_policy_backbone(model, input));
-        if i >= warmup {
-            out.push(ms(t));
+        for (input, out) in [(a, &mut ta), (b, &mut tb)] {
+            let t = Instant::now();
+            core::hint::black_box(run_policy_backbone(model, input));
+            if i >= warmup {
+                out.push(ms(t));
+            }
         }
     }
-    out
+    (ta, tb)
 }
 
 /// Labelled demonstrations of the Place family, `per_variant` each (for a training step).

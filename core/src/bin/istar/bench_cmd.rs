@@ -116,52 +116,66 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
     let traj = bench::trajectory(Variant::PlaceLidClosed, INPUT_SEED)?;
     let goal_tokens = bench::batch_inputs(&traj, 1)?.inputs[0].prompt.len();
     let data = if a.no_train { None } else { Some(bench::place_dataset(2, 0)?) };
-    let mut rows = Vec::new();
+    // Every model of methods x sizes; batch-1 queries take turns across all of them.
+    let mut labels = Vec::new();
+    let mut policies = Vec::new();
     for &size in &sizes {
         for &method in &methods {
-            let label = format!("{} {}", method.name(), size.name());
-            let model = bench::model(method, size, a.seed).map_err(|e| e.to_string())?;
-            let params = model.param_counts().total;
-            let batch_in = bench::batch_inputs(&traj, a.batch)?;
-            let mut policy = ModelPolicy::new(model);
-            let (mut query, mut batch_ms, mut train_ms, mut other) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-            let mut stages: BTreeMap<Stage, Vec<f64>> = BTreeMap::new();
-            let (mut trimmed, mut padded) = (Vec::new(), Vec::new());
-            let (in_trim, in_pad) = (bench::backbone_input(policy.model(), &traj, 0)?, bench::backbone_input(policy.model(), &traj, usize::MAX)?);
-            for _ in 0..a.runs {
-                let t = bench::time_queries(&mut policy, &traj, a.warmup, a.queries).map_err(|e| format!("{label}: {e}"))?;
-                query.push(Stats::of(&t.total));
-                other.push(median(&t.other));
-                for (s, v) in &t.stages {
-                    stages.entry(*s).or_default().push(median(v));
-                }
-                // Before/after of one hot-spot fix: the policy backbone over the scene's object
-                // tokens (now) and over every slot with the empty ones masked (before).
-                trimmed.push(median(&bench::time_policy_backbone(policy.model(), &in_trim, a.warmup, a.queries)));
-                padded.push(median(&bench::time_policy_backbone(policy.model(), &in_pad, a.warmup, a.queries)));
-                let b = bench::time_batch(policy.model(), &batch_in, 1, a.batch_reps).map_err(|e| format!("{label}: {e}"))?;
-                batch_ms.push(median(&b));
-                if let Some(d) = &data {
-                    let mut step = bench::TrainStep::new(method, size, a.seed, d, a.train_batch)?;
-                    train_ms.push(median(&bench::time_train_steps(&mut step, 1, a.train_steps)?));
-                }
-            }
-            let per_batch = median(&batch_ms);
-            let components: serde_json::Map<String, Value> =
-                stages.iter().map(|(s, v)| (s.name().to_string(), json!({ "median_ms": median(v), "runs": v }))).collect();
-            rows.push(json!({
-                "method": method.name(), "size": size.name(), "params": params,
-                "query_batch1": pooled(&query),
-                "components": components,
-                "unaccounted_ms": median(&other),
-                "policy_backbone_object_tokens": {
-                    "scene_objects_ms": median(&trimmed), "all_slots_padded_ms": median(&padded),
-                    "runs_scene_objects_ms": trimmed, "runs_all_slots_padded_ms": padded,
-                },
-                "batch": { "size": a.batch, "ms_per_batch": per_batch, "queries_per_s": a.batch as f64 * 1e3 / per_batch, "runs_ms": batch_ms },
-                "train_step": (!train_ms.is_empty()).then(|| json!({ "batch": a.train_batch, "median_ms": median(&train_ms), "runs_ms": train_ms })),
-            }));
+            labels.push((method, size));
+            policies.push(ModelPolicy::new(bench::model(method, size, a.seed).map_err(|e| e.to_string())?));
         }
+    }
+    let batch_in = bench::batch_inputs(&traj, a.batch)?;
+    let k = policies.len();
+    let mut query = vec![Vec::new(); k];
+    let mut other = vec![Vec::new(); k];
+    let mut stages: Vec<BTreeMap<Stage, Vec<f64>>> = vec![BTreeMap::new(); k];
+    let (mut trimmed, mut padded) = (vec![Vec::new(); k], vec![Vec::new(); k]);
+    let (mut batch_ms, mut train_ms) = (vec![Vec::new(); k], vec![Vec::new(); k]);
+    for _ in 0..a.runs {
+        let times = bench::time_queries(&mut policies, &traj, a.warmup, a.queries).map_err(|e| e.to_string())?;
+        for (i, t) in times.iter().enumerate() {
+            query[i].push(Stats::of(&t.total));
+            other[i].push(median(&t.other));
+            for (s, v) in &t.stages {
+                stages[i].entry(*s).or_default().push(median(v));
+            }
+        }
+        for (i, policy) in policies.iter().enumerate() {
+            let (method, size) = labels[i];
+            let label = format!("{} {}", method.name(), size.name());
+            // Before/after of one hot-spot fix: the policy backbone over the scene's object
+            // tokens (now) and over every slot with the empty ones masked (before), in turns.
+            let (in_trim, in_pad) = (bench::backbone_input(policy.model(), &traj, 0)?, bench::backbone_input(policy.model(), &traj, usize::MAX)?);
+            let (t, p) = bench::time_policy_backbone(policy.model(), &in_trim, &in_pad, a.warmup, a.queries);
+            trimmed[i].push(median(&t));
+            padded[i].push(median(&p));
+            let b = bench::time_batch(policy.model(), &batch_in, 1, a.batch_reps).map_err(|e| format!("{label}: {e}"))?;
+            batch_ms[i].push(median(&b));
+            if let Some(d) = &data {
+                let mut step = bench::TrainStep::new(method, size, a.seed, d, a.train_batch)?;
+                train_ms[i].push(median(&bench::time_train_steps(&mut step, 1, a.train_steps)?));
+            }
+        }
+    }
+    let mut rows = Vec::new();
+    for (i, policy) in policies.iter().enumerate() {
+        let (method, size) = labels[i];
+        let per_batch = median(&batch_ms[i]);
+        let components: serde_json::Map<String, Value> =
+            stages[i].iter().map(|(s, v)| (s.name().to_string(), json!({ "median_ms": median(v), "runs": v }))).collect();
+        rows.push(json!({
+            "method": method.name(), "size": size.name(), "params": policy.model().param_counts().total,
+            "query_batch1": pooled(&query[i]),
+            "components": components,
+            "unaccounted_ms": median(&other[i]),
+            "policy_backbone_object_tokens": {
+                "scene_objects_ms": median(&trimmed[i]), "all_slots_padded_ms": median(&padded[i]),
+                "runs_scene_objects_ms": trimmed[i], "runs_all_slots_padded_ms": padded[i],
+            },
+            "batch": { "size": a.batch, "ms_per_batch": per_batch, "queries_per_s": a.batch as f64 * 1e3 / per_batch, "runs_ms": batch_ms[i] },
+            "train_step": (!train_ms[i].is_empty()).then(|| json!({ "batch": a.train_batch, "median_ms": median(&train_ms[i]), "runs_ms": train_ms[i] })),
+        }));
     }
     // The targets: small iSTAR under 5 ms at batch 1 on one core, at most 1.3x goal.
     let p50 = |m: &str, s: &str| {
