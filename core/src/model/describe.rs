@@ -118,7 +118,12 @@ pub fn describe(model: &IstarModel) -> ModelDescription {
             "prompt encoder: word embedding ({} words) or Linear({} object features) for object references, plus a learned position embedding; zero at padding",
             cfg.vocab_size, cfg.obj_feat_dim
         ),
-        "embedding tables start at N(0, 0.02); linear layers at burn's default (Kaiming uniform)".to_string(),
+        match super::encoder::EMBED_INIT {
+            burn::nn::Initializer::Normal { mean, std } => {
+                format!("embedding tables start at N({mean}, {std}); linear layers at burn's default (Kaiming uniform)")
+            }
+            other => format!("embedding tables start at {other:?}; linear layers at burn's default (Kaiming uniform)"),
+        },
     ];
     if m.has_pre_action() {
         architecture.push("concept extraction (eq. 1): object concepts = pre-action outputs at the object tokens, action concept = output at the a_{t-1} token (a_0 = 0)".to_string());

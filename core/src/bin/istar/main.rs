@@ -184,11 +184,3 @@ fn expert_episode(spec: &TaskSpec, on_chunk: &mut dyn FnMut(&World, Option<&Deci
     run_episode(spec, &mut policy, &EpisodeConfig::default(), on_chunk).map_err(|e| e.to_string())
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    if v.is_empty() {
-        return 0.0;
-    }
-    v[v.len() / 2]
-}
-

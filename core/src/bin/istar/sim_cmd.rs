@@ -1,7 +1,7 @@
 //! `istar sim ...`: expert success table, pictures, simulator speed.
-use super::{expert_episode, median, BenchArgs, ExpertArgs, RenderArgs};
+use super::{expert_episode, BenchArgs, ExpertArgs, RenderArgs};
 use istar_core::render::{self, View};
-use istar_core::bench as istar_bench;
+use istar_core::bench::{self as istar_bench, median};
 use istar_core::sim::world::PHYSICS_SUBSTEPS;
 use istar_core::sim::tasks::Variant;
 use istar_core::sim::World;
@@ -135,7 +135,7 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
         bodies = speed.rigid_bodies;
     }
     let machine = istar_bench::machine();
-    let (s, e) = (median(steps_per_s.clone()), median(eps_per_s.clone()));
+    let (s, e) = (median(&steps_per_s), median(&eps_per_s));
     if a.json {
         println!(
             "{}",
