@@ -21,6 +21,15 @@ if ! rustup target list --installed | grep -qx thumbv7em-none-eabihf; then
   rustup target add thumbv7em-none-eabihf
 fi
 
+# SDU's ur_rtde (PyPI), the standard RTDE client library the virtual UR3 is tested against,
+# in a virtual environment outside the clone.
+VENV="${ISTAR_VENV:-$HOME/.cache/istar-venv}"
+if ! "$VENV/bin/python" -c "import rtde_receive, rtde_io" 2>/dev/null; then
+  command -v python3 >/dev/null || apt_install python3
+  python3 -m venv --clear "$VENV" 2>/dev/null || { apt_install python3-venv; python3 -m venv --clear "$VENV"; }
+  "$VENV/bin/pip" install --quiet --disable-pip-version-check ur-rtde==1.6.5
+fi
+
 [ "${ISTAR_SKIP_WEB:-0}" = 1 ] && exit 0
 
 # --- The browser demo (web/, www/, tests/browser/) ---------------------------------------

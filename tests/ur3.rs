@@ -244,13 +244,9 @@ fn camera_port_serves_observations_and_refuses_unknown_requests() {
 
 /// A standard RTDE client (SDU's ur_rtde, the library most UR users drive RTDE with,
 /// installed from PyPI by scripts/setup.sh) reads the virtual UR3's state at 125 Hz and
-/// writes its input registers.
-///
-/// Ignored: ur_rtde 1.6.5 connects, negotiates version 2, reads the controller version and
-/// sets up its recipes with the virtual UR3, but its receive interface never reports a
-/// state (actual_q stays empty); why is not found yet. Run with `--ignored` to see it.
+/// writes its input registers. ur_rtde ends its variable lists with a comma and its IO
+/// interface writes inputs without sending start; UR's controllers accept both.
 #[test]
-#[ignore = "ur_rtde's RTDEReceiveInterface connects but reports no state yet"]
 fn the_standard_ur_rtde_client_interoperates() {
     let python = python_with_ur_rtde();
     let spec = TaskSpec::new(Variant::OpenLid, 6);

@@ -569,8 +569,11 @@ fn utf8(b: &[u8]) -> Result<String, DecodeError> {
 }
 
 /// A comma-separated list of variable names; each must be non-empty printable ASCII without commas.
+/// One trailing comma is allowed: SDU's ur_rtde ends every list with one, and UR's controllers
+/// accept it.
 fn read_names(b: &[u8]) -> Result<Vec<String>, DecodeError> {
     let s = core::str::from_utf8(b).map_err(|_| DecodeError::NotUtf8)?;
+    let s = s.strip_suffix(',').unwrap_or(s);
     let names: Vec<String> = s.split(',').map(String::from).collect();
     if names.iter().any(|n| n.is_empty() || !n.bytes().all(|c| c.is_ascii_graphic())) {
         return Err(DecodeError::BadName);
@@ -868,6 +871,12 @@ mod tests {
         assert_eq!(ClientMessage::decode(&[0, 4, b'S', 0]), Err(DecodeError::BadLength { kind: b'S', len: 1 }));
         assert_eq!(ClientMessage::decode(&[0, 9, b'V']), Err(DecodeError::Incomplete { needed: 9 }));
         assert_eq!(ClientMessage::decode(&[0, 4, b'I', b',']), Err(DecodeError::BadName));
+        assert_eq!(ClientMessage::decode(b"\0\x07Ia,,b"), Err(DecodeError::BadName));
+        // ur_rtde's lists end with a comma; the names are the same as without it.
+        assert_eq!(
+            ClientMessage::decode(b"\0\x09Iab,cd,"),
+            Ok((ClientMessage::SetupInputs { variables: vec!["ab".into(), "cd".into()] }, 9))
+        );
         let mut nan = vec![0, 12, b'O'];
         nan.extend_from_slice(&f64::NAN.to_be_bytes());
         nan.push(b'x');

@@ -865,17 +865,14 @@ fn handle(shared: &Shared, session: &Arc<Session>, m: ClientMessage) {
             reply(shared, session, &ServerMessage::Pause { accepted: true });
         }
         ClientMessage::Data(d) => {
+            // Inputs apply from the moment their recipe is set up, started or not, as on UR's
+            // controllers: ur_rtde's RTDEIOInterface writes registers without ever sending start.
             let recipe = st.inputs.get(&d.recipe_id).cloned();
-            let running = st.running;
             drop(st);
             let Some(recipe) = recipe else {
                 refuse(shared, session, &DecodeError::UnknownRecipe(d.recipe_id).to_string());
                 return;
             };
-            if !running {
-                refuse(shared, session, "input data package before start");
-                return;
-            }
             match recipe.unpack(&d) {
                 Ok(values) => {
                     let mut sim = lock(&shared.sim);
