@@ -24,19 +24,21 @@ fn solved(bytes: &[u8], variant: Variant, n: usize) -> (usize, Vec<u64>) {
 #[test]
 fn shipped_weights_are_the_small_models_and_well_under_20_mb() {
     let mut total = 0;
-    for (file, method) in [("istar-small.istar", Method::Istar), ("goal-small.istar", Method::Goal)] {
+    let shipped_models = [("istar-small.istar", Method::Istar), ("goal-small.istar", Method::Goal), ("subs-small.istar", Method::Subs)];
+    for (file, method) in shipped_models {
         let bytes = shipped(file);
         total += bytes.len();
         let want = suite_config(method, ModelSize::Small);
         weights::from_bytes(&bytes, &Device::flex(), Some(&want))
             .unwrap_or_else(|e| panic!("{file} is not the small {} model of the suite: {e}", method.name()));
     }
-    assert!(total < 15 << 20, "the shipped weights take {:.1} MB", total as f64 / (1 << 20) as f64);
+    assert!(total < 18 << 20, "the shipped weights take {:.1} MB", total as f64 / (1 << 20) as f64);
 }
 
-// Measured with `istar eval --weights weights/istar-small.istar weights/goal-small.istar
+// Measured with `istar eval --weights weights/istar-small.istar weights/goal-small.istar weights/subs-small.istar
 // --variant place-lid-closed --episodes 20` (the same seeds): iSTAR solves 3 of these 20
-// episodes, the goal-only baseline 10 (docs/results/realworld.md has the full comparison). The
+// episodes, the goal-only baseline 10, `subs` 11 (docs/results/realworld.md has the full
+// comparison). The
 // thresholds leave room for floating-point differences between CPUs, which a closed loop
 // amplifies, and fail if a policy stops solving the task.
 
@@ -51,4 +53,10 @@ fn shipped_istar_solves_held_out_lid_closed_place_episodes() {
 fn shipped_goal_baseline_solves_held_out_lid_closed_place_episodes() {
     let (ok, failed) = solved(&shipped("goal-small.istar"), Variant::PlaceLidClosed, 20);
     assert!(ok >= 5, "the goal-only baseline solved {ok} of 20 held-out lid-closed Place episodes (failed seeds {failed:?})");
+}
+
+#[test]
+fn shipped_subtask_concatenating_baseline_solves_held_out_lid_closed_place_episodes() {
+    let (ok, failed) = solved(&shipped("subs-small.istar"), Variant::PlaceLidClosed, 20);
+    assert!(ok >= 5, "the subs baseline solved {ok} of 20 held-out lid-closed Place episodes (failed seeds {failed:?})");
 }
