@@ -272,7 +272,10 @@ fn bench(a: BenchArgs) -> Result<(), String> {
         let report: RunReport = session::run(robot.rtde_addr(), &mut cam, policy.as_mut(), &cfg).map_err(|e| e.to_string())?;
         let status = robot.status();
         robot.shutdown();
-        let stop = report.stop.as_ref().map(|s| s.to_string());
+        let stop = report.stop.as_ref().map(|s| match &status.stop_reason {
+            Some(why) => format!("{s} ({why})"),
+            None => s.to_string(),
+        });
         rows.push(json!({
             "stop": stop,
             "control_hz": hz, "chunks": report.chunks, "cycles": report.cycles,
