@@ -21,6 +21,7 @@ pub mod prelude;
 pub mod robot;
 pub mod rtde;
 pub mod sim;
+pub mod vima;
 
 #[cfg(feature = "train")]
 pub mod bench;

@@ -7,7 +7,7 @@
 //! speed. When a subtask's waypoints run out it checks the subtask's predicate and
 //! moves on, or retries it from the new state.
 use crate::prelude::*;
-use crate::robot::chunk::{action_between, ActionChunk, EePose, CHUNK_LEN, POLICY_HZ};
+use crate::robot::chunk::{action_between, Action, ActionChunk, EePose, CHUNK_LEN, POLICY_HZ};
 use crate::sim::object::{ObjectId, Shape};
 use crate::sim::tasks::{Subtask, SubtaskKind, Task};
 use crate::sim::world::{down_rotation, World, HANDLE_INSET, HANDLE_RISE};
@@ -16,29 +16,29 @@ use nalgebra as na;
 use rapier3d::prelude::*;
 
 /// Tool speed when moving freely, m/s.
-const FAST: f64 = 0.25;
+pub(crate) const FAST: f64 = 0.25;
 /// Tool speed near objects, m/s.
-const SLOW: f64 = 0.10;
+pub(crate) const SLOW: f64 = 0.10;
 /// Tool rotation speed, rad/s.
-const TURN: f64 = 2.0;
+pub(crate) const TURN: f64 = 2.0;
 /// TCP height while carrying, metres.
-const CARRY_Z: f64 = 0.20;
+pub(crate) const CARRY_Z: f64 = 0.20;
 /// Attempts per subtask before the expert gives up on it.
 const MAX_TRIES: u32 = 3;
 /// Gripper commands.
-const OPEN: f32 = 0.0;
-const CLOSED: f32 = 1.0;
+pub(crate) const OPEN: f32 = 0.0;
+pub(crate) const CLOSED: f32 = 1.0;
 
 /// A target for the tool centre point.
 #[derive(Clone, Copy, Debug)]
-struct Waypoint {
-    pose: EePose,
-    gripper: f32,
+pub(crate) struct Waypoint {
+    pub(crate) pose: EePose,
+    pub(crate) gripper: f32,
     /// Actions to wait once the pose is reached.
-    hold: u32,
-    speed: f64,
+    pub(crate) hold: u32,
+    pub(crate) speed: f64,
     /// Rotation speed, rad/s.
-    turn: f64,
+    pub(crate) turn: f64,
 }
 
 /// The label of one action of a demonstration.
@@ -112,31 +112,8 @@ impl Expert {
             self.queue = self.waypoints(world, &s);
             self.held = 0;
         }
-        let mut pose = world.commanded;
-        let mut gripper = world.gripper.command;
-        let mut actions = Vec::with_capacity(CHUNK_LEN);
         let label = StepLabel { index: self.current, subtask: self.plan[self.current].clone() };
-        let dt = 1.0 / POLICY_HZ;
-        for _ in 0..CHUNK_LEN {
-            let next = match self.queue.front().copied() {
-                Some(wp) => {
-                    let (p, reached) = step_towards(&pose, &wp.pose, wp.speed * dt, wp.turn * dt);
-                    gripper = wp.gripper;
-                    if reached {
-                        if self.held >= wp.hold {
-                            self.queue.pop_front();
-                            self.held = 0;
-                        } else {
-                            self.held += 1;
-                        }
-                    }
-                    p
-                }
-                None => pose,
-            };
-            actions.push(action_between(&pose, &next, gripper));
-            pose = next;
-        }
+        let actions = follow(&mut self.queue, &mut self.held, world.commanded, world.gripper.command);
         if self.queue.is_empty() {
             self.pending_check = true;
         }
@@ -230,18 +207,46 @@ impl Expert {
     }
 }
 
-fn wp(pos: na::Vector3<f64>, rot: na::UnitQuaternion<f64>, gripper: f32, hold: u32, speed: f64) -> Waypoint {
+/// One chunk of [`CHUNK_LEN`] actions that follows the waypoints from `pose` at their speeds,
+/// popping each once reached and held for its `hold` actions (`held` counts them across chunks).
+pub(crate) fn follow(queue: &mut VecDeque<Waypoint>, held: &mut u32, mut pose: EePose, mut gripper: f32) -> Vec<Action> {
+    let mut actions = Vec::with_capacity(CHUNK_LEN);
+    let dt = 1.0 / POLICY_HZ;
+    for _ in 0..CHUNK_LEN {
+        let next = match queue.front().copied() {
+            Some(wp) => {
+                let (p, reached) = step_towards(&pose, &wp.pose, wp.speed * dt, wp.turn * dt);
+                gripper = wp.gripper;
+                if reached {
+                    if *held >= wp.hold {
+                        queue.pop_front();
+                        *held = 0;
+                    } else {
+                        *held += 1;
+                    }
+                }
+                p
+            }
+            None => pose,
+        };
+        actions.push(action_between(&pose, &next, gripper));
+        pose = next;
+    }
+    actions
+}
+
+pub(crate) fn wp(pos: na::Vector3<f64>, rot: na::UnitQuaternion<f64>, gripper: f32, hold: u32, speed: f64) -> Waypoint {
     Waypoint { pose: EePose { pos, rot }, gripper, hold, speed, turn: TURN }
 }
 
 /// Heading of a pose about world z.
-fn yaw_of(p: &Pose) -> f32 {
+pub(crate) fn yaw_of(p: &Pose) -> f32 {
     let x = p.rotation * Vec3::X;
     libm::atan2f(x.y, x.x)
 }
 
 /// An angle brought into (−π/2, π/2] (the gripper is symmetric under a half turn).
-fn wrap_half_turn(mut a: f64) -> f64 {
+pub(crate) fn wrap_half_turn(mut a: f64) -> f64 {
     let pi = core::f64::consts::PI;
     while a > pi / 2.0 {
         a -= pi;
@@ -375,7 +380,7 @@ fn pour(w: &World, q: &mut VecDeque<Waypoint>, from: ObjectId, to: ObjectId) {
 
 /// Whether the arm can follow the waypoints from its current joints without leaving
 /// its IK branch (checked every 2 cm / 0.1 rad).
-fn reachable(w: &World, q: &VecDeque<Waypoint>) -> bool {
+pub(crate) fn reachable(w: &World, q: &VecDeque<Waypoint>) -> bool {
     let mut joints = w.arm.joints;
     let mut pose = w.commanded;
     for wp in q {

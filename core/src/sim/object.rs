@@ -22,10 +22,27 @@ pub enum Shape {
     Lid,
     /// The liquid in the pour tasks, seen as one blob (the centroid of its drops).
     Liquid,
+    // The VIMA-style suite's shapes (`crate::vima`), after the real-world ones so that
+    // those keep their token indices.
+    /// A solid upright cone (VIMA-Bench's round objects); graspable near its base.
+    Cone,
+    /// A plus-shaped block: two crossing bars.
+    Cross,
+    /// An L-shaped block: a long bar with a short leg at one end.
+    Bracket,
+    /// A T-shaped block: a stem with a bar across its end; grasped by the stem.
+    Tee,
+    /// A flat square plate that objects are put on; fixed to the table.
+    Tile,
+    /// A flat round plate that objects are put on; fixed to the table.
+    Plate,
+    /// A square outline (four low walls) that objects are put into; fixed to the table.
+    Frame,
 }
 
 impl Shape {
-    /// All shapes, in token order.
+    /// The real-world suite's shapes, in token order (the model's object features one-hot
+    /// over these; the VIMA-style shapes are in [`Shape::EVERY`] only).
     pub const ALL: [Shape; 7] = [
         Shape::Cube,
         Shape::Brick,
@@ -34,6 +51,23 @@ impl Shape {
         Shape::Container,
         Shape::Lid,
         Shape::Liquid,
+    ];
+    /// Every shape: [`Shape::ALL`] then the VIMA-style suite's.
+    pub const EVERY: [Shape; 14] = [
+        Shape::Cube,
+        Shape::Brick,
+        Shape::Cylinder,
+        Shape::Cup,
+        Shape::Container,
+        Shape::Lid,
+        Shape::Liquid,
+        Shape::Cone,
+        Shape::Cross,
+        Shape::Bracket,
+        Shape::Tee,
+        Shape::Tile,
+        Shape::Plate,
+        Shape::Frame,
     ];
     /// The word a prompt uses.
     pub fn noun(self) -> &'static str {
@@ -45,19 +79,33 @@ impl Shape {
             Shape::Container => "container",
             Shape::Lid => "lid",
             Shape::Liquid => "liquid",
+            Shape::Cone => "cone",
+            Shape::Cross => "cross",
+            Shape::Bracket => "bracket",
+            Shape::Tee => "tee",
+            Shape::Tile => "tile",
+            Shape::Plate => "plate",
+            Shape::Frame => "frame",
         }
     }
-    /// Index used in observation tokens.
+    /// Index used in observation tokens (the real-world shapes first, as in [`Shape::ALL`]).
     pub fn index(self) -> usize {
-        Shape::ALL.iter().position(|s| *s == self).unwrap_or(0)
+        Shape::EVERY.iter().position(|s| *s == self).unwrap_or(0)
     }
-    /// Parses a noun; `None` if it names no shape.
+    /// Parses a noun of the real-world suite ([`Shape::ALL`]); `None` if it names none.
     pub fn from_noun(s: &str) -> Option<Shape> {
         Shape::ALL.iter().copied().find(|x| x.noun() == s)
     }
     /// Whether the gripper may pick this shape up and carry it.
     pub fn graspable(self) -> bool {
-        matches!(self, Shape::Cube | Shape::Brick | Shape::Cylinder | Shape::Cup)
+        matches!(
+            self,
+            Shape::Cube | Shape::Brick | Shape::Cylinder | Shape::Cup | Shape::Cone | Shape::Cross | Shape::Bracket | Shape::Tee
+        )
+    }
+    /// Whether the shape is a fixed base that objects are put on or into (VIMA's "base objects").
+    pub fn is_base(self) -> bool {
+        matches!(self, Shape::Tile | Shape::Plate | Shape::Frame)
     }
 }
 
@@ -83,6 +131,10 @@ pub enum Colour {
     Grey,
     /// The liquid.
     Water,
+    // Colours of the VIMA-style suite only (after the real-world ones, keeping their indices).
+    Pink,
+    Brown,
+    Olive,
 }
 
 impl Colour {
@@ -97,7 +149,8 @@ impl Colour {
         Colour::Cyan,
         Colour::White,
     ];
-    /// All colours, in token order.
+    /// The real-world suite's colours, in token order (the model's object features one-hot
+    /// over these; the VIMA-style suite's extra colours are in [`Colour::EVERY`] only).
     pub const ALL: [Colour; 10] = [
         Colour::Red,
         Colour::Green,
@@ -109,6 +162,22 @@ impl Colour {
         Colour::White,
         Colour::Grey,
         Colour::Water,
+    ];
+    /// Every colour: [`Colour::ALL`] then the VIMA-style suite's.
+    pub const EVERY: [Colour; 13] = [
+        Colour::Red,
+        Colour::Green,
+        Colour::Blue,
+        Colour::Yellow,
+        Colour::Purple,
+        Colour::Orange,
+        Colour::Cyan,
+        Colour::White,
+        Colour::Grey,
+        Colour::Water,
+        Colour::Pink,
+        Colour::Brown,
+        Colour::Olive,
     ];
     /// The word a prompt uses.
     pub fn adjective(self) -> &'static str {
@@ -123,13 +192,16 @@ impl Colour {
             Colour::White => "white",
             Colour::Grey => "grey",
             Colour::Water => "water",
+            Colour::Pink => "pink",
+            Colour::Brown => "brown",
+            Colour::Olive => "olive",
         }
     }
-    /// Index used in observation tokens.
+    /// Index used in observation tokens (the real-world colours first, as in [`Colour::ALL`]).
     pub fn index(self) -> usize {
-        Colour::ALL.iter().position(|c| *c == self).unwrap_or(0)
+        Colour::EVERY.iter().position(|c| *c == self).unwrap_or(0)
     }
-    /// Parses an adjective; `None` if it names no colour.
+    /// Parses an adjective of the real-world suite ([`Colour::ALL`]); `None` if it names none.
     pub fn from_adjective(s: &str) -> Option<Colour> {
         Colour::ALL.iter().copied().find(|x| x.adjective() == s)
     }
@@ -146,6 +218,9 @@ impl Colour {
             Colour::White => [235, 235, 230],
             Colour::Grey => [120, 124, 130],
             Colour::Water => [90, 170, 255],
+            Colour::Pink => [240, 140, 190],
+            Colour::Brown => [130, 82, 45],
+            Colour::Olive => [128, 128, 30],
         }
     }
 }
@@ -207,6 +282,15 @@ impl Dimensions {
             Shape::Container => [0.075, 0.07, 0.032],
             Shape::Lid => [0.075, 0.07, 0.004],
             Shape::Liquid => [0.0, 0.0, 0.0],
+            // The VIMA-style shapes (see `sim::world::insert_object` for their parts).
+            Shape::Cone => [0.022 * s, 0.022 * s, 0.024 * s],
+            Shape::Cross => [0.032 * s, 0.032 * s, 0.014 * s],
+            // Bounding half extents about the grasped bar's centre (the body origin).
+            Shape::Bracket => [0.036 * s, 0.037 * s, 0.014 * s],
+            Shape::Tee => [0.032 * s, 0.038 * s, 0.014 * s],
+            Shape::Tile => [0.06 * s, 0.06 * s, 0.004],
+            Shape::Plate => [0.06 * s, 0.06 * s, 0.004],
+            Shape::Frame => [0.065 * s, 0.065 * s, 0.006],
         };
         Dimensions { half }
     }

@@ -31,6 +31,8 @@ pub const HANDLE_RISE: f32 = 0.026;
 pub const HANDLE_INSET: f32 = 0.022;
 /// Half thickness of a cup's wall, metres.
 const CUP_WALL: f32 = 0.0045;
+/// Wall thickness of a [`Shape::Frame`], metres.
+pub const FRAME_WALL: f32 = 0.008;
 /// Radius of one liquid drop, metres.
 pub const DROP_RADIUS: f32 = 0.0055;
 
@@ -619,6 +621,54 @@ fn insert_object(phys: &mut PhysicsWorld, desc: &ObjectDesc, p: &Placement, tag:
                 .rotation(Vec3::new(core::f32::consts::FRAC_PI_2, 0.0, 0.0))
                 .translation(Vec3::new(0.0, 0.0, h[2]))],
         ),
+        // The VIMA-style suite's shapes (`crate::vima`): blocks made of cuboid parts, a cone,
+        // and base objects fixed to the table.
+        Shape::Cone => (
+            RigidBodyBuilder::dynamic(),
+            vec![ColliderBuilder::cone(h[2], h[0])
+                .rotation(Vec3::new(core::f32::consts::FRAC_PI_2, 0.0, 0.0))
+                .translation(Vec3::new(0.0, 0.0, h[2]))],
+        ),
+        Shape::Cross | Shape::Bracket | Shape::Tee => {
+            let s = desc.size.scale();
+            let bar = 0.009 * s;
+            let parts: [([f32; 3], [f32; 2]); 2] = match desc.shape {
+                Shape::Cross => [([h[0], bar, h[2]], [0.0, 0.0]), ([bar, h[1], h[2]], [0.0, 0.0])],
+                // A long bar along x and a short leg along +y at its +x end.
+                Shape::Bracket => [([h[0], bar, h[2]], [0.0, 0.0]), ([bar, 0.014 * s, h[2]], [h[0] - bar, bar + 0.014 * s])],
+                // The stem along y (grasped across it), the bar across its +y end.
+                _ => [([bar, 0.02 * s, h[2]], [0.0, 0.0]), ([h[0], bar, h[2]], [0.0, 0.02 * s + bar])],
+            };
+            let colliders = parts
+                .iter()
+                .map(|(half, at)| ColliderBuilder::cuboid(half[0], half[1], half[2]).translation(Vec3::new(at[0], at[1], h[2])))
+                .collect();
+            (RigidBodyBuilder::dynamic(), colliders)
+        }
+        Shape::Tile => (
+            RigidBodyBuilder::fixed(),
+            vec![ColliderBuilder::cuboid(h[0], h[1], h[2]).translation(Vec3::new(0.0, 0.0, h[2]))],
+        ),
+        Shape::Plate => (
+            RigidBodyBuilder::fixed(),
+            vec![ColliderBuilder::cylinder(h[2], h[0])
+                .rotation(Vec3::new(core::f32::consts::FRAC_PI_2, 0.0, 0.0))
+                .translation(Vec3::new(0.0, 0.0, h[2]))],
+        ),
+        Shape::Frame => {
+            let wall = FRAME_WALL / 2.0;
+            let walls = [
+                ([h[0], wall, h[2]], [0.0, h[1] - wall]),
+                ([h[0], wall, h[2]], [0.0, -h[1] + wall]),
+                ([wall, h[1], h[2]], [h[0] - wall, 0.0]),
+                ([wall, h[1], h[2]], [-h[0] + wall, 0.0]),
+            ];
+            let colliders = walls
+                .iter()
+                .map(|(half, at)| ColliderBuilder::cuboid(half[0], half[1], half[2]).translation(Vec3::new(at[0], at[1], h[2])))
+                .collect();
+            (RigidBodyBuilder::fixed(), colliders)
+        }
         _ => (
             RigidBodyBuilder::dynamic(),
             vec![ColliderBuilder::cuboid(h[0], h[1], h[2]).translation(Vec3::new(0.0, 0.0, h[2]))],

@@ -1,0 +1,195 @@
+//! A VIMA-style episode: the policy is queried once per primitive, up to the task's
+//! horizon; each primitive is executed whole by the arm; the goal stages are checked after
+//! every primitive and the episode ends at success (VIMA-Bench's `done`).
+use crate::prelude::*;
+use crate::sim::observation::Observation;
+use crate::sim::world::World;
+use crate::vima::objects::{grasp_yaw_offset, symmetry};
+use crate::vima::primitive::{execute, PickPlace, TablePose};
+use crate::vima::prompt::MultiPrompt;
+use crate::vima::tasks::{yaw_of, Goal, VimaError, VimaInstance, VimaSpec};
+use core::f32::consts::{FRAC_PI_2, PI};
+use serde::{Deserialize, Serialize};
+
+/// The face of a VIMA-style policy: one primitive per query.
+pub trait VimaPolicy {
+    /// Called once at the start of an episode.
+    fn reset(&mut self, task: &VimaInstance, world: &World);
+    /// The next primitive, or `None` when the policy considers the task finished. `world` is
+    /// there for privileged policies (the oracle); learned ones read `obs` (and the prompt).
+    fn act(&mut self, obs: &Observation, world: &World) -> Option<PickPlace>;
+}
+
+/// How far an episode has got through its goal stages.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Progress {
+    /// Stages reached, in order.
+    pub reached: usize,
+    /// A later stage's watched goal held before its turn (the ordered tasks fail on it).
+    pub violated: bool,
+}
+
+impl Progress {
+    /// Checks the world after a primitive: the next stage may be reached (one per primitive).
+    pub fn update(&mut self, task: &VimaInstance, w: &World) {
+        if self.reached < task.stages.len() && task.stages[self.reached].holds(w) {
+            self.reached += 1;
+        }
+        let future = task.stages.iter().skip(self.reached + 1);
+        if future.flat_map(|s| s.watch.iter()).any(|g| g.holds(w)) {
+            self.violated = true;
+        }
+    }
+
+    /// Every stage reached in order.
+    pub fn success(&self, task: &VimaInstance) -> bool {
+        self.reached == task.stages.len() && !self.violated
+    }
+}
+
+/// The oracle: reads the true state and emits, for the first goal of the current stage
+/// that does not hold, the primitive that makes it hold. A placement that missed is simply
+/// tried again at the next query.
+#[derive(Default)]
+pub struct OraclePolicy {
+    task: Option<VimaInstance>,
+    progress: Progress,
+}
+
+impl OraclePolicy {
+    pub fn new() -> OraclePolicy {
+        OraclePolicy::default()
+    }
+}
+
+impl VimaPolicy for OraclePolicy {
+    fn reset(&mut self, task: &VimaInstance, _world: &World) {
+        self.task = Some(task.clone());
+        self.progress = Progress::default();
+    }
+
+    fn act(&mut self, _obs: &Observation, w: &World) -> Option<PickPlace> {
+        let task = self.task.as_ref()?;
+        if w.tick > 0 {
+            self.progress.update(task, w);
+        }
+        let stage = task.stages.get(self.progress.reached)?;
+        let goal = stage.goals.iter().find(|g| !g.holds(w))?;
+        Some(oracle_primitive(w, goal))
+    }
+}
+
+/// Wraps an angle into (−period/2, period/2].
+fn wrap(a: f32, period: f32) -> f32 {
+    let mut a = libm::fmodf(a, period);
+    if a > period / 2.0 {
+        a -= period;
+    } else if a <= -period / 2.0 {
+        a += period;
+    }
+    a
+}
+
+/// The primitive that brings a goal about.
+pub fn oracle_primitive(w: &World, goal: &Goal) -> PickPlace {
+    let obj = goal.object();
+    let desc = &w.bodies[obj.0 as usize].desc;
+    let pose = w.pose(obj);
+    let o = yaw_of(&pose);
+    let round = symmetry(desc.shape).is_none();
+    // The gripper is the same after a half turn; a cube or cross also after a quarter turn.
+    let grip_period = if matches!(desc.shape, crate::sim::Shape::Cube | crate::sim::Shape::Cross) { FRAC_PI_2 } else { PI };
+    let g_pick = if round { 0.0 } else { wrap(o + grasp_yaw_offset(desc.shape), grip_period) };
+    let rel = o - g_pick;
+    // Among the gripper headings that give the object a wanted heading, the nearest.
+    let nearest = |want: f32, period: f32| -> f32 {
+        let g = want - rel;
+        g_pick + wrap(g - g_pick, period)
+    };
+    let (x, y, g_place) = match *goal {
+        Goal::At { placement, .. } => {
+            let g = match symmetry(desc.shape) {
+                None => g_pick,
+                Some(p) => nearest(placement.yaw, p),
+            };
+            (placement.x, placement.y, g)
+        }
+        Goal::Inside { base, slot, .. } => {
+            let bp = w.pose(base);
+            let at = bp * rapier3d::prelude::Vec3::new(slot[0], slot[1], 0.0);
+            // Line the object up with the base's x axis, along which the slots lie.
+            let g = if round { g_pick } else { nearest(yaw_of(&bp), PI) };
+            (at.x, at.y, g)
+        }
+    };
+    PickPlace {
+        pick: TablePose { x: pose.translation.x, y: pose.translation.y, yaw: g_pick },
+        place: TablePose { x, y, yaw: g_place },
+    }
+}
+
+/// One primitive of an episode.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Step {
+    pub observation: Observation,
+    pub primitive: PickPlace,
+    /// The object the fingers closed on.
+    pub picked: Option<u16>,
+    /// Stages reached after it.
+    pub reached: usize,
+}
+
+/// The record of a VIMA-style episode.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct VimaEpisode {
+    pub spec: VimaSpec,
+    pub prompt: MultiPrompt,
+    pub prompt_text: String,
+    pub success: bool,
+    pub progress: Progress,
+    pub steps: Vec<Step>,
+    pub horizon: usize,
+    pub oracle_steps: usize,
+    pub ticks: u64,
+    pub ik_failures: u32,
+}
+
+/// Runs one episode; `on_chunk` sees the world before every chunk of motion.
+pub fn run_vima_episode(
+    spec: &VimaSpec,
+    policy: &mut dyn VimaPolicy,
+    on_chunk: &mut dyn FnMut(&World),
+) -> Result<VimaEpisode, VimaError> {
+    let task = VimaInstance::new(spec)?;
+    let mut world = task.build()?;
+    policy.reset(&task, &world);
+    let mut progress = Progress::default();
+    let mut steps = Vec::new();
+    for _ in 0..task.horizon() {
+        let obs = Observation::of(&world);
+        let Some(primitive) = policy.act(&obs, &world) else { break };
+        let exec = execute(&mut world, &primitive, on_chunk);
+        progress.update(&task, &world);
+        steps.push(Step { observation: obs, primitive, picked: exec.picked.map(|id| id.0), reached: progress.reached });
+        if progress.success(&task) || progress.violated {
+            break;
+        }
+    }
+    Ok(VimaEpisode {
+        spec: spec.clone(),
+        prompt_text: task.prompt.text(&world),
+        prompt: task.prompt.clone(),
+        success: progress.success(&task),
+        progress,
+        steps,
+        horizon: task.horizon(),
+        oracle_steps: task.oracle_steps,
+        ticks: world.tick,
+        ik_failures: world.arm.ik_failures,
+    })
+}
+
+/// Runs the oracle on one episode.
+pub fn oracle_episode(spec: &VimaSpec) -> Result<VimaEpisode, VimaError> {
+    run_vima_episode(spec, &mut OraclePolicy::new(), &mut |_| {})
+}

@@ -1,0 +1,123 @@
+//! Fast checks of the suite's data: names, seeds, splits and refusals (no physics).
+use super::levels::{episodes, Level, Split};
+use super::objects::{self as objs, seen_in_training};
+use super::tasks::{VimaError, VimaInstance, VimaSpec, VimaTask};
+use crate::prelude::*;
+use crate::sim::object::{Colour, Shape};
+
+fn instance(task: VimaTask, split: Split, seed: u64) -> VimaInstance {
+    VimaInstance::new(&VimaSpec::new(task, split, seed)).unwrap_or_else(|e| panic!("{task} {split} seed {seed}: {e}"))
+}
+
+/// Every object an episode shows: the scene's and the prompt's own crops and scene images.
+fn shown(i: &VimaInstance) -> Vec<(Shape, Colour)> {
+    let mut v: Vec<(Shape, Colour)> = i.scene.objects.iter().map(|(d, _)| (d.shape, d.colour)).collect();
+    v.extend(i.prompt.shown().map(|d| (d.shape, d.colour)));
+    v
+}
+
+#[test]
+fn task_names_are_vima_benchs_and_parse_back() {
+    for t in VimaTask::ALL {
+        assert_eq!(t.name().parse::<VimaTask>(), Ok(t));
+    }
+    assert_eq!(VimaTask::SEEN.len() + VimaTask::HELD_OUT.len(), VimaTask::ALL.len());
+    let e = "sweep_without_exceeding".parse::<VimaTask>().unwrap_err();
+    assert!(matches!(e, VimaError::UnknownTask(_)));
+    assert!(e.to_string().contains("sweeping tasks are not implemented"), "{e}");
+    assert!(matches!("L5".parse::<Split>(), Err(VimaError::UnknownLevel(_))));
+    assert_eq!("l3".parse::<Split>(), Ok(Split::Eval(Level::L3)));
+}
+
+#[test]
+fn the_same_seed_gives_the_same_episode() {
+    for t in VimaTask::ALL {
+        let split = if t.held_out() { Split::Eval(Level::L4) } else { Split::Train };
+        let a = instance(t, split, 7);
+        let b = instance(t, split, 7);
+        let c = instance(t, split, 8);
+        let json = |i: &VimaInstance| serde_json::to_string(&(&i.scene.objects, &i.prompt, &i.stages)).unwrap();
+        assert_eq!(json(&a), json(&b), "{t}");
+        assert_ne!(json(&a), json(&c), "{t}: seeds 7 and 8 gave the same scene");
+        assert_eq!(a.horizon(), a.oracle_steps + 2);
+    }
+    let a = episodes(Split::Train, VimaTask::Rotate, 3, 5).unwrap();
+    assert_eq!(a, episodes(Split::Train, VimaTask::Rotate, 3, 5).unwrap());
+    let l1 = episodes(Split::Eval(Level::L1), VimaTask::Rotate, 3, 5).unwrap();
+    assert!(a.iter().all(|s| l1.iter().all(|t| t.seed != s.seed)), "training and L1 share a seed");
+}
+
+#[test]
+fn held_out_objects_and_templates_never_appear_in_training() {
+    for t in VimaTask::ALL {
+        assert!(episodes(Split::Train, t, 0, 1).is_ok() != t.held_out(), "{t}");
+    }
+    for t in VimaTask::SEEN {
+        for spec in episodes(Split::Train, t, 11, 150).unwrap() {
+            let i = VimaInstance::new(&spec).unwrap_or_else(|e| panic!("{t} seed {}: {e}", spec.seed));
+            for (s, c) in shown(&i) {
+                assert!(seen_in_training(s, c), "{t} seed {}: {c} {s} in training", spec.seed);
+                assert!(!objs::NOVEL_DRAGGED.contains(&s) && !objs::NOVEL_BASES.contains(&s) && !objs::NOVEL_COLOURS.contains(&c));
+                assert!(!objs::HELD_OUT_COMBINATIONS.contains(&(s, c)));
+            }
+        }
+    }
+}
+
+#[test]
+fn each_level_draws_what_it_holds_out() {
+    for t in VimaTask::SEEN {
+        for (k, spec) in episodes(Split::Eval(Level::L2), t, 5, 40).unwrap().iter().enumerate() {
+            let i = VimaInstance::new(spec).unwrap_or_else(|e| panic!("{t} L2 #{k}: {e}"));
+            let all = shown(&i);
+            assert!(all.iter().any(|sc| objs::HELD_OUT_COMBINATIONS.contains(sc)), "{t} L2 #{k}: no held-out combination");
+            assert!(all.iter().all(|(s, c)| !objs::NOVEL_COLOURS.contains(c) && !objs::NOVEL_DRAGGED.contains(s)));
+        }
+        for (k, spec) in episodes(Split::Eval(Level::L3), t, 5, 40).unwrap().iter().enumerate() {
+            let i = VimaInstance::new(spec).unwrap_or_else(|e| panic!("{t} L3 #{k}: {e}"));
+            let novel = |(s, c): &(Shape, Colour)| {
+                objs::NOVEL_DRAGGED.contains(s) || objs::NOVEL_BASES.contains(s) || objs::NOVEL_COLOURS.contains(c)
+            };
+            assert!(shown(&i).iter().any(novel), "{t} L3 #{k}: no novel object");
+        }
+        for spec in episodes(Split::Eval(Level::L1), t, 5, 40).unwrap() {
+            let i = VimaInstance::new(&spec).unwrap();
+            assert!(shown(&i).iter().all(|(s, c)| seen_in_training(*s, *c)));
+        }
+    }
+    for t in VimaTask::HELD_OUT {
+        for spec in episodes(Split::Eval(Level::L4), t, 5, 40).unwrap() {
+            let i = VimaInstance::new(&spec).unwrap();
+            assert!(shown(&i).iter().all(|(s, c)| seen_in_training(*s, *c)), "{t}: L4 objects are seen ones");
+        }
+    }
+}
+
+#[test]
+fn bad_specs_are_refused_with_a_message() {
+    let e = VimaInstance::new(&VimaSpec::new(VimaTask::FollowMotion, Split::Train, 0)).unwrap_err();
+    assert!(matches!(e, VimaError::NotInSplit { .. }));
+    assert!(e.to_string().contains("held-out"), "{e}");
+    let e = VimaInstance::new(&VimaSpec::new(VimaTask::Rotate, Split::Eval(Level::L4), 0)).unwrap_err();
+    assert!(e.to_string().contains("L4"), "{e}");
+    let mut s = VimaSpec::new(VimaTask::Rotate, Split::Train, 0);
+    s.distractors = Some(9);
+    let e = VimaInstance::new(&s).unwrap_err();
+    assert!(matches!(e, VimaError::OutOfRange(_)) && e.to_string().contains("distractors"), "{e}");
+    assert!(episodes(Split::Eval(Level::L4), VimaTask::Twist, 0, 3).is_err());
+}
+
+#[test]
+fn prompts_interleave_words_with_images() {
+    let i = instance(VimaTask::FollowOrder, Split::Train, 2);
+    assert!(i.prompt.scenes.len() >= 2);
+    assert_eq!(i.prompt.scenes.len(), i.stages.len());
+    let i = instance(VimaTask::NovelNoun, Split::Train, 2);
+    let words: Vec<&str> = i.prompt.words().collect();
+    assert_eq!(words[..3], ["this", "is", "a"]);
+    assert!(i.prompt.shown().count() == 2);
+    let w = i.build().unwrap();
+    let text = i.prompt.text(&w);
+    assert!(text.starts_with("this is a ") && text.contains('['), "{text}");
+    assert!(!i.prompt.to_prompt().parts.is_empty());
+}
