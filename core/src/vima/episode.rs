@@ -99,29 +99,40 @@ pub fn oracle_primitive(w: &World, goal: &Goal) -> PickPlace {
     let round = symmetry(desc.shape).is_none();
     // The gripper is the same after a half turn; a cube or cross also after a quarter turn.
     let grip_period = if matches!(desc.shape, crate::sim::Shape::Cube | crate::sim::Shape::Cross) { FRAC_PI_2 } else { PI };
-    let g_pick = if round { 0.0 } else { wrap(o + grasp_yaw_offset(desc.shape), grip_period) };
-    let rel = o - g_pick;
-    // Among the gripper headings that give the object a wanted heading, the nearest.
-    let nearest = |want: f32, period: f32| -> f32 {
-        let g = want - rel;
-        g_pick + wrap(g - g_pick, period)
-    };
-    let (x, y, g_place) = match *goal {
-        Goal::At { placement, .. } => {
-            let g = match symmetry(desc.shape) {
-                None => g_pick,
-                Some(p) => nearest(placement.yaw, p),
-            };
-            (placement.x, placement.y, g)
+    let g0 = if round { 0.0 } else { wrap(o + grasp_yaw_offset(desc.shape), grip_period) };
+    // Where the gripper puts the object down, and the heading that gives it the wanted one
+    // (the nearest to the pick heading among those equivalent under the object's symmetry).
+    let place = |g_pick: f32| -> (f32, f32, f32) {
+        let rel = o - g_pick;
+        let nearest = |want: f32, period: f32| g_pick + wrap(want - rel - g_pick, period);
+        match *goal {
+            Goal::At { placement, .. } => {
+                let g = match symmetry(desc.shape) {
+                    None => g_pick,
+                    Some(p) => nearest(placement.yaw, p),
+                };
+                (placement.x, placement.y, g)
+            }
+            Goal::Inside { base, slot, .. } => {
+                let bp = w.pose(base);
+                let at = bp * rapier3d::prelude::Vec3::new(slot[0], slot[1], 0.0);
+                // Line the object up with the base's x axis, along which the slots lie.
+                let g = if round { g_pick } else { nearest(yaw_of(&bp), PI) };
+                (at.x, at.y, g)
+            }
         }
-        Goal::Inside { base, slot, .. } => {
-            let bp = w.pose(base);
-            let at = bp * rapier3d::prelude::Vec3::new(slot[0], slot[1], 0.0);
-            // Line the object up with the base's x axis, along which the slots lie.
-            let g = if round { g_pick } else { nearest(yaw_of(&bp), PI) };
-            (at.x, at.y, g)
-        }
     };
+    // Of the equivalent grasps, the one that keeps the wrist nearest its middle at both ends.
+    let mut best = (f32::INFINITY, g0, place(g0));
+    for k in -2..=2 {
+        let g = g0 + k as f32 * grip_period;
+        let (x, y, gp) = place(g);
+        let cost = g.abs().max(gp.abs());
+        if cost < best.0 - 1e-4 {
+            best = (cost, g, (x, y, gp));
+        }
+    }
+    let (_, g_pick, (x, y, g_place)) = best;
     PickPlace {
         pick: TablePose { x: pose.translation.x, y: pose.translation.y, yaw: g_pick },
         place: TablePose { x, y, yaw: g_place },
@@ -152,6 +163,8 @@ pub struct VimaEpisode {
     pub oracle_steps: usize,
     pub ticks: u64,
     pub ik_failures: u32,
+    /// Every object's pose at the end: x, y, z of its origin and its heading.
+    pub final_poses: Vec<[f32; 4]>,
 }
 
 /// Runs one episode; `on_chunk` sees the world before every chunk of motion.
@@ -186,6 +199,13 @@ pub fn run_vima_episode(
         oracle_steps: task.oracle_steps,
         ticks: world.tick,
         ik_failures: world.arm.ik_failures,
+        final_poses: world
+            .ids()
+            .map(|id| {
+                let p = world.pose(id);
+                [p.translation.x, p.translation.y, p.translation.z, yaw_of(&p)]
+            })
+            .collect(),
     })
 }
 

@@ -13,6 +13,7 @@ mod model_cmd;
 mod sim_cmd;
 mod train_cmd;
 mod ur3_cmd;
+mod vima_cmd;
 
 #[derive(Parser)]
 #[command(name = "istar", version, about = "iSTAR: structured task reasoning for VLA policies, with a tabletop UR3 simulator")]
@@ -41,6 +42,9 @@ enum Command {
     /// The UR3: serve a virtual UR3 over RTDE, run a policy on an RTDE host, time the control loop.
     #[command(subcommand)]
     Ur3(ur3_cmd::Ur3Command),
+    /// The VIMA-style multimodal-prompt suite: the oracle's success per task and level.
+    #[command(subcommand)]
+    Vima(vima_cmd::VimaCommand),
 }
 
 #[derive(Subcommand)]
@@ -143,6 +147,7 @@ fn main() -> ExitCode {
         Command::Bench(a) => bench_cmd::bench(a),
         Command::Demo(a) => demo_cmd::demo(a),
         Command::Ur3(c) => ur3_cmd::run(c),
+        Command::Vima(c) => vima_cmd::run(c),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
