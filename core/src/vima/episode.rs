@@ -5,7 +5,7 @@ use crate::prelude::*;
 use crate::sim::observation::Observation;
 use crate::sim::world::World;
 use crate::vima::objects::{grasp_yaw_offset, symmetry};
-use crate::vima::primitive::{execute, PickPlace, TablePose};
+use crate::vima::primitive::{execute, waypoints, PickPlace, TablePose};
 use crate::vima::prompt::MultiPrompt;
 use crate::vima::tasks::{yaw_of, Goal, VimaError, VimaInstance, VimaSpec};
 use core::f32::consts::{FRAC_PI_2, PI};
@@ -122,21 +122,37 @@ pub fn oracle_primitive(w: &World, goal: &Goal) -> PickPlace {
             }
         }
     };
-    // Of the equivalent grasps, the one that keeps the wrist nearest its middle at both ends.
-    let mut best = (f32::INFINITY, g0, place(g0));
-    for k in -2..=2 {
-        let g = g0 + k as f32 * grip_period;
-        let (x, y, gp) = place(g);
-        let cost = g.abs().max(gp.abs());
-        if cost < best.0 - 1e-4 {
-            best = (cost, g, (x, y, gp));
+    // The equivalent grasps, those that keep the wrist nearest its middle at both ends first;
+    // the first whose motion the arm can follow without leaving its IK branch (how far the
+    // wrist can turn depends on where the tool is). A turn too large for any of them is split:
+    // at most a quarter turn now, the rest at the next query (from the horizon's slack).
+    let mut options: Vec<(f32, f32, (f32, f32, f32))> = (-2..=2)
+        .map(|k| {
+            let g = g0 + k as f32 * grip_period;
+            let (x, y, gp) = place(g);
+            (g.abs().max(gp.abs()), g, (x, y, gp))
+        })
+        .collect();
+    options.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let primitive = |g: f32, (x, y, gp): (f32, f32, f32)| PickPlace {
+        pick: TablePose { x: pose.translation.x, y: pose.translation.y, yaw: g },
+        place: TablePose { x, y, yaw: gp },
+    };
+    let feasible = |p: &PickPlace| crate::sim::expert::reachable(w, &waypoints(w, p).0);
+    for (_, g, at) in &options {
+        let p = primitive(*g, *at);
+        if feasible(&p) {
+            return p;
         }
     }
-    let (_, g_pick, (x, y, g_place)) = best;
-    PickPlace {
-        pick: TablePose { x: pose.translation.x, y: pose.translation.y, yaw: g_pick },
-        place: TablePose { x, y, yaw: g_place },
+    for (_, g, (x, y, gp)) in &options {
+        let p = primitive(*g, (*x, *y, g + (gp - g).clamp(-FRAC_PI_2, FRAC_PI_2)));
+        if feasible(&p) {
+            return p;
+        }
     }
+    let (_, g, at) = options[0];
+    primitive(g, at)
 }
 
 /// One primitive of an episode.
