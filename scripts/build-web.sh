@@ -6,7 +6,7 @@
 #   ISTAR_WEB_PROFILE=dev|release   dev (default: the tests' build, 5-7 min clean) or release (lto, ~25 min clean)
 #   ISTAR_WEB_FEATURES=webgpu|cpu   webgpu (default: WebGPU + CPU fallback) or cpu (CPU only, small;
 #                                   goes to www/pkg-cpu/, which browsers without WebGPU load instead)
-#   ISTAR_WASM_OPT=1                also run wasm-opt -O (binaryen 132 from npm; minutes) and gzip -9
+#   ISTAR_WASM_OPT=1                also run wasm-opt -O (binaryen 132 from npm; minutes), gzip -9 and brotli -q 11
 #   ISTAR_WEB_OUT=DIR               output folder (default www/pkg)
 # Needs `bash scripts/setup.sh` first (wasm32 target, wasm-bindgen-cli, npm packages).
 set -euo pipefail
@@ -45,8 +45,13 @@ if [ "${ISTAR_WASM_OPT:-0}" = 1 ]; then
     "$OUT/istar_web_bg.wasm" -o "$OUT/istar_web_bg.opt.wasm"
   mv "$OUT/istar_web_bg.opt.wasm" "$OUT/istar_web_bg.wasm"
   gzip -9 -k -f "$OUT/istar_web_bg.wasm"
+  # Brotli (quality 11) with node's zlib: what a browser downloads from `istar demo`.
+  node -e 'const z = require("zlib"), fs = require("fs"), f = process.argv[1], b = fs.readFileSync(f);
+    fs.writeFileSync(f + ".br", z.brotliCompressSync(b, { params: { [z.constants.BROTLI_PARAM_QUALITY]: 11,
+      [z.constants.BROTLI_PARAM_LGWIN]: 24, [z.constants.BROTLI_PARAM_SIZE_HINT]: b.length } }));' "$OUT/istar_web_bg.wasm"
+  ls -l "$OUT"/istar_web_bg.wasm* >&2
 else
-  rm -f "$OUT/istar_web_bg.wasm.gz"
+  rm -f "$OUT/istar_web_bg.wasm.gz" "$OUT/istar_web_bg.wasm.br"
 fi
 
 mkdir -p "$ROOT/www/weights"

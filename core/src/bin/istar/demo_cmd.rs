@@ -14,7 +14,7 @@ pub struct DemoArgs {
     /// Serve what www/pkg holds without building it first.
     #[arg(long)]
     no_build: bool,
-    /// Build the optimised wasm (release, wasm-opt, gzip; about half an hour on 2 cores from
+    /// Build the optimised wasm (release, wasm-opt, gzip and brotli copies; about 30 minutes on 2 quiet cores from
     /// clean) instead of the development build (minutes).
     #[arg(long)]
     release: bool,
@@ -91,15 +91,15 @@ fn serve(mut stream: TcpStream, root: &Path) -> std::io::Result<()> {
     let mut reader = BufReader::new(stream.try_clone()?);
     let mut line = String::new();
     reader.read_line(&mut line)?;
-    let mut gzip_ok = false;
+    let mut accept_encoding = String::new();
     loop {
         let mut h = String::new();
         if reader.read_line(&mut h)? == 0 || h == "\r\n" || h == "\n" {
             break;
         }
         let lower = h.to_ascii_lowercase();
-        if lower.starts_with("accept-encoding:") && lower.contains("gzip") {
-            gzip_ok = true;
+        if let Some(v) = lower.strip_prefix("accept-encoding:") {
+            accept_encoding = v.trim().to_string();
         }
     }
     let mut parts = line.split_whitespace();
@@ -112,15 +112,30 @@ fn serve(mut stream: TcpStream, root: &Path) -> std::io::Result<()> {
         return respond(&mut stream, "404 Not Found", "text/plain", &[], format!("not found: {target}\n").as_bytes(), method == "HEAD");
     };
     let ctype = content_type(&file);
-    let gz = PathBuf::from(format!("{}.gz", file.display()));
-    let (body_path, extra): (PathBuf, Vec<(&str, &str)>) = if gzip_ok && gz.is_file() {
-        (gz, vec![("Content-Encoding", "gzip")])
-    } else {
-        (file, vec![])
+    let (body_path, extra): (PathBuf, Vec<(&str, &str)>) = match precompressed(&file, &accept_encoding) {
+        Some((path, encoding)) => (path, vec![("Content-Encoding", encoding), ("Vary", "Accept-Encoding")]),
+        None => (file, vec![]),
     };
     let mut body = Vec::new();
     std::fs::File::open(&body_path)?.read_to_end(&mut body)?;
     respond(&mut stream, "200 OK", ctype, &extra, &body, method == "HEAD")
+}
+
+/// The smallest precompressed copy of `file` that the client accepts: `file.br` (brotli, which
+/// `scripts/build-web.sh` writes for the release wasm) before `file.gz`, by the request's
+/// Accept-Encoding tokens (a token with `q=0` is refused).
+pub fn precompressed(file: &Path, accept_encoding: &str) -> Option<(PathBuf, &'static str)> {
+    let accepts = |coding: &str| {
+        accept_encoding.split(',').any(|t| {
+            let mut parts = t.split(';').map(str::trim);
+            parts.next() == Some(coding)
+                && parts.all(|p| p.strip_prefix("q=").and_then(|q| q.trim().parse::<f32>().ok()).is_none_or(|q| q > 0.0))
+        })
+    };
+    [("br", "br"), ("gz", "gzip")].into_iter().find_map(|(ext, coding)| {
+        let p = PathBuf::from(format!("{}.{ext}", file.display()));
+        (accepts(coding) && p.is_file()).then_some((p, coding))
+    })
 }
 
 fn respond(s: &mut TcpStream, status: &str, ctype: &str, extra: &[(&str, &str)], body: &[u8], head: bool) -> std::io::Result<()> {
@@ -152,4 +167,26 @@ fn percent_decode(s: &str) -> String {
         i += 1;
     }
     String::from_utf8_lossy(&out).into_owned()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::precompressed;
+
+    #[test]
+    fn the_smallest_accepted_precompressed_copy_is_served() {
+        let dir = std::env::temp_dir().join(format!("istar-demo-enc-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let wasm = dir.join("m.wasm");
+        std::fs::write(&wasm, b"raw").unwrap();
+        assert_eq!(precompressed(&wasm, "gzip, deflate, br, zstd"), None, "no copies written yet");
+        std::fs::write(dir.join("m.wasm.gz"), b"gz").unwrap();
+        assert_eq!(precompressed(&wasm, "gzip, deflate, br, zstd").map(|p| p.1), Some("gzip"));
+        std::fs::write(dir.join("m.wasm.br"), b"br").unwrap();
+        assert_eq!(precompressed(&wasm, "gzip, deflate, br, zstd").map(|p| p.1), Some("br"));
+        assert_eq!(precompressed(&wasm, "gzip;q=1.0, br;q=0").map(|p| p.1), Some("gzip"));
+        assert_eq!(precompressed(&wasm, "identity"), None);
+        assert_eq!(precompressed(&wasm, ""), None);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
