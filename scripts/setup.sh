@@ -27,7 +27,11 @@ VENV="${ISTAR_VENV:-$HOME/.cache/istar-venv}"
 if ! "$VENV/bin/python" -c "import rtde_receive, rtde_io" 2>/dev/null; then
   command -v python3 >/dev/null || apt_install python3
   python3 -m venv --clear "$VENV" 2>/dev/null || { apt_install python3-venv; python3 -m venv --clear "$VENV"; }
-  "$VENV/bin/pip" install --quiet --disable-pip-version-check ur-rtde==1.6.5
+  # Wheels exist for CPython 3.11 and 3.12 (manylinux x86_64); a source build would need boost.
+  "$VENV/bin/pip" install --quiet --disable-pip-version-check --only-binary=:all: ur-rtde==1.6.5 || {
+    echo "setup: no ur-rtde 1.6.5 wheel for $("$VENV/bin/python" --version); the ur_rtde interop test needs one (CPython 3.11 or 3.12)" >&2
+    exit 1
+  }
 fi
 
 [ "${ISTAR_SKIP_WEB:-0}" = 1 ] && exit 0
