@@ -295,3 +295,23 @@ fn shipped_istar_policy_solves_place_lid_closed_on_the_virtual_ur3() {
     assert_eq!(report.stop, None, "{:?}", report.messages);
     assert!(robot.status().task_success, "\"{prompt}\" not done after {} chunks", report.chunks);
 }
+
+/// A control loop that fell behind reads only the newest state: the packets that queued up
+/// while it was busy are skipped, not each answered with a setpoint (a burst of setpoints
+/// would reach the controller within one cycle and trip its speed check).
+#[test]
+fn a_client_that_fell_behind_reads_the_newest_state_and_skips_the_queued_ones() {
+    let robot = VirtualUr3::start(VirtualConfig::ephemeral(TaskSpec::new(Variant::OpenLid, 7))).unwrap();
+    let mut c = RtdeClient::connect(robot.rtde_addr(), Duration::from_secs(2)).unwrap();
+    c.setup_outputs(125.0, &["timestamp".to_string()]).unwrap();
+    c.start().unwrap();
+    let stamp = |v: &[Value]| v[0].as_f64().unwrap();
+    let first = stamp(&c.receive_outputs(Duration::from_secs(2)).unwrap());
+    // Busy for 200 ms: about 25 state packets queue up at 125 Hz.
+    std::thread::sleep(Duration::from_millis(200));
+    let (latest, skipped) = c.receive_latest_outputs(Duration::from_secs(2)).unwrap();
+    assert!(skipped >= 10, "only {skipped} queued states skipped after 200 ms at 125 Hz");
+    let next = stamp(&c.receive_outputs(Duration::from_secs(2)).unwrap());
+    assert!(stamp(&latest) - first >= 0.15, "the state read is not the newest: {} s after the first", stamp(&latest) - first);
+    assert!((next - stamp(&latest) - 1.0 / 125.0).abs() < 1e-9, "the next state follows the newest directly: {} then {next}", stamp(&latest));
+}

@@ -256,6 +256,58 @@ impl RtdeClient {
         }
     }
 
+    /// The newest output data package: waits for one as [`receive_outputs`](Self::receive_outputs)
+    /// does, then takes every package that has already arrived and returns the last, with how
+    /// many older ones it skipped. A control loop that fell behind answers the current state
+    /// once; answering every stale state would send a burst of setpoints that the controller
+    /// reads within one cycle, a jump its speed check stops the arm for.
+    pub fn receive_latest_outputs(&mut self, timeout: Duration) -> Result<(Vec<Value>, usize), ClientError> {
+        let mut latest = self.receive_outputs(timeout)?;
+        let mut skipped = 0;
+        loop {
+            while let Some(values) = self.framed_outputs()? {
+                latest = values;
+                skipped += 1;
+            }
+            if !self.read_ready_bytes()? {
+                return Ok((latest, skipped));
+            }
+        }
+    }
+
+    /// The next output package among the packets already framed, if any (text messages are kept).
+    fn framed_outputs(&mut self) -> Result<Option<Vec<Value>>, ClientError> {
+        while let Some((k, payload)) = self.framer.next_packet().map_err(ClientError::Protocol)? {
+            match ServerMessage::decode_payload(k, &payload).map_err(ClientError::Protocol)? {
+                ServerMessage::Data(d) => {
+                    let r = self.outputs.as_ref().ok_or(ClientError::Protocol(DecodeError::UnknownRecipe(d.recipe_id)))?;
+                    return r.unpack(&d).map(Some).map_err(ClientError::Protocol);
+                }
+                ServerMessage::Text(t) => self.messages.push(t),
+                _ => {}
+            }
+        }
+        Ok(None)
+    }
+
+    /// Reads the bytes already waiting on the socket without blocking; false if there were none.
+    fn read_ready_bytes(&mut self) -> Result<bool, ClientError> {
+        let lost = |e: std::io::Error| ClientError::ConnectionLost(e.to_string());
+        self.stream.set_nonblocking(true).map_err(lost)?;
+        let mut buf = [0u8; 4096];
+        let got = self.stream.read(&mut buf);
+        self.stream.set_nonblocking(false).map_err(lost)?;
+        match got {
+            Ok(0) => Err(ClientError::ConnectionLost("closed by the controller".into())),
+            Ok(n) => {
+                self.framer.push(&buf[..n]);
+                Ok(true)
+            }
+            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::Interrupted) => Ok(false),
+            Err(e) => Err(lost(e)),
+        }
+    }
+
     /// Sends the input values (in input recipe order).
     pub fn send_inputs(&mut self, values: &[Value]) -> Result<(), ClientError> {
         let r = self.inputs.as_ref().ok_or(ClientError::Refused {

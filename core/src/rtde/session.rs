@@ -225,6 +225,8 @@ pub struct RunReport {
     pub policy_latency_s: Vec<f64>,
     /// Cycles spent holding while the policy computed.
     pub hold_cycles: u64,
+    /// States the loop did not answer because a newer one had already arrived (it fell behind).
+    pub stale_states: u64,
     /// Text messages the controller sent.
     pub messages: Vec<String>,
 }
@@ -259,6 +261,8 @@ struct Loop {
     servoing: bool,
     cycles: u64,
     hold_cycles: u64,
+    /// States that had been overtaken by a newer one when the loop read them (not answered).
+    stale_states: u64,
     cycle_times: Vec<f64>,
     work: Vec<f64>,
 }
@@ -310,6 +314,7 @@ pub fn run(
         loop_work_s: Vec::new(),
         policy_latency_s: Vec::new(),
         hold_cycles: 0,
+        stale_states: 0,
         messages: Vec::new(),
     };
     let per_target = (control_hz / CONTROL_HZ).round() as usize;
@@ -389,6 +394,7 @@ pub fn run(
     report.stop = l.stop.clone();
     report.cycles = l.cycles;
     report.hold_cycles = l.hold_cycles;
+    report.stale_states = l.stale_states;
     report.cycle_times_s = l.cycle_times.clone();
     report.loop_work_s = l.work.clone();
     report.ik_failures = exec.ik_failures;
@@ -438,8 +444,11 @@ fn control_loop(
         v
     };
     let stop_reason = loop {
-        let values = match client.receive_outputs(timeout) {
-            Ok(v) => v,
+        let values = match client.receive_latest_outputs(timeout) {
+            Ok((v, skipped)) => {
+                lock(&shared.lp).stale_states += skipped as u64;
+                v
+            }
             Err(e) => break Some(StopReason::Connection(e.to_string())),
         };
         let rx = Instant::now();

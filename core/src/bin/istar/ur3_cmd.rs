@@ -283,6 +283,7 @@ fn bench(a: BenchArgs) -> Result<(), String> {
             "loop_work_s": percentiles(&report.loop_work_s),
             "policy_latency_s": percentiles(&report.policy_latency_s),
             "hold_cycles_per_query": report.hold_cycles as f64 / report.chunks.max(1) as f64,
+            "stale_states_skipped": report.stale_states,
             "controller_missed_cycles": status.missed_cycles,
             "controller_period_p50_s": status.cycle_period_p50_s,
             "controller_period_max_s": status.cycle_period_max_s,
