@@ -52,23 +52,10 @@ impl Shape {
         Shape::Lid,
         Shape::Liquid,
     ];
-    /// Every shape: [`Shape::ALL`] then the VIMA-style suite's.
-    pub const EVERY: [Shape; 14] = [
-        Shape::Cube,
-        Shape::Brick,
-        Shape::Cylinder,
-        Shape::Cup,
-        Shape::Container,
-        Shape::Lid,
-        Shape::Liquid,
-        Shape::Cone,
-        Shape::Cross,
-        Shape::Bracket,
-        Shape::Tee,
-        Shape::Tile,
-        Shape::Plate,
-        Shape::Frame,
-    ];
+    /// The VIMA-style suite's shapes (`crate::vima`).
+    pub const VIMA: [Shape; 7] = [Shape::Cone, Shape::Cross, Shape::Bracket, Shape::Tee, Shape::Tile, Shape::Plate, Shape::Frame];
+    /// Every shape: [`Shape::ALL`] then [`Shape::VIMA`].
+    pub const EVERY: [Shape; 14] = concat(Shape::ALL, Shape::VIMA);
     /// The word a prompt uses.
     pub fn noun(self) -> &'static str {
         match self {
@@ -163,22 +150,10 @@ impl Colour {
         Colour::Grey,
         Colour::Water,
     ];
-    /// Every colour: [`Colour::ALL`] then the VIMA-style suite's.
-    pub const EVERY: [Colour; 13] = [
-        Colour::Red,
-        Colour::Green,
-        Colour::Blue,
-        Colour::Yellow,
-        Colour::Purple,
-        Colour::Orange,
-        Colour::Cyan,
-        Colour::White,
-        Colour::Grey,
-        Colour::Water,
-        Colour::Pink,
-        Colour::Brown,
-        Colour::Olive,
-    ];
+    /// The VIMA-style suite's extra colours (`crate::vima`).
+    pub const VIMA: [Colour; 3] = [Colour::Pink, Colour::Brown, Colour::Olive];
+    /// Every colour: [`Colour::ALL`] then [`Colour::VIMA`].
+    pub const EVERY: [Colour; 13] = concat(Colour::ALL, Colour::VIMA);
     /// The word a prompt uses.
     pub fn adjective(self) -> &'static str {
         match self {

@@ -85,24 +85,6 @@ pub enum VimaTask {
 }
 
 impl VimaTask {
-    /// Every task, L1–L3's twelve first, then L4's three.
-    pub const ALL: [VimaTask; 15] = [
-        VimaTask::VisualManipulation,
-        VimaTask::SceneUnderstanding,
-        VimaTask::Rotate,
-        VimaTask::Rearrange,
-        VimaTask::RearrangeThenRestore,
-        VimaTask::NovelAdj,
-        VimaTask::NovelNoun,
-        VimaTask::Twist,
-        VimaTask::FollowOrder,
-        VimaTask::SameShape,
-        VimaTask::ManipulateOldNeighbor,
-        VimaTask::PickInOrderThenRestore,
-        VimaTask::NovelAdjAndNoun,
-        VimaTask::FollowMotion,
-        VimaTask::SameTexture,
-    ];
     /// The tasks of training and of L1–L3.
     pub const SEEN: [VimaTask; 12] = [
         VimaTask::VisualManipulation,
@@ -120,6 +102,8 @@ impl VimaTask {
     ];
     /// L4's held-out templates: no training episode has them.
     pub const HELD_OUT: [VimaTask; 3] = [VimaTask::NovelAdjAndNoun, VimaTask::FollowMotion, VimaTask::SameTexture];
+    /// Every task, L1–L3's twelve first, then L4's three.
+    pub const ALL: [VimaTask; 15] = concat(VimaTask::SEEN, VimaTask::HELD_OUT);
 
     /// VIMA-Bench's name.
     pub fn name(self) -> &'static str {
