@@ -21,7 +21,8 @@ fn task_names_are_vima_benchs_and_parse_back() {
     for t in VimaTask::ALL {
         assert_eq!(t.name().parse::<VimaTask>(), Ok(t));
     }
-    assert_eq!(VimaTask::SEEN.len() + VimaTask::HELD_OUT.len(), VimaTask::ALL.len());
+    // ALL is SEEN then HELD_OUT (lengths checked at compile time); no task is in both.
+    assert!(VimaTask::SEEN.iter().all(|t| !VimaTask::HELD_OUT.contains(t)));
     let e = "sweep_without_exceeding".parse::<VimaTask>().unwrap_err();
     assert!(matches!(e, VimaError::UnknownTask(_)));
     assert!(e.to_string().contains("sweeping tasks are not implemented"), "{e}");
