@@ -139,3 +139,108 @@ fn bad_specs_are_refused_with_a_message() {
     let ep = run_vima_episode(&VimaSpec::new(VimaTask::Rotate, Split::Train, 1), &mut Nan, &mut |_| {}).unwrap();
     assert!(!ep.success && ep.ticks == 0);
 }
+
+mod learned {
+    use istar_core::sim::object::{Colour, Shape};
+    use istar_core::train::vima::{collect, markdown, run_table, TableConfig, ROWS};
+    use istar_core::vima::input::token_shape_colour;
+    use istar_core::vima::objects::seen_in_training;
+    use istar_core::vima::{Level, ModelVimaPolicy, VimaTask};
+
+    /// L3's shapes and colours and L2's combinations never reach a training sample, neither as
+    /// a scene object nor as an object the prompt shows; L4's templates cannot be trained on.
+    #[test]
+    fn training_data_never_shows_a_held_out_object_or_template() {
+        let (data, _failed) = collect(&VimaTask::SEEN, 2, 11, 2).unwrap();
+        assert!(data.episodes.len() >= 22, "{} of 24 demonstrations", data.episodes.len());
+        let mut seen: Vec<(Shape, Colour)> = Vec::new();
+        for s in &data.samples {
+            for f in &s.input.objects {
+                let (shape, colour) = token_shape_colour(f).expect("every token shows a shape and a colour");
+                assert!(seen_in_training(shape, colour), "training shows the held-out {colour:?} {shape:?}");
+                seen.push((shape, colour));
+            }
+            // The labels: a subtask of at most S tokens about a scene object (the one picked).
+            assert!(!s.subprompt.is_empty() && s.subprompt.len() <= 4);
+            assert!(s.node < s.input.objects.len());
+            let istar_core::model::ActionTarget::Bins(bins) = &s.action else { panic!("a VIMA sample with a chunk target") };
+            assert_eq!(bins.len(), 6);
+        }
+        assert!(seen.len() > 100);
+        for t in VimaTask::HELD_OUT {
+            let e = collect(&[t], 1, 0, 1).unwrap_err();
+            assert!(e.contains("held-out"), "{e}");
+        }
+    }
+
+    /// The reduced version of `istar vima table`: every row of the paper's Table 1 and the
+    /// Enc-Dec projector, tiny models, two training tasks, a few demonstrations; evaluated on
+    /// every task of L1 and L4. A second run reads every row back instead of training again.
+    #[test]
+    fn the_table_trains_every_row_and_reports_every_level_and_task() {
+        let out = std::env::temp_dir().join(format!("istar-vima-table-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&out);
+        let cfg = TableConfig {
+            rows: ROWS.iter().map(|r| r.id.to_string()).collect(),
+            tasks: vec![VimaTask::VisualManipulation, VimaTask::Rotate],
+            demos_per_task: 3,
+            eval_per_task: 1,
+            levels: vec![Level::L1, Level::L4],
+            steps: 4,
+            lanes: 4,
+            lr: 1e-3,
+            data_seed: 0,
+            train_seed: 0,
+            tiny: true,
+            threads: 2,
+        };
+        let mut log = Vec::new();
+        let rep = run_table(&cfg, &out, &mut |row, what| log.push(format!("{row}: {what}"))).unwrap();
+        assert_eq!(rep.rows.len(), ROWS.len());
+        for (r, row) in rep.rows.iter().zip(ROWS) {
+            assert_eq!(r.id, row.id);
+            assert_eq!(r.episodes.len(), 12 + 3, "{}: one episode per task of L1 and L4", r.id);
+            assert!(r.episodes.iter().all(|e| e.error.is_none() && e.steps <= e.horizon), "{}: {:?}", r.id, r.episodes);
+            assert!(out.join(row.id).join("model.istar").exists());
+            assert_eq!(r.level(Level::L2).n, 0);
+        }
+        let md = markdown(&rep, "istar vima table ...");
+        for needle in ["| VIMA-Small (goal) |", "| iSTAR (Enc-Dec) |", "## L1 per task", "## L4 per task", "Enc vs Enc-Dec", "ours / paper", "| novel_adj_and_noun |", "| pick_in_order_then_restore |"] {
+            assert!(md.contains(needle), "the report lacks {needle:?}:\n{md}");
+        }
+        let json = serde_json::to_string(&rep).unwrap();
+        assert!(json.contains("\"istar-encdec\""));
+        // Resumes: every row is read back, with the same episodes.
+        let mut again = Vec::new();
+        let rep2 = run_table(&cfg, &out, &mut |row, what| again.push(format!("{row}: {what}"))).unwrap();
+        assert!(again.iter().filter(|l| l.contains("read back")).count() == ROWS.len(), "{again:?}");
+        assert_eq!(serde_json::to_string(&rep2.rows).unwrap(), serde_json::to_string(&rep.rows).unwrap());
+        let _ = std::fs::remove_dir_all(&out);
+    }
+
+    #[test]
+    fn a_weight_file_of_the_other_suite_or_a_broken_one_is_refused() {
+        let dev = burn::tensor::Device::flex();
+        let real_world = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../weights/goal-small.istar")).unwrap();
+        let e = ModelVimaPolicy::from_bytes(&real_world, &dev).err().unwrap();
+        assert!(e.contains("not trained on the VIMA-style suite"), "{e}");
+        assert!(ModelVimaPolicy::from_bytes(b"not a weight file", &dev).is_err());
+        let bad = TableConfig {
+            rows: vec!["vima-huge".into()],
+            tasks: vec![VimaTask::Rotate],
+            demos_per_task: 1,
+            eval_per_task: 1,
+            levels: vec![Level::L1],
+            steps: 1,
+            lanes: 1,
+            lr: 1e-3,
+            data_seed: 0,
+            train_seed: 0,
+            tiny: true,
+            threads: 1,
+        };
+        assert!(bad.validate().unwrap_err().contains("unknown row 'vima-huge'"));
+        let held = TableConfig { rows: vec!["istar".into()], tasks: vec![VimaTask::FollowMotion], ..bad };
+        assert!(held.validate().unwrap_err().contains("held-out"));
+    }
+}

@@ -10,7 +10,7 @@ use crate::data::demos::{self, Dataset, DemoConfig, PredicateLabeller};
 use crate::data::features::{chunk_actions, encode, suite_config, ModelSize};
 use crate::data::vocab::Vocab;
 use crate::model::tensors::to_vec;
-use crate::model::{ActionPrediction, ActionTarget, GraphState, IstarModel, Method, ModelError, PromptToken, Stage, StepExtras, StepInput, StepTarget};
+use crate::model::{ActionPrediction, GraphState, IstarModel, Method, ModelError, PromptToken, Stage, StepExtras, StepInput, StepTarget};
 use crate::prelude::*;
 use crate::sim::episode::{run_episode, EpisodeConfig, ExpertPolicy, Policy};
 use crate::sim::observation::Observation;
@@ -311,7 +311,7 @@ impl TrainStep {
             subtasks: (method == Method::Subs).then(|| picked.iter().map(|s| s.subtasks.clone()).collect()),
             targets: picked
                 .iter()
-                .map(|s| StepTarget { action: ActionTarget::Chunk(s.chunk.clone()), subprompt: Some(s.subprompt.clone()), node: Some(s.node) })
+                .map(|s| s.target())
                 .collect(),
             state: None,
         })

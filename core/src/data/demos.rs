@@ -6,7 +6,7 @@
 //! votes disagree are flagged (the paper's uncertainty-aware refinement).
 use crate::data::features::{chunk_target, step_input};
 use crate::data::vocab::{PromptError, Vocab};
-use crate::model::PromptToken;
+use crate::model::{ActionTarget, PromptToken, StepTarget};
 use crate::prelude::*;
 use crate::robot::chunk::{Action, ActionChunk};
 use crate::sim::episode::{run_episode, Decision, EpisodeConfig, ExpertPolicy, Policy};
@@ -325,8 +325,8 @@ pub fn record(spec: &TaskSpec, noise: f32) -> Result<(Demo, bool), DemoError> {
 #[derive(Clone, Debug)]
 pub struct Sample {
     pub input: crate::model::StepInput,
-    /// The scaled chunk target.
-    pub chunk: Vec<f32>,
+    /// The action target: the scaled chunk (real-world suite) or the primitive's bins (VIMA).
+    pub action: ActionTarget,
     /// The labelled subprompt.
     pub subprompt: Vec<PromptToken>,
     /// The node the subprompt is about.
@@ -336,6 +336,13 @@ pub struct Sample {
     /// Label index into the episode's vocabulary, and whether it matches the expert's.
     pub label: usize,
     pub label_correct: bool,
+}
+
+impl Sample {
+    /// The sample's training targets.
+    pub fn target(&self) -> StepTarget {
+        StepTarget { action: self.action.clone(), subprompt: Some(self.subprompt.clone()), node: Some(self.node) }
+    }
 }
 
 /// A labelled dataset: samples grouped by episode, in time order.
@@ -421,7 +428,7 @@ pub fn label(demos: &[Demo], labeller: &mut dyn Labeller, votes: usize) -> Resul
                 correct += ok as usize;
                 ds.samples.push(Sample {
                     input: step_input(obs, goal.clone()),
-                    chunk: chunk_target(&demo.actions[q]),
+                    action: ActionTarget::Chunk(chunk_target(&demo.actions[q])),
                     subprompt: encoded[v.label].clone(),
                     node,
                     subtasks: subtasks.clone(),
@@ -467,7 +474,8 @@ pub fn no_motion_l1(ds: &Dataset) -> f64 {
     let a = crate::robot::chunk::ACTION_DIM;
     let (mut sum, mut n) = (0.0f64, 0usize);
     for s in &ds.samples {
-        for (i, v) in s.chunk.iter().enumerate() {
+        let ActionTarget::Chunk(chunk) = &s.action else { continue };
+        for (i, v) in chunk.iter().enumerate() {
             if i % a != a - 1 {
                 sum += libm::fabs(*v as f64);
             }

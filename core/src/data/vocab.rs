@@ -67,6 +67,17 @@ impl Vocab {
         Vocab { words }
     }
 
+    /// A vocabulary of these words, in first-seen order, each once.
+    pub fn from_words<'a>(words: impl IntoIterator<Item = &'a str>) -> Vocab {
+        let mut out: Vec<String> = Vec::new();
+        for w in words {
+            if !out.iter().any(|x| x == w) {
+                out.push(w.to_string());
+            }
+        }
+        Vocab { words: out }
+    }
+
     pub fn len(&self) -> usize {
         self.words.len()
     }

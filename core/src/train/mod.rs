@@ -8,12 +8,13 @@
 //! Lanes start staggered, so a batch mixes early and late queries of different tasks.
 pub mod eval;
 pub mod metrics;
+pub mod vima;
 
 use crate::data::demos::Dataset;
 use crate::data::features::{suite_config, ModelSize};
 use crate::model::tensors::to_vec;
 use crate::model::weights::{self, WeightsError};
-use crate::model::{ActionTarget, GraphState, IstarConfig, IstarModel, Method, ModelError, PromptToken, StepInput, StepTarget};
+use crate::model::{GraphState, IstarConfig, IstarModel, Method, ModelError, ProjectorKind, PromptToken, StepInput, StepTarget};
 use burn::grad_clipping::GradientClippingConfig;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
@@ -28,12 +29,33 @@ use crate::prelude::*;
 
 pub use metrics::{MetricsLog, Record};
 
+/// The task suite a run trains on: it decides the model's inputs and its action head.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Suite {
+    /// The real-world tasks (lid, container, stacking, pouring): action chunks at 25 Hz.
+    #[default]
+    RealWorld,
+    /// The VIMA-style suite of [`crate::vima`]: multimodal prompts, pick-and-place primitives.
+    Vima,
+}
+
+fn enc_projector() -> ProjectorKind {
+    ProjectorKind::Enc
+}
+
 /// Everything that decides a training run. Defaults: the authors' release weighs the
 /// structure (order) and subprompt terms at 0.1 against the action term at 1.0, λ = 0.01.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct TrainConfig {
     pub method: Method,
     pub size: ModelSize,
+    /// The suite (absent in checkpoints written before VIMA: the real-world suite).
+    #[serde(default)]
+    pub suite: Suite,
+    /// The subtask prompt projector (Enc, the paper's default, or EncDec).
+    #[serde(default = "enc_projector")]
+    pub projector: ProjectorKind,
     /// Optimizer steps.
     pub steps: usize,
     /// Episodes played side by side = batch size.
@@ -62,6 +84,8 @@ impl TrainConfig {
         TrainConfig {
             method,
             size,
+            suite: Suite::RealWorld,
+            projector: ProjectorKind::Enc,
             steps: 1500,
             lanes: 32,
             lr: 1e-3,
@@ -80,7 +104,11 @@ impl TrainConfig {
 
     /// The model configuration this run trains.
     pub fn model_config(&self) -> IstarConfig {
-        suite_config(self.method, self.size)
+        let base = match self.suite {
+            Suite::RealWorld => suite_config(self.method, self.size),
+            Suite::Vima => crate::vima::input::vima_config(self.method, self.size),
+        };
+        base.with_projector(self.projector)
             .with_w_action(self.w_action)
             .with_w_structure(self.w_structure)
             .with_w_subprompt(self.w_subprompt)
@@ -306,11 +334,7 @@ impl<'a> Trainer<'a> {
                 let s = &self.data.samples[a + lane.query];
                 inputs.push(s.input.clone());
                 subtasks.push(s.subtasks.clone());
-                targets.push(StepTarget {
-                    action: ActionTarget::Chunk(s.chunk.clone()),
-                    subprompt: Some(s.subprompt.clone()),
-                    node: Some(s.node),
-                });
+                targets.push(s.target());
             }
             // Lanes that start an episode begin from h_0 = 0, a_0 = 0.
             let state = if stateful {

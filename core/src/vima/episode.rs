@@ -54,6 +54,8 @@ impl Progress {
 pub struct OraclePolicy {
     task: Option<VimaInstance>,
     progress: Progress,
+    /// The goal the last primitive was for (the subtask label of a demonstration).
+    pub last_goal: Option<Goal>,
 }
 
 impl OraclePolicy {
@@ -75,6 +77,7 @@ impl VimaPolicy for OraclePolicy {
         }
         let stage = task.stages.get(self.progress.reached)?;
         let goal = stage.goals.iter().find(|g| !g.holds(w))?;
+        self.last_goal = Some(goal.clone());
         Some(oracle_primitive(w, goal))
     }
 }

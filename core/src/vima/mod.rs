@@ -22,6 +22,8 @@
 //! arm is a UR3 with a parallel gripper, not a UR5 with a suction cup, so a primitive takes
 //! seconds of simulated motion and can fail physically.
 pub mod episode;
+pub mod input;
+pub mod learned;
 pub mod levels;
 pub mod objects;
 pub mod primitive;
@@ -29,6 +31,7 @@ pub mod prompt;
 pub mod tasks;
 
 pub use episode::{oracle_episode, run_vima_episode, OraclePolicy, VimaEpisode, VimaPolicy};
+pub use learned::ModelVimaPolicy;
 pub use levels::{episodes, split_episodes, Level, Split};
 pub use primitive::{PickPlace, TablePose};
 pub use prompt::{Arrangement, MultiPrompt, Part};

@@ -122,3 +122,95 @@ fn prompts_interleave_words_with_images() {
     assert!(text.starts_with("this is a ") && text.contains('['), "{text}");
     assert!(!i.prompt.to_prompt().parts.is_empty());
 }
+
+mod input {
+    use super::instance;
+    use crate::data::vocab::PromptError;
+    use crate::data::features::ModelSize;
+    use crate::model::{Method, PromptToken};
+    use crate::sim::object::ObjectId;
+    use crate::sim::observation::Observation;
+    use crate::vima::input::*;
+    use crate::vima::levels::{episodes, Level, Split};
+    use crate::vima::primitive::{PickPlace, TablePose};
+    use crate::vima::prompt::Part;
+    use crate::vima::tasks::VimaTask;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn every_prompt_of_every_level_encodes_within_the_models_limits() {
+        let vocab = vima_vocab();
+        let cfg = vima_config(Method::Istar, ModelSize::Small);
+        for split in Split::ALL {
+            for &task in split.tasks() {
+                for spec in episodes(split, task, 3, 4).unwrap() {
+                    let inst = instance(task, split, spec.seed);
+                    let world = inst.build().unwrap();
+                    let obs = Observation::of(&world);
+                    let input = encode(&vocab, &inst.prompt, &obs).unwrap_or_else(|e| panic!("{task} {split}: {e}"));
+                    assert!(input.objects.len() <= cfg.max_objects, "{task} {split}: {} object tokens", input.objects.len());
+                    assert!(input.prompt.len() <= cfg.max_prompt_len, "{task} {split}: {} prompt tokens", input.prompt.len());
+                    assert!(input.objects.iter().all(|f| f.len() == cfg.obj_feat_dim));
+                    for t in &input.prompt {
+                        if let PromptToken::Object(s) = t {
+                            assert!(*s < input.objects.len());
+                        }
+                    }
+                    // Each crop and each scene image's object is a token of its own, after the scene's.
+                    let shown = inst.prompt.parts.iter().filter(|p| matches!(p, Part::Look(_))).count()
+                        + inst.prompt.scenes.iter().map(|a| a.objects.len()).sum::<usize>();
+                    assert_eq!(input.objects.len(), obs.overhead.len() + shown, "{task} {split}");
+                    let subs = subtask_list(&vocab, &inst, &obs).unwrap_or_else(|| panic!("{task} {split}: no subtask list"));
+                    assert!(!subs.is_empty());
+                    crate::model::tensors::validate_batch(&cfg, &[input]).unwrap_or_else(|e| panic!("{task} {split}: {e}"));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_primitive_survives_its_bins_to_within_half_a_bin() {
+        let cfg = vima_config(Method::Goal, ModelSize::Small);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let (hx, hy) = ((X_BOUNDS.1 - X_BOUNDS.0) / cfg.x_bins as f32 / 2.0, (Y_BOUNDS.1 - Y_BOUNDS.0) / cfg.y_bins as f32 / 2.0);
+        let hr = core::f32::consts::PI / cfg.rot_bins as f32;
+        let turn_of = |p: &PickPlace| p.place.yaw - p.pick.yaw;
+        let wrapped = |a: f32| libm::remainderf(a, 2.0 * core::f32::consts::PI).abs();
+        for _ in 0..500 {
+            let mut pose = || TablePose { x: rng.random_range(0.1..0.42), y: rng.random_range(-0.26..0.26), yaw: rng.random_range(-3.0..3.0) };
+            let p = PickPlace { pick: pose(), place: pose() };
+            let bins = primitive_bins(&cfg, &p);
+            let q = primitive_of_bins(&cfg, &bins).unwrap();
+            assert!((q.pick.x - p.pick.x).abs() <= hx + 1e-5 && (q.place.y - p.place.y).abs() <= hy + 1e-5, "{p:?} -> {q:?}");
+            assert!(wrapped(q.pick.yaw - p.pick.yaw) <= hr + 1e-4, "{p:?} -> {q:?}");
+            // The object turns by the same amount, within two half bins, and the wrist never more than half a turn.
+            assert!(wrapped(turn_of(&q) - turn_of(&p)) <= 2.0 * hr + 1e-4, "{p:?} -> {q:?}");
+            assert!(turn_of(&q).abs() <= core::f32::consts::PI);
+        }
+        // Off the table area: the nearest bin, never a panic.
+        let far = PickPlace { pick: TablePose { x: 9.0, y: -9.0, yaw: f32::NAN }, place: TablePose { x: -1.0, y: 1.0, yaw: 99.0 } };
+        let b = primitive_bins(&cfg, &far);
+        assert_eq!(b[0] as usize, cfg.x_bins - 1);
+        assert_eq!(b[1], 0);
+        assert!(primitive_of_bins(&cfg, &b[..5]).is_none());
+    }
+
+    #[test]
+    fn a_prompt_with_an_unknown_word_or_object_is_refused() {
+        let vocab = vima_vocab();
+        let inst = instance(VimaTask::VisualManipulation, Split::Eval(Level::L1), 1);
+        let obs = Observation::of(&inst.build().unwrap());
+        let mut p = inst.prompt.clone();
+        p.parts.push(Part::Word("teleport".into()));
+        let e = encode(&vocab, &p, &obs).unwrap_err();
+        assert!(matches!(e, PromptError::UnknownWord { ref word, .. } if word == "teleport"), "{e}");
+        let mut p = inst.prompt.clone();
+        p.parts.push(Part::Object(ObjectId(99)));
+        assert!(matches!(encode(&vocab, &p, &obs), Err(PromptError::UnknownObject { .. })));
+        let mut p = inst.prompt.clone();
+        p.parts.push(Part::Scene(7));
+        assert!(matches!(encode(&vocab, &p, &obs), Err(PromptError::UnknownObject { .. })));
+        p.parts.clear();
+        assert_eq!(encode(&vocab, &p, &obs), Err(PromptError::Empty));
+    }
+}

@@ -1,5 +1,6 @@
 //! `istar vima ...`: the VIMA-style suite (oracle success per task and level).
 use clap::{Args, Subcommand};
+use istar_core::train::vima::{markdown, run_table, TableConfig, ROWS};
 use istar_core::vima::{episodes, oracle_episode, Level, Split, VimaInstance, VimaSpec, VimaTask};
 use serde_json::json;
 use std::time::Instant;
@@ -10,6 +11,88 @@ pub enum VimaCommand {
     Expert(VimaExpertArgs),
     /// Run the oracle on one episode and print what it did: prompt, primitives, goals, end poses.
     Episode(VimaEpisodeArgs),
+    /// Train the paper's Table 1 rows on oracle demonstrations and evaluate them at L1-L4:
+    /// writes the L1-L4 table, the per-task tables and the Enc vs Enc-Dec comparison.
+    Table(VimaTableArgs),
+    /// Evaluate one VIMA-style weight file at L1-L4 (success per task and level).
+    Eval(VimaEvalArgs),
+}
+
+#[derive(Args)]
+pub struct VimaTableArgs {
+    /// Rows, comma-separated (vima-small, vima-large, stacked, no-graph, no-align, no-entropy,
+    /// istar, istar-encdec); all when not given.
+    #[arg(long, value_delimiter = ',')]
+    rows: Vec<String>,
+    /// Training tasks, comma-separated (the twelve seen tasks when not given).
+    #[arg(long, value_delimiter = ',')]
+    tasks: Vec<String>,
+    /// Oracle demonstrations per training task.
+    #[arg(long, default_value_t = 200)]
+    demos: usize,
+    /// Evaluation episodes per task and level.
+    #[arg(long, default_value_t = 20)]
+    eval_episodes: usize,
+    /// Levels, comma-separated (L1-L4 when not given).
+    #[arg(long, value_delimiter = ',')]
+    levels: Vec<String>,
+    /// Optimizer steps per row.
+    #[arg(long, default_value_t = 1500)]
+    steps: usize,
+    /// Batch size (episodes played side by side).
+    #[arg(long, default_value_t = 16)]
+    lanes: usize,
+    /// Peak learning rate.
+    #[arg(long, default_value_t = 1e-3)]
+    lr: f64,
+    /// Seed of the splits (demonstrations and evaluation scenes).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Seed of the initialisation and of the episode order.
+    #[arg(long, default_value_t = 0)]
+    train_seed: u64,
+    /// Tiny models instead of the rows' sizes (a quick check of the whole pipeline).
+    #[arg(long)]
+    tiny: bool,
+    /// Worker threads for demonstrations and evaluation (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Folder of the runs: one folder per row (a row done before, with the same settings, is
+    /// read back, so an interrupted table resumes).
+    #[arg(long, default_value = "runs/vima")]
+    out: std::path::PathBuf,
+    /// Write the markdown report here, and its JSON document beside it (`.json`).
+    #[arg(long)]
+    report: Option<std::path::PathBuf>,
+    /// Print one JSON document instead of the table.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
+pub struct VimaEvalArgs {
+    /// A weight file trained on the VIMA-style suite (`istar vima table` writes
+    /// `<out>/<row>/model.istar`).
+    #[arg(long)]
+    weights: std::path::PathBuf,
+    /// Episodes per task and level.
+    #[arg(long, default_value_t = 20)]
+    episodes: usize,
+    /// Levels, comma-separated (L1-L4 when not given).
+    #[arg(long, value_delimiter = ',')]
+    levels: Vec<String>,
+    /// Tasks, comma-separated (all of each level when not given).
+    #[arg(long, value_delimiter = ',')]
+    tasks: Vec<String>,
+    /// Seed of the splits.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Print one JSON document instead of the table.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args)]
@@ -51,7 +134,126 @@ pub fn run(c: VimaCommand) -> Result<(), String> {
     match c {
         VimaCommand::Expert(a) => expert(a),
         VimaCommand::Episode(a) => episode(a),
+        VimaCommand::Table(a) => table(a),
+        VimaCommand::Eval(a) => eval(a),
     }
+}
+
+fn parse_tasks(v: &[String]) -> Result<Vec<VimaTask>, String> {
+    v.iter().map(|t| t.trim().parse::<VimaTask>().map_err(|e| e.to_string())).collect()
+}
+
+fn parse_levels(v: &[String]) -> Result<Vec<Level>, String> {
+    if v.is_empty() {
+        return Ok(Level::ALL.to_vec());
+    }
+    v.iter()
+        .map(|l| match l.trim().parse::<Split>().map_err(|e| e.to_string())? {
+            Split::Eval(l) => Ok(l),
+            Split::Train => Err("--levels: 'train' is not an evaluation level (L1, L2, L3, L4)".to_string()),
+        })
+        .collect()
+}
+
+fn threads(t: Option<usize>) -> usize {
+    t.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)).max(1)
+}
+
+fn table(a: VimaTableArgs) -> Result<(), String> {
+    let cfg = TableConfig {
+        rows: if a.rows.is_empty() { ROWS.iter().map(|r| r.id.to_string()).collect() } else { a.rows.iter().map(|r| r.trim().to_string()).collect() },
+        tasks: if a.tasks.is_empty() { VimaTask::SEEN.to_vec() } else { parse_tasks(&a.tasks)? },
+        demos_per_task: a.demos,
+        eval_per_task: a.eval_episodes,
+        levels: parse_levels(&a.levels)?,
+        steps: a.steps,
+        lanes: a.lanes,
+        lr: a.lr,
+        data_seed: a.seed,
+        train_seed: a.train_seed,
+        tiny: a.tiny,
+        threads: threads(a.threads),
+    };
+    let rows = cfg.validate()?;
+    for r in &rows {
+        cfg.train_config(r).validate().map_err(|e| e.to_string())?;
+    }
+    if let Some(p) = &a.report {
+        if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+        }
+    }
+    let quiet = a.json;
+    let start = Instant::now();
+    let report = run_table(&cfg, &a.out, &mut |row, what| {
+        if !quiet {
+            eprintln!("[{:>6.0} s] {row}: {what}", start.elapsed().as_secs_f64());
+        }
+    })?;
+    let command = std::env::args().map(|s| if s.contains(' ') { format!("'{s}'") } else { s }).collect::<Vec<_>>().join(" ");
+    let md = markdown(&report, &command);
+    if let Some(p) = &a.report {
+        std::fs::write(p, &md).map_err(|e| format!("cannot write {}: {e}", p.display()))?;
+        let j = p.with_extension("json");
+        std::fs::write(&j, serde_json::to_vec_pretty(&report).expect("serialises")).map_err(|e| format!("cannot write {}: {e}", j.display()))?;
+    }
+    if a.json {
+        println!("{}", serde_json::to_string(&report).map_err(|e| e.to_string())?);
+    } else {
+        println!("{md}");
+    }
+    Ok(())
+}
+
+fn eval(a: VimaEvalArgs) -> Result<(), String> {
+    if a.episodes == 0 {
+        return Err("--episodes must be at least 1".into());
+    }
+    let levels = parse_levels(&a.levels)?;
+    let tasks = parse_tasks(&a.tasks)?;
+    let bytes = std::fs::read(&a.weights).map_err(|e| format!("cannot read {}: {e}", a.weights.display()))?;
+    let start = Instant::now();
+    let results = istar_core::train::vima::evaluate(
+        &bytes,
+        &levels,
+        (!tasks.is_empty()).then_some(tasks.as_slice()),
+        a.episodes,
+        a.seed,
+        threads(a.threads),
+        &|_, _| {},
+    )
+    .map_err(|e| format!("{}: {e}", a.weights.display()))?;
+    let secs = start.elapsed().as_secs_f64();
+    let mut cells: Vec<(VimaTask, Level, usize, usize)> = Vec::new();
+    for r in &results {
+        match cells.iter_mut().find(|c| c.0 == r.task && c.1 == r.level) {
+            Some(c) => {
+                c.2 += r.success as usize;
+                c.3 += 1;
+            }
+            None => cells.push((r.task, r.level, r.success as usize, 1)),
+        }
+    }
+    if a.json {
+        let rows: Vec<_> = cells
+            .iter()
+            .map(|(t, l, k, n)| json!({ "task": t.name(), "level": l.name(), "successes": k, "episodes": n, "success_rate": *k as f64 / *n as f64 }))
+            .collect();
+        println!("{}", json!({ "command": "vima eval", "weights": a.weights.display().to_string(), "rows": rows, "episodes": results, "seconds": secs }));
+        return Ok(());
+    }
+    println!("{:<28} {:>5} {:>10}", "task", "level", "success");
+    for (t, l, k, n) in &cells {
+        println!("{:<28} {:>5} {:>10}", t.name(), l.name(), format!("{k}/{n}"));
+    }
+    for l in &levels {
+        let (k, n) = cells.iter().filter(|c| c.1 == *l).fold((0, 0), |(a, b), c| (a + c.2, b + c.3));
+        if n > 0 {
+            println!("{:<28} {:>5} {:>10}", "all", l.name(), format!("{k}/{n} {:.1}%", 100.0 * k as f64 / n as f64));
+        }
+    }
+    println!("({secs:.1} s)");
+    Ok(())
 }
 
 fn episode(a: VimaEpisodeArgs) -> Result<(), String> {

@@ -1,0 +1,454 @@
+//! The VIMA-style suite's experiment: oracle demonstrations of the training split, training
+//! of the paper's Table 1 rows, evaluation at L1–L4, and the table (markdown and JSON) with
+//! 95% Wilson intervals, per level and per task.
+use crate::data::demos::{Dataset, Sample};
+use crate::data::features::ModelSize;
+use crate::data::vocab::Vocab;
+use crate::model::{ActionTarget, Method, ProjectorKind};
+use crate::prelude::*;
+use crate::sim::observation::Observation;
+use crate::sim::world::World;
+use crate::train::eval::Rate;
+use crate::train::{Suite, TrainConfig, Trainer, FINAL_WEIGHTS};
+use crate::vima::episode::{run_vima_episode, OraclePolicy, VimaPolicy};
+use crate::vima::input::{encode, goal_subprompt, primitive_bins, slot_of, subtask_list, vima_config, vima_vocab};
+use crate::vima::levels::{episodes, Level, Split};
+use crate::vima::primitive::PickPlace;
+use crate::vima::tasks::{Goal, VimaInstance, VimaSpec, VimaTask};
+use crate::vima::ModelVimaPolicy;
+use burn::tensor::Device;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+use std::time::Instant;
+
+/// The oracle, recording the goal of each primitive (the demonstration's subtask labels).
+struct Recorder {
+    oracle: OraclePolicy,
+    goals: Vec<Goal>,
+}
+
+impl VimaPolicy for Recorder {
+    fn reset(&mut self, task: &VimaInstance, world: &World) {
+        self.oracle.reset(task, world);
+        self.goals.clear();
+    }
+    fn act(&mut self, obs: &Observation, world: &World) -> Option<PickPlace> {
+        let p = self.oracle.act(obs, world)?;
+        self.goals.push(self.oracle.last_goal.clone()?);
+        Some(p)
+    }
+}
+
+/// Runs `f` over `jobs` on `threads` workers; results in job order.
+fn parallel<J: Sync, R: Send>(jobs: &[J], threads: usize, f: &(dyn Fn(&J) -> R + Sync)) -> Vec<R> {
+    let next = AtomicUsize::new(0);
+    let out: Mutex<Vec<Option<R>>> = Mutex::new((0..jobs.len()).map(|_| None).collect());
+    std::thread::scope(|s| {
+        for _ in 0..threads.max(1) {
+            s.spawn(|| loop {
+                let i = next.fetch_add(1, Ordering::SeqCst);
+                let Some(j) = jobs.get(i) else { break };
+                let r = f(j);
+                out.lock().unwrap()[i] = Some(r);
+            });
+        }
+    });
+    out.into_inner().unwrap().into_iter().map(|r| r.expect("every job ran")).collect()
+}
+
+/// The samples of one oracle episode, or why it gave none (the oracle failed).
+fn demo_samples(vocab: &Vocab, spec: &VimaSpec) -> Result<Vec<Sample>, String> {
+    let task = VimaInstance::new(spec).map_err(|e| e.to_string())?;
+    let mut rec = Recorder { oracle: OraclePolicy::new(), goals: Vec::new() };
+    let ep = run_vima_episode(spec, &mut rec, &mut |_| {}).map_err(|e| e.to_string())?;
+    if !ep.success {
+        return Err(format!("the oracle failed {} seed {}", spec.task, spec.seed));
+    }
+    let cfg = vima_config(Method::Istar, ModelSize::Tiny);
+    let first = &ep.steps.first().ok_or("an episode without primitives")?.observation;
+    let subtasks = subtask_list(vocab, &task, first).ok_or("the subtask list does not fit a prompt")?;
+    ep.steps
+        .iter()
+        .zip(&rec.goals)
+        .map(|(step, goal)| {
+            let obs = &step.observation;
+            Ok(Sample {
+                input: encode(vocab, &task.prompt, obs).map_err(|e| format!("{} seed {}: {e}", spec.task, spec.seed))?,
+                action: ActionTarget::Bins(primitive_bins(&cfg, &step.primitive)),
+                subprompt: goal_subprompt(vocab, &task, goal, obs).ok_or("a goal about an object not in view")?,
+                node: slot_of(obs, goal.object()).ok_or("a goal about an object not in view")?,
+                subtasks: subtasks.clone(),
+                label: 0,
+                label_correct: true,
+            })
+        })
+        .collect()
+}
+
+/// Oracle demonstrations of the training split: `per_task` episodes of each task, from the
+/// master seed. Returns the dataset and how many oracle episodes failed (left out).
+pub fn collect(tasks: &[VimaTask], per_task: usize, seed: u64, threads: usize) -> Result<(Dataset, usize), String> {
+    let mut specs = Vec::new();
+    for t in tasks {
+        specs.extend(episodes(Split::Train, *t, seed, per_task).map_err(|e| e.to_string())?);
+    }
+    let vocab = vima_vocab();
+    let runs = parallel(&specs, threads, &|s: &VimaSpec| demo_samples(&vocab, s));
+    let mut ds = Dataset::default();
+    let mut failed = 0;
+    for r in runs {
+        match r {
+            Ok(samples) if !samples.is_empty() => {
+                let a = ds.samples.len();
+                ds.samples.extend(samples);
+                ds.episodes.push((a, ds.samples.len()));
+            }
+            Ok(_) => failed += 1,
+            Err(e) if e.starts_with("the oracle failed") => failed += 1,
+            Err(e) => return Err(e),
+        }
+    }
+    ds.report.episodes = ds.episodes.len();
+    ds.report.queries = ds.samples.len();
+    ds.report.failed_demos = failed;
+    Ok((ds, failed))
+}
+
+/// One evaluated episode.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct VimaResult {
+    pub task: VimaTask,
+    pub level: Level,
+    pub seed: u64,
+    pub success: bool,
+    /// Primitives the policy took, of the horizon.
+    pub steps: usize,
+    pub horizon: usize,
+    /// Goal stages reached, of the task's.
+    pub reached: usize,
+    pub stages: usize,
+    /// An input the model refused (the episode counts as failed).
+    pub error: Option<String>,
+}
+
+/// Evaluates a weight file on `episodes` seeded episodes of every task of each level.
+pub fn evaluate(
+    weights: &[u8],
+    levels: &[Level],
+    tasks: Option<&[VimaTask]>,
+    per_task: usize,
+    seed: u64,
+    threads: usize,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Vec<VimaResult>, String> {
+    let device = Device::flex();
+    ModelVimaPolicy::from_bytes(weights, &device)?;
+    let mut jobs: Vec<(Level, VimaSpec)> = Vec::new();
+    for l in levels {
+        for t in l.tasks().iter().filter(|t| tasks.is_none_or(|ts| ts.contains(t))) {
+            for s in episodes(Split::Eval(*l), *t, seed, per_task).map_err(|e| e.to_string())? {
+                jobs.push((*l, s));
+            }
+        }
+    }
+    let done = AtomicUsize::new(0);
+    let one = |(level, spec): &(Level, VimaSpec)| -> Result<VimaResult, String> {
+        let mut policy = ModelVimaPolicy::from_bytes(weights, &device)?;
+        let ep = run_vima_episode(spec, &mut policy, &mut |_| {}).map_err(|e| e.to_string())?;
+        progress(done.fetch_add(1, Ordering::SeqCst) + 1, jobs.len());
+        Ok(VimaResult {
+            task: spec.task,
+            level: *level,
+            seed: spec.seed,
+            success: ep.success,
+            steps: ep.steps.len(),
+            horizon: ep.horizon,
+            reached: ep.progress.reached,
+            stages: VimaInstance::new(spec).map(|i| i.stages.len()).unwrap_or(0),
+            error: policy.error,
+        })
+    };
+    parallel(&jobs, threads, &one).into_iter().collect()
+}
+
+/// One row of the paper's Table 1.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Row {
+    /// Short name (folder and `--rows`).
+    pub id: &'static str,
+    /// As in the paper's table.
+    pub label: &'static str,
+    pub method: Method,
+    pub size: ModelSize,
+    pub projector: ProjectorKind,
+}
+
+/// The rows: the paper's Table 1 (VIMA at two sizes, the stacked baseline, the three
+/// ablations, iSTAR) and the Enc-Dec projector of its projector comparison.
+pub const ROWS: [Row; 8] = [
+    Row { id: "vima-small", label: "VIMA-Small (goal)", method: Method::Goal, size: ModelSize::Small, projector: ProjectorKind::Enc },
+    Row { id: "vima-large", label: "VIMA-Large (goal)", method: Method::Goal, size: ModelSize::Large, projector: ProjectorKind::Enc },
+    Row { id: "stacked", label: "Stacked", method: Method::Stacked, size: ModelSize::Small, projector: ProjectorKind::Enc },
+    Row { id: "no-graph", label: "w/o Graph", method: Method::NoGraph, size: ModelSize::Small, projector: ProjectorKind::Enc },
+    Row { id: "no-align", label: "w/o Concept Alignment", method: Method::NoAlign, size: ModelSize::Small, projector: ProjectorKind::Enc },
+    Row { id: "no-entropy", label: "w/o Order Entropy", method: Method::NoEntropy, size: ModelSize::Small, projector: ProjectorKind::Enc },
+    Row { id: "istar", label: "iSTAR (Enc)", method: Method::Istar, size: ModelSize::Small, projector: ProjectorKind::Enc },
+    Row { id: "istar-encdec", label: "iSTAR (Enc-Dec)", method: Method::Istar, size: ModelSize::Small, projector: ProjectorKind::EncDec },
+];
+
+/// Everything that decides the table's experiment.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct TableConfig {
+    pub rows: Vec<String>,
+    pub tasks: Vec<VimaTask>,
+    /// Oracle demonstrations per training task.
+    pub demos_per_task: usize,
+    /// Evaluation episodes per task and level.
+    pub eval_per_task: usize,
+    pub levels: Vec<Level>,
+    pub steps: usize,
+    pub lanes: usize,
+    pub lr: f64,
+    /// Seed of the splits (demonstrations and evaluation scenes).
+    pub data_seed: u64,
+    /// Seed of the initialisation and the episode order.
+    pub train_seed: u64,
+    /// Use tiny models instead of the rows' sizes (the test's reduced version).
+    pub tiny: bool,
+    pub threads: usize,
+}
+
+impl TableConfig {
+    pub fn validate(&self) -> Result<Vec<Row>, String> {
+        let rows: Vec<Row> = self
+            .rows
+            .iter()
+            .map(|r| {
+                ROWS.iter().copied().find(|x| x.id == r).ok_or_else(|| {
+                    format!("unknown row '{r}' (known: {})", ROWS.iter().map(|x| x.id).collect::<Vec<_>>().join(", "))
+                })
+            })
+            .collect::<Result<_, _>>()?;
+        if rows.is_empty() || self.levels.is_empty() || self.demos_per_task == 0 || self.eval_per_task == 0 {
+            return Err("need at least one row, one level, one demonstration and one evaluation episode per task".into());
+        }
+        if let Some(t) = self.tasks.iter().find(|t| t.held_out()) {
+            return Err(format!("{t} is one of L4's held-out templates: it cannot be trained on"));
+        }
+        if self.tasks.is_empty() {
+            return Err("no training tasks".into());
+        }
+        Ok(rows)
+    }
+
+    /// The training configuration of a row.
+    pub fn train_config(&self, row: &Row) -> TrainConfig {
+        let mut c = TrainConfig::new(row.method, if self.tiny { ModelSize::Tiny } else { row.size }, self.train_seed);
+        c.suite = Suite::Vima;
+        c.projector = row.projector;
+        c.steps = self.steps;
+        c.lanes = self.lanes;
+        c.lr = self.lr;
+        c.warmup = (self.steps / 10).clamp(1, 100);
+        c.checkpoint_every = 0;
+        c.log_every = (self.steps / 40).max(1);
+        c
+    }
+}
+
+/// A row's outcome.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct RowResult {
+    pub id: String,
+    pub label: String,
+    pub method: Method,
+    pub size: ModelSize,
+    pub projector: ProjectorKind,
+    pub params: usize,
+    pub train_seconds: f64,
+    pub eval_seconds: f64,
+    pub final_action_loss: Option<f64>,
+    pub episodes: Vec<VimaResult>,
+}
+
+/// The experiment's JSON document.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct TableReport {
+    pub config: TableConfig,
+    pub demos: usize,
+    pub demo_queries: usize,
+    pub oracle_failures: usize,
+    pub demo_seconds: f64,
+    pub rows: Vec<RowResult>,
+    pub total_seconds: f64,
+}
+
+impl RowResult {
+    fn rate(&self, f: &dyn Fn(&VimaResult) -> bool) -> Rate {
+        let sel: Vec<&VimaResult> = self.episodes.iter().filter(|e| f(e)).collect();
+        Rate::wilson(sel.iter().filter(|e| e.success).count(), sel.len())
+    }
+    /// Success at a level, pooled over its tasks.
+    pub fn level(&self, l: Level) -> Rate {
+        self.rate(&|e| e.level == l)
+    }
+    pub fn task(&self, l: Level, t: VimaTask) -> Rate {
+        self.rate(&|e| e.level == l && e.task == t)
+    }
+}
+
+/// Trains and evaluates every row into `out/<row>/`; a row whose `result.json` is there is
+/// read back instead (so an interrupted run resumes row by row). `progress(row, what)`.
+pub fn run_table(cfg: &TableConfig, out: &Path, progress: &mut dyn FnMut(&str, &str)) -> Result<TableReport, String> {
+    let rows = cfg.validate()?;
+    std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
+    let t0 = Instant::now();
+    progress("demos", "collecting oracle demonstrations");
+    let (data, failed) = collect(&cfg.tasks, cfg.demos_per_task, cfg.data_seed, cfg.threads)?;
+    let demo_seconds = t0.elapsed().as_secs_f64();
+    let mut results = Vec::new();
+    for row in &rows {
+        let dir = out.join(row.id);
+        let cached = dir.join("result.json");
+        let tc = cfg.train_config(row);
+        if let Ok(bytes) = std::fs::read(&cached) {
+            let r: RowResult = serde_json::from_slice(&bytes).map_err(|e| format!("{}: {e}", cached.display()))?;
+            let same = std::fs::read(dir.join("table-config.json")).ok().and_then(|b| serde_json::from_slice::<TableConfig>(&b).ok());
+            if same.as_ref().is_some_and(|c| same_experiment(c, cfg)) {
+                progress(row.id, "done before, read back");
+                results.push(r);
+                continue;
+            }
+        }
+        progress(row.id, "training");
+        let t = Instant::now();
+        let trainer = Trainer::new(tc, &data, &dir).map_err(|e| e.to_string())?;
+        let summary = trainer.run(false, &mut |_| {}).map_err(|e| e.to_string())?;
+        let train_seconds = t.elapsed().as_secs_f64();
+        progress(row.id, "evaluating");
+        let t = Instant::now();
+        let weights = std::fs::read(dir.join(FINAL_WEIGHTS)).map_err(|e| e.to_string())?;
+        let episodes = evaluate(&weights, &cfg.levels, None, cfg.eval_per_task, cfg.data_seed, cfg.threads, &|_, _| {})?;
+        let r = RowResult {
+            id: row.id.to_string(),
+            label: row.label.to_string(),
+            method: row.method,
+            size: row.size,
+            projector: row.projector,
+            params: summary.params,
+            train_seconds,
+            eval_seconds: t.elapsed().as_secs_f64(),
+            final_action_loss: summary.final_record.map(|r| r.action),
+            episodes,
+        };
+        std::fs::write(dir.join("table-config.json"), serde_json::to_vec_pretty(cfg).expect("serialises")).map_err(|e| e.to_string())?;
+        std::fs::write(&cached, serde_json::to_vec(&r).expect("serialises")).map_err(|e| e.to_string())?;
+        results.push(r);
+    }
+    Ok(TableReport {
+        config: cfg.clone(),
+        demos: data.episodes.len(),
+        demo_queries: data.samples.len(),
+        oracle_failures: failed,
+        demo_seconds,
+        rows: results,
+        total_seconds: t0.elapsed().as_secs_f64(),
+    })
+}
+
+/// Two configurations train and evaluate a row the same way (the row list and threads may differ).
+fn same_experiment(a: &TableConfig, b: &TableConfig) -> bool {
+    let norm = |c: &TableConfig| TableConfig { rows: vec![], threads: 0, ..c.clone() };
+    norm(a) == norm(b)
+}
+
+fn pct(r: &Rate) -> String {
+    if r.n == 0 {
+        return "–".into();
+    }
+    format!("{:.1} [{:.0}, {:.0}]", 100.0 * r.rate, 100.0 * r.lo, 100.0 * r.hi)
+}
+
+/// The paper's Table 1 (VIMA-Bench success %, L1 / L2 / L3 / L4; `tab:l1_l4` in
+/// `../shared/paper/istar-paper.tex`), for the side-by-side comparison.
+pub const PAPER_TABLE1: [(&str, [f64; 4]); 7] = [
+    ("vima-small", [72.4, 73.8, 71.1, 35.0]),
+    ("vima-large", [73.9, 74.5, 72.0, 59.0]),
+    ("stacked", [72.4, 73.6, 72.4, 34.0]),
+    ("no-graph", [74.8, 76.0, 74.9, 37.7]),
+    ("no-align", [77.8, 77.5, 77.0, 40.0]),
+    ("no-entropy", [76.4, 77.6, 76.3, 42.7]),
+    ("istar", [78.6, 79.2, 78.3, 44.3]),
+];
+
+/// The paper's projector comparison on L1 (`tab:l1_projector`, average success %).
+pub const PAPER_PROJECTORS_L1: [(&str, f64); 2] = [("istar-encdec", 72.3), ("istar", 74.8)];
+
+/// The markdown report: the L1–L4 table, the paper's beside it, per-task tables, Enc vs Enc-Dec.
+pub fn markdown(rep: &TableReport, command: &str) -> String {
+    let mut s = String::new();
+    let c = &rep.config;
+    s.push_str("# VIMA-style suite: the paper's Table 1 re-run\n\n");
+    s.push_str(&format!("Produced by:\n\n```\n{command}\n```\n\n"));
+    s.push_str(&format!(
+        "Training: {} oracle demonstrations ({} per task of the {} training tasks, {} primitives; {} oracle failures left out), {} optimizer steps at batch {} per row{}. Evaluation: {} episodes per task and level, seeds from `vima::levels::episodes(level, task, {}, n)`. Wall time: {:.0} s in all (demonstrations {:.0} s).\n\n",
+        rep.demos, c.demos_per_task, c.tasks.len(), rep.demo_queries, rep.oracle_failures, c.steps, c.lanes,
+        if c.tiny { ", tiny models" } else { "" }, c.eval_per_task, c.data_seed, rep.total_seconds, rep.demo_seconds
+    ));
+    s.push_str("## Success rate (%) per level, pooled over tasks, with 95% Wilson intervals\n\n| Method | params | L1 | L2 | L3 | L4 | train s | eval s |\n|---|---|---|---|---|---|---|---|\n");
+    for r in &rep.rows {
+        s.push_str(&format!("| {} | {:.2}M |", r.label, r.params as f64 / 1e6));
+        for l in Level::ALL {
+            s.push_str(&format!(" {} |", pct(&r.level(l))));
+        }
+        s.push_str(&format!(" {:.0} | {:.0} |\n", r.train_seconds, r.eval_seconds));
+    }
+    s.push_str("\n## Side by side with the paper's Table 1 (success %, ours / paper)\n\n| Method | L1 | L2 | L3 | L4 |\n|---|---|---|---|---|\n");
+    for r in &rep.rows {
+        let Some((_, paper)) = PAPER_TABLE1.iter().find(|(id, _)| *id == r.id) else { continue };
+        s.push_str(&format!("| {} |", r.label));
+        for (k, l) in Level::ALL.iter().enumerate() {
+            let ours = r.level(*l);
+            let o = if ours.n == 0 { "–".to_string() } else { format!("{:.1}", 100.0 * ours.rate) };
+            s.push_str(&format!(" {o} / {:.1} |", paper[k]));
+        }
+        s.push('\n');
+    }
+    for l in Level::ALL {
+        if !c.levels.contains(&l) {
+            continue;
+        }
+        s.push_str(&format!("\n## {} per task (success %, 95% Wilson interval)\n\n| Task |", l.name()));
+        for r in &rep.rows {
+            s.push_str(&format!(" {} |", r.id));
+        }
+        s.push_str("\n|---|");
+        for _ in &rep.rows {
+            s.push_str("---|");
+        }
+        s.push('\n');
+        for t in l.tasks() {
+            s.push_str(&format!("| {} |", t.name()));
+            for r in &rep.rows {
+                s.push_str(&format!(" {} |", pct(&r.task(l, *t))));
+            }
+            s.push('\n');
+        }
+    }
+    let enc = rep.rows.iter().find(|r| r.id == "istar");
+    let dec = rep.rows.iter().find(|r| r.id == "istar-encdec");
+    if let (Some(e), Some(d)) = (enc, dec) {
+        s.push_str("\n## Projector: Enc vs Enc-Dec (the paper's projector comparison)\n\n| Projector | params | L1 | L2 | L3 | L4 | paper, L1 |\n|---|---|---|---|---|---|---|\n");
+        for r in [e, d] {
+            s.push_str(&format!("| {} | {:.2}M |", r.label, r.params as f64 / 1e6));
+            for l in Level::ALL {
+                s.push_str(&format!(" {} |", pct(&r.level(l))));
+            }
+            let paper = PAPER_PROJECTORS_L1.iter().find(|(id, _)| *id == r.id).map(|p| p.1).unwrap_or(f64::NAN);
+            s.push_str(&format!(" {paper:.1} |\n"));
+        }
+    }
+    s
+}

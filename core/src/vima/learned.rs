@@ -1,0 +1,90 @@
+//! A trained model as a VIMA-style policy: one query per primitive, the concept graph's state
+//! carried from query to query, the primitive read from the head's most likely bins.
+use crate::data::vocab::Vocab;
+use crate::model::weights::{self, WeightsError};
+use crate::model::{ActionPrediction, GraphState, HeadKind, IstarModel, Method, PromptToken, StepExtras};
+use crate::prelude::*;
+use crate::sim::observation::Observation;
+use crate::sim::world::World;
+use crate::vima::episode::VimaPolicy;
+use crate::vima::input::{encode, primitive_of_bins, subtask_list, vima_vocab};
+use crate::vima::primitive::PickPlace;
+use crate::vima::prompt::MultiPrompt;
+use crate::vima::tasks::VimaInstance;
+use burn::tensor::Device;
+
+/// A model acting on the VIMA-style suite.
+pub struct ModelVimaPolicy {
+    model: IstarModel,
+    vocab: Vocab,
+    prompt: MultiPrompt,
+    subtasks: Option<Vec<PromptToken>>,
+    state: Option<GraphState>,
+    /// Why the last episode stopped early, if it did (an input the model refused).
+    pub error: Option<String>,
+}
+
+impl ModelVimaPolicy {
+    /// Wraps a model; refuses one that was not built for the suite (another action head or
+    /// input size).
+    pub fn new(model: IstarModel) -> Result<Self, String> {
+        let cfg = &model.cfg;
+        let want = crate::vima::input::vima_config(cfg.method, crate::data::features::ModelSize::Tiny);
+        if cfg.head != HeadKind::Primitive || cfg.obj_feat_dim != want.obj_feat_dim || cfg.vocab_size != want.vocab_size {
+            return Err(format!(
+                "this model was not trained on the VIMA-style suite (head {:?}, {} object features, vocabulary {}; the suite needs the primitive head, {} features, vocabulary {})",
+                cfg.head, cfg.obj_feat_dim, cfg.vocab_size, want.obj_feat_dim, want.vocab_size
+            ));
+        }
+        Ok(ModelVimaPolicy { model, vocab: vima_vocab(), prompt: MultiPrompt::default(), subtasks: None, state: None, error: None })
+    }
+
+    /// Loads a weight file (refusing a malformed one or one of another suite).
+    pub fn from_bytes(bytes: &[u8], device: &Device) -> Result<Self, String> {
+        let model = weights::from_bytes(bytes, device, None).map_err(|e: WeightsError| e.to_string())?;
+        Self::new(model)
+    }
+
+    pub fn method(&self) -> Method {
+        self.model.cfg.method
+    }
+
+    fn query(&mut self, obs: &Observation) -> Result<PickPlace, String> {
+        let input = encode(&self.vocab, &self.prompt, obs).map_err(|e| e.to_string())?;
+        let subs = self.subtasks.clone().map(|s| vec![s]);
+        let extras = StepExtras { subtasks: subs.as_deref(), teacher_subprompts: None };
+        let out = self.model.step(&[input], self.state.take(), extras).map_err(|e| e.to_string())?;
+        self.state = out.state;
+        let ActionPrediction::Bins(parts) = out.action else { return Err("the model has no primitive head".into()) };
+        let bins: Vec<u32> = parts.into_iter().map(|l| l.argmax(1).into_scalar::<i64>() as u32).collect();
+        primitive_of_bins(&self.model.cfg, &bins).ok_or_else(|| format!("the head gave {} bins, expected 6", bins.len()))
+    }
+}
+
+impl VimaPolicy for ModelVimaPolicy {
+    fn reset(&mut self, task: &VimaInstance, world: &World) {
+        self.prompt = task.prompt.clone();
+        self.state = None;
+        self.error = None;
+        self.subtasks = None;
+        if self.model.cfg.method == Method::Subs {
+            self.subtasks = subtask_list(&self.vocab, task, &Observation::of(world));
+            if self.subtasks.is_none() {
+                self.error = Some("the task's subtask list does not fit a prompt".into());
+            }
+        }
+    }
+
+    fn act(&mut self, obs: &Observation, _world: &World) -> Option<PickPlace> {
+        if self.error.is_some() {
+            return None;
+        }
+        match self.query(obs) {
+            Ok(p) => Some(p),
+            Err(e) => {
+                self.error = Some(e);
+                None
+            }
+        }
+    }
+}
