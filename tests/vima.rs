@@ -205,7 +205,7 @@ mod learned {
             assert_eq!(r.level(Level::L2).n, 0);
         }
         let md = markdown(&rep, "istar vima table ...");
-        for needle in ["| VIMA-Small (goal) |", "| iSTAR (Enc-Dec) |", "## L1 per task", "## L4 per task", "Enc vs Enc-Dec", "ours / paper", "| novel_adj_and_noun |", "| pick_in_order_then_restore |"] {
+        for needle in ["| VIMA-Small (goal) |", "| iSTAR (Enc-Dec) |", "## L1 per task", "## L4 per task", "Enc vs Enc-Dec", "ours / paper", "## Failure modes", "| novel_adj_and_noun |", "| pick_in_order_then_restore |"] {
             assert!(md.contains(needle), "the report lacks {needle:?}:\n{md}");
         }
         let json = serde_json::to_string(&rep).unwrap();
@@ -214,7 +214,9 @@ mod learned {
         let mut again = Vec::new();
         let rep2 = run_table(&cfg, &out, &mut |row, what| again.push(format!("{row}: {what}"))).unwrap();
         assert!(again.iter().filter(|l| l.contains("read back")).count() == ROWS.len(), "{again:?}");
-        assert_eq!(serde_json::to_string(&rep2.rows).unwrap(), serde_json::to_string(&rep.rows).unwrap());
+        for (a, b) in rep.rows.iter().zip(&rep2.rows) {
+            assert_eq!((&a.id, a.params, &a.episodes), (&b.id, b.params, &b.episodes));
+        }
         let _ = std::fs::remove_dir_all(&out);
     }
 

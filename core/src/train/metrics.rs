@@ -118,6 +118,12 @@ impl MetricsLog {
         Ok(log)
     }
 
+    /// The last record of the log in `dir`, read without touching the file.
+    pub fn read_last(dir: &Path) -> Option<Record> {
+        let text = std::fs::read_to_string(dir.join(METRICS_FILE)).ok()?;
+        text.lines().filter_map(|l| serde_json::from_str(l).ok()).last()
+    }
+
     fn rewrite(&mut self) -> Result<(), TrainError> {
         let mut text = String::new();
         for r in &self.records {

@@ -259,6 +259,14 @@ impl<'a> Trainer<'a> {
         out.join(CHECKPOINT_DIR)
     }
 
+    /// Whether `out` holds this configuration's finished run (its final weights and a
+    /// checkpoint at the last step); returns the run's training time in seconds.
+    pub fn finished(out: &Path, cfg: &TrainConfig) -> Option<f64> {
+        let bytes = std::fs::read(Self::checkpoint_path(out).join("progress.json")).ok()?;
+        let p: Progress = serde_json::from_slice(&bytes).ok()?;
+        (p.config == *cfg && p.step == cfg.steps && out.join(FINAL_WEIGHTS).exists()).then_some(p.elapsed_s)
+    }
+
     /// Runs to `cfg.steps`, from the checkpoint in the output folder if `resume` is set.
     /// `on_record` sees each metrics record (for a progress bar).
     pub fn run(&self, resume: bool, on_record: &mut dyn FnMut(&Record)) -> Result<TrainSummary, TrainError> {

@@ -131,6 +131,39 @@ pub struct VimaResult {
     pub stages: usize,
     /// An input the model refused (the episode counts as failed).
     pub error: Option<String>,
+    /// Primitives whose grasp closed on nothing (the pick pose missed every object).
+    #[serde(default)]
+    pub empty_picks: usize,
+    /// Queries whose read-back subprompt named the goal the oracle would act on next, of the
+    /// queries (methods with a projector).
+    #[serde(default)]
+    pub subtask_correct: Option<(usize, usize)>,
+}
+
+/// A model policy whose read-back is scored against the oracle's next goal.
+struct Scored {
+    policy: ModelVimaPolicy,
+    oracle: OraclePolicy,
+    correct: usize,
+    total: usize,
+}
+
+impl VimaPolicy for Scored {
+    fn reset(&mut self, task: &VimaInstance, world: &World) {
+        self.policy.reset(task, world);
+        self.oracle.reset(task, world);
+        (self.correct, self.total) = (0, 0);
+    }
+    fn act(&mut self, obs: &Observation, world: &World) -> Option<PickPlace> {
+        let p = self.policy.act(obs, world)?;
+        if let Some(said) = &self.policy.read_back {
+            self.oracle.last_goal = None;
+            self.oracle.act(obs, world);
+            self.total += 1;
+            self.correct += (self.oracle.last_goal.as_ref() == Some(said)) as usize;
+        }
+        Some(p)
+    }
 }
 
 /// Evaluates a weight file on `episodes` seeded episodes of every task of each level.
@@ -155,8 +188,9 @@ pub fn evaluate(
     }
     let done = AtomicUsize::new(0);
     let one = |(level, spec): &(Level, VimaSpec)| -> Result<VimaResult, String> {
-        let mut policy = ModelVimaPolicy::from_bytes(weights, &device)?;
-        let ep = run_vima_episode(spec, &mut policy, &mut |_| {}).map_err(|e| e.to_string())?;
+        let policy = ModelVimaPolicy::from_bytes(weights, &device)?;
+        let mut scored = Scored { policy, oracle: OraclePolicy::new(), correct: 0, total: 0 };
+        let ep = run_vima_episode(spec, &mut scored, &mut |_| {}).map_err(|e| e.to_string())?;
         progress(done.fetch_add(1, Ordering::SeqCst) + 1, jobs.len());
         Ok(VimaResult {
             task: spec.task,
@@ -167,7 +201,9 @@ pub fn evaluate(
             horizon: ep.horizon,
             reached: ep.progress.reached,
             stages: VimaInstance::new(spec).map(|i| i.stages.len()).unwrap_or(0),
-            error: policy.error,
+            error: scored.policy.error,
+            empty_picks: ep.steps.iter().filter(|s| s.picked.is_none()).count(),
+            subtask_correct: (scored.total > 0).then_some((scored.correct, scored.total)),
         })
     };
     parallel(&jobs, threads, &one).into_iter().collect()
@@ -322,14 +358,24 @@ pub fn run_table(cfg: &TableConfig, out: &Path, progress: &mut dyn FnMut(&str, &
                 continue;
             }
         }
-        progress(row.id, "training");
-        let t = Instant::now();
-        let trainer = Trainer::new(tc, &data, &dir).map_err(|e| e.to_string())?;
-        let summary = trainer.run(false, &mut |_| {}).map_err(|e| e.to_string())?;
-        let train_seconds = t.elapsed().as_secs_f64();
+        let weights_path = dir.join(FINAL_WEIGHTS);
+        let (train_seconds, final_action_loss) = match Trainer::finished(&dir, &tc) {
+            Some(secs) => {
+                progress(row.id, "trained before, evaluating again");
+                let last = crate::train::metrics::MetricsLog::read_last(&dir);
+                (secs, last.map(|r| r.action))
+            }
+            None => {
+                progress(row.id, "training");
+                let trainer = Trainer::new(tc, &data, &dir).map_err(|e| e.to_string())?;
+                let summary = trainer.run(false, &mut |_| {}).map_err(|e| e.to_string())?;
+                (summary.seconds, summary.final_record.map(|r| r.action))
+            }
+        };
         progress(row.id, "evaluating");
         let t = Instant::now();
-        let weights = std::fs::read(dir.join(FINAL_WEIGHTS)).map_err(|e| e.to_string())?;
+        let weights = std::fs::read(&weights_path).map_err(|e| format!("{}: {e}", weights_path.display()))?;
+        let params = crate::model::weights::from_bytes(&weights, &Device::flex(), None).map_err(|e| e.to_string())?.param_counts().total;
         let episodes = evaluate(&weights, &cfg.levels, None, cfg.eval_per_task, cfg.data_seed, cfg.threads, &|_, _| {})?;
         let r = RowResult {
             id: row.id.to_string(),
@@ -337,10 +383,10 @@ pub fn run_table(cfg: &TableConfig, out: &Path, progress: &mut dyn FnMut(&str, &
             method: row.method,
             size: row.size,
             projector: row.projector,
-            params: summary.params,
+            params,
             train_seconds,
             eval_seconds: t.elapsed().as_secs_f64(),
-            final_action_loss: summary.final_record.map(|r| r.action),
+            final_action_loss,
             episodes,
         };
         std::fs::write(dir.join("table-config.json"), serde_json::to_vec_pretty(cfg).expect("serialises")).map_err(|e| e.to_string())?;
@@ -436,6 +482,22 @@ pub fn markdown(rep: &TableReport, command: &str) -> String {
             }
             s.push('\n');
         }
+    }
+    s.push_str("\n## Failure modes and read-back, pooled over levels\n\n| Method | episodes | primitives per episode (horizon) | primitives that grasped nothing | episodes that reached at least one stage | read-back names the oracle's next goal | refused inputs |\n|---|---|---|---|---|---|---|\n");
+    for r in &rep.rows {
+        let n = r.episodes.len().max(1) as f64;
+        let prims: usize = r.episodes.iter().map(|e| e.steps).sum();
+        let horizon: usize = r.episodes.iter().map(|e| e.horizon).sum();
+        let empty: usize = r.episodes.iter().map(|e| e.empty_picks).sum();
+        let some_stage = r.episodes.iter().filter(|e| e.reached > 0).count();
+        let (k, t) = r.episodes.iter().filter_map(|e| e.subtask_correct).fold((0, 0), |(a, b), (k, t)| (a + k, b + t));
+        let read = if t > 0 { pct(&Rate::wilson(k, t)) } else { "n/a (no projector)".into() };
+        let errors = r.episodes.iter().filter(|e| e.error.is_some()).count();
+        s.push_str(&format!(
+            "| {} | {} | {:.2} ({:.2}) | {:.1}% | {:.1}% | {read} | {errors} |\n",
+            r.label, r.episodes.len(), prims as f64 / n, horizon as f64 / n,
+            100.0 * empty as f64 / prims.max(1) as f64, 100.0 * some_stage as f64 / n
+        ));
     }
     let enc = rep.rows.iter().find(|r| r.id == "istar");
     let dec = rep.rows.iter().find(|r| r.id == "istar-encdec");

@@ -22,9 +22,14 @@ use core::f32::consts::PI;
 pub const MAX_IMAGES: usize = 3;
 /// Where an object token comes from: the scene, a crop in the prompt, scene image 1..=3.
 const SOURCES: usize = 2 + MAX_IMAGES;
+/// Frequencies of the position's Fourier features.
+const POSITION_FREQUENCIES: usize = 6;
 /// Features per object token: position (3, first: the graph's edges read it), heading as
-/// cos/sin of θ and 2θ (4), size (3), shape one-hot (14), colour one-hot (13), source (5).
-pub const VIMA_FEAT_DIM: usize = 3 + 4 + 3 + Shape::EVERY.len() + Colour::EVERY.len() + SOURCES;
+/// cos/sin of θ and 2θ (4), size (3), shape one-hot (14), colour one-hot (13), source (5),
+/// and the position on the bins' table area as Fourier features (2 × 2 × 6): the head picks
+/// one of 50–100 bins per coordinate, and a bin is a narrow bump of the position that a
+/// linear map of sines and cosines draws easily, of raw metres hardly.
+pub const VIMA_FEAT_DIM: usize = 3 + 4 + 3 + Shape::EVERY.len() + Colour::EVERY.len() + SOURCES + 4 * POSITION_FREQUENCIES;
 /// Object tokens at most: up to 6 scene objects and the objects of the prompt's images.
 pub const VIMA_MAX_OBJECTS: usize = 24;
 /// Longest prompt, in tokens (a scene image counts one token per object it shows).
@@ -90,6 +95,14 @@ fn features(shape: Shape, colour: Colour, size: [f32; 3], position: [f32; 3], ya
     f.extend(Shape::EVERY.iter().map(|s| (*s == shape) as u8 as f32));
     f.extend(Colour::EVERY.iter().map(|c| (*c == colour) as u8 as f32));
     f.extend((0..SOURCES).map(|s| (s == source) as u8 as f32));
+    let u = (position[0] - X_BOUNDS.0) / (X_BOUNDS.1 - X_BOUNDS.0);
+    let v = (position[1] - Y_BOUNDS.0) / (Y_BOUNDS.1 - Y_BOUNDS.0);
+    for c in [u, v] {
+        for k in 0..POSITION_FREQUENCIES {
+            let a = PI * (1 << k) as f32 * c;
+            f.extend_from_slice(&[libm::sinf(a), libm::cosf(a)]);
+        }
+    }
     f
 }
 
@@ -99,8 +112,16 @@ fn scene_token(t: &ObjectToken) -> Vec<f32> {
 
 fn shown_token(d: &ObjectDesc, at: Option<(f32, f32, f32)>, source: usize) -> Vec<f32> {
     let size = d.dims.half.map(|h| 2.0 * h);
-    let (x, y, yaw) = at.unwrap_or((0.0, 0.0, 0.0));
-    features(d.shape, d.colour, size, [x, y, 0.0], yaw, source)
+    match at {
+        Some((x, y, yaw)) => features(d.shape, d.colour, size, [x, y, 0.0], yaw, source),
+        // A crop has no pose: its position and heading features are zero.
+        None => {
+            let mut f = features(d.shape, d.colour, size, [0.0; 3], 0.0, source);
+            f[3..7].fill(0.0);
+            f[VIMA_FEAT_DIM - 4 * POSITION_FREQUENCIES..].fill(0.0);
+            f
+        }
+    }
 }
 
 /// The token index of a scene object in an observation.

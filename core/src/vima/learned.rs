@@ -7,10 +7,10 @@ use crate::prelude::*;
 use crate::sim::observation::Observation;
 use crate::sim::world::World;
 use crate::vima::episode::VimaPolicy;
-use crate::vima::input::{encode, primitive_of_bins, subtask_list, vima_vocab};
+use crate::vima::input::{encode, goal_subprompt, primitive_of_bins, subtask_list, vima_vocab};
 use crate::vima::primitive::PickPlace;
 use crate::vima::prompt::MultiPrompt;
-use crate::vima::tasks::VimaInstance;
+use crate::vima::tasks::{Goal, VimaInstance};
 use burn::tensor::Device;
 
 /// A model acting on the VIMA-style suite.
@@ -20,6 +20,11 @@ pub struct ModelVimaPolicy {
     prompt: MultiPrompt,
     subtasks: Option<Vec<PromptToken>>,
     state: Option<GraphState>,
+    /// The task's goals and their subtask prompts: the candidates of the read-back.
+    candidates: Vec<(Goal, Vec<PromptToken>)>,
+    /// The goal whose subtask the projected subprompt reads back as, at the last query
+    /// (methods with a projector).
+    pub read_back: Option<Goal>,
     /// Why the last episode stopped early, if it did (an input the model refused).
     pub error: Option<String>,
 }
@@ -36,7 +41,16 @@ impl ModelVimaPolicy {
                 cfg.head, cfg.obj_feat_dim, cfg.vocab_size, want.obj_feat_dim, want.vocab_size
             ));
         }
-        Ok(ModelVimaPolicy { model, vocab: vima_vocab(), prompt: MultiPrompt::default(), subtasks: None, state: None, error: None })
+        Ok(ModelVimaPolicy {
+            model,
+            vocab: vima_vocab(),
+            prompt: MultiPrompt::default(),
+            subtasks: None,
+            state: None,
+            candidates: Vec::new(),
+            read_back: None,
+            error: None,
+        })
     }
 
     /// Loads a weight file (refusing a malformed one or one of another suite).
@@ -53,8 +67,14 @@ impl ModelVimaPolicy {
         let input = encode(&self.vocab, &self.prompt, obs).map_err(|e| e.to_string())?;
         let subs = self.subtasks.clone().map(|s| vec![s]);
         let extras = StepExtras { subtasks: subs.as_deref(), teacher_subprompts: None };
-        let out = self.model.step(&[input], self.state.take(), extras).map_err(|e| e.to_string())?;
+        let out = self.model.step(core::slice::from_ref(&input), self.state.take(), extras).map_err(|e| e.to_string())?;
         self.state = out.state;
+        self.read_back = None;
+        if let (Some(sub), false) = (&out.subprompt, self.candidates.is_empty()) {
+            let cands: Vec<Vec<PromptToken>> = self.candidates.iter().map(|c| c.1.clone()).collect();
+            let (i, _) = self.model.read_back(&[input], sub, &cands).map_err(|e| e.to_string())?[0];
+            self.read_back = Some(self.candidates[i].0.clone());
+        }
         let ActionPrediction::Bins(parts) = out.action else { return Err("the model has no primitive head".into()) };
         let bins: Vec<u32> = parts.into_iter().map(|l| l.argmax(1).into_scalar::<i64>() as u32).collect();
         primitive_of_bins(&self.model.cfg, &bins).ok_or_else(|| format!("the head gave {} bins, expected 6", bins.len()))
@@ -67,8 +87,16 @@ impl VimaPolicy for ModelVimaPolicy {
         self.state = None;
         self.error = None;
         self.subtasks = None;
+        self.read_back = None;
+        let obs = Observation::of(world);
+        self.candidates = task
+            .stages
+            .iter()
+            .flat_map(|s| s.goals.iter())
+            .filter_map(|g| Some((g.clone(), goal_subprompt(&self.vocab, task, g, &obs)?)))
+            .collect();
         if self.model.cfg.method == Method::Subs {
-            self.subtasks = subtask_list(&self.vocab, task, &Observation::of(world));
+            self.subtasks = subtask_list(&self.vocab, task, &obs);
             if self.subtasks.is_none() {
                 self.error = Some("the task's subtask list does not fit a prompt".into());
             }

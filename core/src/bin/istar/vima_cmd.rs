@@ -28,7 +28,7 @@ pub struct VimaTableArgs {
     #[arg(long, value_delimiter = ',')]
     tasks: Vec<String>,
     /// Oracle demonstrations per training task.
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, default_value_t = 400)]
     demos: usize,
     /// Evaluation episodes per task and level.
     #[arg(long, default_value_t = 20)]
@@ -40,7 +40,7 @@ pub struct VimaTableArgs {
     #[arg(long, default_value_t = 1500)]
     steps: usize,
     /// Batch size (episodes played side by side).
-    #[arg(long, default_value_t = 16)]
+    #[arg(long, default_value_t = 32)]
     lanes: usize,
     /// Peak learning rate.
     #[arg(long, default_value_t = 1e-3)]
