@@ -142,7 +142,7 @@ fn bad_specs_are_refused_with_a_message() {
 
 mod learned {
     use istar_core::sim::object::{Colour, Shape};
-    use istar_core::train::vima::{collect, markdown, run_table, TableConfig, ROWS};
+    use istar_core::train::vima::{collect, markdown, paper_per_task, run_table, TableConfig, ROWS};
     use istar_core::vima::input::token_shape_colour;
     use istar_core::vima::objects::seen_in_training;
     use istar_core::vima::{Level, ModelVimaPolicy, VimaTask};
@@ -205,11 +205,15 @@ mod learned {
             assert_eq!(r.level(Level::L2).n, 0);
         }
         let md = markdown(&rep, "istar vima table ...");
-        for needle in ["| VIMA-Small (goal) |", "| iSTAR (Enc-Dec) |", "## L1 per task", "## L4 per task", "Enc vs Enc-Dec", "ours / paper", "## Failure modes", "| novel_adj_and_noun |", "| pick_in_order_then_restore |"] {
+        for needle in ["| VIMA-Small (goal) |", "| iSTAR (Enc-Dec) |", "## L1 per task", "## L4 per task", "Enc vs Enc-Dec", "ours / paper", "## Failure modes", "paper: VIMA-Small / iSTAR", "| novel_adj_and_noun |", "| pick_in_order_then_restore |"] {
             assert!(md.contains(needle), "the report lacks {needle:?}:\n{md}");
         }
         let json = serde_json::to_string(&rep).unwrap();
         assert!(json.contains("\"istar-encdec\""));
+        // The paper's appendix numbers sit beside ours (twist at L1: 9% VIMA-Small, 23% iSTAR).
+        assert_eq!(paper_per_task(Level::L1, VimaTask::Twist), Some([9.0, 23.0]));
+        assert_eq!(paper_per_task(Level::L4, VimaTask::FollowMotion), Some([0.0, 6.0]));
+        assert_eq!(paper_per_task(Level::L2, VimaTask::FollowMotion), None);
         // Resumes: every row is read back, with the same episodes.
         let mut again = Vec::new();
         let rep2 = run_table(&cfg, &out, &mut |row, what| again.push(format!("{row}: {what}"))).unwrap();

@@ -432,6 +432,36 @@ pub const PAPER_TABLE1: [(&str, [f64; 4]); 7] = [
 /// The paper's projector comparison on L1 (`tab:l1_projector`, average success %).
 pub const PAPER_PROJECTORS_L1: [(&str, f64); 2] = [("istar-encdec", 72.3), ("istar", 74.8)];
 
+/// The paper's per-task success (%, appendix tables `tab:l1_transpose` … `tab:l4_transpose`)
+/// of VIMA (Small) and iSTAR: for the seen tasks at L1, L2, L3; for L4's tasks at L4.
+const PAPER_PER_TASK: [(&str, [[f64; 2]; 3]); 15] = [
+    ("visual_manipulation", [[100.0, 100.0], [100.0, 100.0], [99.0, 100.0]]),
+    ("scene_understanding", [[100.0, 100.0], [100.0, 100.0], [98.0, 100.0]]),
+    ("rotate", [[100.0, 100.0], [100.0, 100.0], [100.0, 100.0]]),
+    ("rearrange", [[73.0, 81.0], [74.0, 85.0], [69.0, 79.0]]),
+    ("rearrange_then_restore", [[16.0, 22.0], [16.0, 24.0], [16.0, 28.0]]),
+    ("novel_adj", [[99.0, 100.0], [99.0, 100.0], [98.0, 100.0]]),
+    ("novel_noun", [[99.0, 100.0], [100.0, 100.0], [99.0, 100.0]]),
+    ("twist", [[9.0, 23.0], [9.0, 24.0], [17.0, 27.0]]),
+    ("follow_order", [[75.0, 87.0], [81.0, 94.0], [80.0, 96.0]]),
+    ("same_shape", [[95.0, 99.0], [98.0, 100.0], [95.0, 100.0]]),
+    ("manipulate_old_neighbor", [[43.0, 50.0], [48.0, 50.0], [46.0, 55.0]]),
+    ("pick_in_order_then_restore", [[61.0, 68.0], [61.0, 73.0], [36.0, 55.0]]),
+    ("novel_adj_and_noun", [[10.0, 24.0], [f64::NAN; 2], [f64::NAN; 2]]),
+    ("follow_motion", [[0.0, 6.0], [f64::NAN; 2], [f64::NAN; 2]]),
+    ("same_texture", [[95.0, 100.0], [f64::NAN; 2], [f64::NAN; 2]]),
+];
+
+/// The paper's (VIMA-Small, iSTAR) success on a task at a level, %.
+pub fn paper_per_task(level: Level, task: VimaTask) -> Option<[f64; 2]> {
+    let (_, v) = PAPER_PER_TASK.iter().find(|(n, _)| *n == task.name())?;
+    let k = match level {
+        Level::L4 => 0,
+        l => l as usize,
+    };
+    Some(v[k]).filter(|x| !x[0].is_nan())
+}
+
 /// The markdown report: the L1–L4 table, the paper's beside it, per-task tables, Enc vs Enc-Dec.
 pub fn markdown(rep: &TableReport, command: &str) -> String {
     let mut s = String::new();
@@ -470,17 +500,18 @@ pub fn markdown(rep: &TableReport, command: &str) -> String {
         for r in &rep.rows {
             s.push_str(&format!(" {} |", r.id));
         }
-        s.push_str("\n|---|");
+        s.push_str(" paper: VIMA-Small / iSTAR |\n|---|");
         for _ in &rep.rows {
             s.push_str("---|");
         }
-        s.push('\n');
+        s.push_str("---|\n");
         for t in l.tasks() {
             s.push_str(&format!("| {} |", t.name()));
             for r in &rep.rows {
                 s.push_str(&format!(" {} |", pct(&r.task(l, *t))));
             }
-            s.push('\n');
+            let paper = paper_per_task(l, *t).map(|[a, b]| format!("{a:.0} / {b:.0}")).unwrap_or_default();
+            s.push_str(&format!(" {paper} |\n"));
         }
     }
     s.push_str("\n## Failure modes and read-back, pooled over levels\n\n| Method | episodes | primitives per episode (horizon) | primitives that grasped nothing | episodes that reached at least one stage | read-back names the oracle's next goal | refused inputs |\n|---|---|---|---|---|---|---|\n");

@@ -37,7 +37,7 @@ pub struct VimaTableArgs {
     #[arg(long, value_delimiter = ',')]
     levels: Vec<String>,
     /// Optimizer steps per row.
-    #[arg(long, default_value_t = 1500)]
+    #[arg(long, default_value_t = 1000)]
     steps: usize,
     /// Batch size (episodes played side by side).
     #[arg(long, default_value_t = 32)]
