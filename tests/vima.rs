@@ -208,8 +208,11 @@ mod learned {
         for needle in ["| VIMA-Small (goal) |", "| iSTAR (Enc-Dec) |", "## L1 per task", "## L4 per task", "Enc vs Enc-Dec", "ours / paper", "## Failure modes", "paper: VIMA-Small / iSTAR", "| novel_adj_and_noun |", "| pick_in_order_then_restore |"] {
             assert!(md.contains(needle), "the report lacks {needle:?}:\n{md}");
         }
-        let json = serde_json::to_string(&rep).unwrap();
-        assert!(json.contains("\"istar-encdec\""));
+        let json = rep.summary();
+        assert_eq!(json["rows"].as_array().unwrap().len(), ROWS.len());
+        assert_eq!(json["rows"][7]["id"], "istar-encdec");
+        assert_eq!(json["rows"][0]["tasks"].as_array().unwrap().len(), 12 + 3);
+        assert_eq!(json["rows"][0]["levels"][0]["success"]["n"], 12);
         // The paper's appendix numbers sit beside ours (twist at L1: 9% VIMA-Small, 23% iSTAR).
         assert_eq!(paper_per_task(Level::L1, VimaTask::Twist), Some([9.0, 23.0]));
         assert_eq!(paper_per_task(Level::L4, VimaTask::FollowMotion), Some([0.0, 6.0]));

@@ -58,18 +58,28 @@ fn parallel<J: Sync, R: Send>(jobs: &[J], threads: usize, f: &(dyn Fn(&J) -> R +
     out.into_inner().unwrap().into_iter().map(|r| r.expect("every job ran")).collect()
 }
 
-/// The samples of one oracle episode, or why it gave none (the oracle failed).
-fn demo_samples(vocab: &Vocab, spec: &VimaSpec) -> Result<Vec<Sample>, String> {
+/// What one oracle episode gives: its samples, or why it gives none.
+enum Demo {
+    Samples(Vec<Sample>),
+    /// The oracle did not succeed (VIMA-Bench keeps successful demonstrations only).
+    OracleFailed,
+    /// An input does not fit the model's limits (object tokens, prompt length).
+    TooLarge,
+}
+
+/// The samples of one oracle episode.
+fn demo_samples(vocab: &Vocab, spec: &VimaSpec) -> Result<Demo, String> {
     let task = VimaInstance::new(spec).map_err(|e| e.to_string())?;
     let mut rec = Recorder { oracle: OraclePolicy::new(), goals: Vec::new() };
     let ep = run_vima_episode(spec, &mut rec, &mut |_| {}).map_err(|e| e.to_string())?;
     if !ep.success {
-        return Err(format!("the oracle failed {} seed {}", spec.task, spec.seed));
+        return Ok(Demo::OracleFailed);
     }
     let cfg = vima_config(Method::Istar, ModelSize::Tiny);
     let first = &ep.steps.first().ok_or("an episode without primitives")?.observation;
-    let subtasks = subtask_list(vocab, &task, first).ok_or("the subtask list does not fit a prompt")?;
-    ep.steps
+    let Some(subtasks) = subtask_list(vocab, &task, first) else { return Ok(Demo::TooLarge) };
+    let samples: Vec<Sample> = ep
+        .steps
         .iter()
         .zip(&rec.goals)
         .map(|(step, goal)| {
@@ -84,11 +94,17 @@ fn demo_samples(vocab: &Vocab, spec: &VimaSpec) -> Result<Vec<Sample>, String> {
                 label_correct: true,
             })
         })
-        .collect()
+        .collect::<Result<_, String>>()?;
+    let inputs: Vec<_> = samples.iter().map(|s| s.input.clone()).collect();
+    if crate::model::tensors::validate_batch(&cfg, &inputs).is_err() {
+        return Ok(Demo::TooLarge);
+    }
+    Ok(Demo::Samples(samples))
 }
 
 /// Oracle demonstrations of the training split: `per_task` episodes of each task, from the
-/// master seed. Returns the dataset and how many oracle episodes failed (left out).
+/// master seed. Returns the dataset and how many episodes were left out (the oracle failed,
+/// or an input exceeded the model's limits).
 pub fn collect(tasks: &[VimaTask], per_task: usize, seed: u64, threads: usize) -> Result<(Dataset, usize), String> {
     let mut specs = Vec::new();
     for t in tasks {
@@ -99,15 +115,13 @@ pub fn collect(tasks: &[VimaTask], per_task: usize, seed: u64, threads: usize) -
     let mut ds = Dataset::default();
     let mut failed = 0;
     for r in runs {
-        match r {
-            Ok(samples) if !samples.is_empty() => {
+        match r? {
+            Demo::Samples(samples) if !samples.is_empty() => {
                 let a = ds.samples.len();
                 ds.samples.extend(samples);
                 ds.episodes.push((a, ds.samples.len()));
             }
-            Ok(_) => failed += 1,
-            Err(e) if e.starts_with("the oracle failed") => failed += 1,
-            Err(e) => return Err(e),
+            Demo::Samples(_) | Demo::OracleFailed | Demo::TooLarge => failed += 1,
         }
     }
     ds.report.episodes = ds.episodes.len();
@@ -315,7 +329,8 @@ pub struct TableReport {
     pub config: TableConfig,
     pub demos: usize,
     pub demo_queries: usize,
-    pub oracle_failures: usize,
+    /// Demonstrations left out (the oracle failed, or an input exceeded the model's limits).
+    pub left_out: usize,
     pub demo_seconds: f64,
     pub rows: Vec<RowResult>,
     pub total_seconds: f64,
@@ -397,11 +412,52 @@ pub fn run_table(cfg: &TableConfig, out: &Path, progress: &mut dyn FnMut(&str, &
         config: cfg.clone(),
         demos: data.episodes.len(),
         demo_queries: data.samples.len(),
-        oracle_failures: failed,
+        left_out: failed,
         demo_seconds,
         rows: results,
         total_seconds: t0.elapsed().as_secs_f64(),
     })
+}
+
+impl TableReport {
+    /// The report's JSON document: the configuration, and per row its success per level and
+    /// per task with intervals, the failure counts and the read-back accuracy (the episodes
+    /// themselves stay in `<out>/<row>/result.json`).
+    pub fn summary(&self) -> serde_json::Value {
+        let rows: Vec<serde_json::Value> = self
+            .rows
+            .iter()
+            .map(|r| {
+                let levels: Vec<_> = self.config.levels.iter().map(|l| serde_json::json!({ "level": l.name(), "success": r.level(*l) })).collect();
+                let tasks: Vec<_> = self
+                    .config
+                    .levels
+                    .iter()
+                    .flat_map(|l| l.tasks().iter().map(move |t| (*l, *t)))
+                    .map(|(l, t)| serde_json::json!({ "level": l.name(), "task": t.name(), "success": r.task(l, t), "paper_vima_small_istar": paper_per_task(l, t) }))
+                    .collect();
+                let prims: usize = r.episodes.iter().map(|e| e.steps).sum();
+                let empty: usize = r.episodes.iter().map(|e| e.empty_picks).sum();
+                let (k, t) = r.episodes.iter().filter_map(|e| e.subtask_correct).fold((0, 0), |(a, b), (k, t)| (a + k, b + t));
+                serde_json::json!({
+                    "id": r.id, "label": r.label, "method": r.method.name(), "size": r.size.name(),
+                    "projector": format!("{:?}", r.projector), "params": r.params,
+                    "train_seconds": r.train_seconds, "eval_seconds": r.eval_seconds,
+                    "final_action_loss": r.final_action_loss, "episodes": r.episodes.len(),
+                    "levels": levels, "tasks": tasks,
+                    "primitives": prims, "empty_grasps": empty,
+                    "read_back": (t > 0).then(|| Rate::wilson(k, t)),
+                    "refused_inputs": r.episodes.iter().filter(|e| e.error.is_some()).count(),
+                    "paper_table1": PAPER_TABLE1.iter().find(|(id, _)| *id == r.id).map(|p| p.1),
+                })
+            })
+            .collect();
+        serde_json::json!({
+            "command": "vima table", "config": self.config, "demos": self.demos, "demo_queries": self.demo_queries,
+            "left_out_demos": self.left_out, "demo_seconds": self.demo_seconds, "total_seconds": self.total_seconds,
+            "rows": rows,
+        })
+    }
 }
 
 /// Two configurations train and evaluate a row the same way (the row list and threads may differ).
@@ -469,8 +525,8 @@ pub fn markdown(rep: &TableReport, command: &str) -> String {
     s.push_str("# VIMA-style suite: the paper's Table 1 re-run\n\n");
     s.push_str(&format!("Produced by:\n\n```\n{command}\n```\n\n"));
     s.push_str(&format!(
-        "Training: {} oracle demonstrations ({} per task of the {} training tasks, {} primitives; {} oracle failures left out), {} optimizer steps at batch {} per row{}. Evaluation: {} episodes per task and level, seeds from `vima::levels::episodes(level, task, {}, n)`. Wall time: {:.0} s in all (demonstrations {:.0} s).\n\n",
-        rep.demos, c.demos_per_task, c.tasks.len(), rep.demo_queries, rep.oracle_failures, c.steps, c.lanes,
+        "Training: {} oracle demonstrations ({} per task of the {} training tasks, {} primitives; {} left out: the oracle failed or an input exceeded the model's limits), {} optimizer steps at batch {} per row{}. Evaluation: {} episodes per task and level, seeds from `vima::levels::episodes(level, task, {}, n)`. Wall time: {:.0} s in all (demonstrations {:.0} s).\n\n",
+        rep.demos, c.demos_per_task, c.tasks.len(), rep.demo_queries, rep.left_out, c.steps, c.lanes,
         if c.tiny { ", tiny models" } else { "" }, c.eval_per_task, c.data_seed, rep.total_seconds, rep.demo_seconds
     ));
     s.push_str("## Success rate (%) per level, pooled over tasks, with 95% Wilson intervals\n\n| Method | params | L1 | L2 | L3 | L4 | train s | eval s |\n|---|---|---|---|---|---|---|---|\n");

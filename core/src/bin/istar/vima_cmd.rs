@@ -195,10 +195,10 @@ fn table(a: VimaTableArgs) -> Result<(), String> {
     if let Some(p) = &a.report {
         std::fs::write(p, &md).map_err(|e| format!("cannot write {}: {e}", p.display()))?;
         let j = p.with_extension("json");
-        std::fs::write(&j, serde_json::to_vec_pretty(&report).expect("serialises")).map_err(|e| format!("cannot write {}: {e}", j.display()))?;
+        std::fs::write(&j, serde_json::to_vec_pretty(&report.summary()).expect("serialises")).map_err(|e| format!("cannot write {}: {e}", j.display()))?;
     }
     if a.json {
-        println!("{}", serde_json::to_string(&report).map_err(|e| e.to_string())?);
+        println!("{}", report.summary());
     } else {
         println!("{md}");
     }
