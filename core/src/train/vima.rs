@@ -522,12 +522,13 @@ pub fn paper_per_task(level: Level, task: VimaTask) -> Option<[f64; 2]> {
 pub fn markdown(rep: &TableReport, command: &str) -> String {
     let mut s = String::new();
     let c = &rep.config;
+    let row_seconds: f64 = rep.rows.iter().map(|r| r.train_seconds + r.eval_seconds).sum();
     s.push_str("# VIMA-style suite: the paper's Table 1 re-run\n\n");
     s.push_str(&format!("Produced by:\n\n```\n{command}\n```\n\n"));
     s.push_str(&format!(
-        "Training: {} oracle demonstrations ({} per task of the {} training tasks, {} primitives; {} left out: the oracle failed or an input exceeded the model's limits), {} optimizer steps at batch {} per row{}. Evaluation: {} episodes per task and level, seeds from `vima::levels::episodes(level, task, {}, n)`. Wall time: {:.0} s in all (demonstrations {:.0} s).\n\n",
+        "Training: {} oracle demonstrations ({} per task of the {} training tasks, {} primitives; {} left out: the oracle failed or an input exceeded the model's limits), {} optimizer steps at batch {} per row{}. Evaluation: {} episodes per task and level, seeds from `vima::levels::episodes(level, task, {}, n)`. Time: the rows' training and evaluation add up to {:.0} s ({:.1} h); collecting the demonstrations took {:.0} s with {} threads.\n\n",
         rep.demos, c.demos_per_task, c.tasks.len(), rep.demo_queries, rep.left_out, c.steps, c.lanes,
-        if c.tiny { ", tiny models" } else { "" }, c.eval_per_task, c.data_seed, rep.total_seconds, rep.demo_seconds
+        if c.tiny { ", tiny models" } else { "" }, c.eval_per_task, c.data_seed, row_seconds, row_seconds / 3600.0, rep.demo_seconds, c.threads
     ));
     s.push_str("## Success rate (%) per level, pooled over tasks, with 95% Wilson intervals\n\n| Method | params | L1 | L2 | L3 | L4 | train s | eval s |\n|---|---|---|---|---|---|---|---|\n");
     for r in &rep.rows {
