@@ -142,7 +142,7 @@ fn bad_specs_are_refused_with_a_message() {
 
 mod learned {
     use istar_core::sim::object::{Colour, Shape};
-    use istar_core::train::vima::{collect, markdown, paper_per_task, run_table, TableConfig, ROWS};
+    use istar_core::train::vima::{collect, evaluate, markdown, paper_per_task, run_table, TableConfig, ROWS};
     use istar_core::vima::input::token_shape_colour;
     use istar_core::vima::objects::seen_in_training;
     use istar_core::vima::{Level, ModelVimaPolicy, VimaTask};
@@ -217,6 +217,11 @@ mod learned {
         assert_eq!(paper_per_task(Level::L1, VimaTask::Twist), Some([9.0, 23.0]));
         assert_eq!(paper_per_task(Level::L4, VimaTask::FollowMotion), Some([0.0, 6.0]));
         assert_eq!(paper_per_task(Level::L2, VimaTask::FollowMotion), None);
+        // The Enc-Dec diagnostic: teacher-forced with the oracle's next subtask, it still acts.
+        let w = std::fs::read(out.join("istar-encdec").join("model.istar")).unwrap();
+        let forced = evaluate(&w, &[Level::L1], Some(&[VimaTask::Rotate]), 2, 0, 1, true, &|_, _| {}).unwrap();
+        assert_eq!(forced.len(), 2);
+        assert!(forced.iter().all(|e| e.error.is_none() && e.subtask_correct.is_some()), "{forced:?}");
         // Resumes: every row is read back, with the same episodes.
         let mut again = Vec::new();
         let rep2 = run_table(&cfg, &out, &mut |row, what| again.push(format!("{row}: {what}"))).unwrap();

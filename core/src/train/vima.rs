@@ -154,10 +154,14 @@ pub struct VimaResult {
     pub subtask_correct: Option<(usize, usize)>,
 }
 
-/// A model policy whose read-back is scored against the oracle's next goal.
+/// A model policy whose read-back is scored against the oracle's next goal; with `teacher`,
+/// that goal's subprompt is also fed to an Enc-Dec projector as teacher forcing.
 struct Scored {
     policy: ModelVimaPolicy,
     oracle: OraclePolicy,
+    vocab: Vocab,
+    task: Option<VimaInstance>,
+    teacher: bool,
     correct: usize,
     total: usize,
 }
@@ -166,21 +170,29 @@ impl VimaPolicy for Scored {
     fn reset(&mut self, task: &VimaInstance, world: &World) {
         self.policy.reset(task, world);
         self.oracle.reset(task, world);
+        self.task = Some(task.clone());
         (self.correct, self.total) = (0, 0);
     }
     fn act(&mut self, obs: &Observation, world: &World) -> Option<PickPlace> {
+        self.oracle.last_goal = None;
+        self.oracle.act(obs, world);
+        let next = self.oracle.last_goal.clone();
+        if self.teacher {
+            self.policy.teacher = next.as_ref().zip(self.task.as_ref()).and_then(|(g, t)| goal_subprompt(&self.vocab, t, g, obs));
+        }
         let p = self.policy.act(obs, world)?;
         if let Some(said) = &self.policy.read_back {
-            self.oracle.last_goal = None;
-            self.oracle.act(obs, world);
             self.total += 1;
-            self.correct += (self.oracle.last_goal.as_ref() == Some(said)) as usize;
+            self.correct += (next.as_ref() == Some(said)) as usize;
         }
         Some(p)
     }
 }
 
-/// Evaluates a weight file on `episodes` seeded episodes of every task of each level.
+/// Evaluates a weight file on `episodes` seeded episodes of every task of each level; with
+/// `teacher`, an Enc-Dec projector is teacher-forced with the oracle's next subtask (a
+/// diagnostic: does the policy use its subprompts when they are the ones it trained on?).
+#[allow(clippy::too_many_arguments)]
 pub fn evaluate(
     weights: &[u8],
     levels: &[Level],
@@ -188,6 +200,7 @@ pub fn evaluate(
     per_task: usize,
     seed: u64,
     threads: usize,
+    teacher: bool,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Vec<VimaResult>, String> {
     let device = Device::flex();
@@ -203,7 +216,7 @@ pub fn evaluate(
     let done = AtomicUsize::new(0);
     let one = |(level, spec): &(Level, VimaSpec)| -> Result<VimaResult, String> {
         let policy = ModelVimaPolicy::from_bytes(weights, &device)?;
-        let mut scored = Scored { policy, oracle: OraclePolicy::new(), correct: 0, total: 0 };
+        let mut scored = Scored { policy, oracle: OraclePolicy::new(), vocab: vima_vocab(), task: None, teacher, correct: 0, total: 0 };
         let ep = run_vima_episode(spec, &mut scored, &mut |_| {}).map_err(|e| e.to_string())?;
         progress(done.fetch_add(1, Ordering::SeqCst) + 1, jobs.len());
         Ok(VimaResult {
@@ -391,7 +404,7 @@ pub fn run_table(cfg: &TableConfig, out: &Path, progress: &mut dyn FnMut(&str, &
         let t = Instant::now();
         let weights = std::fs::read(&weights_path).map_err(|e| format!("{}: {e}", weights_path.display()))?;
         let params = crate::model::weights::from_bytes(&weights, &Device::flex(), None).map_err(|e| e.to_string())?.param_counts().total;
-        let episodes = evaluate(&weights, &cfg.levels, None, cfg.eval_per_task, cfg.data_seed, cfg.threads, &|_, _| {})?;
+        let episodes = evaluate(&weights, &cfg.levels, None, cfg.eval_per_task, cfg.data_seed, cfg.threads, false, &|_, _| {})?;
         let r = RowResult {
             id: row.id.to_string(),
             label: row.label.to_string(),

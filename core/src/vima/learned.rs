@@ -27,6 +27,9 @@ pub struct ModelVimaPolicy {
     pub read_back: Option<Goal>,
     /// Why the last episode stopped early, if it did (an input the model refused).
     pub error: Option<String>,
+    /// A diagnostic: the true subprompt of the next query, fed to an Enc-Dec projector as
+    /// teacher forcing (as in training) instead of letting it generate its tokens.
+    pub teacher: Option<Vec<PromptToken>>,
 }
 
 impl ModelVimaPolicy {
@@ -50,6 +53,7 @@ impl ModelVimaPolicy {
             candidates: Vec::new(),
             read_back: None,
             error: None,
+            teacher: None,
         })
     }
 
@@ -66,7 +70,8 @@ impl ModelVimaPolicy {
     fn query(&mut self, obs: &Observation) -> Result<PickPlace, String> {
         let input = encode(&self.vocab, &self.prompt, obs).map_err(|e| e.to_string())?;
         let subs = self.subtasks.clone().map(|s| vec![s]);
-        let extras = StepExtras { subtasks: subs.as_deref(), teacher_subprompts: None };
+        let teacher = self.teacher.take().map(|t| vec![t]);
+        let extras = StepExtras { subtasks: subs.as_deref(), teacher_subprompts: teacher.as_deref() };
         let out = self.model.step(core::slice::from_ref(&input), self.state.take(), extras).map_err(|e| e.to_string())?;
         self.state = out.state;
         self.read_back = None;

@@ -90,6 +90,10 @@ pub struct VimaEvalArgs {
     /// Worker threads (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
+    /// A diagnostic for the Enc-Dec projector: teacher-force it with the oracle's next subtask,
+    /// as in training, instead of letting it generate its subprompt.
+    #[arg(long)]
+    teacher_subprompts: bool,
     /// Print one JSON document instead of the table.
     #[arg(long)]
     json: bool,
@@ -220,6 +224,7 @@ fn eval(a: VimaEvalArgs) -> Result<(), String> {
         a.episodes,
         a.seed,
         threads(a.threads),
+        a.teacher_subprompts,
         &|_, _| {},
     )
     .map_err(|e| format!("{}: {e}", a.weights.display()))?;
