@@ -445,6 +445,16 @@ impl<'a> Builder<'a> {
         self.put_where(desc, &|_, _| true)
     }
 
+    /// `n` small distractors: dragged shapes in combinations seen in training that `accept`
+    /// allows, each drawn and then placed.
+    fn distractors(&mut self, n: usize, accept: &dyn Fn(Shape, Colour) -> bool) -> Result<(), Retry> {
+        for _ in 0..n {
+            let (s, c) = self.draw(Role::Dragged, false, accept)?;
+            self.put(ObjectDesc::new(s, c, Size::Small))?;
+        }
+        Ok(())
+    }
+
     fn put_at(&mut self, desc: ObjectDesc, p: Placement) -> Result<ObjectId, Retry> {
         if self.objects.len() >= 16 {
             return Err(Retry::Fail(VimaError::OutOfRange("more than 16 objects".into())));
@@ -528,10 +538,8 @@ fn sample(spec: &VimaSpec, rng: &mut ChaCha8Rng) -> Result<VimaInstance, Retry> 
             let base = b.put(ObjectDesc::new(bs, bc, Size::Medium))?;
             let (ds, dc) = b.draw(Role::Dragged, true, &any)?;
             let d = b.put(ObjectDesc::new(ds, dc, small))?;
-            for _ in 0..n_distract(&mut b, 1, 2) {
-                let (s, c) = b.draw(Role::Dragged, false, &|s, c| (s, c) != (ds, dc))?;
-                b.put(ObjectDesc::new(s, c, small))?;
-            }
+            let n = n_distract(&mut b, 1, 2);
+            b.distractors(n, &|s, c| (s, c) != (ds, dc))?;
             let p = MultiPrompt::from_template("put {0} into {1}", &[Slot::Object(d), Slot::Object(base)]);
             (p, vec![stage(vec![into(d, base, 0, 1)])], 1)
         }
@@ -540,10 +548,8 @@ fn sample(spec: &VimaSpec, rng: &mut ChaCha8Rng) -> Result<VimaInstance, Retry> 
             let base = b.put(ObjectDesc::new(bs, bc, Size::Medium))?;
             let (ds, dc) = b.draw(Role::Dragged, true, &|_, c| c != bc)?;
             let d = b.put(ObjectDesc::new(ds, dc, small))?;
-            for _ in 0..n_distract(&mut b, 1, 2) {
-                let (s, c) = b.draw(Role::Dragged, false, &|_, c| c != bc && c != dc)?;
-                b.put(ObjectDesc::new(s, c, small))?;
-            }
+            let n = n_distract(&mut b, 1, 2);
+            b.distractors(n, &|_, c| c != bc && c != dc)?;
             let scene = b.arrangement(&[]);
             let t = format!("put the {dc} object in {{0}} into the {bc} object");
             let p = MultiPrompt::from_template(&t, &[Slot::Scene(scene)]);
@@ -552,10 +558,8 @@ fn sample(spec: &VimaSpec, rng: &mut ChaCha8Rng) -> Result<VimaInstance, Retry> 
         VimaTask::Rotate => {
             let (ds, dc) = b.draw(Role::Dragged, true, &not_round)?;
             let d = b.put(ObjectDesc::new(ds, dc, small))?;
-            for _ in 0..n_distract(&mut b, 1, 2) {
-                let (s, c) = b.draw(Role::Dragged, false, &|s, c| (s, c) != (ds, dc))?;
-                b.put(ObjectDesc::new(s, c, small))?;
-            }
+            let n = n_distract(&mut b, 1, 2);
+            b.distractors(n, &|s, c| (s, c) != (ds, dc))?;
             let deg = b.pick(&ANGLES);
             let mut target = b.placement(d);
             target.yaw += rad(deg);
@@ -607,10 +611,8 @@ fn sample(spec: &VimaSpec, rng: &mut ChaCha8Rng) -> Result<VimaInstance, Retry> 
             let (es, ec) = b.draw(Role::Dragged, true, &|s, _| s != ds)?;
             let (more, less) = (ObjectDesc::new(es, ec, Size::Large), ObjectDesc::new(es, ec, Size::Small));
             let (a, c) = if big { (more, less) } else { (less, more) };
-            for _ in 0..n_distract(&mut b, 1, 1) {
-                let (s, c) = b.draw(Role::Dragged, false, &|s, _| s != ds)?;
-                b.put(ObjectDesc::new(s, c, small))?;
-            }
+            let n = n_distract(&mut b, 1, 1);
+            b.distractors(n, &|s, _| s != ds)?;
             let adj = b.pick(&NOVEL_ADJECTIVES);
             let look = ObjectDesc::new(ds, dc, Size::Medium);
             let p = if spec.task == VimaTask::NovelAdj {
@@ -628,10 +630,8 @@ fn sample(spec: &VimaSpec, rng: &mut ChaCha8Rng) -> Result<VimaInstance, Retry> 
             let base = b.put(ObjectDesc::new(bs, bc, Size::Medium))?;
             let (ds, dc) = b.draw(Role::Dragged, true, &any)?;
             let d = b.put(ObjectDesc::new(ds, dc, small))?;
-            for _ in 0..n_distract(&mut b, 1, 2) {
-                let (s, c) = b.draw(Role::Dragged, false, &|s, c| (s, c) != (ds, dc))?;
-                b.put(ObjectDesc::new(s, c, small))?;
-            }
+            let n = n_distract(&mut b, 1, 2);
+            b.distractors(n, &|s, c| (s, c) != (ds, dc))?;
             let i = b.rng.random_range(0..NOVEL_NOUNS.len());
             let j = (i + b.rng.random_range(1..NOVEL_NOUNS.len())) % NOVEL_NOUNS.len();
             let (n1, n2) = (NOVEL_NOUNS[i], NOVEL_NOUNS[j]);
@@ -647,10 +647,8 @@ fn sample(spec: &VimaSpec, rng: &mut ChaCha8Rng) -> Result<VimaInstance, Retry> 
                     twisted.push(b.put(ObjectDesc::new(s, c, small))?);
                 }
             }
-            for _ in 0..n_distract(&mut b, 1, 2) {
-                let (s, c) = b.draw(Role::Dragged, false, &|_, c| c != colour)?;
-                b.put(ObjectDesc::new(s, c, small))?;
-            }
+            let n = n_distract(&mut b, 1, 2);
+            b.distractors(n, &|_, c| c != colour)?;
             let deg = b.pick(&ANGLES);
             let (es, ec) = b.draw(Role::Dragged, true, &not_round)?;
             let example = ObjectDesc::new(es, ec, small);
@@ -678,10 +676,8 @@ fn sample(spec: &VimaSpec, rng: &mut ChaCha8Rng) -> Result<VimaInstance, Retry> 
                 let (s, c) = b.draw(Role::Dragged, true, &|s, c| !taken.contains(&(s, c)))?;
                 ids.push(b.put(ObjectDesc::new(s, c, small))?);
             }
-            for _ in 0..n_distract(&mut b, 1, 1) {
-                let (s, c) = b.draw(Role::Dragged, false, &any)?;
-                b.put(ObjectDesc::new(s, c, small))?;
-            }
+            let n = n_distract(&mut b, 1, 1);
+            b.distractors(n, &any)?;
             let mut moved = Vec::new();
             let mut slots = Vec::new();
             let mut stages = Vec::new();
@@ -705,10 +701,8 @@ fn sample(spec: &VimaSpec, rng: &mut ChaCha8Rng) -> Result<VimaInstance, Retry> 
             let same = move |s: Shape, c: Colour| if shape_task { s == s0 && c != c0 } else { c == c0 && s != s0 };
             let (s1, c1) = b.draw(Role::Dragged, true, &same)?;
             let second = b.put(ObjectDesc::new(s1, c1, small))?;
-            for _ in 0..n_distract(&mut b, 1, 2) {
-                let (s, c) = b.draw(Role::Dragged, false, &|s, c| if shape_task { s != s0 } else { c != c0 })?;
-                b.put(ObjectDesc::new(s, c, small))?;
-            }
+            let n = n_distract(&mut b, 1, 2);
+            b.distractors(n, &|s, c| if shape_task { s != s0 } else { c != c0 })?;
             let (rs, rc) = b.draw(Role::Dragged, true, &|s, c| if shape_task { s == s0 } else { c == c0 })?;
             let look = ObjectDesc::new(rs, rc, Size::Medium);
             let t = if shape_task { "put all objects with the same shape as {0} into {1}" } else { "put all objects with the same colour as {0} into {1}" };
@@ -754,10 +748,8 @@ fn sample(spec: &VimaSpec, rng: &mut ChaCha8Rng) -> Result<VimaInstance, Retry> 
             let b2 = b.put(ObjectDesc::new(b2s, b2c, Size::Medium))?;
             let (ds, dc) = b.draw(Role::Dragged, true, &any)?;
             let d = b.put(ObjectDesc::new(ds, dc, small))?;
-            for _ in 0..n_distract(&mut b, 1, 1) {
-                let (s, c) = b.draw(Role::Dragged, false, &|s, c| (s, c) != (ds, dc))?;
-                b.put(ObjectDesc::new(s, c, small))?;
-            }
+            let n = n_distract(&mut b, 1, 1);
+            b.distractors(n, &|s, c| (s, c) != (ds, dc))?;
             let home = b.placement(d);
             let p = MultiPrompt::from_template(
                 "put {0} into {1} then {2} finally restore it into its original position",
@@ -774,10 +766,8 @@ fn sample(spec: &VimaSpec, rng: &mut ChaCha8Rng) -> Result<VimaInstance, Retry> 
         VimaTask::FollowMotion => {
             let (ds, dc) = b.draw(Role::Dragged, true, &any)?;
             let d = b.put(ObjectDesc::new(ds, dc, small))?;
-            for _ in 0..n_distract(&mut b, 1, 2) {
-                let (s, c) = b.draw(Role::Dragged, false, &|s, c| (s, c) != (ds, dc))?;
-                b.put(ObjectDesc::new(s, c, small))?;
-            }
+            let n = n_distract(&mut b, 1, 2);
+            b.distractors(n, &|s, c| (s, c) != (ds, dc))?;
             let k = b.rng.random_range(2..=3);
             let mut slots = vec![Slot::Object(d)];
             let mut stages = Vec::new();
