@@ -41,17 +41,21 @@ impl VimaPolicy for Recorder {
     }
 }
 
-/// Runs `f` over `jobs` on `threads` workers; results in job order.
-fn parallel<J: Sync, R: Send>(jobs: &[J], threads: usize, f: &(dyn Fn(&J) -> R + Sync)) -> Vec<R> {
+/// Runs `f` over `jobs` on `threads` workers, each with its own state from `init` (made once
+/// per worker, not per job); results in job order.
+fn parallel<J: Sync, S, R: Send>(jobs: &[J], threads: usize, init: &(dyn Fn() -> S + Sync), f: &(dyn Fn(&mut S, &J) -> R + Sync)) -> Vec<R> {
     let next = AtomicUsize::new(0);
     let out: Mutex<Vec<Option<R>>> = Mutex::new((0..jobs.len()).map(|_| None).collect());
     std::thread::scope(|s| {
         for _ in 0..threads.max(1) {
-            s.spawn(|| loop {
-                let i = next.fetch_add(1, Ordering::SeqCst);
-                let Some(j) = jobs.get(i) else { break };
-                let r = f(j);
-                out.lock().unwrap()[i] = Some(r);
+            s.spawn(|| {
+                let mut state = init();
+                loop {
+                    let i = next.fetch_add(1, Ordering::SeqCst);
+                    let Some(j) = jobs.get(i) else { break };
+                    let r = f(&mut state, j);
+                    out.lock().unwrap()[i] = Some(r);
+                }
             });
         }
     });
@@ -110,8 +114,7 @@ pub fn collect(tasks: &[VimaTask], per_task: usize, seed: u64, threads: usize) -
     for t in tasks {
         specs.extend(episodes(Split::Train, *t, seed, per_task).map_err(|e| e.to_string())?);
     }
-    let vocab = vima_vocab();
-    let runs = parallel(&specs, threads, &|s: &VimaSpec| demo_samples(&vocab, s));
+    let runs = parallel(&specs, threads, &vima_vocab, &|vocab, s: &VimaSpec| demo_samples(vocab, s));
     let mut ds = Dataset::default();
     let mut failed = 0;
     for r in runs {
@@ -214,10 +217,14 @@ pub fn evaluate(
         }
     }
     let done = AtomicUsize::new(0);
-    let one = |(level, spec): &(Level, VimaSpec)| -> Result<VimaResult, String> {
+    // One policy per worker, reset at every episode (the weights are parsed once per worker).
+    let init = || -> Result<Scored, String> {
         let policy = ModelVimaPolicy::from_bytes(weights, &device)?;
-        let mut scored = Scored { policy, oracle: OraclePolicy::new(), vocab: vima_vocab(), task: None, teacher, correct: 0, total: 0 };
-        let ep = run_vima_episode(spec, &mut scored, &mut |_| {}).map_err(|e| e.to_string())?;
+        Ok(Scored { policy, oracle: OraclePolicy::new(), vocab: vima_vocab(), task: None, teacher, correct: 0, total: 0 })
+    };
+    let one = |scored: &mut Result<Scored, String>, (level, spec): &(Level, VimaSpec)| -> Result<VimaResult, String> {
+        let scored = scored.as_mut().map_err(|e| e.clone())?;
+        let ep = run_vima_episode(spec, scored, &mut |_| {}).map_err(|e| e.to_string())?;
         progress(done.fetch_add(1, Ordering::SeqCst) + 1, jobs.len());
         Ok(VimaResult {
             task: spec.task,
@@ -227,13 +234,13 @@ pub fn evaluate(
             steps: ep.steps.len(),
             horizon: ep.horizon,
             reached: ep.progress.reached,
-            stages: VimaInstance::new(spec).map(|i| i.stages.len()).unwrap_or(0),
-            error: scored.policy.error,
+            stages: scored.task.as_ref().map_or(0, |t| t.stages.len()),
+            error: scored.policy.error.clone(),
             empty_picks: ep.steps.iter().filter(|s| s.picked.is_none()).count(),
             subtask_correct: (scored.total > 0).then_some((scored.correct, scored.total)),
         })
     };
-    parallel(&jobs, threads, &one).into_iter().collect()
+    parallel(&jobs, threads, &init, &one).into_iter().collect()
 }
 
 /// One row of the paper's Table 1.
@@ -361,6 +368,23 @@ impl RowResult {
     pub fn task(&self, l: Level, t: VimaTask) -> Rate {
         self.rate(&|e| e.level == l && e.task == t)
     }
+    /// Primitives taken, over all episodes.
+    pub fn primitives(&self) -> usize {
+        self.episodes.iter().map(|e| e.steps).sum()
+    }
+    /// Primitives whose grasp closed on nothing.
+    pub fn empty_grasps(&self) -> usize {
+        self.episodes.iter().map(|e| e.empty_picks).sum()
+    }
+    /// Queries whose read-back named the oracle's next goal, pooled (methods with a projector).
+    pub fn read_back(&self) -> Option<Rate> {
+        let (k, t) = self.episodes.iter().filter_map(|e| e.subtask_correct).fold((0, 0), |(a, b), (k, t)| (a + k, b + t));
+        (t > 0).then(|| Rate::wilson(k, t))
+    }
+    /// Episodes that stopped on an input the model refused.
+    pub fn refused(&self) -> usize {
+        self.episodes.iter().filter(|e| e.error.is_some()).count()
+    }
 }
 
 /// Trains and evaluates every row into `out/<row>/`; a row whose `result.json` is there is
@@ -449,18 +473,14 @@ impl TableReport {
                     .flat_map(|l| l.tasks().iter().map(move |t| (*l, *t)))
                     .map(|(l, t)| serde_json::json!({ "level": l.name(), "task": t.name(), "success": r.task(l, t), "paper_vima_small_istar": paper_per_task(l, t) }))
                     .collect();
-                let prims: usize = r.episodes.iter().map(|e| e.steps).sum();
-                let empty: usize = r.episodes.iter().map(|e| e.empty_picks).sum();
-                let (k, t) = r.episodes.iter().filter_map(|e| e.subtask_correct).fold((0, 0), |(a, b), (k, t)| (a + k, b + t));
                 serde_json::json!({
                     "id": r.id, "label": r.label, "method": r.method.name(), "size": r.size.name(),
                     "projector": format!("{:?}", r.projector), "params": r.params,
                     "train_seconds": r.train_seconds, "eval_seconds": r.eval_seconds,
                     "final_action_loss": r.final_action_loss, "episodes": r.episodes.len(),
                     "levels": levels, "tasks": tasks,
-                    "primitives": prims, "empty_grasps": empty,
-                    "read_back": (t > 0).then(|| Rate::wilson(k, t)),
-                    "refused_inputs": r.episodes.iter().filter(|e| e.error.is_some()).count(),
+                    "primitives": r.primitives(), "empty_grasps": r.empty_grasps(),
+                    "read_back": r.read_back(), "refused_inputs": r.refused(),
                     "paper_table1": PAPER_TABLE1.iter().find(|(id, _)| *id == r.id).map(|p| p.1),
                 })
             })
@@ -587,17 +607,14 @@ pub fn markdown(rep: &TableReport, command: &str) -> String {
     s.push_str("\n## Failure modes and read-back, pooled over levels\n\n| Method | episodes | primitives per episode (horizon) | primitives that grasped nothing | episodes that reached at least one stage | read-back names the oracle's next goal | refused inputs |\n|---|---|---|---|---|---|---|\n");
     for r in &rep.rows {
         let n = r.episodes.len().max(1) as f64;
-        let prims: usize = r.episodes.iter().map(|e| e.steps).sum();
+        let prims = r.primitives();
         let horizon: usize = r.episodes.iter().map(|e| e.horizon).sum();
-        let empty: usize = r.episodes.iter().map(|e| e.empty_picks).sum();
         let some_stage = r.episodes.iter().filter(|e| e.reached > 0).count();
-        let (k, t) = r.episodes.iter().filter_map(|e| e.subtask_correct).fold((0, 0), |(a, b), (k, t)| (a + k, b + t));
-        let read = if t > 0 { pct(&Rate::wilson(k, t)) } else { "n/a (no projector)".into() };
-        let errors = r.episodes.iter().filter(|e| e.error.is_some()).count();
+        let read = r.read_back().map(|x| pct(&x)).unwrap_or_else(|| "n/a (no projector)".into());
         s.push_str(&format!(
-            "| {} | {} | {:.2} ({:.2}) | {:.1}% | {:.1}% | {read} | {errors} |\n",
+            "| {} | {} | {:.2} ({:.2}) | {:.1}% | {:.1}% | {read} | {} |\n",
             r.label, r.episodes.len(), prims as f64 / n, horizon as f64 / n,
-            100.0 * empty as f64 / prims.max(1) as f64, 100.0 * some_stage as f64 / n
+            100.0 * r.empty_grasps() as f64 / prims.max(1) as f64, 100.0 * some_stage as f64 / n, r.refused()
         ));
     }
     let enc = rep.rows.iter().find(|r| r.id == "istar");

@@ -7,7 +7,7 @@ use crate::prelude::*;
 use crate::sim::observation::Observation;
 use crate::sim::world::World;
 use crate::vima::episode::VimaPolicy;
-use crate::vima::input::{encode, goal_subprompt, primitive_of_bins, subtask_list, vima_vocab};
+use crate::vima::input::{encode, goal_subprompt, primitive_of_bins, subtask_list, vima_vocab, VIMA_FEAT_DIM};
 use crate::vima::primitive::PickPlace;
 use crate::vima::prompt::MultiPrompt;
 use crate::vima::tasks::{Goal, VimaInstance};
@@ -20,8 +20,9 @@ pub struct ModelVimaPolicy {
     prompt: MultiPrompt,
     subtasks: Option<Vec<PromptToken>>,
     state: Option<GraphState>,
-    /// The task's goals and their subtask prompts: the candidates of the read-back.
-    candidates: Vec<(Goal, Vec<PromptToken>)>,
+    /// The task's goals and their subtask prompts (the same order): the read-back's candidates.
+    goals: Vec<Goal>,
+    candidates: Vec<Vec<PromptToken>>,
     /// The goal whose subtask the projected subprompt reads back as, at the last query
     /// (methods with a projector).
     pub read_back: Option<Goal>,
@@ -37,19 +38,20 @@ impl ModelVimaPolicy {
     /// input size).
     pub fn new(model: IstarModel) -> Result<Self, String> {
         let cfg = &model.cfg;
-        let want = crate::vima::input::vima_config(cfg.method, crate::data::features::ModelSize::Tiny);
-        if cfg.head != HeadKind::Primitive || cfg.obj_feat_dim != want.obj_feat_dim || cfg.vocab_size != want.vocab_size {
+        let vocab = vima_vocab();
+        if cfg.head != HeadKind::Primitive || cfg.obj_feat_dim != VIMA_FEAT_DIM || cfg.vocab_size != vocab.len() {
             return Err(format!(
-                "this model was not trained on the VIMA-style suite (head {:?}, {} object features, vocabulary {}; the suite needs the primitive head, {} features, vocabulary {})",
-                cfg.head, cfg.obj_feat_dim, cfg.vocab_size, want.obj_feat_dim, want.vocab_size
+                "this model was not trained on the VIMA-style suite (head {:?}, {} object features, vocabulary {}; the suite needs the primitive head, {VIMA_FEAT_DIM} features, vocabulary {})",
+                cfg.head, cfg.obj_feat_dim, cfg.vocab_size, vocab.len()
             ));
         }
         Ok(ModelVimaPolicy {
             model,
-            vocab: vima_vocab(),
+            vocab,
             prompt: MultiPrompt::default(),
             subtasks: None,
             state: None,
+            goals: Vec::new(),
             candidates: Vec::new(),
             read_back: None,
             error: None,
@@ -76,9 +78,8 @@ impl ModelVimaPolicy {
         self.state = out.state;
         self.read_back = None;
         if let (Some(sub), false) = (&out.subprompt, self.candidates.is_empty()) {
-            let cands: Vec<Vec<PromptToken>> = self.candidates.iter().map(|c| c.1.clone()).collect();
-            let (i, _) = self.model.read_back(&[input], sub, &cands).map_err(|e| e.to_string())?[0];
-            self.read_back = Some(self.candidates[i].0.clone());
+            let (i, _) = self.model.read_back(&[input], sub, &self.candidates).map_err(|e| e.to_string())?[0];
+            self.read_back = Some(self.goals[i].clone());
         }
         let ActionPrediction::Bins(parts) = out.action else { return Err("the model has no primitive head".into()) };
         let bins: Vec<u32> = parts.into_iter().map(|l| l.argmax(1).into_scalar::<i64>() as u32).collect();
@@ -93,13 +94,14 @@ impl VimaPolicy for ModelVimaPolicy {
         self.error = None;
         self.subtasks = None;
         self.read_back = None;
+        self.teacher = None;
         let obs = Observation::of(world);
-        self.candidates = task
+        (self.goals, self.candidates) = task
             .stages
             .iter()
             .flat_map(|s| s.goals.iter())
             .filter_map(|g| Some((g.clone(), goal_subprompt(&self.vocab, task, g, &obs)?)))
-            .collect();
+            .unzip();
         if self.model.cfg.method == Method::Subs {
             self.subtasks = subtask_list(&self.vocab, task, &obs);
             if self.subtasks.is_none() {
