@@ -12,6 +12,9 @@ apt_install() {
   DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq "$@"
 }
 
+# A C toolchain: rustc links through `cc`, and some dependencies' build scripts compile C.
+command -v cc >/dev/null || apt_install build-essential
+
 # The training loss plots (plotters' text through font-kit) link fontconfig and need a font.
 pkg-config --exists fontconfig 2>/dev/null || apt_install pkg-config libfontconfig1-dev
 [ -n "$(fc-list 2>/dev/null | head -1)" ] || apt_install fontconfig fonts-dejavu-core
