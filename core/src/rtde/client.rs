@@ -245,14 +245,26 @@ impl RtdeClient {
         let deadline = Instant::now() + timeout;
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
-            match self.receive(left)? {
-                ServerMessage::Data(d) => {
-                    let r = self.outputs.as_ref().ok_or(ClientError::Protocol(DecodeError::UnknownRecipe(d.recipe_id)))?;
-                    return r.unpack(&d).map_err(ClientError::Protocol);
-                }
-                ServerMessage::Text(t) => self.messages.push(t),
-                _ => {}
+            let m = self.receive(left)?;
+            if let Some(values) = self.outputs_of(m)? {
+                return Ok(values);
             }
+        }
+    }
+
+    /// An output data package's values; a text message is kept and any other message skipped
+    /// (`None` for both).
+    fn outputs_of(&mut self, m: ServerMessage) -> Result<Option<Vec<Value>>, ClientError> {
+        match m {
+            ServerMessage::Data(d) => {
+                let r = self.outputs.as_ref().ok_or(ClientError::Protocol(DecodeError::UnknownRecipe(d.recipe_id)))?;
+                r.unpack(&d).map(Some).map_err(ClientError::Protocol)
+            }
+            ServerMessage::Text(t) => {
+                self.messages.push(t);
+                Ok(None)
+            }
+            _ => Ok(None),
         }
     }
 
@@ -278,13 +290,9 @@ impl RtdeClient {
     /// The next output package among the packets already framed, if any (text messages are kept).
     fn framed_outputs(&mut self) -> Result<Option<Vec<Value>>, ClientError> {
         while let Some((k, payload)) = self.framer.next_packet().map_err(ClientError::Protocol)? {
-            match ServerMessage::decode_payload(k, &payload).map_err(ClientError::Protocol)? {
-                ServerMessage::Data(d) => {
-                    let r = self.outputs.as_ref().ok_or(ClientError::Protocol(DecodeError::UnknownRecipe(d.recipe_id)))?;
-                    return r.unpack(&d).map(Some).map_err(ClientError::Protocol);
-                }
-                ServerMessage::Text(t) => self.messages.push(t),
-                _ => {}
+            let m = ServerMessage::decode_payload(k, &payload).map_err(ClientError::Protocol)?;
+            if let Some(values) = self.outputs_of(m)? {
+                return Ok(Some(values));
             }
         }
         Ok(None)
