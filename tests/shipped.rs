@@ -2,10 +2,11 @@
 //! load, are the methods and size their names say, are small, and solve held-out seeded
 //! episodes of the lid-closed Place variant in closed loop in the simulator.
 use burn::tensor::Device;
-use istar_core::data::features::{suite_config, ModelSize};
+use istar_core::data::features::ModelSize;
 use istar_core::model::{weights, Method};
 use istar_core::sim::tasks::Variant;
 use istar_core::train::eval::{self, EvalConfig, EVAL_SEED_BASE};
+use istar_core::train::TrainConfig;
 use std::path::PathBuf;
 
 fn shipped(name: &str) -> Vec<u8> {
@@ -28,7 +29,7 @@ fn shipped_weights_are_the_small_models_and_well_under_20_mb() {
     for (file, method) in shipped_models {
         let bytes = shipped(file);
         total += bytes.len();
-        let want = suite_config(method, ModelSize::Small);
+        let want = TrainConfig::new(method, ModelSize::Small, 0).model_config();
         weights::from_bytes(&bytes, &Device::flex(), Some(&want))
             .unwrap_or_else(|e| panic!("{file} is not the small {} model of the suite: {e}", method.name()));
     }

@@ -31,7 +31,7 @@ fn policy_query(c: &mut Criterion) {
     let n = traj.observations.len();
     let mut g = c.benchmark_group("policy_query_batch1_small");
     for method in METHODS {
-        let mut policy = ModelPolicy::new(bench::model(method, ModelSize::Small, 0).expect("model"));
+        let mut policy = ModelPolicy::new(bench::model(method, ModelSize::Small, 0, true).expect("model"));
         policy.begin_task(&traj.task, &traj.start).expect("prompt");
         let mut i = 0usize;
         g.bench_function(method.name(), |b| {
@@ -50,7 +50,7 @@ fn policy_query(c: &mut Criterion) {
 
 fn graph_step(c: &mut Criterion) {
     let traj = trajectory();
-    let model = bench::model(Method::Istar, ModelSize::Small, 0).expect("model");
+    let model = bench::model(Method::Istar, ModelSize::Small, 0, true).expect("model");
     let inputs = bench::batch_inputs(&traj, 1).expect("inputs");
     let device = model.device();
     let out = model.step(&inputs.inputs, None, Default::default()).expect("step");
@@ -71,7 +71,7 @@ fn graph_step(c: &mut Criterion) {
 /// all `max_objects` slots, the padded ones masked (what it ran before).
 fn object_token_padding(c: &mut Criterion) {
     let traj = trajectory();
-    let model = bench::model(Method::Goal, ModelSize::Small, 0).expect("model");
+    let model = bench::model(Method::Goal, ModelSize::Small, 0, true).expect("model");
     let mut g = c.benchmark_group("policy_backbone_batch1_small");
     for (name, tokens) in [("object_tokens", 0), ("all_slots_padded", model.cfg.max_objects)] {
         let input = bench::backbone_input(&model, &traj, tokens).expect("inputs");
@@ -86,7 +86,7 @@ fn batch_query(c: &mut Criterion) {
     let mut g = c.benchmark_group("policy_query_batch64_small");
     g.sample_size(10);
     for method in [Method::Goal, Method::Istar] {
-        let model = bench::model(method, ModelSize::Small, 0).expect("model");
+        let model = bench::model(method, ModelSize::Small, 0, true).expect("model");
         g.bench_function(method.name(), |b| b.iter(|| bench::batch_query(&model, &inputs, None).expect("query")));
     }
     g.finish();
@@ -98,7 +98,7 @@ fn train_step(c: &mut Criterion) {
     let mut g = c.benchmark_group("train_step_batch32_small");
     g.sample_size(10);
     for method in [Method::Goal, Method::Istar] {
-        let mut step = bench::TrainStep::new(method, ModelSize::Small, 0, &data, 32).expect("model");
+        let mut step = bench::TrainStep::new(method, ModelSize::Small, 0, true, &data, 32).expect("model");
         g.bench_function(method.name(), |b| b.iter(|| step.step().expect("step")));
     }
     g.finish();

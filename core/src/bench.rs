@@ -7,7 +7,7 @@
 //! freshly initialised from a seed.
 use crate::agent::{AgentError, ModelPolicy};
 use crate::data::demos::{self, Dataset, DemoConfig, PredicateLabeller};
-use crate::data::features::{chunk_actions, encode, suite_config, ModelSize};
+use crate::data::features::{chunk_actions, encode, ModelSize};
 use crate::data::vocab::Vocab;
 use crate::model::tensors::to_vec;
 use crate::model::{ActionPrediction, GraphState, IstarModel, Method, ModelError, PromptToken, Stage, StepExtras, StepInput, StepTarget};
@@ -104,11 +104,15 @@ pub fn trajectory(variant: Variant, seed: u64) -> Result<Trajectory, String> {
     Ok(Trajectory { task, start, observations })
 }
 
-/// A freshly initialised model of the real-world suite.
-pub fn model(method: Method, size: ModelSize, seed: u64) -> Result<IstarModel, ModelError> {
+/// A freshly initialised model of the real-world suite as `istar train` builds it: with
+/// `shared_trunk` the pre-action methods share the lower half of the policy's backbone (the
+/// shipped layout), without it they run two whole instances (the layout before).
+pub fn model(method: Method, size: ModelSize, seed: u64, shared_trunk: bool) -> Result<IstarModel, ModelError> {
     let device = Device::flex();
     device.seed(seed);
-    IstarModel::init(&suite_config(method, size), &device)
+    let mut cfg = TrainConfig::new(method, size, seed);
+    cfg.shared_trunk = shared_trunk;
+    IstarModel::init(&cfg.model_config(), &device)
 }
 
 /// Per-query timings of [`time_queries`], in milliseconds.
@@ -293,11 +297,12 @@ pub struct TrainStep {
 
 impl TrainStep {
     /// `batch` samples spread over the dataset, a freshly initialised model and Adam.
-    pub fn new(method: Method, size: ModelSize, seed: u64, data: &Dataset, batch: usize) -> Result<Self, String> {
+    pub fn new(method: Method, size: ModelSize, seed: u64, shared_trunk: bool, data: &Dataset, batch: usize) -> Result<Self, String> {
         if data.samples.is_empty() || batch == 0 {
             return Err("a training step needs samples and a batch of at least 1".into());
         }
-        let cfg = TrainConfig::new(method, size, seed);
+        let mut cfg = TrainConfig::new(method, size, seed);
+        cfg.shared_trunk = shared_trunk;
         let device = Device::flex().autodiff();
         device.seed(seed);
         let model = IstarModel::init(&cfg.model_config(), &device).map_err(|e| e.to_string())?;

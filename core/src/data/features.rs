@@ -69,7 +69,11 @@ pub fn suite_config(method: Method, size: ModelSize) -> IstarConfig {
     let base = match size {
         ModelSize::Small => IstarConfig::small(method),
         ModelSize::Large => IstarConfig::large(method),
-        ModelSize::Tiny => IstarConfig::tiny(method).with_d_model(48).with_max_prompt_len(32).with_head_hidden(64),
+        ModelSize::Tiny => IstarConfig::tiny(method)
+            .with_d_model(48)
+            .with_n_layers(2)
+            .with_max_prompt_len(32)
+            .with_head_hidden(64),
     };
     base.with_vocab_size(Vocab::suite().len())
         .with_obj_feat_dim(OBJ_FEAT_DIM)

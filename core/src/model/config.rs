@@ -126,6 +126,14 @@ pub struct IstarConfig {
     /// Feed-forward width of the backbones.
     #[config(default = 768)]
     pub d_ff: usize,
+    /// Lower layers of the action policy's backbone that the pre-action module shares with it
+    /// (the trunk). 0: two separate instances of `n_layers` layers each. k > 0: the concepts of
+    /// eq. 1 are read after layer k of the policy's own backbone, and its layers k+1..n_layers
+    /// act on the subprompt and the trunk's scene tokens, as in the paper's OpenVLA-OFT
+    /// integration ("Model Integration and Architectural Details": the lower layers extract the
+    /// prompt embeddings, the remaining layers are reused for action generation).
+    #[config(default = 0)]
+    pub shared_layers: usize,
     /// Attention heads of the concept graph (eq. 6) and projector.
     #[config(default = 4)]
     pub graph_heads: usize,
@@ -218,6 +226,35 @@ impl IstarConfig {
             .with_rot_bins(4)
     }
 
+    /// Reads a configuration as weight files store it (JSON). A field that the file lacks, one
+    /// added after it was written, takes its default, and every default reproduces the model
+    /// from before its field existed (`shared_layers` 0: two whole instances).
+    pub fn from_json(json: &[u8]) -> Result<Self, String> {
+        let mut value: serde_json::Value = serde_json::from_slice(json).map_err(|e| e.to_string())?;
+        let method = value
+            .get("method")
+            .cloned()
+            .ok_or_else(|| "missing field `method`".to_string())
+            .and_then(|m| serde_json::from_value::<Method>(m).map_err(|e| e.to_string()))?;
+        let defaults = serde_json::to_value(Self::new(method)).map_err(|e| e.to_string())?;
+        if let (Some(fields), serde_json::Value::Object(defaults)) = (value.as_object_mut(), defaults) {
+            for (key, default) in defaults {
+                fields.entry(key).or_insert(default);
+            }
+        }
+        serde_json::from_value(value).map_err(|e| e.to_string())
+    }
+
+    /// Layers of the pre-action backbone: the shared trunk, or a whole instance.
+    pub fn pre_action_layers(&self) -> usize {
+        if self.shared_layers > 0 { self.shared_layers } else { self.n_layers }
+    }
+
+    /// Layers the action policy runs on its own (above the trunk when one is shared).
+    pub fn policy_layers(&self) -> usize {
+        self.n_layers - self.shared_layers
+    }
+
     /// Graph nodes N = object slots + one action node.
     pub fn n_nodes(&self) -> usize {
         self.max_objects + 1
@@ -249,8 +286,15 @@ impl IstarConfig {
             || self.subprompt_len == 0
             || self.chunk_len == 0
             || self.action_dim == 0
+            || self.n_layers == 0
         {
             return bad("sizes must be positive");
+        }
+        if self.shared_layers > 0 && !self.method.has_pre_action() {
+            return bad("shared_layers needs a method with a pre-action module");
+        }
+        if self.shared_layers >= self.n_layers {
+            return bad("shared_layers must leave the action policy at least one layer of its own (shared_layers < n_layers)");
         }
         if self.temperature <= 0.0 {
             return bad("temperature must be positive");

@@ -94,16 +94,19 @@ pub struct Backbone {
 }
 
 impl Backbone {
+    /// A whole instance of `cfg.n_layers` layers.
     pub fn init(cfg: &IstarConfig, device: &Device) -> Self {
+        Self::init_layers(cfg, cfg.n_layers, device)
+    }
+
+    /// An instance of `layers` transformer layers (a shared trunk has fewer than `n_layers`).
+    pub fn init_layers(cfg: &IstarConfig, layers: usize, device: &Device) -> Self {
         Self {
             object_in: LinearConfig::new(cfg.obj_feat_dim, cfg.d_model).init(device),
             proprio_in: LinearConfig::new(cfg.proprio_dim, cfg.d_model).init(device),
             segment: EmbeddingConfig::new(4, cfg.d_model).with_initializer(EMBED_INIT).init(device),
             slot: EmbeddingConfig::new(cfg.max_objects, cfg.d_model).with_initializer(EMBED_INIT).init(device),
-            encoder: TransformerEncoderConfig::new(cfg.d_model, cfg.d_ff, cfg.n_heads, cfg.n_layers)
-                .with_dropout(0.0)
-                .with_norm_first(true)
-                .init(device),
+            encoder: encoder_layers(cfg, layers, device),
             norm: LayerNormConfig::new(cfg.d_model).init(device),
         }
     }
@@ -117,6 +120,18 @@ impl Backbone {
     /// Runs the backbone. `prompt [B, L, d]` with `prompt_pad [B, L]` (true = padding), the scene,
     /// and `extra [B, E, d]` tokens appended last (always valid). Output `[B, L + M + 1 + E, d]`.
     pub fn forward(
+        &self,
+        prompt: Tensor<3>,
+        prompt_pad: Tensor<2, Bool>,
+        scene: &SceneBatch,
+        extra: Option<Tensor<3>>,
+    ) -> Tensor<3> {
+        self.norm.forward(self.stream(prompt, prompt_pad, scene, extra)) // [B, T, d]
+    }
+
+    /// [`Backbone::forward`] without the final LayerNorm: the residual stream after the last
+    /// layer, which the layers above a shared trunk continue. `[B, L + M + 1 + E, d]`.
+    pub fn stream(
         &self,
         prompt: Tensor<3>,
         prompt_pad: Tensor<2, Bool>,
@@ -149,7 +164,14 @@ impl Backbone {
         }
         let x = Tensor::cat(parts, 1); // [B, T, d]
         let pad = Tensor::cat(pads, 1); // [B, T]
-        let x = self.encoder.forward(TransformerEncoderInput::new(x).mask_pad(pad)); // [B, T, d]
-        self.norm.forward(x) // [B, T, d]
+        self.encoder.forward(TransformerEncoderInput::new(x).mask_pad(pad)) // [B, T, d]
     }
+}
+
+/// `layers` pre-LN transformer encoder layers of the configured width.
+pub fn encoder_layers(cfg: &IstarConfig, layers: usize, device: &Device) -> TransformerEncoder {
+    TransformerEncoderConfig::new(cfg.d_model, cfg.d_ff, cfg.n_heads, layers)
+        .with_dropout(0.0)
+        .with_norm_first(true)
+        .init(device)
 }

@@ -11,6 +11,36 @@ use burn::tensor::{Bool, Device, Tensor};
 use super::tensors::{float3, SceneBatch};
 use super::IstarConfig;
 
+/// The pairwise edge embeddings of eq. 6 in factored form. The edge MLP's last layer is linear,
+/// so `E_ij = mask_ij (W2 g_ij + b2)` with `g_ij` its hidden layer: the attention applies `W2` to
+/// `q_i` and to the attention-weighted `g`, never to every pair, and no `[B, N, N, d]` tensor is
+/// built.
+#[derive(Clone, Debug)]
+pub struct EdgeTerms {
+    /// `mask_ij g_ij`: the edge MLP's hidden layer per pair, zero where there is no edge. `[B, N, N, k]`
+    pub hidden: Tensor<4>,
+    /// 1 where an edge exists (between two object slots of the scene), else 0. `[B, N, N]`
+    pub mask: Tensor<3>,
+    /// `W2`. `[k, d]`
+    pub weight: Tensor<2>,
+    /// `b2`. `[d]`
+    pub bias: Option<Tensor<1>>,
+}
+
+impl EdgeTerms {
+    /// The edge embeddings themselves, `E_ij = mask_ij (W2 g_ij + b2)`. `[B, N, N, d]`
+    pub fn embeddings(&self) -> Tensor<4> {
+        let [b, n, _, k] = self.hidden.dims();
+        let d = self.weight.dims()[1];
+        let mut e = self.hidden.clone().reshape([b * n, n, k]).matmul(self.weight.clone().unsqueeze_dim::<3>(0)); // [B·N, N, d]
+        if let Some(bias) = &self.bias {
+            let mask = self.mask.clone().reshape([b * n, n, 1]);
+            e = e + mask * bias.clone().reshape([1, 1, d]);
+        }
+        e.reshape([b, n, n, d])
+    }
+}
+
 /// Multi-head attention written out with tensor ops, with optional pairwise edge embeddings:
 /// `score_ij = q_i·(k_j + e_ij)/√dh`, `out_i = Σ_j a_ij (v_j + e_ij)`.
 #[derive(Module, Debug)]
@@ -40,7 +70,7 @@ impl MultiHeadAttention {
     }
 
     /// `queries [B, Nq, d]` attend to `keys_values [B, Nk, d]`. `key_pad [B, Nk]` and
-    /// `blocked [B, Nq, Nk]` are true where attention is forbidden; `edges [B, Nq, Nk, d]`.
+    /// `blocked [B, Nq, Nk]` are true where attention is forbidden; `edges` need Nq = Nk = N.
     /// Returns the output `[B, Nq, d]` and the weights `[B, H, Nq, Nk]`.
     pub fn forward(
         &self,
@@ -48,7 +78,7 @@ impl MultiHeadAttention {
         keys_values: Tensor<3>,
         key_pad: Option<Tensor<2, Bool>>,
         blocked: Option<Tensor<3, Bool>>,
-        edges: Option<Tensor<4>>,
+        edges: Option<&EdgeTerms>,
     ) -> (Tensor<3>, Tensor<4>) {
         let [b, nq, d] = queries.dims();
         let nk = keys_values.dims()[1];
@@ -57,12 +87,21 @@ impl MultiHeadAttention {
         let k = self.heads(self.key.forward(keys_values.clone())); // [B, H, Nk, dh]
         let v = self.heads(self.value.forward(keys_values)); // [B, H, Nk, dh]
         let mut scores = q.clone().matmul(k.swap_dims(2, 3)); // [B, H, Nq, Nk]
-        let edges = edges.map(|e| {
-            e.reshape([b, nq, nk, h, dh]).permute([0, 3, 1, 2, 4]) // [B, H, Nq, Nk, dh]
+        // W2 per head, [1, H, k, dh], and the mask as [B, 1, N, N].
+        let edge_heads = edges.map(|e| {
+            let kk = e.weight.dims()[0];
+            let w2 = e.weight.clone().reshape([1, kk, h, dh]).swap_dims(1, 2); // [1, H, k, dh]
+            (e, w2, e.mask.clone().unsqueeze_dim::<4>(1))
         });
-        if let Some(e) = &edges {
-            let q5 = q.unsqueeze_dim::<5>(3).repeat_dim(3, nk); // [B, H, Nq, Nk, dh]
-            scores = scores + (q5 * e.clone()).sum_dim(4).reshape([b, h, nq, nk]);
+        if let Some((e, w2, mask)) = &edge_heads {
+            // q_i·e_ij = (W2ᵀ q_i)·(mask_ij g_ij) + mask_ij (q_i·b2).
+            let qw = q.clone().matmul(w2.clone().swap_dims(2, 3)); // [B, H, Nq, k]
+            let pair = qw.swap_dims(1, 2).matmul(e.hidden.clone().swap_dims(2, 3)).swap_dims(1, 2); // [B, H, Nq, Nk]
+            scores = scores + pair;
+            if let Some(bias) = &e.bias {
+                let qb = (q.clone() * bias.clone().reshape([1, h, 1, dh])).sum_dim(3); // [B, H, Nq, 1]
+                scores = scores + mask.clone() * qb;
+            }
         }
         let mut scores = scores.div_scalar((dh as f32).sqrt()); // [B, H, Nq, Nk]
         if let Some(pad) = key_pad {
@@ -75,9 +114,14 @@ impl MultiHeadAttention {
         }
         let weights = softmax(scores, 3); // [B, H, Nq, Nk]
         let mut out = weights.clone().matmul(v); // [B, H, Nq, dh]
-        if let Some(e) = edges {
-            let w5 = weights.clone().unsqueeze_dim::<5>(4).repeat_dim(4, dh); // [B, H, Nq, Nk, dh]
-            out = out + (w5 * e).sum_dim(3).reshape([b, h, nq, dh]);
+        if let Some((e, w2, mask)) = edge_heads {
+            // Σ_j a_ij e_ij = (Σ_j a_ij mask_ij g_ij) W2 + (Σ_j a_ij mask_ij) b2.
+            let ag = weights.clone().swap_dims(1, 2).matmul(e.hidden.clone()).swap_dims(1, 2); // [B, H, Nq, k]
+            out = out + ag.matmul(w2); // [B, H, Nq, dh]
+            if let Some(bias) = &e.bias {
+                let reach = (weights.clone() * mask).sum_dim(3); // [B, H, Nq, 1]
+                out = out + reach * bias.clone().reshape([1, h, 1, dh]);
+            }
         }
         let out = out.swap_dims(1, 2).reshape([b, nq, d]); // [B, Nq, d]
         (self.output.forward(out), weights)
@@ -115,7 +159,8 @@ impl GruCell {
     }
 }
 
-/// Edge MLP over pairwise object geometry (relative position, distance) → `[B, N, N, d]`.
+/// Edge MLP over pairwise object geometry (relative position, distance) → `[B, N, N, d]` edge
+/// embeddings, handed to the attention as [`EdgeTerms`].
 #[derive(Module, Debug)]
 pub struct EdgeMlp {
     pub fc1: Linear,
@@ -130,9 +175,9 @@ impl EdgeMlp {
         }
     }
 
-    /// Edge embeddings for the graph's N = M + 1 nodes; zero for pairs with the action node or an
-    /// empty slot. Output `[B, N, N, d]`.
-    pub fn forward(&self, scene: &SceneBatch, n_nodes: usize) -> Tensor<4> {
+    /// The edge terms for the graph's N = M + 1 nodes: no edge between the action node or an
+    /// empty slot and any node.
+    pub fn forward(&self, scene: &SceneBatch, n_nodes: usize) -> EdgeTerms {
         let [b, m, f] = scene.obj_feats.dims();
         let device = scene.obj_feats.device();
         let n = n_nodes;
@@ -156,10 +201,11 @@ impl EdgeMlp {
             }
         }
         let geo = float3(geo, [b * n, n, 4], &device); // [B·N, N, 4]
-        let valid = float3(valid, [b * n, n, 1], &device); // [B·N, N, 1]
-        let e = self.fc2.forward(gelu(self.fc1.forward(geo))); // [B·N, N, d]
-        let d = e.dims()[2];
-        (e * valid.repeat_dim(2, d)).reshape([b, n, n, d]) // [B, N, N, d]
+        let mask = float3(valid, [b, n, n], &device); // [B, N, N]
+        let g = gelu(self.fc1.forward(geo)); // [B·N, N, k]
+        let k = g.dims()[2];
+        let hidden = g.reshape([b, n, n, k]) * mask.clone().unsqueeze_dim::<4>(3); // [B, N, N, k]
+        EdgeTerms { hidden, mask, weight: self.fc2.weight.val(), bias: self.fc2.bias.as_ref().map(|p| p.val()) }
     }
 }
 
@@ -233,7 +279,7 @@ impl ConceptGraph {
     pub fn relational_reasoning(
         &self,
         fused: Tensor<3>,
-        edges: Option<Tensor<4>>,
+        edges: Option<&EdgeTerms>,
         node_pad: Tensor<2, Bool>,
     ) -> (Tensor<3>, Tensor<4>) {
         self.attention.forward(fused.clone(), fused, Some(node_pad), None, edges)
@@ -252,8 +298,8 @@ impl ConceptGraph {
         let hidden = self.dynamic_positional_encoding(h_prev, gated.clone()); // [B, N, d]
         let (pe_gated, order_gate) = self.order_gate(hidden.clone()); // [B, N, d]
         let fused = Self::fusion(gated.clone(), pe_gated); // [B, N, d]
-        let edges = self.edges.as_ref().map(|mlp| mlp.forward(scene, n)); // [B, N, N, d]
-        let (attn, attention) = self.relational_reasoning(fused.clone(), edges, node_pad);
+        let edges = self.edges.as_ref().map(|mlp| mlp.forward(scene, n));
+        let (attn, attention) = self.relational_reasoning(fused.clone(), edges.as_ref(), node_pad);
         let out = self.norm.forward(fused.clone() + attn); // [B, N, d]
         GraphOutput { attr_gate, gated, hidden, order_gate, fused, out, attention }
     }

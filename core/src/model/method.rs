@@ -158,21 +158,24 @@ fn cosine(a: &[f32], b: &[f32]) -> f32 {
 }
 
 /// Concept extraction (eq. 1): (v_obj_t, v_act_t) = Enc(c, o_t, a_{t-1}); a_0 = 0.
-/// Returns object concepts `[B, M, d]` and the action concept `[B, d]`.
+/// Returns object concepts `[B, M, d]`, the action concept `[B, d]`, and the encoder's residual
+/// stream `[B, L + M + 2, d]` (before its final LayerNorm), which the action policy's upper
+/// layers continue when the encoder is the trunk they share.
 pub fn concept_extraction(
     encoder: &Backbone,
     prompt: Tensor<3>,
     prompt_pad: Tensor<2, Bool>,
     scene: &SceneBatch,
     prev_action: Tensor<2>,
-) -> (Tensor<3>, Tensor<2>) {
+) -> (Tensor<3>, Tensor<2>, Tensor<3>) {
     let [b, l, d] = prompt.dims();
     let m = scene.obj_feats.dims()[1];
-    let y = encoder.forward(prompt, prompt_pad, scene, Some(prev_action.unsqueeze_dim::<3>(1)));
+    let stream = encoder.stream(prompt, prompt_pad, scene, Some(prev_action.unsqueeze_dim::<3>(1)));
+    let y = encoder.norm.forward(stream.clone()); // [B, T, d]
     let v_obj = y.clone().slice([0..b, l..l + m, 0..d]); // [B, M, d]
     let t = y.dims()[1];
     let v_act = y.slice([0..b, t - 1..t, 0..d]).reshape([b, d]); // [B, d]
-    (v_obj, v_act)
+    (v_obj, v_act, stream)
 }
 
 impl IstarModel {
@@ -182,7 +185,9 @@ impl IstarModel {
         let m = cfg.method;
         Ok(Self {
             prompt: PromptEncoder::init(cfg, device),
-            pre_action: m.has_pre_action().then(|| Backbone::init(cfg, device)),
+            pre_action: m
+                .has_pre_action()
+                .then(|| Backbone::init_layers(cfg, cfg.pre_action_layers(), device)),
             bridge: m
                 .has_stack_bridge()
                 .then(|| LinearConfig::new(cfg.d_model, cfg.d_model).init(device)),
@@ -313,13 +318,18 @@ impl IstarModel {
         let mut nodes = None;
         let mut node_pad = None;
         let mut new_action = None;
+        let mut trunk_scene = None; // the shared trunk's object and proprio states, [B, M' + 1, d]
         if let Some(pre) = &self.pre_action {
             let prev_action = state
                 .as_ref()
                 .map(|s| s.action.clone())
                 .unwrap_or_else(|| Tensor::zeros([b, d], &device)); // a_{t-1}, [B, d]
-            let (v_obj, v_act) =
+            let (v_obj, v_act, stream) =
                 concept_extraction(pre, goal.clone(), goal_pad.clone(), &scene, prev_action); // [B, M', d]
+            if cfg.shared_layers > 0 {
+                let (l, m_tok) = (goal.dims()[1], v_obj.dims()[1]);
+                trunk_scene = Some(stream.slice([0..b, l..l + m_tok + 1, 0..d]));
+            }
             // Every slot is a node; slots beyond the batch's objects are empty (zero, masked).
             let m_tok = v_obj.dims()[1];
             let mut parts = vec![v_obj];
@@ -364,7 +374,8 @@ impl IstarModel {
             _ => None,
         };
 
-        // Conditioning of the action policy: goal ++ (subtasks | subprompt | bridged nodes).
+        // Conditioning of the action policy: goal ++ (subtasks | subprompt | bridged nodes);
+        // above a shared trunk, which has read the goal already, the second part alone.
         let (cond, cond_pad) = match cfg.method {
             super::Method::Goal => (goal, goal_pad), // [B, L, d]
             super::Method::Subs => {
@@ -375,7 +386,10 @@ impl IstarModel {
                 let bridge = self.bridge.as_ref().expect("Stacked has a bridge");
                 let extra = bridge.forward(nodes.clone().expect("Stacked has nodes")); // [B, N, d]
                 let pad = node_pad.clone().expect("Stacked has nodes");
-                (Tensor::cat(vec![goal, extra], 1), Tensor::cat(vec![goal_pad, pad], 1))
+                match trunk_scene {
+                    Some(_) => (extra, pad),
+                    None => (Tensor::cat(vec![goal, extra], 1), Tensor::cat(vec![goal_pad, pad], 1)),
+                }
             }
             _ => {
                 let sp = subprompt.clone().expect("projector methods have a subprompt"); // [B, S, d]
@@ -383,12 +397,23 @@ impl IstarModel {
                 // Subprompts are predicted as content; the policy reads them in order.
                 let sp = sp + self.prompt.positions(b, s, &device); // [B, S, d]
                 let pad = Tensor::<2, Bool>::from_data(TensorData::new(vec![false; b * s], [b, s]), &device);
-                (Tensor::cat(vec![goal, sp], 1), Tensor::cat(vec![goal_pad, pad], 1))
+                match trunk_scene {
+                    Some(_) => (sp, pad),
+                    None => (Tensor::cat(vec![goal, sp], 1), Tensor::cat(vec![goal_pad, pad], 1)),
+                }
             }
         }; // [B, L', d]
 
         // Action policy + head.
-        let readout = self.policy.forward(cond, cond_pad, &scene); // [B, d]
+        let readout = match trunk_scene {
+            Some(states) => {
+                let proprio_pad =
+                    Tensor::<2, Bool>::from_data(TensorData::new(vec![false; b], [b, 1]), &device);
+                let pad = Tensor::cat(vec![scene.obj_pad.clone(), proprio_pad], 1); // [B, M' + 1]
+                self.policy.forward_upper(cond, cond_pad, states, pad)
+            }
+            None => self.policy.forward(cond, cond_pad, &scene),
+        }; // [B, d]
         mark(Stage::Policy);
         let raw = self.head.forward(readout); // [B, head_out]
         let action = match cfg.head {

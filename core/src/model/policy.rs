@@ -4,11 +4,12 @@
 #[allow(unused_imports)]
 use crate::prelude::*;
 use burn::module::{Module, Param};
-use burn::nn::{Initializer, LayerNorm, LayerNormConfig, Linear, LinearConfig};
+use burn::nn::transformer::{TransformerEncoder, TransformerEncoderInput};
+use burn::nn::{Embedding, EmbeddingConfig, Initializer, LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::tensor::activation::relu;
-use burn::tensor::{Bool, Device, Tensor};
+use burn::tensor::{Bool, Device, Tensor, TensorData};
 
-use super::encoder::Backbone;
+use super::encoder::{encoder_layers, Backbone, EMBED_INIT};
 use super::tensors::SceneBatch;
 use super::{HeadKind, IstarConfig};
 
@@ -112,32 +113,80 @@ impl ActionHead {
     }
 }
 
-/// The action-generating backbone instance with its readout token.
+/// The action policy's own layers above a shared trunk ([`IstarConfig::shared_layers`]): they
+/// read the conditioning tokens and the trunk's scene token states, with the readout token.
+#[derive(Module, Debug)]
+pub struct UpperLayers {
+    /// Segment embeddings: 0 conditioning, 1 scene token states from the trunk.
+    pub segment: Embedding,
+    pub encoder: TransformerEncoder,
+    pub norm: LayerNorm,
+}
+
+/// The action-generating backbone instance with its readout token: a whole backbone
+/// (`shared_layers = 0`), or the layers above the trunk that it shares with the pre-action
+/// module.
 #[derive(Module, Debug)]
 pub struct ActionPolicy {
-    pub backbone: Backbone,
-    /// Learned readout token appended after the proprio token. `[1, d]`
+    pub backbone: Option<Backbone>,
+    pub upper: Option<UpperLayers>,
+    /// Learned readout token appended last. `[1, d]`
     pub readout: Param<Tensor<2>>,
 }
 
 impl ActionPolicy {
     pub fn init(cfg: &IstarConfig, device: &Device) -> Self {
+        let shared = cfg.shared_layers > 0;
         Self {
-            backbone: Backbone::init(cfg, device),
+            backbone: (!shared).then(|| Backbone::init(cfg, device)),
+            upper: shared.then(|| UpperLayers {
+                segment: EmbeddingConfig::new(2, cfg.d_model).with_initializer(EMBED_INIT).init(device),
+                encoder: encoder_layers(cfg, cfg.policy_layers(), device),
+                norm: LayerNormConfig::new(cfg.d_model).init(device),
+            }),
             readout: Initializer::Normal { mean: 0.0, std: 0.02 }.init([1, cfg.d_model], device),
         }
     }
 
-    /// `conditioning [B, L, d]` (goal ++ extra prompt tokens, `pad [B, L]`) + scene → readout `[B, d]`.
+    fn readout_token(&self, b: usize) -> Tensor<3> {
+        let d = self.readout.dims()[1];
+        self.readout.val().reshape([1, 1, d]).repeat_dim(0, b) // [B, 1, d]
+    }
+
+    /// `conditioning [B, L, d]` (goal ++ extra prompt tokens, `pad [B, L]`) + scene → readout
+    /// `[B, d]`, through the whole backbone.
     pub fn forward(
         &self,
         conditioning: Tensor<3>,
         pad: Tensor<2, Bool>,
         scene: &SceneBatch,
     ) -> Tensor<2> {
+        let backbone = self.backbone.as_ref().expect("a policy without a shared trunk has a whole backbone");
         let [b, _l, d] = conditioning.dims();
-        let readout = self.readout.val().reshape([1, 1, d]).repeat_dim(0, b); // [B, 1, d]
-        let y = self.backbone.forward(conditioning, pad, scene, Some(readout)); // [B, T, d]
+        let y = backbone.forward(conditioning, pad, scene, Some(self.readout_token(b))); // [B, T, d]
+        let t = y.dims()[1];
+        y.slice([0..b, t - 1..t, 0..d]).reshape([b, d]) // [B, d]
+    }
+
+    /// Above a shared trunk: `conditioning [B, L, d]` (`pad [B, L]`) and the trunk's scene token
+    /// states `scene [B, M + 1, d]` (objects and proprio, `scene_pad [B, M + 1]`) → readout `[B, d]`.
+    pub fn forward_upper(
+        &self,
+        conditioning: Tensor<3>,
+        pad: Tensor<2, Bool>,
+        scene: Tensor<3>,
+        scene_pad: Tensor<2, Bool>,
+    ) -> Tensor<2> {
+        let upper = self.upper.as_ref().expect("a policy above a shared trunk has its upper layers");
+        let [b, l, d] = conditioning.dims();
+        let m = scene.dims()[1];
+        let w = upper.segment.weight.val(); // [2, d]
+        let seg = |i: usize, n: usize| w.clone().slice([i..i + 1, 0..d]).reshape([1, 1, d]).repeat_dim(0, b).repeat_dim(1, n);
+        let x = Tensor::cat(vec![conditioning + seg(0, l), scene + seg(1, m), self.readout_token(b)], 1); // [B, T, d]
+        let device = x.device();
+        let readout_pad = Tensor::<2, Bool>::from_bool(TensorData::new(vec![false; b], [b, 1]), &device);
+        let pad = Tensor::cat(vec![pad, scene_pad, readout_pad], 1); // [B, T]
+        let y = upper.norm.forward(upper.encoder.forward(TransformerEncoderInput::new(x).mask_pad(pad)));
         let t = y.dims()[1];
         y.slice([0..b, t - 1..t, 0..d]).reshape([b, d]) // [B, d]
     }

@@ -4,7 +4,7 @@ use std::eprintln;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Tensor};
 
-use super::graph::ConceptGraph;
+use super::graph::{ConceptGraph, MultiHeadAttention};
 use super::loss::order_gate_entropy;
 use super::tensors::{scene_batch, to_vec};
 use super::*;
@@ -31,6 +31,16 @@ fn sample(cfg: &IstarConfig, rng: &mut Lcg, n_obj: usize, prompt: Vec<PromptToke
         objects: (0..n_obj).map(|_| rng.vec(cfg.obj_feat_dim)).collect(),
         proprio: rng.vec(cfg.proprio_dim),
     }
+}
+
+/// The tiny configuration of a method in each backbone layout it has: two whole instances
+/// and, for the pre-action methods, a trunk shared with the action policy.
+fn layouts(method: Method) -> Vec<IstarConfig> {
+    let mut v = vec![IstarConfig::tiny(method)];
+    if method.has_pre_action() {
+        v.push(IstarConfig::tiny(method).with_n_layers(2).with_shared_layers(1));
+    }
+    v
 }
 
 fn toy_batch(cfg: &IstarConfig) -> Vec<StepInput> {
@@ -135,7 +145,7 @@ fn edge_embeddings_change_attention() {
     let act_pad = Tensor::<2, burn::tensor::Bool>::from_data(burn::tensor::TensorData::new(vec![false; 2], [2, 1]), &dev);
     let pad = Tensor::cat(vec![scene.slot_pad.clone(), act_pad], 1);
     let edges = graph.edges.as_ref().unwrap().forward(&scene, n);
-    let (with, w_with) = graph.relational_reasoning(nodes.clone(), Some(edges), pad.clone());
+    let (with, w_with) = graph.relational_reasoning(nodes.clone(), Some(&edges), pad.clone());
     let (without, w_without) = graph.relational_reasoning(nodes, None, pad);
     let d1: f32 = to_vec(with).iter().zip(to_vec(without)).map(|(a, b)| (a - b).abs()).sum();
     let d2: f32 = to_vec(w_with.clone()).iter().zip(to_vec(w_without)).map(|(a, b)| (a - b).abs()).sum();
@@ -150,6 +160,70 @@ fn edge_embeddings_change_attention() {
             }
         }
     }
+}
+
+/// Eq. 6 with the edge embeddings built for every pair, as written:
+/// `score_ij = q_i·(k_j + e_ij)/√dh`, `out_i = Σ_j a_ij (v_j + e_ij)`.
+fn dense_edge_attention(
+    attn: &MultiHeadAttention,
+    x: Tensor<3>,
+    e: Tensor<4>,
+    pad: Tensor<2, burn::tensor::Bool>,
+) -> (Tensor<3>, Tensor<4>) {
+    let [b, n, d] = x.dims();
+    let (h, dh) = (attn.n_heads, d / attn.n_heads);
+    let heads = |t: Tensor<3>| t.reshape([b, n, h, dh]).swap_dims(1, 2);
+    let q = heads(attn.query.forward(x.clone()));
+    let k = heads(attn.key.forward(x.clone()));
+    let v = heads(attn.value.forward(x));
+    let e = e.reshape([b, n, n, h, dh]).permute([0, 3, 1, 2, 4]); // [B, H, N, N, dh]
+    let q5 = q.clone().unsqueeze_dim::<5>(3).repeat_dim(3, n);
+    let scores = q.matmul(k.swap_dims(2, 3)) + (q5 * e.clone()).sum_dim(4).reshape([b, h, n, n]);
+    let mask = pad.reshape([b, 1, 1, n]).repeat_dim(1, h).repeat_dim(2, n);
+    let w = burn::tensor::activation::softmax(scores.div_scalar((dh as f32).sqrt()).mask_fill(mask, -1.0e9), 3);
+    let w5 = w.clone().unsqueeze_dim::<5>(4).repeat_dim(4, dh);
+    let out = w.clone().matmul(v) + (w5 * e).sum_dim(3).reshape([b, h, n, dh]);
+    (attn.output.forward(out.swap_dims(1, 2).reshape([b, n, d])), w)
+}
+
+#[test]
+fn factored_edge_attention_equals_eq_6_with_every_edge_embedding_built() {
+    let cfg = IstarConfig::tiny(Method::Istar);
+    let dev = device();
+    let graph = ConceptGraph::init(&cfg, &dev);
+    let batch = toy_batch(&cfg);
+    let scene = scene_batch(&cfg, &batch, &dev);
+    let n = cfg.n_nodes();
+    let nodes = Tensor::<3>::random([2, n, cfg.d_model], burn::tensor::Distribution::Normal(0.0, 1.0), &dev);
+    let act_pad = Tensor::<2, burn::tensor::Bool>::from_data(burn::tensor::TensorData::new(vec![false; 2], [2, 1]), &dev);
+    let pad = Tensor::cat(vec![scene.slot_pad.clone(), act_pad], 1);
+    let edges = graph.edges.as_ref().unwrap().forward(&scene, n);
+    let (out, w) = graph.relational_reasoning(nodes.clone(), Some(&edges), pad.clone());
+    let (out_ref, w_ref) = dense_edge_attention(&graph.attention, nodes, edges.embeddings(), pad);
+    let e = to_vec(edges.embeddings());
+    assert!(e.iter().any(|v| v.abs() > 1e-3), "the edge embeddings are not all zero");
+    for (what, a, r) in [("output", to_vec(out), to_vec(out_ref)), ("weights", to_vec(w), to_vec(w_ref))] {
+        let worst = a.iter().zip(&r).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        assert!(worst < 1e-4, "{what} differ by {worst}");
+    }
+}
+
+#[test]
+fn a_configuration_written_before_a_field_existed_reads_as_the_model_it_was() {
+    let cfg = IstarConfig::small(Method::Istar).with_shared_layers(2);
+    let json = serde_json::to_string(&cfg).unwrap();
+    assert_eq!(IstarConfig::from_json(json.as_bytes()).unwrap().shared_layers, 2);
+    // A file from before `shared_layers`: two whole instances.
+    let mut old: serde_json::Value = serde_json::from_str(&json).unwrap();
+    old.as_object_mut().unwrap().remove("shared_layers");
+    let read = IstarConfig::from_json(old.to_string().as_bytes()).unwrap();
+    assert_eq!((read.shared_layers, read.n_layers, read.d_model), (0, 4, 192));
+    // Refused with the reason: no method, a field of the wrong type, not JSON.
+    old.as_object_mut().unwrap().remove("method");
+    assert!(IstarConfig::from_json(old.to_string().as_bytes()).unwrap_err().contains("method"));
+    let bad = json.replace("\"d_model\":192", "\"d_model\":\"wide\"");
+    assert!(IstarConfig::from_json(bad.as_bytes()).is_err());
+    assert!(IstarConfig::from_json(b"{ not json").is_err());
 }
 
 #[test]
@@ -178,13 +252,43 @@ fn each_ablation_removes_exactly_its_component() {
     assert!(no_edges.graph < istar.graph);
 }
 
+#[test]
+fn a_shared_trunk_is_the_lower_layers_of_the_policy_backbone() {
+    let dev = device();
+    let shared = IstarConfig::tiny(Method::Istar).with_n_layers(2).with_shared_layers(1);
+    let model = IstarModel::init(&shared, &dev).unwrap();
+    let trunk = model.pre_action.as_ref().unwrap();
+    assert_eq!(trunk.encoder.layers.len(), 1);
+    assert!(model.policy.backbone.is_none());
+    assert_eq!(model.policy.upper.as_ref().unwrap().encoder.layers.len(), 1);
+    // Beside the graph and the projector, iSTAR on a shared trunk has what the goal-only policy
+    // of the same depth has, plus the upper layers' two segment rows and final LayerNorm.
+    let c = model.param_counts();
+    let goal = IstarModel::init(&IstarConfig::tiny(Method::Goal).with_n_layers(2), &dev).unwrap().param_counts();
+    assert_eq!(c.total - c.graph - c.projector, goal.total + 4 * shared.d_model);
+    // It steps, and projects S subprompt tokens for the upper layers.
+    let batch = toy_batch(&shared);
+    let out = model.step(&batch, None, StepExtras::default()).unwrap();
+    assert_eq!(out.subprompt.as_ref().unwrap().dims(), [2, shared.subprompt_len, shared.d_model]);
+    // Refused: a trunk as deep as the whole backbone, and a trunk without a pre-action module.
+    for bad in [IstarConfig::tiny(Method::Istar).with_n_layers(2).with_shared_layers(2), IstarConfig::tiny(Method::Goal).with_n_layers(2).with_shared_layers(1)] {
+        let e = IstarModel::init(&bad, &dev).err().unwrap();
+        assert!(matches!(e, ModelError::BadConfig(_)) && e.to_string().contains("shared_layers"), "{e}");
+    }
+}
+
 fn cfg_bridge(cfg: &IstarConfig) -> usize {
     cfg.d_model * cfg.d_model + cfg.d_model
 }
 
 #[test]
 fn istar_overfits_a_handful_of_samples_and_reads_back_its_subprompt() {
-    let cfg = IstarConfig::tiny(Method::Istar);
+    for cfg in layouts(Method::Istar) {
+        overfit_and_read_back(cfg);
+    }
+}
+
+fn overfit_and_read_back(cfg: IstarConfig) {
     let dev = device();
     dev.seed(5);
     let mut model = IstarModel::init(&cfg, &dev).unwrap();
@@ -214,8 +318,8 @@ fn istar_overfits_a_handful_of_samples_and_reads_back_its_subprompt() {
         model = optim.step(3e-3, model, grads);
     }
     let first = first.unwrap();
-    eprintln!("overfit action loss {first} → {last}");
-    assert!(last < 0.3 * first, "action loss {first} → {last}");
+    eprintln!("overfit action loss {first} → {last} (shared layers {})", cfg.shared_layers);
+    assert!(last < 0.3 * first, "shared layers {}: action loss {first} → {last}", cfg.shared_layers);
     let out = model.step(&batch, None, StepExtras::default()).unwrap();
     let read = model.read_back(&batch, out.subprompt.as_ref().unwrap(), &subs).unwrap();
     for (i, (idx, sim)) in read.iter().enumerate() {
@@ -247,8 +351,8 @@ fn enc_dec_projector_runs_teacher_forced_and_free() {
 #[test]
 fn every_method_steps_and_computes_losses() {
     let dev = device();
-    for m in Method::ALL {
-        let cfg = IstarConfig::tiny(m);
+    for cfg in Method::ALL.into_iter().flat_map(layouts) {
+        let m = cfg.method;
         let model = IstarModel::init(&cfg, &dev).unwrap();
         let batch = toy_batch(&cfg);
         let subs = vec![vec![PromptToken::Word(5)], vec![PromptToken::Word(6), PromptToken::Object(1)]];
@@ -308,8 +412,8 @@ fn a_sample_gets_the_same_outputs_alone_and_in_a_batch_with_more_objects() {
     // 2 object tokens alone and with 3 (one masked) beside sample 0. Over two steps, graph
     // state carried, every method's chunk and subprompt must agree.
     let dev = Device::flex();
-    for method in Method::ALL {
-        let cfg = IstarConfig::tiny(method);
+    for cfg in Method::ALL.into_iter().flat_map(layouts) {
+        let method = (cfg.method, cfg.shared_layers);
         let model = IstarModel::init(&cfg, &dev).unwrap();
         let batch = toy_batch(&cfg);
         let subs: Vec<Vec<PromptToken>> = vec![vec![PromptToken::Word(5)]; 2];

@@ -122,7 +122,7 @@ fn parse(bytes: &[u8]) -> Result<(IstarConfig, &[u8]), WeightsError> {
     if fnv1a(&bytes[..body_end]) != sum {
         return Err(WeightsError::Corrupted);
     }
-    let cfg: IstarConfig = serde_json::from_slice(cfg_bytes).map_err(|e| WeightsError::BadConfig(e.to_string()))?;
+    let cfg = IstarConfig::from_json(cfg_bytes).map_err(WeightsError::BadConfig)?;
     cfg.validate().map_err(|e| WeightsError::BadConfig(e.to_string()))?;
     Ok((cfg, pack))
 }

@@ -56,6 +56,11 @@ pub struct TrainConfig {
     /// The subtask prompt projector (Enc, the paper's default, or EncDec).
     #[serde(default = "enc_projector")]
     pub projector: ProjectorKind,
+    /// Pre-action methods share the lower half of the action policy's backbone as their
+    /// concept encoder ([`IstarConfig::shared_layers`] = `n_layers / 2`) instead of running a
+    /// second whole instance. Absent in checkpoints written before it: two instances.
+    #[serde(default)]
+    pub shared_trunk: bool,
     /// Optimizer steps.
     pub steps: usize,
     /// Episodes played side by side = batch size.
@@ -86,6 +91,7 @@ impl TrainConfig {
             size,
             suite: Suite::RealWorld,
             projector: ProjectorKind::Enc,
+            shared_trunk: true,
             steps: 1500,
             lanes: 32,
             lr: 1e-3,
@@ -108,7 +114,9 @@ impl TrainConfig {
             Suite::RealWorld => suite_config(self.method, self.size),
             Suite::Vima => crate::vima::input::vima_config(self.method, self.size),
         };
+        let shared = if self.shared_trunk && self.method.has_pre_action() { base.n_layers / 2 } else { 0 };
         base.with_projector(self.projector)
+            .with_shared_layers(shared)
             .with_w_action(self.w_action)
             .with_w_structure(self.w_structure)
             .with_w_subprompt(self.w_subprompt)

@@ -318,6 +318,8 @@ impl TableConfig {
         let mut c = TrainConfig::new(row.method, if self.tiny { ModelSize::Tiny } else { row.size }, self.train_seed);
         c.suite = Suite::Vima;
         c.projector = row.projector;
+        // Table 1 compares two whole backbone instances (iSTAR on VIMA-Small, Stacked).
+        c.shared_trunk = false;
         c.steps = self.steps;
         c.lanes = self.lanes;
         c.lr = self.lr;

@@ -17,6 +17,11 @@ pub struct BenchArgs {
     /// Methods (goal, subs, istar, stacked, no-graph, no-align, no-entropy), comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "goal,subs,istar")]
     methods: Vec<String>,
+    /// Backbone layouts of the pre-action methods: "shared" (the lower half of the policy's
+    /// backbone is the concept encoder, as shipped) and "separate" (two whole instances, the
+    /// layout before), comma-separated. Goal and subs have one backbone either way.
+    #[arg(long, value_delimiter = ',', default_value = "shared,separate")]
+    layouts: Vec<String>,
     /// Model sizes (small, large, tiny), comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "small")]
     sizes: Vec<String>,
@@ -79,6 +84,44 @@ fn parse_methods(v: &[String]) -> Result<Vec<Method>, String> {
         .collect()
 }
 
+/// `--layouts` as `shared_trunk` flags, shared first.
+fn parse_layouts(v: &[String]) -> Result<Vec<bool>, String> {
+    let mut out = Vec::new();
+    for s in v {
+        let shared = match s.trim() {
+            "shared" => true,
+            "separate" => false,
+            other => return Err(format!("unknown layout '{other}' (known: shared, separate)")),
+        };
+        if !out.contains(&shared) {
+            out.push(shared);
+        }
+    }
+    out.sort_by_key(|s| !s);
+    Ok(out)
+}
+
+/// The layouts a method is timed in: the pre-action methods in each of `layouts`, the others in
+/// their one layout.
+fn layouts_of(method: Method, layouts: &[bool]) -> Vec<bool> {
+    if method.has_pre_action() { layouts.to_vec() } else { vec![true] }
+}
+
+/// A row's layout, as the JSON names it.
+fn layout_name(method: Method, shared: bool) -> &'static str {
+    match (method.has_pre_action(), shared) {
+        (false, _) => "one-instance",
+        (true, true) => "shared-trunk",
+        (true, false) => "two-instances",
+    }
+}
+
+/// A row's label in the tables: the method and size, and "2x" for two whole instances.
+fn row_label(r: &Value) -> String {
+    let two = if r["layout"] == "two-instances" { " 2x" } else { "" };
+    format!("{} {}{two}", r["method"].as_str().unwrap_or(""), r["size"].as_str().unwrap_or(""))
+}
+
 fn parse_sizes(v: &[String]) -> Result<Vec<ModelSize>, String> {
     v.iter().map(|s| s.trim().parse::<ModelSize>()).collect()
 }
@@ -93,17 +136,21 @@ fn pooled(runs: &[Stats]) -> Value {
 pub fn bench(a: BenchArgs) -> Result<(), String> {
     let methods = parse_methods(&a.methods)?;
     let sizes = parse_sizes(&a.sizes)?;
-    if methods.is_empty() || sizes.is_empty() {
-        return Err("give at least one method and one size".into());
+    let layouts = parse_layouts(&a.layouts)?;
+    if methods.is_empty() || sizes.is_empty() || layouts.is_empty() {
+        return Err("give at least one method, one size and one layout".into());
     }
     if a.describe {
         let mut models = Vec::new();
         for &size in &sizes {
             for &method in &methods {
-                let model = bench::model(method, size, a.seed).map_err(|e| e.to_string())?;
-                let mut d = serde_json::to_value(describe(&model)).map_err(|e| e.to_string())?;
-                d["size"] = json!(size.name());
-                models.push(d);
+                for shared in layouts_of(method, &layouts) {
+                    let model = bench::model(method, size, a.seed, shared).map_err(|e| e.to_string())?;
+                    let mut d = serde_json::to_value(describe(&model)).map_err(|e| e.to_string())?;
+                    d["size"] = json!(size.name());
+                    d["layout"] = json!(layout_name(method, shared));
+                    models.push(d);
+                }
             }
         }
         let doc = json!({ "command": "bench --describe", "models": models });
@@ -121,8 +168,10 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
     let mut policies = Vec::new();
     for &size in &sizes {
         for &method in &methods {
-            labels.push((method, size));
-            policies.push(ModelPolicy::new(bench::model(method, size, a.seed).map_err(|e| e.to_string())?));
+            for shared in layouts_of(method, &layouts) {
+                labels.push((method, size, shared));
+                policies.push(ModelPolicy::new(bench::model(method, size, a.seed, shared).map_err(|e| e.to_string())?));
+            }
         }
     }
     let batch_in = bench::batch_inputs(&traj, a.batch)?;
@@ -142,54 +191,63 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
             }
         }
         for (i, policy) in policies.iter().enumerate() {
-            let (method, size) = labels[i];
-            let label = format!("{} {}", method.name(), size.name());
+            let (method, size, shared) = labels[i];
+            let label = format!("{} {} ({})", method.name(), size.name(), layout_name(method, shared));
             // Before/after of one hot-spot fix: the policy backbone over the scene's object
             // tokens (now) and over every slot with the empty ones masked (before), in turns.
-            let (in_trim, in_pad) = (bench::backbone_input(policy.model(), &traj, 0)?, bench::backbone_input(policy.model(), &traj, usize::MAX)?);
-            let (t, p) = bench::time_policy_backbone(policy.model(), &in_trim, &in_pad, a.warmup, a.queries);
-            trimmed[i].push(median(&t));
-            padded[i].push(median(&p));
+            // (A policy above a shared trunk has no whole backbone to time alone.)
+            if policy.model().policy.backbone.is_some() {
+                let (in_trim, in_pad) = (bench::backbone_input(policy.model(), &traj, 0)?, bench::backbone_input(policy.model(), &traj, usize::MAX)?);
+                let (t, p) = bench::time_policy_backbone(policy.model(), &in_trim, &in_pad, a.warmup, a.queries);
+                trimmed[i].push(median(&t));
+                padded[i].push(median(&p));
+            }
             let b = bench::time_batch(policy.model(), &batch_in, 1, a.batch_reps).map_err(|e| format!("{label}: {e}"))?;
             batch_ms[i].push(median(&b));
             if let Some(d) = &data {
-                let mut step = bench::TrainStep::new(method, size, a.seed, d, a.train_batch)?;
+                let mut step = bench::TrainStep::new(method, size, a.seed, shared, d, a.train_batch)?;
                 train_ms[i].push(median(&bench::time_train_steps(&mut step, 1, a.train_steps)?));
             }
         }
     }
     let mut rows = Vec::new();
     for (i, policy) in policies.iter().enumerate() {
-        let (method, size) = labels[i];
+        let (method, size, shared) = labels[i];
         let per_batch = median(&batch_ms[i]);
         let components: serde_json::Map<String, Value> =
             stages[i].iter().map(|(s, v)| (s.name().to_string(), json!({ "median_ms": median(v), "runs": v }))).collect();
         rows.push(json!({
-            "method": method.name(), "size": size.name(), "params": policy.model().param_counts().total,
+            "method": method.name(), "size": size.name(), "layout": layout_name(method, shared),
+            "params": policy.model().param_counts().total,
             "query_batch1": pooled(&query[i]),
             "components": components,
             "unaccounted_ms": median(&other[i]),
-            "policy_backbone_object_tokens": {
+            "policy_backbone_object_tokens": (!trimmed[i].is_empty()).then(|| json!({
                 "scene_objects_ms": median(&trimmed[i]), "all_slots_padded_ms": median(&padded[i]),
                 "runs_scene_objects_ms": trimmed[i], "runs_all_slots_padded_ms": padded[i],
-            },
+            })),
             "batch": { "size": a.batch, "ms_per_batch": per_batch, "queries_per_s": a.batch as f64 * 1e3 / per_batch, "runs_ms": batch_ms[i] },
             "train_step": (!train_ms[i].is_empty()).then(|| json!({ "batch": a.train_batch, "median_ms": median(&train_ms[i]), "runs_ms": train_ms[i] })),
         }));
     }
     // The targets: small iSTAR under 5 ms at batch 1 on one core, at most 1.3x goal.
-    let p50 = |m: &str, s: &str| {
-        rows.iter().find(|r| r["method"] == m && r["size"] == s).and_then(|r| r["query_batch1"]["p50_ms"].as_f64())
+    let p50 = |m: &str, s: &str, layout: &str| {
+        rows.iter()
+            .find(|r| r["method"] == m && r["size"] == s && r["layout"] == layout)
+            .and_then(|r| r["query_batch1"]["p50_ms"].as_f64())
     };
     let mut targets = Vec::new();
     for &size in &sizes {
-        if let Some(i) = p50("istar", size.name()) {
-            let ratio = p50("goal", size.name()).map(|g| i / g);
-            targets.push(json!({
-                "size": size.name(), "istar_p50_ms": i, "under_5_ms": i < 5.0,
-                "istar_over_goal": ratio, "ratio_at_most_1_3": ratio.map(|r| r <= 1.3),
-                "one_core": a.threads == 1,
-            }));
+        for shared in layouts_of(Method::Istar, &layouts) {
+            let layout = layout_name(Method::Istar, shared);
+            if let Some(i) = p50("istar", size.name(), layout) {
+                let ratio = p50("goal", size.name(), "one-instance").map(|g| i / g);
+                targets.push(json!({
+                    "size": size.name(), "layout": layout, "istar_p50_ms": i, "under_5_ms": i < 5.0,
+                    "istar_over_goal": ratio, "ratio_at_most_1_3": ratio.map(|r| r <= 1.3),
+                    "one_core": a.threads == 1,
+                }));
+            }
         }
     }
     let sim = if a.no_sim {
@@ -207,7 +265,7 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
             closed.entry("expert".into()).or_default().push(bench::policy_episodes_per_s(&mut ExpertPolicy::new(), INPUT_SEED, 3)?);
             for &method in &methods {
                 let size = sizes[0];
-                let mut p = ModelPolicy::new(bench::model(method, size, a.seed).map_err(|e| e.to_string())?);
+                let mut p = ModelPolicy::new(bench::model(method, size, a.seed, true).map_err(|e| e.to_string())?);
                 let key = format!("{} {} (untrained, to the horizon)", method.name(), size.name());
                 closed.entry(key).or_default().push(bench::policy_episodes_per_s(&mut p, INPUT_SEED, 1)?);
             }
@@ -269,7 +327,7 @@ fn print_table(doc: &Value) {
         let train = r["train_step"]["median_ms"].as_f64().map(|v| format!("{v:.1}")).unwrap_or_else(|| "-".into());
         println!(
             "{:<17} {:>9} {:>9.2} {:>9.2} {:>14.0} {:>13}",
-            format!("{} {}", r["method"].as_str().unwrap_or(""), r["size"].as_str().unwrap_or("")),
+            row_label(r),
             r["params"],
             f(&r["query_batch1"]["p50_ms"]),
             f(&r["query_batch1"]["p99_ms"]),
@@ -284,7 +342,7 @@ fn print_table(doc: &Value) {
     }
     println!(" {:>9}", "other");
     for r in &rows {
-        print!("{:<17}", format!("{} {}", r["method"].as_str().unwrap_or(""), r["size"].as_str().unwrap_or("")));
+        print!("{:<17}", row_label(r));
         for s in Stage::ALL {
             match r["components"][s.name()]["median_ms"].as_f64() {
                 Some(v) => print!(" {v:>9.3}"),
@@ -295,11 +353,11 @@ fn print_table(doc: &Value) {
     }
     println!();
     println!("policy backbone at batch 1 (ms): over the scene's object tokens (now) vs every slot padded (before)");
-    for r in &rows {
+    for r in rows.iter().filter(|r| !r["policy_backbone_object_tokens"].is_null()) {
         let p = &r["policy_backbone_object_tokens"];
         println!(
             "{:<17} {:>9.3} vs {:>9.3}",
-            format!("{} {}", r["method"].as_str().unwrap_or(""), r["size"].as_str().unwrap_or("")),
+            row_label(r),
             f(&p["scene_objects_ms"]),
             f(&p["all_slots_padded_ms"])
         );
@@ -307,8 +365,9 @@ fn print_table(doc: &Value) {
     for t in doc["targets"].as_array().cloned().unwrap_or_default() {
         let ratio = t["istar_over_goal"].as_f64();
         println!(
-            "\ntarget ({}, {}): iSTAR p50 {:.2} ms {} 5 ms; iSTAR / goal = {}",
+            "\ntarget ({}, {}, {}): iSTAR p50 {:.2} ms {} 5 ms; iSTAR / goal = {}",
             t["size"].as_str().unwrap_or(""),
+            t["layout"].as_str().unwrap_or(""),
             if t["one_core"] == true { "one core" } else { "more than one core" },
             f(&t["istar_p50_ms"]),
             if t["under_5_ms"] == true { "<" } else { ">=" },
