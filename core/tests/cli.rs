@@ -61,9 +61,13 @@ fn bench_json_times_every_component_of_the_policy_query() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("stdout is exactly one JSON document");
     assert_eq!(v["threads"], 1);
     let models = v["models"].as_array().unwrap();
-    assert_eq!(models.len(), 2);
-    let (goal, istar) = (&models[0], &models[1]);
+    assert_eq!(models.len(), 3, "goal, and iSTAR on the shared trunk and as two instances");
+    let (goal, istar, two) = (&models[0], &models[1], &models[2]);
     assert_eq!(goal["method"], "goal");
+    assert_eq!((istar["layout"].as_str(), two["layout"].as_str()), (Some("shared-trunk"), Some("two-instances")));
+    // The backbone-alone figure needs a whole policy backbone, which the shared trunk splits.
+    assert!(istar["policy_backbone_object_tokens"].is_null());
+    assert!(two["policy_backbone_object_tokens"]["scene_objects_ms"].as_f64().unwrap() > 0.0);
     let p50 = istar["query_batch1"]["p50_ms"].as_f64().unwrap();
     assert!(p50 > 0.0 && p50 <= istar["query_batch1"]["p99_ms"].as_f64().unwrap());
     assert_eq!(istar["query_batch1"]["runs"][0]["n"], 4);
@@ -76,6 +80,7 @@ fn bench_json_times_every_component_of_the_policy_query() {
     }
     assert!(istar["batch"]["queries_per_s"].as_f64().unwrap() > 0.0);
     assert!(istar["train_step"]["median_ms"].as_f64().unwrap() > 0.0);
+    assert_eq!(v["targets"][0]["layout"], "shared-trunk");
     let ratio = v["targets"][0]["istar_over_goal"].as_f64().unwrap();
     assert!((ratio - p50 / goal["query_batch1"]["p50_ms"].as_f64().unwrap()).abs() < 1e-9);
 }
@@ -86,27 +91,35 @@ fn bench_describe_lists_every_parameter_tensor() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON document");
     let models = v["models"].as_array().unwrap();
-    assert_eq!(models.len(), 2);
+    assert_eq!(models.len(), 3, "iSTAR on the shared trunk and as two instances, and goal");
     for m in models {
         let tensors = m["tensors"].as_array().unwrap();
         let elements: u64 = tensors.iter().map(|t| t["shape"].as_array().unwrap().iter().map(|d| d.as_u64().unwrap()).product::<u64>()).sum();
         assert_eq!(elements, m["params"]["total"].as_u64().unwrap(), "{}: the tensors are the whole model", m["method"]);
         assert!(tensors.iter().all(|t| !t["path"].as_str().unwrap().is_empty() && !t["module"].as_str().unwrap().is_empty()));
     }
-    let (istar, goal) = (&models[0], &models[1]);
+    let (istar, two, goal) = (&models[0], &models[1], &models[2]);
+    assert_eq!((istar["layout"].as_str(), two["layout"].as_str(), goal["layout"].as_str()), (Some("shared-trunk"), Some("two-instances"), Some("one-instance")));
     let c = &istar["config"];
     let (l, m, s) = (c["max_prompt_len"].as_u64().unwrap(), c["max_objects"].as_u64().unwrap(), c["subprompt_len"].as_u64().unwrap());
-    assert_eq!(istar["policy_sequence"]["tokens"], l + s + m + 2, "goal, subprompt, objects, proprio, readout");
-    assert_eq!(istar["pre_action_sequence"]["tokens"], l + m + 2, "goal, objects, proprio, a_(t-1)");
+    assert_eq!(c["shared_layers"].as_u64().unwrap() * 2, c["n_layers"].as_u64().unwrap(), "the trunk is the lower half");
+    assert_eq!(istar["policy_sequence"]["tokens"], s + m + 2, "subprompt, the trunk's object and proprio states, readout");
+    assert_eq!(two["policy_sequence"]["tokens"], l + s + m + 2, "goal, subprompt, objects, proprio, readout");
+    for pre in [istar, two] {
+        assert_eq!(pre["pre_action_sequence"]["tokens"], l + m + 2, "goal, objects, proprio, a_(t-1)");
+    }
     assert_eq!(goal["policy_sequence"]["tokens"], l + m + 2);
     assert!(goal["pre_action_sequence"].is_null());
+    // The shared trunk saves the second instance's layers but not the graph and projector.
+    let params = |v: &serde_json::Value| v["params"]["total"].as_u64().unwrap();
+    assert!(params(goal) < params(istar) && params(istar) < params(two));
     let paths: Vec<&str> = istar["tensors"].as_array().unwrap().iter().map(|t| t["path"].as_str().unwrap()).collect();
     assert!(paths.iter().any(|p| p.starts_with("graph.gru.")), "{paths:?}");
 }
 
 #[test]
 fn bench_refuses_unknown_methods_and_empty_runs() {
-    for args in [vec!["bench", "--methods", "vima"], vec!["bench", "--sizes", "huge"], vec!["bench", "--runs", "0"]] {
+    for args in [vec!["bench", "--methods", "vima"], vec!["bench", "--sizes", "huge"], vec!["bench", "--layouts", "wide"], vec!["bench", "--runs", "0"]] {
         let out = istar(&args);
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success(), "{args:?}");

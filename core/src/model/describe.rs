@@ -98,14 +98,19 @@ pub fn describe(model: &IstarModel) -> ModelDescription {
         parts.push(("previous action concept a_{t-1}", 1));
         SequenceLayout::new(parts)
     });
-    let mut parts = vec![("goal prompt", cfg.max_prompt_len)];
+    let shared = cfg.shared_layers > 0;
+    let mut parts = if shared { vec![] } else { vec![("goal prompt", cfg.max_prompt_len)] };
     match m {
         Method::Goal => {}
         Method::Subs => parts.push(("subtask list", cfg.max_prompt_len)),
         Method::Stacked => parts.push(("bridged concept nodes", cfg.n_nodes())),
         _ => parts.push(("projected subprompt", cfg.subprompt_len)),
     }
-    parts.extend(scene);
+    if shared {
+        parts.extend([("object token states from the trunk", cfg.max_objects), ("proprio token state from the trunk", 1)]);
+    } else {
+        parts.extend(scene);
+    }
     parts.push(("readout token", 1));
     let policy_sequence = SequenceLayout::new(parts);
     let mut architecture = vec![
@@ -113,6 +118,18 @@ pub fn describe(model: &IstarModel) -> ModelDescription {
             "backbone: pre-LN transformer encoder, {} layers, d_model {}, {} heads, feed-forward {} with GELU, LayerNorm eps 1e-5, no dropout at inference, final LayerNorm",
             cfg.n_layers, cfg.d_model, cfg.n_heads, cfg.d_ff
         ),
+        if shared {
+            format!(
+                "shared trunk: the pre-action module is the backbone's first {} layers; its residual stream at the object and proprio tokens continues through the action policy's own layers {}..{} (final LayerNorm on each branch)",
+                cfg.shared_layers,
+                cfg.shared_layers + 1,
+                cfg.n_layers
+            )
+        } else if m.has_pre_action() {
+            "two instances: the pre-action module and the action policy each have a whole backbone".to_string()
+        } else {
+            "one backbone instance: the action policy".to_string()
+        },
         "backbone input: prompt tokens + segment 0; object tokens = Linear(features) + slot embedding + segment 1; proprio = Linear(proprio) + segment 2; extra tokens + segment 3; padding masked in attention".to_string(),
         format!(
             "prompt encoder: word embedding ({} words) or Linear({} object features) for object references, plus a learned position embedding; zero at padding",
@@ -148,7 +165,11 @@ pub fn describe(model: &IstarModel) -> ModelDescription {
             ),
             ProjectorKind::EncDec => format!("projector (EncDec): {} autoregressive steps, each attending to the graph output and the tokens so far", cfg.subprompt_len),
         });
-        architecture.push("the policy reads goal ++ (subprompt + position embeddings 0..S)".to_string());
+        architecture.push(if shared {
+            "the policy's own layers read (subprompt + position embeddings 0..S) + segment 0, the trunk's object and proprio states + segment 1, then the readout token; the goal reaches them through the trunk".to_string()
+        } else {
+            "the policy reads goal ++ (subprompt + position embeddings 0..S)".to_string()
+        });
     }
     architecture.push(match cfg.head {
         HeadKind::Chunk => format!(
