@@ -290,7 +290,8 @@ impl ModelPolicy {
         }
         if let Some(g) = &out.graph {
             let n_obj = obs.overhead.len();
-            let keep = |i: usize| i < n_obj || i == self.model.cfg.max_objects;
+            let n_nodes = g.attr_gate.dims()[1];
+            let keep = |i: usize| i < n_obj || i == n_nodes - 1; // the objects, the action node
             let per_node = |t: &burn::tensor::Tensor<3>| -> Vec<f32> {
                 let [_, n, d] = t.dims();
                 let v = to_vec(t.clone());

@@ -268,8 +268,7 @@ mod gpu {
             if let Some(([_, n, d], [_, h, _, _])) = graph_dims {
                 let (attr, order, att) = (next_vec()?, next_vec()?, next_vec()?);
                 let n_obj = obs.overhead.len();
-                let max_objects = self.gpu.cfg.max_objects;
-                let keep = |i: usize| i < n_obj || i == max_objects;
+                let keep = |i: usize| i < n_obj || i == n - 1; // the objects, the action node
                 let per_node = |v: &[f32]| -> Vec<f32> {
                     (0..n).filter(|&i| keep(i)).map(|i| v[i * d..(i + 1) * d].iter().sum::<f32>() / d as f32).collect()
                 };

@@ -295,7 +295,9 @@ impl ConceptGraph {
     ) -> GraphOutput {
         let n = nodes.dims()[1];
         let (gated, attr_gate) = self.attribute_gate(nodes); // [B, N, d]
-        let hidden = self.dynamic_positional_encoding(h_prev, gated.clone()); // [B, N, d]
+        // A missing object has no state: zero, as a node new to the batch starts.
+        let valid = node_pad.clone().bool_not().float().unsqueeze_dim::<3>(2); // [B, N, 1]
+        let hidden = self.dynamic_positional_encoding(h_prev, gated.clone()) * valid; // [B, N, d]
         let (pe_gated, order_gate) = self.order_gate(hidden.clone()); // [B, N, d]
         let fused = Self::fusion(gated.clone(), pe_gated); // [B, N, d]
         let edges = self.edges.as_ref().map(|mlp| mlp.forward(scene, n));

@@ -22,7 +22,8 @@ use super::{HeadKind, IstarConfig, ModelError, PromptToken, ProjectorKind, StepI
 /// State carried across control steps by the caller.
 #[derive(Clone, Debug)]
 pub struct GraphState {
-    /// GRU hidden per node (eq. 3), `[B, N, d]`; `None` for methods without the graph.
+    /// GRU hidden per node (eq. 3), `[B, M' + 1, d]`: the object nodes of the step's batch, then
+    /// the action node (zero at a sample's missing objects); `None` for methods without the graph.
     pub hidden: Option<Tensor<3>>,
     /// The action concept a_t = v_act_t (eq. 1), `[B, d]`.
     pub action: Tensor<2>,
@@ -33,6 +34,28 @@ impl GraphState {
     pub fn detach(self) -> Self {
         Self { hidden: self.hidden.map(|h| h.detach()), action: self.action.detach() }
     }
+}
+
+/// The carried GRU hidden `[B, N_prev, d]` (object nodes, then the action node) for a step with
+/// `n` nodes: object node i keeps its state, a node new to the batch starts from zero, and the
+/// action node stays last.
+pub fn fit_nodes(h: Tensor<3>, n: usize) -> Tensor<3> {
+    let [b, n_prev, d] = h.dims();
+    if n_prev == n {
+        return h;
+    }
+    let device = h.device();
+    let (m_prev, m) = (n_prev - 1, n - 1);
+    let keep = m_prev.min(m);
+    let mut parts = Vec::with_capacity(3);
+    if keep > 0 {
+        parts.push(h.clone().slice([0..b, 0..keep, 0..d]));
+    }
+    if m > m_prev {
+        parts.push(Tensor::zeros([b, m - m_prev, d], &device));
+    }
+    parts.push(h.slice([0..b, m_prev..n_prev, 0..d]));
+    Tensor::cat(parts, 1)
 }
 
 /// Per-call side inputs.
@@ -110,9 +133,10 @@ pub struct StepOutput {
     pub action: ActionPrediction,
     /// Projected subprompt embeddings `[B, S, d]` (methods with a projector).
     pub subprompt: Option<Tensor<3>>,
-    /// Concept nodes V = object concepts ++ action concept, `[B, N, d]` (pre-action methods).
+    /// Concept nodes V = object concepts ++ action concept, `[B, M' + 1, d]` with M' the batch's
+    /// most objects (pre-action methods).
     pub nodes: Option<Tensor<3>>,
-    /// True at empty object slots, `[B, N]`.
+    /// True at a sample's missing objects, `[B, M' + 1]`.
     pub node_pad: Option<Tensor<2, Bool>>,
     /// Gates, fused nodes, attention weights (graph methods).
     pub graph: Option<GraphOutput>,
@@ -292,7 +316,7 @@ impl IstarModel {
         let cfg = &self.cfg;
         validate_batch(cfg, batch)?;
         let device = self.device();
-        let (b, d, n) = (batch.len(), cfg.d_model, cfg.n_nodes());
+        let (b, d) = (batch.len(), cfg.d_model);
         let scene = scene_batch(cfg, batch, &device);
         mark(Stage::Inputs);
         let goals: Vec<Vec<PromptToken>> = batch.iter().map(|s| s.prompt.clone()).collect();
@@ -330,16 +354,11 @@ impl IstarModel {
                 let (l, m_tok) = (goal.dims()[1], v_obj.dims()[1]);
                 trunk_scene = Some(stream.slice([0..b, l..l + m_tok + 1, 0..d]));
             }
-            // Every slot is a node; slots beyond the batch's objects are empty (zero, masked).
-            let m_tok = v_obj.dims()[1];
-            let mut parts = vec![v_obj];
-            if m_tok < cfg.max_objects {
-                parts.push(Tensor::zeros([b, cfg.max_objects - m_tok, d], &device));
-            }
-            parts.push(v_act.clone().unsqueeze_dim::<3>(1));
-            let v = Tensor::cat(parts, 1); // [B, N, d]
+            // One node per object token (the batch's most objects, M'; a sample's missing ones
+            // masked), then the action node.
+            let v = Tensor::cat(vec![v_obj, v_act.clone().unsqueeze_dim::<3>(1)], 1); // [B, M' + 1, d]
             let act_pad = Tensor::<2, Bool>::from_data(TensorData::new(vec![false; b], [b, 1]), &device);
-            node_pad = Some(Tensor::cat(vec![scene.slot_pad.clone(), act_pad], 1)); // [B, N]
+            node_pad = Some(Tensor::cat(vec![scene.obj_pad.clone(), act_pad], 1)); // [B, M' + 1]
             nodes = Some(v);
             new_action = Some(v_act);
             mark(Stage::Concepts);
@@ -348,10 +367,12 @@ impl IstarModel {
         // Concept graph (eqs. 2–6).                                             [B, N, d]
         let graph_out = match (&self.graph, &nodes, &node_pad) {
             (Some(graph), Some(v), Some(pad)) => {
+                let n_now = v.dims()[1];
                 let h_prev = state
                     .as_ref()
                     .and_then(|s| s.hidden.clone())
-                    .unwrap_or_else(|| Tensor::zeros([b, n, d], &device)); // h_{t-1}, [B, N, d]
+                    .map(|h| fit_nodes(h, n_now))
+                    .unwrap_or_else(|| Tensor::zeros([b, n_now, d], &device)); // h_{t-1}, [B, M' + 1, d]
                 let g = graph.forward(v.clone(), pad.clone(), h_prev, &scene);
                 mark(Stage::Graph);
                 Some(g)
@@ -511,6 +532,9 @@ impl IstarModel {
             (Some(g), Some(pad), Some((emb, valid))) => {
                 let align = cfg.method.has_alignment();
                 let lambda = if cfg.method.has_entropy() { cfg.lambda_entropy } else { 0.0 };
+                // Targets name object slot i or the action node as `max_objects`; the action
+                // node is the last of the step's nodes.
+                let action_node = pad.dims()[1] - 1;
                 let mut nodes = Vec::with_capacity(b);
                 for (i, (t, s)) in targets.iter().zip(batch).enumerate() {
                     let node = match (t.node, align) {
@@ -521,7 +545,7 @@ impl IstarModel {
                     if node != cfg.max_objects && node >= s.objects.len() {
                         return Err(ModelError::BadTarget { sample: i, what: "node index" });
                     }
-                    nodes.push(node as i64);
+                    nodes.push(if node == cfg.max_objects { action_node } else { node } as i64);
                 }
                 let p = masked_mean(emb.clone(), valid.clone()); // p_t, [B, d]
                 let loss = structure_loss(

@@ -104,6 +104,28 @@ fn carried_gru_state_changes_the_fused_nodes() {
     assert!(c.iter().zip(&f).map(|(x, y)| (x - y).abs()).sum::<f32>() > 1e-3);
 }
 
+#[test]
+fn the_graph_state_follows_objects_that_come_and_go() {
+    // The nodes are the step's object tokens and the action node; an object new to the scene
+    // starts from h = 0, the others keep their GRU state, and the action node stays last.
+    let dev = Device::flex();
+    let h = Tensor::<3>::from_data(burn::tensor::TensorData::new((1..=8).map(|v| v as f32).collect::<Vec<_>>(), [1, 4, 2]), &dev);
+    assert_eq!(to_vec(super::method::fit_nodes(h.clone(), 5)), vec![1., 2., 3., 4., 5., 6., 0., 0., 7., 8.]);
+    assert_eq!(to_vec(super::method::fit_nodes(h.clone(), 2)), vec![1., 2., 7., 8.]);
+    assert_eq!(to_vec(super::method::fit_nodes(h, 1)), vec![7., 8.]);
+    let cfg = IstarConfig::tiny(Method::Istar);
+    let model = IstarModel::init(&cfg, &dev).unwrap();
+    let mut batch = toy_batch(&cfg);
+    let three = model.step(&batch[..1], None, StepExtras::default()).unwrap();
+    assert_eq!(three.state.as_ref().unwrap().hidden.as_ref().unwrap().dims(), [1, 4, cfg.d_model]);
+    batch[0].objects.pop(); // one object leaves the view...
+    let two = model.step(&batch[..1], three.state, StepExtras::default()).unwrap();
+    assert_eq!(two.state.as_ref().unwrap().hidden.as_ref().unwrap().dims(), [1, 3, cfg.d_model]);
+    batch[0].objects.push(vec![0.5; cfg.obj_feat_dim]); // ...and one comes back
+    let back = model.step(&batch[..1], two.state, StepExtras::default()).unwrap();
+    assert_eq!(back.graph.unwrap().hidden.dims(), [1, 4, cfg.d_model]);
+}
+
 fn entropy_after_training(lambda: f64) -> f32 {
     let cfg = IstarConfig::tiny(Method::Istar).with_lambda_entropy(lambda).with_w_structure(1.0);
     let dev = device();
@@ -437,6 +459,20 @@ fn a_sample_gets_the_same_outputs_alone_and_in_a_batch_with_more_objects() {
                 for (x, y) in pa[k..].iter().zip(&ps) {
                     assert!((x - y).abs() < 1e-5, "{method:?} step {step}: subprompt {x} vs {y}");
                 }
+            }
+            // The carried GRU state agrees on sample 1's nodes, and is zero at its missing object.
+            let hidden = |st: &Option<GraphState>| st.as_ref().and_then(|g| g.hidden.clone());
+            if let (Some(ha), Some(hs)) = (hidden(&a.state), hidden(&s.state)) {
+                let ([_, na, d], [_, ns, _]) = (ha.dims(), hs.dims());
+                let (ha, hs) = (to_vec(ha), to_vec(hs));
+                let row_a = |i: usize| &ha[(na + i) * d..(na + i + 1) * d]; // sample 1 of the batch
+                let row_s = |i: usize| &hs[i * d..(i + 1) * d];
+                for (i, j) in (0..ns - 1).map(|i| (i, i)).chain([(na - 1, ns - 1)]) {
+                    for (x, y) in row_a(i).iter().zip(row_s(j)) {
+                        assert!((x - y).abs() < 1e-5, "{method:?} step {step}: hidden {x} vs {y}");
+                    }
+                }
+                assert!(row_a(ns - 1).iter().all(|x| *x == 0.0), "{method:?}: a missing object has no state");
             }
             both = a.state;
             alone = s.state;

@@ -338,7 +338,7 @@ impl<'a> Trainer<'a> {
         let mut acc = metrics::Accumulator::default();
         let stateful = cfg.method.has_pre_action();
         let b = cfg.lanes;
-        let (n, d) = (mcfg.n_nodes(), mcfg.d_model);
+        let d = mcfg.d_model;
         while progress.step < last {
             let step = progress.step;
             // The batch: the current query of every lane.
@@ -359,7 +359,10 @@ impl<'a> Trainer<'a> {
                     let mask2 = Tensor::<2>::from_data(TensorData::new(keep.clone(), [b, 1]), &dev);
                     let mask3 = Tensor::<3>::from_data(TensorData::new(keep, [b, 1, 1]), &dev);
                     GraphState {
-                        hidden: st.hidden.map(|h| h * mask3.expand([b, n, d])),
+                        hidden: st.hidden.map(|h| {
+                            let dims = h.dims();
+                            h * mask3.expand(dims)
+                        }),
                         action: st.action * mask2.expand([b, d]),
                     }
                 })
