@@ -118,6 +118,28 @@ fn bench_describe_lists_every_parameter_tensor() {
 }
 
 #[test]
+fn model_info_counts_parameters_in_both_backbone_layouts() {
+    let out = istar(&["model", "info", "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON document");
+    let rows = v["models"].as_array().unwrap();
+    let row = |m: &str, s: &str, l: &str| rows.iter().find(|r| r["method"] == m && r["size"] == s && r["layout"] == l).unwrap_or_else(|| panic!("no {m} {s} {l}"));
+    for size in ["small", "large"] {
+        let (goal, shared, two) = (row("goal", size, "one-instance"), row("istar", size, "shared-trunk"), row("istar", size, "two-instances"));
+        let p = |r: &serde_json::Value, k: &str| r["params"][k].as_u64().unwrap();
+        // Both iSTARs have the same graph and projector; the shared trunk has no second
+        // backbone, so beside them it is about the goal-only policy's size.
+        assert_eq!((p(shared, "graph"), p(shared, "projector")), (p(two, "graph"), p(two, "projector")));
+        assert!(p(shared, "total") < p(two, "total"));
+        let extra = p(shared, "total") - p(shared, "graph") - p(shared, "projector");
+        assert!(extra > p(goal, "total") && extra < p(goal, "total") * 101 / 100, "{size}: {extra} vs {}", p(goal, "total"));
+        assert!(shared["config"]["shared_layers"].as_u64().unwrap() > 0 && two["config"]["shared_layers"] == 0);
+    }
+    assert_eq!(rows.len(), 2 * (3 + 2 * 4), "goal, subs and stacked once, the four projector methods in both layouts, two sizes");
+    assert_eq!(row("stacked", "small", "two-instances")["config"]["shared_layers"], 0, "stacked keeps its two backbones");
+}
+
+#[test]
 fn bench_refuses_unknown_methods_and_empty_runs() {
     for args in [vec!["bench", "--methods", "vima"], vec!["bench", "--sizes", "huge"], vec!["bench", "--layouts", "wide"], vec!["bench", "--runs", "0"]] {
         let out = istar(&args);

@@ -245,6 +245,16 @@ impl IstarConfig {
         serde_json::from_value(value).map_err(|e| e.to_string())
     }
 
+    /// The backbone layout, as the reports name it: "one-instance" (no pre-action module),
+    /// "shared-trunk" or "two-instances".
+    pub fn layout(&self) -> &'static str {
+        match (self.method.has_pre_action(), self.shared_layers > 0) {
+            (false, _) => "one-instance",
+            (true, true) => "shared-trunk",
+            (true, false) => "two-instances",
+        }
+    }
+
     /// Layers of the pre-action backbone: the shared trunk, or a whole instance.
     pub fn pre_action_layers(&self) -> usize {
         if self.shared_layers > 0 { self.shared_layers } else { self.n_layers }

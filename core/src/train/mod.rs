@@ -56,9 +56,10 @@ pub struct TrainConfig {
     /// The subtask prompt projector (Enc, the paper's default, or EncDec).
     #[serde(default = "enc_projector")]
     pub projector: ProjectorKind,
-    /// Pre-action methods share the lower half of the action policy's backbone as their
-    /// concept encoder ([`IstarConfig::shared_layers`] = `n_layers / 2`) instead of running a
-    /// second whole instance. Absent in checkpoints written before it: two instances.
+    /// The methods with a subprompt projector share the lower half of the action policy's
+    /// backbone as their concept encoder ([`IstarConfig::shared_layers`] = `n_layers / 2`)
+    /// instead of running a second whole instance. `Stacked` keeps two: stacking them is what
+    /// it tests. Absent in checkpoints written before it: two instances.
     #[serde(default)]
     pub shared_trunk: bool,
     /// Optimizer steps.
@@ -114,7 +115,7 @@ impl TrainConfig {
             Suite::RealWorld => suite_config(self.method, self.size),
             Suite::Vima => crate::vima::input::vima_config(self.method, self.size),
         };
-        let shared = if self.shared_trunk && self.method.has_pre_action() { base.n_layers / 2 } else { 0 };
+        let shared = if self.shared_trunk && self.method.has_projector() { base.n_layers / 2 } else { 0 };
         base.with_projector(self.projector)
             .with_shared_layers(shared)
             .with_w_action(self.w_action)

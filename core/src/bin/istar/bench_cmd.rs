@@ -5,7 +5,7 @@ use istar_core::agent::ModelPolicy;
 use istar_core::bench::{self, median, Stats};
 use istar_core::data::features::ModelSize;
 use istar_core::model::describe::describe;
-use istar_core::model::{Method, Stage};
+use istar_core::model::{IstarModel, Method, Stage};
 use istar_core::sim::episode::ExpertPolicy;
 use istar_core::sim::tasks::Variant;
 use serde_json::{json, Value};
@@ -101,19 +101,17 @@ fn parse_layouts(v: &[String]) -> Result<Vec<bool>, String> {
     Ok(out)
 }
 
-/// The layouts a method is timed in: the pre-action methods in each of `layouts`, the others in
-/// their one layout.
-fn layouts_of(method: Method, layouts: &[bool]) -> Vec<bool> {
-    if method.has_pre_action() { layouts.to_vec() } else { vec![true] }
-}
-
-/// A row's layout, as the JSON names it.
-fn layout_name(method: Method, shared: bool) -> &'static str {
-    match (method.has_pre_action(), shared) {
-        (false, _) => "one-instance",
-        (true, true) => "shared-trunk",
-        (true, false) => "two-instances",
+/// The models of `method` and `size` in the asked layouts (`shared_trunk` flags), one per
+/// layout that differs (`goal` has one either way).
+fn models_of(method: Method, size: ModelSize, seed: u64, layouts: &[bool]) -> Result<Vec<IstarModel>, String> {
+    let mut out: Vec<IstarModel> = Vec::new();
+    for &shared in layouts {
+        let model = bench::model(method, size, seed, shared).map_err(|e| e.to_string())?;
+        if !out.iter().any(|m| m.cfg.layout() == model.cfg.layout()) {
+            out.push(model);
+        }
     }
+    Ok(out)
 }
 
 /// A row's label in the tables: the method and size, and "2x" for two whole instances.
@@ -144,11 +142,10 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
         let mut models = Vec::new();
         for &size in &sizes {
             for &method in &methods {
-                for shared in layouts_of(method, &layouts) {
-                    let model = bench::model(method, size, a.seed, shared).map_err(|e| e.to_string())?;
+                for model in models_of(method, size, a.seed, &layouts)? {
                     let mut d = serde_json::to_value(describe(&model)).map_err(|e| e.to_string())?;
                     d["size"] = json!(size.name());
-                    d["layout"] = json!(layout_name(method, shared));
+                    d["layout"] = json!(model.cfg.layout());
                     models.push(d);
                 }
             }
@@ -168,9 +165,9 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
     let mut policies = Vec::new();
     for &size in &sizes {
         for &method in &methods {
-            for shared in layouts_of(method, &layouts) {
-                labels.push((method, size, shared));
-                policies.push(ModelPolicy::new(bench::model(method, size, a.seed, shared).map_err(|e| e.to_string())?));
+            for model in models_of(method, size, a.seed, &layouts)? {
+                labels.push((method, size, model.cfg.shared_layers > 0, model.cfg.layout()));
+                policies.push(ModelPolicy::new(model));
             }
         }
     }
@@ -191,8 +188,8 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
             }
         }
         for (i, policy) in policies.iter().enumerate() {
-            let (method, size, shared) = labels[i];
-            let label = format!("{} {} ({})", method.name(), size.name(), layout_name(method, shared));
+            let (method, size, shared, layout) = labels[i];
+            let label = format!("{} {} ({layout})", method.name(), size.name());
             // Before/after of one hot-spot fix: the policy backbone over the scene's object
             // tokens (now) and over every slot with the empty ones masked (before), in turns.
             // (A policy above a shared trunk has no whole backbone to time alone.)
@@ -212,12 +209,12 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
     }
     let mut rows = Vec::new();
     for (i, policy) in policies.iter().enumerate() {
-        let (method, size, shared) = labels[i];
+        let (method, size, _, layout) = labels[i];
         let per_batch = median(&batch_ms[i]);
         let components: serde_json::Map<String, Value> =
             stages[i].iter().map(|(s, v)| (s.name().to_string(), json!({ "median_ms": median(v), "runs": v }))).collect();
         rows.push(json!({
-            "method": method.name(), "size": size.name(), "layout": layout_name(method, shared),
+            "method": method.name(), "size": size.name(), "layout": layout,
             "params": policy.model().param_counts().total,
             "query_batch1": pooled(&query[i]),
             "components": components,
@@ -238,8 +235,7 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
     };
     let mut targets = Vec::new();
     for &size in &sizes {
-        for shared in layouts_of(Method::Istar, &layouts) {
-            let layout = layout_name(Method::Istar, shared);
+        for layout in ["shared-trunk", "two-instances"] {
             if let Some(i) = p50("istar", size.name(), layout) {
                 let ratio = p50("goal", size.name(), "one-instance").map(|g| i / g);
                 targets.push(json!({

@@ -1,36 +1,48 @@
 //! `istar model ...`: the model's description.
-use istar_core::data::features::{suite_config, ModelSize};
+use istar_core::data::features::ModelSize;
 use istar_core::model::{IstarModel, Method};
+use istar_core::train::TrainConfig;
 use serde_json::json;
 
-/// `istar model info`: parameter counts by component for every method and size.
+/// `istar model info`: parameter counts by component for every method and size, as `istar train`
+/// builds them for the real-world suite; the methods on the shared trunk also as two whole
+/// backbone instances (the layout of the VIMA-style table, and of iSTAR before the shared trunk).
 pub fn info(json_out: bool) -> Result<(), String> {
     let device = burn::tensor::Device::flex();
     let mut rows = Vec::new();
     if !json_out {
         println!(
-            "{:<11} {:<6} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10} {:>11}",
-            "method", "size", "prompt", "pre-action", "graph", "projector", "policy", "head", "total"
+            "{:<11} {:<6} {:<13} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10} {:>11}",
+            "method", "size", "layout", "prompt", "pre-action", "graph", "projector", "policy", "head", "total"
         );
     }
     for size in [ModelSize::Small, ModelSize::Large] {
         for method in Method::ALL {
-            let cfg = suite_config(method, size);
-            let model = IstarModel::init(&cfg, &device).map_err(|e| e.to_string())?;
-            let c = model.param_counts();
-            let size_name = if size == ModelSize::Small { "small" } else { "large" };
-            if !json_out {
-                println!(
-                    "{:<11} {:<6} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10} {:>11}",
-                    method.name(), size_name, c.prompt_encoder, c.pre_action, c.graph, c.projector, c.action_backbone, c.head, c.total
-                );
+            let mut seen = Vec::new();
+            for shared in [true, false] {
+                let mut train = TrainConfig::new(method, size, 0);
+                train.shared_trunk = shared;
+                let cfg = train.model_config();
+                let layout = cfg.layout();
+                if seen.contains(&layout) {
+                    continue; // the same network either way
+                }
+                seen.push(layout);
+                let model = IstarModel::init(&cfg, &device).map_err(|e| e.to_string())?;
+                let c = model.param_counts();
+                if !json_out {
+                    println!(
+                        "{:<11} {:<6} {:<13} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10} {:>11}",
+                        method.name(), size.name(), layout, c.prompt_encoder, c.pre_action, c.graph, c.projector, c.action_backbone, c.head, c.total
+                    );
+                }
+                rows.push(json!({
+                    "method": method.name(), "size": size.name(), "layout": layout,
+                    "params": { "prompt_encoder": c.prompt_encoder, "pre_action": c.pre_action, "graph": c.graph,
+                                "projector": c.projector, "action_backbone": c.action_backbone, "head": c.head, "total": c.total },
+                    "config": cfg,
+                }));
             }
-            rows.push(json!({
-                "method": method.name(), "size": size_name,
-                "params": { "prompt_encoder": c.prompt_encoder, "pre_action": c.pre_action, "graph": c.graph,
-                            "projector": c.projector, "action_backbone": c.action_backbone, "head": c.head, "total": c.total },
-                "config": cfg,
-            }));
         }
     }
     if json_out {
