@@ -139,6 +139,27 @@ fn model_info_counts_parameters_in_both_backbone_layouts() {
     assert_eq!(row("stacked", "small", "two-instances")["config"]["shared_layers"], 0, "stacked keeps its two backbones");
 }
 
+/// `istar ... | head`: the reader goes away before the output ends, and the command ends
+/// quietly (by SIGPIPE, as command-line tools do) instead of panicking.
+#[cfg(unix)]
+#[test]
+fn output_into_a_closed_pipe_ends_quietly() {
+    use std::os::unix::process::ExitStatusExt;
+    use std::process::Stdio;
+    // More than a pipe holds (64 KiB), so the writes must meet the closed end.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_istar"))
+        .args(["bench", "--describe", "--methods", "istar,goal,subs", "--sizes", "small,large"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("istar runs");
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(out.status.signal(), Some(13), "ended by SIGPIPE: {:?}", out.status);
+}
+
 #[test]
 fn bench_refuses_unknown_methods_and_empty_runs() {
     for args in [vec!["bench", "--methods", "vima"], vec!["bench", "--sizes", "huge"], vec!["bench", "--layouts", "wide"], vec!["bench", "--runs", "0"]] {

@@ -136,6 +136,13 @@ struct BenchArgs {
 }
 
 fn main() -> ExitCode {
+    // Rust ignores SIGPIPE, so printing into a closed pipe (`istar ... | head`) would panic;
+    // with the default action the process ends quietly, as command-line tools do.
+    #[cfg(unix)]
+    // SAFETY: called first in main, before any thread is started or output written.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Sim(SimCommand::Expert(a)) => sim_cmd::expert(a),
