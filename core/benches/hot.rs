@@ -1,8 +1,8 @@
 //! The hot functions under criterion: `cargo bench -p istar-core --bench hot`.
 //!
 //! - a policy query at batch 1 (one chunk from one observation, read-back included) per method;
-//! - the concept graph step alone (eqs. 2-6) at batch 1;
-//! - the policy backbone over the scene's object tokens vs over all slots padded;
+//! - the concept graph step alone (eqs. 2-6) and the subprompt projector alone, at batch 1;
+//! - a whole policy backbone over the scene's object tokens vs over all slots padded;
 //! - a batched query at batch 64;
 //! - a training step (forward, backward, Adam) at batch 32;
 //! - one 125 Hz control tick of the simulator on the fullest scene.
@@ -48,6 +48,9 @@ fn policy_query(c: &mut Criterion) {
     g.finish();
 }
 
+/// The concept graph step (eqs. 2-6) and the subtask prompt projector alone, at batch 1, on the
+/// concepts of one real observation: run back to back, their weights stay in the cache, unlike
+/// in a query that runs the whole model (compare `istar bench`'s per-stage times).
 fn graph_step(c: &mut Criterion) {
     let traj = trajectory();
     let model = bench::model(Method::Istar, ModelSize::Small, 0, true).expect("model");
@@ -63,6 +66,15 @@ fn graph_step(c: &mut Criterion) {
             let g = graph.forward(nodes.clone(), pad.clone(), hidden.clone(), &scene);
             let _ = device.sync();
             g
+        })
+    });
+    let memory = graph.forward(nodes.clone(), pad.clone(), hidden.clone(), &scene).out;
+    let projector = model.projector.as_ref().expect("iSTAR has the projector");
+    c.bench_function("subprompt_projector_batch1_small", |b| {
+        b.iter(|| {
+            let p = projector.forward(memory.clone(), pad.clone(), None);
+            let _ = device.sync();
+            p
         })
     });
 }
