@@ -265,7 +265,8 @@ impl IstarConfig {
         self.n_layers - self.shared_layers
     }
 
-    /// Graph nodes N = object slots + one action node.
+    /// Most graph nodes: N = object slots + one action node (a step has one node per object
+    /// token of its batch, and the action node).
     pub fn n_nodes(&self) -> usize {
         self.max_objects + 1
     }
