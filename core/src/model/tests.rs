@@ -155,18 +155,25 @@ fn entropy_term_raises_order_gate_entropy() {
     assert!(with > without + 0.05, "entropy with λ: {with}, without: {without}");
 }
 
-#[test]
-fn edge_embeddings_change_attention() {
+/// A tiny concept graph over random nodes for every slot of the toy batch (3 and 2 objects),
+/// with the edge terms of its scene: (config, graph, nodes, node padding, edges).
+fn graph_on_toy_scene() -> (IstarConfig, ConceptGraph, Tensor<3>, Tensor<2, burn::tensor::Bool>, super::graph::EdgeTerms) {
     let cfg = IstarConfig::tiny(Method::Istar);
     let dev = device();
     let graph = ConceptGraph::init(&cfg, &dev);
-    let batch = toy_batch(&cfg);
-    let scene = scene_batch(&cfg, &batch, &dev);
+    let scene = scene_batch(&cfg, &toy_batch(&cfg), &dev);
     let n = cfg.n_nodes();
     let nodes = Tensor::<3>::random([2, n, cfg.d_model], burn::tensor::Distribution::Normal(0.0, 1.0), &dev);
     let act_pad = Tensor::<2, burn::tensor::Bool>::from_data(burn::tensor::TensorData::new(vec![false; 2], [2, 1]), &dev);
     let pad = Tensor::cat(vec![scene.slot_pad.clone(), act_pad], 1);
     let edges = graph.edges.as_ref().unwrap().forward(&scene, n);
+    (cfg, graph, nodes, pad, edges)
+}
+
+#[test]
+fn edge_embeddings_change_attention() {
+    let (cfg, graph, nodes, pad, edges) = graph_on_toy_scene();
+    let n = cfg.n_nodes();
     let (with, w_with) = graph.relational_reasoning(nodes.clone(), Some(&edges), pad.clone());
     let (without, w_without) = graph.relational_reasoning(nodes, None, pad);
     let d1: f32 = to_vec(with).iter().zip(to_vec(without)).map(|(a, b)| (a - b).abs()).sum();
@@ -210,16 +217,7 @@ fn dense_edge_attention(
 
 #[test]
 fn factored_edge_attention_equals_eq_6_with_every_edge_embedding_built() {
-    let cfg = IstarConfig::tiny(Method::Istar);
-    let dev = device();
-    let graph = ConceptGraph::init(&cfg, &dev);
-    let batch = toy_batch(&cfg);
-    let scene = scene_batch(&cfg, &batch, &dev);
-    let n = cfg.n_nodes();
-    let nodes = Tensor::<3>::random([2, n, cfg.d_model], burn::tensor::Distribution::Normal(0.0, 1.0), &dev);
-    let act_pad = Tensor::<2, burn::tensor::Bool>::from_data(burn::tensor::TensorData::new(vec![false; 2], [2, 1]), &dev);
-    let pad = Tensor::cat(vec![scene.slot_pad.clone(), act_pad], 1);
-    let edges = graph.edges.as_ref().unwrap().forward(&scene, n);
+    let (_, graph, nodes, pad, edges) = graph_on_toy_scene();
     let (out, w) = graph.relational_reasoning(nodes.clone(), Some(&edges), pad.clone());
     let (out_ref, w_ref) = dense_edge_attention(&graph.attention, nodes, edges.embeddings(), pad);
     let e = to_vec(edges.embeddings());
