@@ -105,8 +105,8 @@ pub fn trajectory(variant: Variant, seed: u64) -> Result<Trajectory, String> {
 }
 
 /// A freshly initialised model of the real-world suite as `istar train` builds it: with
-/// `shared_trunk` the pre-action methods share the lower half of the policy's backbone (the
-/// shipped layout), without it they run two whole instances (the layout before).
+/// `shared_trunk` the methods with a projector share the lower half of the policy's backbone
+/// (the shipped layout), without it they run two whole instances (the layout before).
 pub fn model(method: Method, size: ModelSize, seed: u64, shared_trunk: bool) -> Result<IstarModel, ModelError> {
     let device = Device::flex();
     device.seed(seed);

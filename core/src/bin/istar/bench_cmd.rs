@@ -17,9 +17,9 @@ pub struct BenchArgs {
     /// Methods (goal, subs, istar, stacked, no-graph, no-align, no-entropy), comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "goal,subs,istar")]
     methods: Vec<String>,
-    /// Backbone layouts of the pre-action methods: "shared" (the lower half of the policy's
-    /// backbone is the concept encoder, as shipped) and "separate" (two whole instances, the
-    /// layout before), comma-separated. Goal and subs have one backbone either way.
+    /// Backbone layouts of iSTAR and its projector ablations: "shared" (the lower half of the
+    /// policy's backbone is the concept encoder, as shipped) and "separate" (two whole
+    /// instances, the layout before), comma-separated. Goal, subs and stacked have one layout.
     #[arg(long, value_delimiter = ',', default_value = "shared,separate")]
     layouts: Vec<String>,
     /// Model sizes (small, large, tiny), comma-separated.
