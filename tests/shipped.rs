@@ -37,7 +37,7 @@ fn shipped_weights_are_the_small_models_and_well_under_20_mb() {
 }
 
 // Measured with `istar eval --weights weights/istar-small.istar weights/goal-small.istar weights/subs-small.istar
-// --variant place-lid-closed --episodes 20` (the same seeds): iSTAR solves 3 of these 20
+// --variant place-lid-closed --episodes 20` (the same seeds): iSTAR solves 5 of these 20
 // episodes, the goal-only baseline 10, `subs` 11 (docs/results/realworld.md has the full
 // comparison). The
 // thresholds leave room for floating-point differences between CPUs, which a closed loop

@@ -12,9 +12,9 @@ const PARITY = process.env.ISTAR_PARITY ? path.resolve(process.env.ISTAR_PARITY)
 fs.mkdirSync(ART, { recursive: true });
 // A held-out scene (evaluation seeds start at 1,000,000) that the shipped iSTAR solves natively
 // and in the browser on WebGPU and on the CPU, and the goal-only baseline does not. (The shipped
-// iSTAR solves 6 of the first 40 lid-closed seeds natively: 1, 3, 8, 18, 26, 38; goal fails
-// 1, 3, 26 and 38 of them. A closed loop amplifies rounding, so a seed is checked in the browser
-// before it is made the default.)
+// iSTAR solves 11 of the first 40 lid-closed seeds natively: 1, 3, 8, 11, 18, 20, 22, 26, 27, 30,
+// 38; goal fails 1, 3, 11, 26, 27 and 38 of them. A closed loop amplifies rounding, so a seed is
+// checked in the browser before it is made the default.)
 const SEED = Number(process.env.ISTAR_BROWSER_SEED ?? 1000001);
 // The shipped weights are on main (weights/, copied into www/weights by scripts/build-web.sh):
 // without them the tests fail rather than fall back to the scripted expert.
