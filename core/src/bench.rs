@@ -10,7 +10,7 @@ use crate::data::demos::{self, Dataset, DemoConfig, PredicateLabeller};
 use crate::data::features::{chunk_actions, encode, ModelSize};
 use crate::data::vocab::Vocab;
 use crate::model::tensors::to_vec;
-use crate::model::{ActionPrediction, GraphState, IstarModel, Method, ModelError, PromptToken, Stage, StepExtras, StepInput, StepTarget};
+use crate::model::{ActionPrediction, GraphState, IstarConfig, IstarModel, Method, ModelError, PromptToken, Stage, StepExtras, StepInput, StepTarget};
 use crate::prelude::*;
 use crate::sim::episode::{run_episode, EpisodeConfig, ExpertPolicy, Policy};
 use crate::sim::observation::Observation;
@@ -108,11 +108,16 @@ pub fn trajectory(variant: Variant, seed: u64) -> Result<Trajectory, String> {
 /// `shared_trunk` the methods with a projector share the lower half of the policy's backbone
 /// (the shipped layout), without it they run two whole instances (the layout before).
 pub fn model(method: Method, size: ModelSize, seed: u64, shared_trunk: bool) -> Result<IstarModel, ModelError> {
-    let device = Device::flex();
-    device.seed(seed);
     let mut cfg = TrainConfig::new(method, size, seed);
     cfg.shared_trunk = shared_trunk;
-    IstarModel::init(&cfg.model_config(), &device)
+    init(&cfg.model_config(), seed)
+}
+
+/// A model of `cfg`, initialised from `seed` on the CPU backend.
+pub fn init(cfg: &IstarConfig, seed: u64) -> Result<IstarModel, ModelError> {
+    let device = Device::flex();
+    device.seed(seed);
+    IstarModel::init(cfg, &device)
 }
 
 /// Per-query timings of [`time_queries`], in milliseconds.

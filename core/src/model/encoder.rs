@@ -8,7 +8,7 @@ use burn::nn::transformer::{TransformerEncoder, TransformerEncoderConfig, Transf
 use burn::nn::{Initializer, Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::tensor::{Bool, Device, Int, Tensor};
 
-use super::tensors::{SceneBatch, TokenBatch};
+use super::tensors::{no_padding, SceneBatch, TokenBatch};
 use super::IstarConfig;
 
 /// Initialisation of every embedding table (GPT-style N(0, 0.02)): burn's default N(0, 1)
@@ -111,12 +111,6 @@ impl Backbone {
         }
     }
 
-    fn segment_row(&self, i: usize, b: usize, n: usize) -> Tensor<3> {
-        let w = self.segment.weight.val(); // [4, d]
-        let d = w.dims()[1];
-        w.slice([i..i + 1, 0..d]).reshape([1, 1, d]).repeat_dim(0, b).repeat_dim(1, n)
-    }
-
     /// Runs the backbone. `prompt [B, L, d]` with `prompt_pad [B, L]` (true = padding), the scene,
     /// and `extra [B, E, d]` tokens appended last (always valid). Output `[B, L + M + 1 + E, d]`.
     pub fn forward(
@@ -141,31 +135,35 @@ impl Backbone {
         let [b, l, _d] = prompt.dims();
         let [_, m, _f] = scene.obj_feats.dims();
         let device = prompt.device();
-        let prompt = prompt + self.segment_row(0, b, l); // [B, L, d]
+        let prompt = prompt + segment_rows(&self.segment, 0, b, l); // [B, L, d]
         let slot_ids = Tensor::<1, Int>::arange(0..m as i64, &device).reshape([1, m]);
         let objects = self.object_in.forward(scene.obj_feats.clone())
             + self.slot.forward(slot_ids).repeat_dim(0, b)
-            + self.segment_row(1, b, m); // [B, M, d]
+            + segment_rows(&self.segment, 1, b, m); // [B, M, d]
         let proprio = self.proprio_in.forward(scene.proprio.clone()).unsqueeze_dim::<3>(1)
-            + self.segment_row(2, b, 1); // [B, 1, d]
+            + segment_rows(&self.segment, 2, b, 1); // [B, 1, d]
         let mut parts = vec![prompt, objects, proprio];
         let mut pads = vec![
             prompt_pad,
             scene.obj_pad.clone(),
-            Tensor::<2, Bool>::from_bool(burn::tensor::TensorData::new(vec![false; b], [b, 1]), &device),
+            no_padding(b, 1, &device),
         ];
         if let Some(extra) = extra {
             let e = extra.dims()[1];
-            parts.push(extra + self.segment_row(3, b, e)); // [B, E, d]
-            pads.push(Tensor::<2, Bool>::from_bool(
-                burn::tensor::TensorData::new(vec![false; b * e], [b, e]),
-                &device,
-            ));
+            parts.push(extra + segment_rows(&self.segment, 3, b, e)); // [B, E, d]
+            pads.push(no_padding(b, e, &device));
         }
         let x = Tensor::cat(parts, 1); // [B, T, d]
         let pad = Tensor::cat(pads, 1); // [B, T]
         self.encoder.forward(TransformerEncoderInput::new(x).mask_pad(pad)) // [B, T, d]
     }
+}
+
+/// Row `i` of a segment embedding table, for `n` tokens of each of `b` samples. `[B, n, d]`
+pub fn segment_rows(table: &Embedding, i: usize, b: usize, n: usize) -> Tensor<3> {
+    let w = table.weight.val(); // [segments, d]
+    let d = w.dims()[1];
+    w.slice([i..i + 1, 0..d]).reshape([1, 1, d]).repeat_dim(0, b).repeat_dim(1, n)
 }
 
 /// `layers` pre-LN transformer encoder layers of the configured width.

@@ -4,7 +4,7 @@
 use crate::prelude::*;
 use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
-use burn::tensor::{Bool, Device, Tensor, TensorData};
+use burn::tensor::{Bool, Device, Tensor};
 
 use super::encoder::{masked_mean, Backbone, PromptEncoder};
 use super::graph::{ConceptGraph, GraphOutput};
@@ -15,7 +15,7 @@ use super::loss::{
 use super::policy::{ActionHead, ActionPolicy};
 use super::projector::SubpromptProjector;
 use super::tensors::{
-    float3, int2, scene_batch, to_vec, token_batch, validate_batch, validate_tokens, SceneBatch,
+    float3, int2, no_padding, scene_batch, to_vec, token_batch, validate_batch, validate_tokens, SceneBatch,
 };
 use super::{HeadKind, IstarConfig, ModelError, PromptToken, ProjectorKind, StepInput};
 
@@ -357,8 +357,7 @@ impl IstarModel {
             // One node per object token (the batch's most objects, M'; a sample's missing ones
             // masked), then the action node.
             let v = Tensor::cat(vec![v_obj, v_act.clone().unsqueeze_dim::<3>(1)], 1); // [B, M' + 1, d]
-            let act_pad = Tensor::<2, Bool>::from_data(TensorData::new(vec![false; b], [b, 1]), &device);
-            node_pad = Some(Tensor::cat(vec![scene.obj_pad.clone(), act_pad], 1)); // [B, M' + 1]
+            node_pad = Some(Tensor::cat(vec![scene.obj_pad.clone(), no_padding(b, 1, &device)], 1)); // [B, M' + 1]
             nodes = Some(v);
             new_action = Some(v_act);
             mark(Stage::Concepts);
@@ -417,7 +416,7 @@ impl IstarModel {
                 let s = sp.dims()[1];
                 // Subprompts are predicted as content; the policy reads them in order.
                 let sp = sp + self.prompt.positions(b, s, &device); // [B, S, d]
-                let pad = Tensor::<2, Bool>::from_data(TensorData::new(vec![false; b * s], [b, s]), &device);
+                let pad = no_padding(b, s, &device);
                 match trunk_scene {
                     Some(_) => (sp, pad),
                     None => (Tensor::cat(vec![goal, sp], 1), Tensor::cat(vec![goal_pad, pad], 1)),
@@ -428,9 +427,7 @@ impl IstarModel {
         // Action policy + head.
         let readout = match trunk_scene {
             Some(states) => {
-                let proprio_pad =
-                    Tensor::<2, Bool>::from_data(TensorData::new(vec![false; b], [b, 1]), &device);
-                let pad = Tensor::cat(vec![scene.obj_pad.clone(), proprio_pad], 1); // [B, M' + 1]
+                let pad = Tensor::cat(vec![scene.obj_pad.clone(), no_padding(b, 1, &device)], 1); // [B, M' + 1]
                 self.policy.forward_upper(cond, cond_pad, states, pad)
             }
             None => self.policy.forward(cond, cond_pad, &scene),

@@ -7,10 +7,10 @@ use burn::module::{Module, Param};
 use burn::nn::transformer::{TransformerEncoder, TransformerEncoderInput};
 use burn::nn::{Embedding, EmbeddingConfig, Initializer, LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::tensor::activation::relu;
-use burn::tensor::{Bool, Device, Tensor, TensorData};
+use burn::tensor::{Bool, Device, Tensor};
 
-use super::encoder::{encoder_layers, Backbone, EMBED_INIT};
-use super::tensors::SceneBatch;
+use super::encoder::{encoder_layers, segment_rows, Backbone, EMBED_INIT};
+use super::tensors::{no_padding, SceneBatch};
 use super::{HeadKind, IstarConfig};
 
 /// Pre-LayerNorm residual block of the MLP-ResNet: `x + ReLU(W LN(x))`.
@@ -180,12 +180,15 @@ impl ActionPolicy {
         let upper = self.upper.as_ref().expect("a policy above a shared trunk has its upper layers");
         let [b, l, d] = conditioning.dims();
         let m = scene.dims()[1];
-        let w = upper.segment.weight.val(); // [2, d]
-        let seg = |i: usize, n: usize| w.clone().slice([i..i + 1, 0..d]).reshape([1, 1, d]).repeat_dim(0, b).repeat_dim(1, n);
-        let x = Tensor::cat(vec![conditioning + seg(0, l), scene + seg(1, m), self.readout_token(b)], 1); // [B, T, d]
-        let device = x.device();
-        let readout_pad = Tensor::<2, Bool>::from_bool(TensorData::new(vec![false; b], [b, 1]), &device);
-        let pad = Tensor::cat(vec![pad, scene_pad, readout_pad], 1); // [B, T]
+        let x = Tensor::cat(
+            vec![
+                conditioning + segment_rows(&upper.segment, 0, b, l),
+                scene + segment_rows(&upper.segment, 1, b, m),
+                self.readout_token(b),
+            ],
+            1,
+        ); // [B, T, d]
+        let pad = Tensor::cat(vec![pad, scene_pad, no_padding(b, 1, &x.device())], 1); // [B, T]
         let y = upper.norm.forward(upper.encoder.forward(TransformerEncoderInput::new(x).mask_pad(pad)));
         let t = y.dims()[1];
         y.slice([0..b, t - 1..t, 0..d]).reshape([b, d]) // [B, d]

@@ -21,6 +21,11 @@ pub fn bool2(v: Vec<bool>, shape: [usize; 2], device: &Device) -> Tensor<2, Bool
     Tensor::from_data(TensorData::new(v, shape), device)
 }
 
+/// The padding mask `[b, n]` of tokens that are all real: false everywhere.
+pub fn no_padding(b: usize, n: usize, device: &Device) -> Tensor<2, Bool> {
+    bool2(vec![false; b * n], [b, n], device)
+}
+
 /// `[a, b]` int tensor from a flat row-major vector.
 pub fn int2(v: Vec<i64>, shape: [usize; 2], device: &Device) -> Tensor<2, Int> {
     Tensor::from_data(TensorData::new(v, shape), device)

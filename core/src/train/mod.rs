@@ -124,6 +124,21 @@ impl TrainConfig {
             .with_lambda_entropy(self.lambda_entropy)
     }
 
+    /// The model configurations of `method` and `size` with each of the `shared_trunk` values
+    /// asked, one per distinct backbone layout (`goal` has one either way).
+    pub fn layout_configs(method: Method, size: ModelSize, shared_trunk: &[bool]) -> Vec<IstarConfig> {
+        let mut out: Vec<IstarConfig> = Vec::new();
+        for &shared in shared_trunk {
+            let mut train = TrainConfig::new(method, size, 0);
+            train.shared_trunk = shared;
+            let cfg = train.model_config();
+            if !out.iter().any(|c| c.layout() == cfg.layout()) {
+                out.push(cfg);
+            }
+        }
+        out
+    }
+
     /// Learning rate at a step: linear warm-up, then cosine decay.
     pub fn lr_at(&self, step: usize) -> f64 {
         if step < self.warmup {

@@ -8,6 +8,7 @@ use istar_core::model::describe::describe;
 use istar_core::model::{IstarModel, Method, Stage};
 use istar_core::sim::episode::ExpertPolicy;
 use istar_core::sim::tasks::Variant;
+use istar_core::train::TrainConfig;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -104,14 +105,10 @@ fn parse_layouts(v: &[String]) -> Result<Vec<bool>, String> {
 /// The models of `method` and `size` in the asked layouts (`shared_trunk` flags), one per
 /// layout that differs (`goal` has one either way).
 fn models_of(method: Method, size: ModelSize, seed: u64, layouts: &[bool]) -> Result<Vec<IstarModel>, String> {
-    let mut out: Vec<IstarModel> = Vec::new();
-    for &shared in layouts {
-        let model = bench::model(method, size, seed, shared).map_err(|e| e.to_string())?;
-        if !out.iter().any(|m| m.cfg.layout() == model.cfg.layout()) {
-            out.push(model);
-        }
-    }
-    Ok(out)
+    TrainConfig::layout_configs(method, size, layouts)
+        .iter()
+        .map(|cfg| bench::init(cfg, seed).map_err(|e| e.to_string()))
+        .collect()
 }
 
 /// A row's label in the tables: the method and size, and "2x" for two whole instances.
@@ -166,7 +163,7 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
     for &size in &sizes {
         for &method in &methods {
             for model in models_of(method, size, a.seed, &layouts)? {
-                labels.push((method, size, model.cfg.shared_layers > 0, model.cfg.layout()));
+                labels.push((method, size));
                 policies.push(ModelPolicy::new(model));
             }
         }
@@ -188,8 +185,9 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
             }
         }
         for (i, policy) in policies.iter().enumerate() {
-            let (method, size, shared, layout) = labels[i];
-            let label = format!("{} {} ({layout})", method.name(), size.name());
+            let (method, size) = labels[i];
+            let cfg = &policy.model().cfg;
+            let label = format!("{} {} ({})", method.name(), size.name(), cfg.layout());
             // Before/after of one hot-spot fix: the policy backbone over the scene's object
             // tokens (now) and over every slot with the empty ones masked (before), in turns.
             // (A policy above a shared trunk has no whole backbone to time alone.)
@@ -202,19 +200,19 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
             let b = bench::time_batch(policy.model(), &batch_in, 1, a.batch_reps).map_err(|e| format!("{label}: {e}"))?;
             batch_ms[i].push(median(&b));
             if let Some(d) = &data {
-                let mut step = bench::TrainStep::new(method, size, a.seed, shared, d, a.train_batch)?;
+                let mut step = bench::TrainStep::new(method, size, a.seed, cfg.shared_layers > 0, d, a.train_batch)?;
                 train_ms[i].push(median(&bench::time_train_steps(&mut step, 1, a.train_steps)?));
             }
         }
     }
     let mut rows = Vec::new();
     for (i, policy) in policies.iter().enumerate() {
-        let (method, size, _, layout) = labels[i];
+        let (method, size) = labels[i];
         let per_batch = median(&batch_ms[i]);
         let components: serde_json::Map<String, Value> =
             stages[i].iter().map(|(s, v)| (s.name().to_string(), json!({ "median_ms": median(v), "runs": v }))).collect();
         rows.push(json!({
-            "method": method.name(), "size": size.name(), "layout": layout,
+            "method": method.name(), "size": size.name(), "layout": policy.model().cfg.layout(),
             "params": policy.model().param_counts().total,
             "query_batch1": pooled(&query[i]),
             "components": components,

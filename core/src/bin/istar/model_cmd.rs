@@ -18,16 +18,8 @@ pub fn info(json_out: bool) -> Result<(), String> {
     }
     for size in [ModelSize::Small, ModelSize::Large] {
         for method in Method::ALL {
-            let mut seen = Vec::new();
-            for shared in [true, false] {
-                let mut train = TrainConfig::new(method, size, 0);
-                train.shared_trunk = shared;
-                let cfg = train.model_config();
+            for cfg in TrainConfig::layout_configs(method, size, &[true, false]) {
                 let layout = cfg.layout();
-                if seen.contains(&layout) {
-                    continue; // the same network either way
-                }
-                seen.push(layout);
                 let model = IstarModel::init(&cfg, &device).map_err(|e| e.to_string())?;
                 let c = model.param_counts();
                 if !json_out {
