@@ -37,7 +37,7 @@ fn shipped_weights_are_the_small_models_and_well_under_20_mb() {
 }
 
 // Measured with `istar eval --weights weights/istar-small.istar weights/goal-small.istar weights/subs-small.istar
-// --variant place-lid-closed --episodes 20` (the same seeds): iSTAR solves 5 of these 20
+// --variant place-lid-closed --episodes 20` (the same seeds): iSTAR solves 12 of these 20
 // episodes, the goal-only baseline 10, `subs` 11 (docs/results/realworld.md has the full
 // comparison). The
 // thresholds leave room for floating-point differences between CPUs, which a closed loop
@@ -47,7 +47,7 @@ fn shipped_weights_are_the_small_models_and_well_under_20_mb() {
 #[test]
 fn shipped_istar_solves_held_out_lid_closed_place_episodes() {
     let (ok, failed) = solved(&shipped("istar-small.istar"), Variant::PlaceLidClosed, 20);
-    assert!(ok >= 2, "iSTAR solved {ok} of 20 held-out lid-closed Place episodes (failed seeds {failed:?})");
+    assert!(ok >= 5, "iSTAR solved {ok} of 20 held-out lid-closed Place episodes (failed seeds {failed:?})");
 }
 
 #[test]

@@ -280,8 +280,8 @@ fn the_standard_ur_rtde_client_interoperates() {
 /// prompt as free text. The seed (`ISTAR_E2E_SEED`) is a held-out scene the shipped policy
 /// solves in the simulator directly, so small numeric differences on the way through RTDE and
 /// JSON do not decide it. Even in lockstep the episode depends on timing: the client holds the
-/// arm for as many cycles as a query takes. 1000008 was solved in 16 of 16 runs (6 of them
-/// with both cores loaded); 1000001, the demo's scene, in 14 of 16.
+/// arm for as many cycles as a query takes. With the shipped weights, 1000008 was solved in 16
+/// of 16 runs with both cores loaded; 1000003, the demo's scene, in 15 of 16.
 #[test]
 fn shipped_istar_policy_solves_place_lid_closed_on_the_virtual_ur3() {
     use burn::tensor::Device;

@@ -15,6 +15,7 @@ use istar_core::bench;
 use istar_core::data::features::ModelSize;
 use istar_core::model::tensors::scene_batch;
 use istar_core::model::Method;
+use istar_core::train::Layout;
 use istar_core::robot::chunk::Setpoint;
 use istar_core::sim::tasks::{Task, TaskSpec, Variant};
 use std::hint::black_box;
@@ -31,7 +32,7 @@ fn policy_query(c: &mut Criterion) {
     let n = traj.observations.len();
     let mut g = c.benchmark_group("policy_query_batch1_small");
     for method in METHODS {
-        let mut policy = ModelPolicy::new(bench::model(method, ModelSize::Small, 0, true).expect("model"));
+        let mut policy = ModelPolicy::new(bench::model(method, ModelSize::Small, 0, Layout::Shared).expect("model"));
         policy.begin_task(&traj.task, &traj.start).expect("prompt");
         let mut i = 0usize;
         g.bench_function(method.name(), |b| {
@@ -53,7 +54,7 @@ fn policy_query(c: &mut Criterion) {
 /// in a query that runs the whole model (compare `istar bench`'s per-stage times).
 fn graph_step(c: &mut Criterion) {
     let traj = trajectory();
-    let model = bench::model(Method::Istar, ModelSize::Small, 0, true).expect("model");
+    let model = bench::model(Method::Istar, ModelSize::Small, 0, Layout::Shared).expect("model");
     let inputs = bench::batch_inputs(&traj, 1).expect("inputs");
     let device = model.device();
     let out = model.step(&inputs.inputs, None, Default::default()).expect("step");
@@ -83,7 +84,7 @@ fn graph_step(c: &mut Criterion) {
 /// all `max_objects` slots, the padded ones masked (what it ran before).
 fn object_token_padding(c: &mut Criterion) {
     let traj = trajectory();
-    let model = bench::model(Method::Goal, ModelSize::Small, 0, true).expect("model");
+    let model = bench::model(Method::Goal, ModelSize::Small, 0, Layout::Shared).expect("model");
     let mut g = c.benchmark_group("policy_backbone_batch1_small");
     for (name, tokens) in [("object_tokens", 0), ("all_slots_padded", model.cfg.max_objects)] {
         let input = bench::backbone_input(&model, &traj, tokens).expect("inputs");
@@ -98,7 +99,7 @@ fn batch_query(c: &mut Criterion) {
     let mut g = c.benchmark_group("policy_query_batch64_small");
     g.sample_size(10);
     for method in [Method::Goal, Method::Istar] {
-        let model = bench::model(method, ModelSize::Small, 0, true).expect("model");
+        let model = bench::model(method, ModelSize::Small, 0, Layout::Shared).expect("model");
         g.bench_function(method.name(), |b| b.iter(|| bench::batch_query(&model, &inputs, None).expect("query")));
     }
     g.finish();
@@ -110,7 +111,7 @@ fn train_step(c: &mut Criterion) {
     let mut g = c.benchmark_group("train_step_batch32_small");
     g.sample_size(10);
     for method in [Method::Goal, Method::Istar] {
-        let mut step = bench::TrainStep::new(method, ModelSize::Small, 0, true, &data, 32).expect("model");
+        let mut step = bench::TrainStep::new(method, ModelSize::Small, 0, Layout::Shared, &data, 32).expect("model");
         g.bench_function(method.name(), |b| b.iter(|| step.step().expect("step")));
     }
     g.finish();

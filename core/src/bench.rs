@@ -17,7 +17,7 @@ use crate::sim::observation::Observation;
 use crate::sim::tasks::{Task, TaskSpec, Variant};
 use crate::sim::world::PHYSICS_SUBSTEPS;
 use crate::sim::World;
-use crate::train::{optimizer, train_step, TrainConfig};
+use crate::train::{optimizer, train_step, Layout, TrainConfig};
 use burn::tensor::Device;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -104,13 +104,10 @@ pub fn trajectory(variant: Variant, seed: u64) -> Result<Trajectory, String> {
     Ok(Trajectory { task, start, observations })
 }
 
-/// A freshly initialised model of the real-world suite as `istar train` builds it: with
-/// `shared_trunk` the methods with a projector share the lower half of the policy's backbone
-/// (the shipped layout), without it they run two whole instances (the layout before).
-pub fn model(method: Method, size: ModelSize, seed: u64, shared_trunk: bool) -> Result<IstarModel, ModelError> {
-    let mut cfg = TrainConfig::new(method, size, seed);
-    cfg.shared_trunk = shared_trunk;
-    init(&cfg.model_config(), seed)
+/// A freshly initialised model of the real-world suite as `istar train` builds it in `layout`
+/// ([`Layout::Shared`] is the shipped one).
+pub fn model(method: Method, size: ModelSize, seed: u64, layout: Layout) -> Result<IstarModel, ModelError> {
+    init(&TrainConfig::with_layout(method, size, seed, layout).model_config(), seed)
 }
 
 /// A model of `cfg`, initialised from `seed` on the CPU backend.
@@ -302,12 +299,11 @@ pub struct TrainStep {
 
 impl TrainStep {
     /// `batch` samples spread over the dataset, a freshly initialised model and Adam.
-    pub fn new(method: Method, size: ModelSize, seed: u64, shared_trunk: bool, data: &Dataset, batch: usize) -> Result<Self, String> {
+    pub fn new(method: Method, size: ModelSize, seed: u64, layout: Layout, data: &Dataset, batch: usize) -> Result<Self, String> {
         if data.samples.is_empty() || batch == 0 {
             return Err("a training step needs samples and a batch of at least 1".into());
         }
-        let mut cfg = TrainConfig::new(method, size, seed);
-        cfg.shared_trunk = shared_trunk;
+        let cfg = TrainConfig::with_layout(method, size, seed, layout);
         let device = Device::flex().autodiff();
         device.seed(seed);
         let model = IstarModel::init(&cfg.model_config(), &device).map_err(|e| e.to_string())?;

@@ -61,12 +61,18 @@ fn bench_json_times_every_component_of_the_policy_query() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("stdout is exactly one JSON document");
     assert_eq!(v["threads"], 1);
     let models = v["models"].as_array().unwrap();
-    assert_eq!(models.len(), 3, "goal, and iSTAR on the shared trunk and as two instances");
-    let (goal, istar, two) = (&models[0], &models[1], &models[2]);
+    assert_eq!(models.len(), 4, "goal, and iSTAR as shipped, on the shared trunk at full width and as two instances");
+    let (goal, istar, wide, two) = (&models[0], &models[1], &models[2], &models[3]);
     assert_eq!(goal["method"], "goal");
-    assert_eq!((istar["layout"].as_str(), two["layout"].as_str()), (Some("shared-trunk"), Some("two-instances")));
+    let build = |r: &serde_json::Value| (r["build"].as_str().map(String::from), r["layout"].as_str().map(String::from));
+    assert_eq!(build(goal), (None, Some("one-instance".into())));
+    assert_eq!(build(istar), (Some("shared".into()), Some("shared-trunk".into())));
+    assert_eq!(build(wide), (Some("shared-wide".into()), Some("shared-trunk".into())));
+    assert_eq!(build(two), (Some("separate".into()), Some("two-instances".into())));
+    let width = |r: &serde_json::Value| r["prompt_width"].as_u64().unwrap();
+    assert_eq!((width(istar) * 2, width(wide)), (width(goal), width(goal)), "the shipped iSTAR's prompt space is half as wide");
     // The backbone-alone figure needs a whole policy backbone, which the shared trunk splits.
-    assert!(istar["policy_backbone_object_tokens"].is_null());
+    assert!(istar["policy_backbone_object_tokens"].is_null() && wide["policy_backbone_object_tokens"].is_null());
     assert!(two["policy_backbone_object_tokens"]["scene_objects_ms"].as_f64().unwrap() > 0.0);
     let p50 = istar["query_batch1"]["p50_ms"].as_f64().unwrap();
     assert!(p50 > 0.0 && p50 <= istar["query_batch1"]["p99_ms"].as_f64().unwrap());
@@ -80,7 +86,8 @@ fn bench_json_times_every_component_of_the_policy_query() {
     }
     assert!(istar["batch"]["queries_per_s"].as_f64().unwrap() > 0.0);
     assert!(istar["train_step"]["median_ms"].as_f64().unwrap() > 0.0);
-    assert_eq!(v["targets"][0]["layout"], "shared-trunk");
+    let layouts: Vec<&str> = v["targets"].as_array().unwrap().iter().map(|t| t["layout"].as_str().unwrap()).collect();
+    assert_eq!(layouts, ["shared", "shared-wide", "separate"]);
     let ratio = v["targets"][0]["istar_over_goal"].as_f64().unwrap();
     assert!((ratio - p50 / goal["query_batch1"]["p50_ms"].as_f64().unwrap()).abs() < 1e-9);
 }
@@ -91,16 +98,19 @@ fn bench_describe_lists_every_parameter_tensor() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON document");
     let models = v["models"].as_array().unwrap();
-    assert_eq!(models.len(), 3, "iSTAR on the shared trunk and as two instances, and goal");
+    assert_eq!(models.len(), 4, "iSTAR as shipped, on the shared trunk at full width and as two instances, and goal");
     for m in models {
         let tensors = m["tensors"].as_array().unwrap();
         let elements: u64 = tensors.iter().map(|t| t["shape"].as_array().unwrap().iter().map(|d| d.as_u64().unwrap()).product::<u64>()).sum();
         assert_eq!(elements, m["params"]["total"].as_u64().unwrap(), "{}: the tensors are the whole model", m["method"]);
         assert!(tensors.iter().all(|t| !t["path"].as_str().unwrap().is_empty() && !t["module"].as_str().unwrap().is_empty()));
     }
-    let (istar, two, goal) = (&models[0], &models[1], &models[2]);
-    assert_eq!((istar["layout"].as_str(), two["layout"].as_str(), goal["layout"].as_str()), (Some("shared-trunk"), Some("two-instances"), Some("one-instance")));
+    let (istar, wide, two, goal) = (&models[0], &models[1], &models[2], &models[3]);
+    let layouts: Vec<(&str, Option<&str>)> = models.iter().map(|m| (m["layout"].as_str().unwrap(), m["build"].as_str())).collect();
+    assert_eq!(layouts, [("shared-trunk", Some("shared")), ("shared-trunk", Some("shared-wide")), ("two-instances", Some("separate")), ("one-instance", None)]);
     let c = &istar["config"];
+    assert_eq!(c["prompt_dim"].as_u64().unwrap() * 2, c["d_model"].as_u64().unwrap(), "the shipped prompt space is half the width");
+    assert_eq!((wide["config"]["prompt_dim"].as_u64(), goal["config"]["prompt_dim"].as_u64()), (Some(0), Some(0)));
     let (l, m, s) = (c["max_prompt_len"].as_u64().unwrap(), c["max_objects"].as_u64().unwrap(), c["subprompt_len"].as_u64().unwrap());
     assert_eq!(c["shared_layers"].as_u64().unwrap() * 2, c["n_layers"].as_u64().unwrap(), "the trunk is the lower half");
     assert_eq!(istar["policy_sequence"]["tokens"], s + m + 2, "subprompt, the trunk's object and proprio states, readout");
@@ -112,31 +122,52 @@ fn bench_describe_lists_every_parameter_tensor() {
     assert!(goal["pre_action_sequence"].is_null());
     // The shared trunk saves the second instance's layers but not the graph and projector.
     let params = |v: &serde_json::Value| v["params"]["total"].as_u64().unwrap();
-    assert!(params(goal) < params(istar) && params(istar) < params(two));
-    let paths: Vec<&str> = istar["tensors"].as_array().unwrap().iter().map(|t| t["path"].as_str().unwrap()).collect();
-    assert!(paths.iter().any(|p| p.starts_with("graph.gru.")), "{paths:?}");
+    assert!(params(goal) < params(istar) && params(istar) < params(wide) && params(wide) < params(two));
+    let paths = |m: &serde_json::Value| -> Vec<String> { m["tensors"].as_array().unwrap().iter().map(|t| t["path"].as_str().unwrap().to_string()).collect() };
+    let (narrow, full) = (paths(istar), paths(wide));
+    for part in ["graph.gru.", "prompt.lift.", "concepts."] {
+        assert!(narrow.iter().any(|p| p.starts_with(part)), "{part}: {narrow:?}");
+    }
+    assert!(!full.iter().any(|p| p.starts_with("prompt.lift.") || p.starts_with("concepts.")), "{full:?}");
+    // Its graph and projector run in the prompt space: a GRU cell maps p to 3p.
+    let gru = istar["tensors"].as_array().unwrap().iter().find(|t| t["path"] == "graph.gru.hidden.weight").unwrap();
+    let p = c["prompt_dim"].as_u64().unwrap();
+    assert_eq!(gru["shape"], serde_json::json!([p, 3 * p]));
 }
 
 #[test]
-fn model_info_counts_parameters_in_both_backbone_layouts() {
+fn model_info_counts_parameters_in_every_layout() {
     let out = istar(&["model", "info", "--json"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON document");
     let rows = v["models"].as_array().unwrap();
-    let row = |m: &str, s: &str, l: &str| rows.iter().find(|r| r["method"] == m && r["size"] == s && r["layout"] == l).unwrap_or_else(|| panic!("no {m} {s} {l}"));
+    let row = |m: &str, s: &str, l: &str, narrow: bool| {
+        rows.iter()
+            .find(|r| r["method"] == m && r["size"] == s && r["layout"] == l && (r["config"]["prompt_dim"] != 0) == narrow)
+            .unwrap_or_else(|| panic!("no {m} {s} {l} (narrow prompt: {narrow})"))
+    };
     for size in ["small", "large"] {
-        let (goal, shared, two) = (row("goal", size, "one-instance"), row("istar", size, "shared-trunk"), row("istar", size, "two-instances"));
+        let goal = row("goal", size, "one-instance", false);
+        let (shipped, wide, two) = (row("istar", size, "shared-trunk", true), row("istar", size, "shared-trunk", false), row("istar", size, "two-instances", false));
         let p = |r: &serde_json::Value, k: &str| r["params"][k].as_u64().unwrap();
-        // Both iSTARs have the same graph and projector; the shared trunk has no second
-        // backbone, so beside them it is about the goal-only policy's size.
-        assert_eq!((p(shared, "graph"), p(shared, "projector")), (p(two, "graph"), p(two, "projector")));
-        assert!(p(shared, "total") < p(two, "total"));
-        let extra = p(shared, "total") - p(shared, "graph") - p(shared, "projector");
+        // The two at full width have the same graph and projector; the shared trunk has no
+        // second backbone, so beside them it is about the goal-only policy's size.
+        assert_eq!((p(wide, "graph"), p(wide, "projector")), (p(two, "graph"), p(two, "projector")));
+        assert!(p(shipped, "total") < p(wide, "total") && p(wide, "total") < p(two, "total"));
+        let extra = p(wide, "total") - p(wide, "graph") - p(wide, "projector");
         assert!(extra > p(goal, "total") && extra < p(goal, "total") * 101 / 100, "{size}: {extra} vs {}", p(goal, "total"));
-        assert!(shared["config"]["shared_layers"].as_u64().unwrap() > 0 && two["config"]["shared_layers"] == 0);
+        // At half the width, the graph and the projector hold about a quarter of the weights;
+        // the lift and the concepts' projection add under 2% to the rest.
+        for k in ["graph", "projector"] {
+            assert!(p(shipped, k) * 3 < p(wide, k), "{size} {k}");
+        }
+        let extra = p(shipped, "total") - p(shipped, "graph") - p(shipped, "projector");
+        assert!(extra > p(goal, "total") && extra < p(goal, "total") * 102 / 100, "{size}: {extra} vs {}", p(goal, "total"));
+        assert_eq!(shipped["prompt_width"].as_u64().unwrap() * 2, goal["prompt_width"].as_u64().unwrap());
+        assert!(shipped["config"]["shared_layers"].as_u64().unwrap() > 0 && two["config"]["shared_layers"] == 0);
     }
-    assert_eq!(rows.len(), 2 * (3 + 2 * 4), "goal, subs and stacked once, the four projector methods in both layouts, two sizes");
-    assert_eq!(row("stacked", "small", "two-instances")["config"]["shared_layers"], 0, "stacked keeps its two backbones");
+    assert_eq!(rows.len(), 2 * (3 + 3 * 4), "goal, subs and stacked once, the four projector methods in three layouts, two sizes");
+    assert_eq!(row("stacked", "small", "two-instances", false)["config"]["shared_layers"], 0, "stacked keeps its two backbones");
 }
 
 /// `istar ... | head`: the reader goes away before the output ends, and the command ends

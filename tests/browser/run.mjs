@@ -15,7 +15,7 @@ fs.mkdirSync(ART, { recursive: true });
 // iSTAR solves 11 of the first 40 lid-closed seeds natively: 1, 3, 8, 11, 18, 20, 22, 26, 27, 30,
 // 38; goal fails 1, 3, 11, 26, 27 and 38 of them. A closed loop amplifies rounding, so a seed is
 // checked in the browser before it is made the default.)
-const SEED = Number(process.env.ISTAR_BROWSER_SEED ?? 1000001);
+const SEED = Number(process.env.ISTAR_BROWSER_SEED ?? 1000003);
 // The shipped weights are on main (weights/, copied into www/weights by scripts/build-web.sh):
 // without them the tests fail rather than fall back to the scripted expert.
 for (const w of ['istar-small.istar', 'goal-small.istar']) {

@@ -134,6 +134,14 @@ pub struct IstarConfig {
     /// prompt embeddings, the remaining layers are reused for action generation).
     #[config(default = 0)]
     pub shared_layers: usize,
+    /// Width of the prompt-embedding space: the words and object references of a prompt, the
+    /// subprompts that the projector predicts, and the concept graph, whose gated nodes eq. 7
+    /// aligns with prompt embeddings. 0: `d_model`. When narrower, a backbone reads prompt tokens
+    /// through one linear lift to `d_model` ([`super::encoder::PromptEncoder::lift`]), and the
+    /// concepts of eq. 1 are projected into the prompt space (as the authors' release projects its
+    /// concept tokens to its prompt encoder's width).
+    #[config(default = 0)]
+    pub prompt_dim: usize,
     /// Attention heads of the concept graph (eq. 6) and projector.
     #[config(default = 4)]
     pub graph_heads: usize,
@@ -255,6 +263,17 @@ impl IstarConfig {
         }
     }
 
+    /// Width of the prompt-embedding space, of the concept graph and of the projector
+    /// (`prompt_dim`, or `d_model` when it is 0).
+    pub fn prompt_width(&self) -> usize {
+        if self.prompt_dim == 0 { self.d_model } else { self.prompt_dim }
+    }
+
+    /// Prompt tokens need a lift to `d_model` before a backbone reads them.
+    pub fn lifts_prompt(&self) -> bool {
+        self.prompt_width() != self.d_model
+    }
+
     /// Layers of the pre-action backbone: the shared trunk, or a whole instance.
     pub fn pre_action_layers(&self) -> usize {
         if self.shared_layers > 0 { self.shared_layers } else { self.n_layers }
@@ -285,8 +304,8 @@ impl IstarConfig {
         if !self.d_model.is_multiple_of(self.n_heads) {
             return bad("d_model must be divisible by n_heads");
         }
-        if !self.d_model.is_multiple_of(self.graph_heads) {
-            return bad("d_model must be divisible by graph_heads");
+        if !self.prompt_width().is_multiple_of(self.graph_heads) {
+            return bad("the prompt width (prompt_dim, or d_model when it is 0) must be divisible by graph_heads");
         }
         if self.use_edges && self.obj_feat_dim < 3 {
             return bad("edges need obj_feat_dim >= 3 (the first 3 features are the position)");

@@ -132,8 +132,15 @@ pub fn describe(model: &IstarModel) -> ModelDescription {
         },
         "backbone input: prompt tokens + segment 0; object tokens = Linear(features) + slot embedding + segment 1; proprio = Linear(proprio) + segment 2; extra tokens + segment 3; padding masked in attention".to_string(),
         format!(
-            "prompt encoder: word embedding ({} words) or Linear({} object features) for object references, plus a learned position embedding; zero at padding",
-            cfg.vocab_size, cfg.obj_feat_dim
+            "prompt encoder: word embedding ({} words) or Linear({} object features) for object references, plus a learned position embedding, in the prompt space of width {}; zero at padding{}",
+            cfg.vocab_size,
+            cfg.obj_feat_dim,
+            cfg.prompt_width(),
+            if cfg.lifts_prompt() {
+                format!("; a backbone reads prompt tokens (goal, subtask list, subprompt) through Linear({}, {}) (the lift)", cfg.prompt_width(), cfg.d_model)
+            } else {
+                String::new()
+            }
         ),
         match super::encoder::EMBED_INIT {
             burn::nn::Initializer::Normal { mean, std } => {
@@ -143,32 +150,45 @@ pub fn describe(model: &IstarModel) -> ModelDescription {
         },
     ];
     if m.has_pre_action() {
-        architecture.push("concept extraction (eq. 1): object concepts = pre-action outputs at the object tokens, action concept = output at the a_{t-1} token (a_0 = 0)".to_string());
+        architecture.push(format!(
+            "concept extraction (eq. 1): object concepts = pre-action outputs at the object tokens, action concept a_t = output at the a_(t-1) token (a_0 = 0){}",
+            if cfg.lifts_prompt() {
+                format!("; the nodes are the concepts through Linear({}, {}) into the prompt space", cfg.d_model, cfg.prompt_width())
+            } else {
+                String::new()
+            }
+        ));
     }
     if m.has_graph() {
         architecture.push(format!(
-            "concept graph (eqs. 2-6), per node: attribute gate v~ = v * sigmoid(W_attr v) (eq. 2); GRU cell (PyTorch gate order r, z, n) h_t = GRU(h_(t-1), v~) (eq. 3); order gate h^ = h_t * sigmoid(W_order h_t) (eq. 4); fusion v_fused = v~ + h^ (eq. 5); {}-head attention, queries v_fused, keys and values v_fused + E (eq. 6); output LayerNorm(v_fused + attention)",
+            "concept graph (eqs. 2-6) at the prompt width {}, per node: attribute gate v~ = v * sigmoid(W_attr v) (eq. 2); GRU cell (PyTorch gate order r, z, n) h_t = GRU(h_(t-1), v~) (eq. 3); order gate h^ = h_t * sigmoid(W_order h_t) (eq. 4); fusion v_fused = v~ + h^ (eq. 5); {}-head attention, queries v_fused, keys and values v_fused + E (eq. 6); output LayerNorm(v_fused + attention)",
+            cfg.prompt_width(),
             cfg.graph_heads
         ));
         if cfg.use_edges {
             architecture.push(format!(
-                "edges E: Linear(4, {}) -> GELU -> Linear(d_model) of (relative position, distance) between object slots i and j (features 0..3); zero for the action node and empty slots",
-                cfg.edge_hidden
+                "edges E: Linear(4, {}) -> GELU -> Linear({}) of (relative position, distance) between object slots i and j (features 0..3); zero for the action node and empty slots",
+                cfg.edge_hidden,
+                cfg.prompt_width()
             ));
         }
     }
     if m.has_projector() {
         architecture.push(match cfg.projector {
             ProjectorKind::Enc => format!(
-                "projector (Enc): {} learned queries, pre-LN cross-attention to the graph output ({} heads), pre-LN feed-forward d -> 2d (GELU) -> d, LayerNorm, Linear(d, d)",
-                cfg.subprompt_len, cfg.graph_heads
+                "projector (Enc), at the prompt width p = {}: {} learned queries, pre-LN cross-attention to the graph output ({} heads), pre-LN feed-forward p -> 2p (GELU) -> p, LayerNorm, Linear(p, p)",
+                cfg.prompt_width(), cfg.subprompt_len, cfg.graph_heads
             ),
             ProjectorKind::EncDec => format!("projector (EncDec): {} autoregressive steps, each attending to the graph output and the tokens so far", cfg.subprompt_len),
         });
+        let lift = |x: &str| if cfg.lifts_prompt() { format!("lift({x})") } else { x.to_string() };
         architecture.push(if shared {
-            "the policy's own layers read (subprompt + position embeddings 0..S) + segment 0, the trunk's object and proprio states + segment 1, then the readout token; the goal reaches them through the trunk".to_string()
+            format!(
+                "the policy's own layers read {} + segment 0, the trunk's object and proprio states + segment 1, then the readout token; the goal reaches them through the trunk",
+                lift("subprompt + position embeddings 0..S")
+            )
         } else {
-            "the policy reads goal ++ (subprompt + position embeddings 0..S)".to_string()
+            format!("the policy reads {}", lift("goal ++ (subprompt + position embeddings 0..S)"))
         });
     }
     architecture.push(match cfg.head {

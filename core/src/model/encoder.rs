@@ -16,27 +16,40 @@ use super::IstarConfig;
 pub const EMBED_INIT: Initializer = Initializer::Normal { mean: 0.0, std: 0.02 };
 
 /// Embeds multimodal prompts: words by a lookup table, object references by a linear map of the
-/// referenced slot's features, plus a learned positional embedding. Also the target space of the
-/// subtask prompt projector.
+/// referenced slot's features, plus a learned positional embedding, in the prompt-embedding
+/// space ([`IstarConfig::prompt_width`]). Also the target space of the subtask prompt projector.
 #[derive(Module, Debug)]
 pub struct PromptEncoder {
     pub word: Embedding,
     pub object: Linear,
     pub position: Embedding,
+    /// Prompt space → `d_model`, when the prompt space is narrower: the backbones read goal,
+    /// subtask list and subprompt tokens alike through it.
+    pub lift: Option<Linear>,
 }
 
 impl PromptEncoder {
     pub fn init(cfg: &IstarConfig, device: &Device) -> Self {
+        let p = cfg.prompt_width();
         Self {
-            word: EmbeddingConfig::new(cfg.vocab_size, cfg.d_model).with_initializer(EMBED_INIT).init(device),
-            object: LinearConfig::new(cfg.obj_feat_dim, cfg.d_model).init(device),
-            position: EmbeddingConfig::new(cfg.max_prompt_len.max(cfg.subprompt_len), cfg.d_model)
+            word: EmbeddingConfig::new(cfg.vocab_size, p).with_initializer(EMBED_INIT).init(device),
+            object: LinearConfig::new(cfg.obj_feat_dim, p).init(device),
+            position: EmbeddingConfig::new(cfg.max_prompt_len.max(cfg.subprompt_len), p)
                 .with_initializer(EMBED_INIT)
                 .init(device),
+            lift: cfg.lifts_prompt().then(|| LinearConfig::new(p, cfg.d_model).init(device)),
         }
     }
 
-    /// Token embeddings with positions, zero at padding. Output `[B, L, d]`.
+    /// Prompt-space tokens `[B, L, p]` as a backbone reads them, `[B, L, d]`.
+    pub fn lift(&self, x: Tensor<3>) -> Tensor<3> {
+        match &self.lift {
+            Some(lift) => lift.forward(x),
+            None => x,
+        }
+    }
+
+    /// Token embeddings with positions, zero at padding. Output `[B, L, p]`.
     pub fn forward(&self, tokens: &TokenBatch) -> Tensor<3> {
         let [b, l] = tokens.word_ids.dims();
         let x = self.content(tokens) + self.positions(b, l, &tokens.word_ids.device()); // [B, L, d]
@@ -46,7 +59,7 @@ impl PromptEncoder {
     }
 
     /// What the tokens say, without their positions (words and object references), zero
-    /// at padding: the space in which subprompts are predicted and read back. `[B, L, d]`.
+    /// at padding: the space in which subprompts are predicted and read back. `[B, L, p]`.
     pub fn content(&self, tokens: &TokenBatch) -> Tensor<3> {
         let [b, l] = tokens.word_ids.dims();
         let words = self.word.forward(tokens.word_ids.clone()); // [B, L, d]
@@ -58,13 +71,13 @@ impl PromptEncoder {
         x * valid
     }
 
-    /// Learned position embeddings of positions `0..l`. `[B, l, d]`.
+    /// Learned position embeddings of positions `0..l`. `[B, l, p]`.
     pub fn positions(&self, b: usize, l: usize, device: &Device) -> Tensor<3> {
         let pos_ids = Tensor::<1, Int>::arange(0..l as i64, device).reshape([1, l]);
         self.position.forward(pos_ids).repeat_dim(0, b)
     }
 
-    /// Mean of the real tokens' embeddings. Output `[B, d]`.
+    /// Mean of the real tokens' embeddings. Output `[B, p]`.
     pub fn mean_pooled(&self, tokens: &TokenBatch) -> Tensor<2> {
         masked_mean(self.forward(tokens), tokens.valid.clone())
     }

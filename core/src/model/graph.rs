@@ -241,7 +241,7 @@ pub struct ConceptGraph {
 
 impl ConceptGraph {
     pub fn init(cfg: &IstarConfig, device: &Device) -> Self {
-        let d = cfg.d_model;
+        let d = cfg.prompt_width();
         Self {
             w_attr: LinearConfig::new(d, d).init(device),
             gru: GruCell::init(d, d, device),

@@ -22,7 +22,7 @@ use super::{HeadKind, IstarConfig, ModelError, PromptToken, ProjectorKind, StepI
 /// State carried across control steps by the caller.
 #[derive(Clone, Debug)]
 pub struct GraphState {
-    /// GRU hidden per node (eq. 3), `[B, M' + 1, d]`: the object nodes of the step's batch, then
+    /// GRU hidden per node (eq. 3), `[B, M' + 1, p]`: the object nodes of the step's batch, then
     /// the action node (zero at a sample's missing objects); `None` for methods without the graph.
     pub hidden: Option<Tensor<3>>,
     /// The action concept a_t = v_act_t (eq. 1), `[B, d]`.
@@ -131,10 +131,10 @@ pub enum ActionPrediction {
 #[derive(Clone, Debug)]
 pub struct StepOutput {
     pub action: ActionPrediction,
-    /// Projected subprompt embeddings `[B, S, d]` (methods with a projector).
+    /// Projected subprompt embeddings `[B, S, p]` in the prompt space (methods with a projector).
     pub subprompt: Option<Tensor<3>>,
-    /// Concept nodes V = object concepts ++ action concept, `[B, M' + 1, d]` with M' the batch's
-    /// most objects (pre-action methods).
+    /// Concept nodes V = object concepts ++ action concept in the prompt space, `[B, M' + 1, p]`
+    /// with M' the batch's most objects (pre-action methods).
     pub nodes: Option<Tensor<3>>,
     /// True at a sample's missing objects, `[B, M' + 1]`.
     pub node_pad: Option<Tensor<2, Bool>>,
@@ -163,6 +163,9 @@ pub struct ParamCounts {
 pub struct IstarModel {
     pub prompt: PromptEncoder,
     pub pre_action: Option<Backbone>,
+    /// The concepts of eq. 1 into the prompt space (`d_model` → prompt width), when it is
+    /// narrower than the backbone ([`IstarConfig::prompt_dim`]).
+    pub concepts: Option<Linear>,
     /// `Stacked`: node outputs → extra prompt tokens.
     pub bridge: Option<Linear>,
     pub graph: Option<ConceptGraph>,
@@ -212,9 +215,11 @@ impl IstarModel {
             pre_action: m
                 .has_pre_action()
                 .then(|| Backbone::init_layers(cfg, cfg.pre_action_layers(), device)),
+            concepts: (m.has_pre_action() && cfg.lifts_prompt())
+                .then(|| LinearConfig::new(cfg.d_model, cfg.prompt_width()).init(device)),
             bridge: m
                 .has_stack_bridge()
-                .then(|| LinearConfig::new(cfg.d_model, cfg.d_model).init(device)),
+                .then(|| LinearConfig::new(cfg.prompt_width(), cfg.prompt_width()).init(device)),
             graph: m.has_graph().then(|| ConceptGraph::init(cfg, device)),
             projector: m.has_projector().then(|| SubpromptProjector::init(cfg, device)),
             policy: ActionPolicy::init(cfg, device),
@@ -234,6 +239,7 @@ impl IstarModel {
         let c = ParamCounts {
             prompt_encoder: self.prompt.num_params(),
             pre_action: opt(self.pre_action.as_ref().map(|m| m.num_params()))
+                + opt(self.concepts.as_ref().map(|m| m.num_params()))
                 + opt(self.bridge.as_ref().map(|m| m.num_params())),
             graph: opt(self.graph.as_ref().map(|m| m.num_params())),
             projector: opt(self.projector.as_ref().map(|m| m.num_params())),
@@ -248,7 +254,8 @@ impl IstarModel {
     }
 
     /// Encodes per-sample token lists (validated against each sample's objects, at most
-    /// `max_len` tokens) with the prompt encoder. Returns `[B, L, d]` and the padding `[B, L]`.
+    /// `max_len` tokens) with the prompt encoder. Returns `[B, L, p]` (the prompt space) and the
+    /// padding `[B, L]`.
     fn encode_tokens(
         &self,
         batch: &[StepInput],
@@ -274,7 +281,7 @@ impl IstarModel {
     }
 
     /// Subprompt targets: the prompt encoder applied to the true subprompts (detached), padded to
-    /// S. Returns embeddings `[B, S, d]` and the token mask `[B, S]` (1 = real token).
+    /// S. Returns embeddings `[B, S, p]` and the token mask `[B, S]` (1 = real token).
     pub fn subprompt_targets(
         &self,
         batch: &[StepInput],
@@ -320,12 +327,12 @@ impl IstarModel {
         let scene = scene_batch(cfg, batch, &device);
         mark(Stage::Inputs);
         let goals: Vec<Vec<PromptToken>> = batch.iter().map(|s| s.prompt.clone()).collect();
-        let (goal, goal_tb) = self.encode_tokens(batch, &goals, cfg.max_prompt_len, true)?; // [B, L, d]
+        let (goal, goal_tb) = self.encode_tokens(batch, &goals, cfg.max_prompt_len, true)?; // [B, L, p]
         let goal_pad = goal_tb.pad.clone(); // [B, L]
         let subs = match cfg.method {
             super::Method::Subs => {
                 let subs = extras.subtasks.ok_or(ModelError::Missing("subtask list for Subs"))?;
-                let (sub, sub_tb) = self.encode_tokens(batch, subs, cfg.max_prompt_len, true)?; // [B, L2, d]
+                let (sub, sub_tb) = self.encode_tokens(batch, subs, cfg.max_prompt_len, true)?; // [B, L2, p]
                 Some((sub, sub_tb.pad))
             }
             _ => None,
@@ -338,7 +345,7 @@ impl IstarModel {
             }
         }
 
-        // Pre-action module: concept nodes V = v_obj ++ v_act.                 [B, N, d]
+        // Pre-action module: concept nodes V = v_obj ++ v_act, in the prompt space. [B, N, p]
         let mut nodes = None;
         let mut node_pad = None;
         let mut new_action = None;
@@ -349,7 +356,7 @@ impl IstarModel {
                 .map(|s| s.action.clone())
                 .unwrap_or_else(|| Tensor::zeros([b, d], &device)); // a_{t-1}, [B, d]
             let (v_obj, v_act, stream) =
-                concept_extraction(pre, goal.clone(), goal_pad.clone(), &scene, prev_action); // [B, M', d]
+                concept_extraction(pre, self.prompt.lift(goal.clone()), goal_pad.clone(), &scene, prev_action); // [B, M', d]
             if cfg.shared_layers > 0 {
                 let (l, m_tok) = (goal.dims()[1], v_obj.dims()[1]);
                 trunk_scene = Some(stream.slice([0..b, l..l + m_tok + 1, 0..d]));
@@ -357,21 +364,25 @@ impl IstarModel {
             // One node per object token (the batch's most objects, M'; a sample's missing ones
             // masked), then the action node.
             let v = Tensor::cat(vec![v_obj, v_act.clone().unsqueeze_dim::<3>(1)], 1); // [B, M' + 1, d]
+            let v = match &self.concepts {
+                Some(to_prompt) => to_prompt.forward(v), // [B, M' + 1, p]
+                None => v,
+            };
             node_pad = Some(Tensor::cat(vec![scene.obj_pad.clone(), no_padding(b, 1, &device)], 1)); // [B, M' + 1]
             nodes = Some(v);
             new_action = Some(v_act);
             mark(Stage::Concepts);
         }
 
-        // Concept graph (eqs. 2–6).                                             [B, N, d]
+        // Concept graph (eqs. 2–6).                                             [B, N, p]
         let graph_out = match (&self.graph, &nodes, &node_pad) {
             (Some(graph), Some(v), Some(pad)) => {
-                let n_now = v.dims()[1];
+                let [_, n_now, p] = v.dims();
                 let h_prev = state
                     .as_ref()
                     .and_then(|s| s.hidden.clone())
                     .map(|h| fit_nodes(h, n_now))
-                    .unwrap_or_else(|| Tensor::zeros([b, n_now, d], &device)); // h_{t-1}, [B, M' + 1, d]
+                    .unwrap_or_else(|| Tensor::zeros([b, n_now, p], &device)); // h_{t-1}, [B, M' + 1, p]
                 let g = graph.forward(v.clone(), pad.clone(), h_prev, &scene);
                 mark(Stage::Graph);
                 Some(g)
@@ -379,7 +390,7 @@ impl IstarModel {
             _ => None,
         };
 
-        // Subtask prompt projector: graph output (or raw concepts) → subprompt.  [B, S, d]
+        // Subtask prompt projector: graph output (or raw concepts) → subprompt.  [B, S, p]
         let subprompt = match (&self.projector, &nodes, &node_pad) {
             (Some(proj), Some(v), Some(pad)) => {
                 let memory = graph_out.as_ref().map(|g| g.out.clone()).unwrap_or_else(|| v.clone());
@@ -395,16 +406,17 @@ impl IstarModel {
         };
 
         // Conditioning of the action policy: goal ++ (subtasks | subprompt | bridged nodes);
-        // above a shared trunk, which has read the goal already, the second part alone.
+        // above a shared trunk, which has read the goal already, the second part alone. In the
+        // prompt space, lifted to the backbone's width below.
         let (cond, cond_pad) = match cfg.method {
-            super::Method::Goal => (goal, goal_pad), // [B, L, d]
+            super::Method::Goal => (goal, goal_pad), // [B, L, p]
             super::Method::Subs => {
                 let (sub, sub_pad) = subs.expect("Subs encodes its subtask list");
                 (Tensor::cat(vec![goal, sub], 1), Tensor::cat(vec![goal_pad, sub_pad], 1))
             }
             super::Method::Stacked => {
                 let bridge = self.bridge.as_ref().expect("Stacked has a bridge");
-                let extra = bridge.forward(nodes.clone().expect("Stacked has nodes")); // [B, N, d]
+                let extra = bridge.forward(nodes.clone().expect("Stacked has nodes")); // [B, N, p]
                 let pad = node_pad.clone().expect("Stacked has nodes");
                 match trunk_scene {
                     Some(_) => (extra, pad),
@@ -412,17 +424,18 @@ impl IstarModel {
                 }
             }
             _ => {
-                let sp = subprompt.clone().expect("projector methods have a subprompt"); // [B, S, d]
+                let sp = subprompt.clone().expect("projector methods have a subprompt"); // [B, S, p]
                 let s = sp.dims()[1];
                 // Subprompts are predicted as content; the policy reads them in order.
-                let sp = sp + self.prompt.positions(b, s, &device); // [B, S, d]
+                let sp = sp + self.prompt.positions(b, s, &device); // [B, S, p]
                 let pad = no_padding(b, s, &device);
                 match trunk_scene {
                     Some(_) => (sp, pad),
                     None => (Tensor::cat(vec![goal, sp], 1), Tensor::cat(vec![goal_pad, pad], 1)),
                 }
             }
-        }; // [B, L', d]
+        }; // [B, L', p]
+        let cond = self.prompt.lift(cond); // [B, L', d]
 
         // Action policy + head.
         let readout = match trunk_scene {

@@ -34,7 +34,7 @@ pub struct SubpromptProjector {
 
 impl SubpromptProjector {
     pub fn init(cfg: &IstarConfig, device: &Device) -> Self {
-        let (d, s) = (cfg.d_model, cfg.subprompt_len);
+        let (d, s) = (cfg.prompt_width(), cfg.subprompt_len);
         let normal = Initializer::Normal { mean: 0.0, std: 0.02 };
         let dec = cfg.projector == ProjectorKind::EncDec;
         Self {

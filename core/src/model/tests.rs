@@ -33,13 +33,16 @@ fn sample(cfg: &IstarConfig, rng: &mut Lcg, n_obj: usize, prompt: Vec<PromptToke
     }
 }
 
-/// The tiny configuration of a method in each backbone layout it has: two whole instances
-/// and, for the pre-action methods, a trunk shared with the action policy.
+/// The tiny configuration of a method in each layout it has: two whole instances and, for the
+/// pre-action methods, a trunk shared with the action policy; each with the prompt space at the
+/// backbone's width and at half of it.
 fn layouts(method: Method) -> Vec<IstarConfig> {
     let mut v = vec![IstarConfig::tiny(method)];
     if method.has_pre_action() {
         v.push(IstarConfig::tiny(method).with_n_layers(2).with_shared_layers(1));
     }
+    let narrow: Vec<IstarConfig> = v.iter().map(|c| c.clone().with_prompt_dim(c.d_model / 2)).collect();
+    v.extend(narrow);
     v
 }
 
@@ -238,6 +241,10 @@ fn a_configuration_written_before_a_field_existed_reads_as_the_model_it_was() {
     old.as_object_mut().unwrap().remove("shared_layers");
     let read = IstarConfig::from_json(old.to_string().as_bytes()).unwrap();
     assert_eq!((read.shared_layers, read.n_layers, read.d_model), (0, 4, 192));
+    // A file from before `prompt_dim`: the prompt space at the backbone's width.
+    old.as_object_mut().unwrap().remove("prompt_dim");
+    let read = IstarConfig::from_json(old.to_string().as_bytes()).unwrap();
+    assert_eq!((read.prompt_width(), read.lifts_prompt()), (192, false));
     // Refused with the reason: no method, a field of the wrong type, not JSON.
     old.as_object_mut().unwrap().remove("method");
     assert!(IstarConfig::from_json(old.to_string().as_bytes()).unwrap_err().contains("method"));
@@ -295,6 +302,39 @@ fn a_shared_trunk_is_the_lower_layers_of_the_policy_backbone() {
         let e = IstarModel::init(&bad, &dev).err().unwrap();
         assert!(matches!(e, ModelError::BadConfig(_)) && e.to_string().contains("shared_layers"), "{e}");
     }
+}
+
+#[test]
+fn a_narrow_prompt_space_holds_the_graph_and_the_projector_and_is_lifted_into_the_backbone() {
+    let dev = device();
+    let wide = IstarConfig::tiny(Method::Istar).with_n_layers(2).with_shared_layers(1);
+    let narrow = wide.clone().with_prompt_dim(wide.d_model / 2);
+    let p = narrow.prompt_width();
+    let (mw, mn) = (IstarModel::init(&wide, &dev).unwrap(), IstarModel::init(&narrow, &dev).unwrap());
+    assert!(mw.prompt.lift.is_none() && mw.concepts.is_none());
+    // Nodes, the carried GRU state and the subprompt live in the prompt space; the action
+    // concept a_t stays the trunk's output, and the chunk is the same shape.
+    let batch = toy_batch(&narrow);
+    let out = mn.step(&batch, None, StepExtras::default()).unwrap();
+    assert_eq!(out.nodes.as_ref().unwrap().dims()[2], p);
+    assert_eq!(out.subprompt.as_ref().unwrap().dims(), [2, narrow.subprompt_len, p]);
+    let state = out.state.clone().unwrap();
+    assert_eq!((state.hidden.unwrap().dims()[2], state.action.dims()[1]), (p, narrow.d_model));
+    let next = mn.step(&batch, out.state, StepExtras::default()).unwrap();
+    match next.action {
+        ActionPrediction::Chunk(c) => assert_eq!(c.dims(), [2, narrow.chunk_len, narrow.action_dim]),
+        ActionPrediction::Bins(_) => unreachable!(),
+    }
+    // The graph and the projector hold about a quarter of their weights at half the width.
+    let (cw, cn) = (mw.param_counts(), mn.param_counts());
+    assert!(cn.graph * 3 < cw.graph && cn.projector * 3 < cw.projector, "{cn:?} vs {cw:?}");
+    // The structure and subprompt losses are computed in that space.
+    let (_, losses) = mn.forward_train(&batch, None, None, &toy_targets(&narrow, 2)).unwrap();
+    let (total, _, structure, subprompt) = losses.values();
+    assert!(total.is_finite() && structure.unwrap().is_finite() && subprompt.unwrap().is_finite());
+    // Refused: a prompt width that the graph's heads do not divide.
+    let e = IstarModel::init(&narrow.clone().with_prompt_dim(p + 1), &dev).err().unwrap();
+    assert!(matches!(e, ModelError::BadConfig(_)) && e.to_string().contains("graph_heads"), "{e}");
 }
 
 fn cfg_bridge(cfg: &IstarConfig) -> usize {

@@ -44,6 +44,61 @@ fn enc_projector() -> ProjectorKind {
     ProjectorKind::Enc
 }
 
+/// How the methods with a subprompt projector are built: the backbone layout and the width of
+/// the prompt space. `goal`, `subs` and `stacked` are built one way whatever the layout.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Layout {
+    /// What `istar train` builds and `weights/` ships: a shared trunk and a prompt space of half
+    /// the backbone's width, in which the concept graph and the projector run.
+    Shared,
+    /// A shared trunk with the prompt space at the backbone's width (the layout shipped before).
+    SharedWide,
+    /// Two whole backbone instances, the prompt space at the backbone's width (the first
+    /// layout, and the VIMA-style table's).
+    Separate,
+}
+
+impl Layout {
+    pub const ALL: [Layout; 3] = [Layout::Shared, Layout::SharedWide, Layout::Separate];
+
+    /// The name that `istar bench --layouts` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            Layout::Shared => "shared",
+            Layout::SharedWide => "shared-wide",
+            Layout::Separate => "separate",
+        }
+    }
+
+    /// Sets the training configuration's switches to this layout.
+    pub fn apply(self, cfg: &mut TrainConfig) {
+        (cfg.shared_trunk, cfg.narrow_prompt) = match self {
+            Layout::Shared => (true, true),
+            Layout::SharedWide => (true, false),
+            Layout::Separate => (false, false),
+        };
+    }
+
+    /// The layout of a built model's configuration.
+    pub fn of(cfg: &IstarConfig) -> Layout {
+        match (cfg.shared_layers > 0, cfg.lifts_prompt()) {
+            (true, true) => Layout::Shared,
+            (true, false) => Layout::SharedWide,
+            (false, _) => Layout::Separate,
+        }
+    }
+}
+
+impl core::str::FromStr for Layout {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Layout::ALL.into_iter().find(|l| l.name() == s.trim()).ok_or_else(|| {
+            let known: Vec<&str> = Layout::ALL.iter().map(|l| l.name()).collect();
+            format!("unknown layout '{}' (known: {})", s.trim(), known.join(", "))
+        })
+    }
+}
+
 /// Everything that decides a training run. Defaults: the authors' release weighs the
 /// structure (order) and subprompt terms at 0.1 against the action term at 1.0, λ = 0.01.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -62,6 +117,12 @@ pub struct TrainConfig {
     /// it tests. Absent in checkpoints written before it: two instances.
     #[serde(default)]
     pub shared_trunk: bool,
+    /// The methods with a subprompt projector embed prompts in a space of half the backbone's
+    /// width ([`IstarConfig::prompt_dim`] = `d_model / 2`), in which the concept graph and the
+    /// projector run: they cost a quarter of the weights. Absent in checkpoints written before
+    /// it: the backbone's width.
+    #[serde(default)]
+    pub narrow_prompt: bool,
     /// Optimizer steps.
     pub steps: usize,
     /// Episodes played side by side = batch size.
@@ -93,6 +154,7 @@ impl TrainConfig {
             suite: Suite::RealWorld,
             projector: ProjectorKind::Enc,
             shared_trunk: true,
+            narrow_prompt: true,
             steps: 1500,
             lanes: 32,
             lr: 1e-3,
@@ -115,24 +177,32 @@ impl TrainConfig {
             Suite::RealWorld => suite_config(self.method, self.size),
             Suite::Vima => crate::vima::input::vima_config(self.method, self.size),
         };
-        let shared = if self.shared_trunk && self.method.has_projector() { base.n_layers / 2 } else { 0 };
+        let projector = self.method.has_projector();
+        let shared = if self.shared_trunk && projector { base.n_layers / 2 } else { 0 };
+        let prompt_dim = if self.narrow_prompt && projector { base.d_model / 2 } else { 0 };
         base.with_projector(self.projector)
             .with_shared_layers(shared)
+            .with_prompt_dim(prompt_dim)
             .with_w_action(self.w_action)
             .with_w_structure(self.w_structure)
             .with_w_subprompt(self.w_subprompt)
             .with_lambda_entropy(self.lambda_entropy)
     }
 
-    /// The model configurations of `method` and `size` with each of the `shared_trunk` values
-    /// asked, one per distinct backbone layout (`goal` has one either way).
-    pub fn layout_configs(method: Method, size: ModelSize, shared_trunk: &[bool]) -> Vec<IstarConfig> {
+    /// The training configuration of `method`, `size` and `seed` in `layout`.
+    pub fn with_layout(method: Method, size: ModelSize, seed: u64, layout: Layout) -> Self {
+        let mut cfg = TrainConfig::new(method, size, seed);
+        layout.apply(&mut cfg);
+        cfg
+    }
+
+    /// The model configurations of `method` and `size` in each of `layouts`, one per distinct
+    /// model (`goal` has one whatever the layout).
+    pub fn layout_configs(method: Method, size: ModelSize, layouts: &[Layout]) -> Vec<IstarConfig> {
         let mut out: Vec<IstarConfig> = Vec::new();
-        for &shared in shared_trunk {
-            let mut train = TrainConfig::new(method, size, 0);
-            train.shared_trunk = shared;
-            let cfg = train.model_config();
-            if !out.iter().any(|c| c.layout() == cfg.layout()) {
+        for &layout in layouts {
+            let cfg = TrainConfig::with_layout(method, size, 0, layout).model_config();
+            if !out.iter().any(|c| c.layout() == cfg.layout() && c.prompt_width() == cfg.prompt_width()) {
                 out.push(cfg);
             }
         }

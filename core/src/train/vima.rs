@@ -320,6 +320,7 @@ impl TableConfig {
         c.projector = row.projector;
         // Table 1 compares two whole backbone instances (iSTAR on VIMA-Small, Stacked).
         c.shared_trunk = false;
+        c.narrow_prompt = false;
         c.steps = self.steps;
         c.lanes = self.lanes;
         c.lr = self.lr;

@@ -5,10 +5,10 @@ use istar_core::agent::ModelPolicy;
 use istar_core::bench::{self, median, Stats};
 use istar_core::data::features::ModelSize;
 use istar_core::model::describe::describe;
-use istar_core::model::{IstarModel, Method, Stage};
+use istar_core::model::{IstarConfig, IstarModel, Method, Stage};
 use istar_core::sim::episode::ExpertPolicy;
 use istar_core::sim::tasks::Variant;
-use istar_core::train::TrainConfig;
+use istar_core::train::{Layout, TrainConfig};
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -18,10 +18,12 @@ pub struct BenchArgs {
     /// Methods (goal, subs, istar, stacked, no-graph, no-align, no-entropy), comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "goal,subs,istar")]
     methods: Vec<String>,
-    /// Backbone layouts of iSTAR and its projector ablations: "shared" (the lower half of the
-    /// policy's backbone is the concept encoder, as shipped) and "separate" (two whole
-    /// instances, the layout before), comma-separated. Goal, subs and stacked have one layout.
-    #[arg(long, value_delimiter = ',', default_value = "shared,separate")]
+    /// Layouts of iSTAR and its projector ablations: "shared" (the lower half of the policy's
+    /// backbone is the concept encoder, and the graph and projector run in a prompt space of
+    /// half its width, as shipped), "shared-wide" (the same trunk, the prompt space at the
+    /// backbone's width: shipped before) and "separate" (two whole instances at the backbone's
+    /// width, the first layout), comma-separated. Goal, subs and stacked have one layout.
+    #[arg(long, value_delimiter = ',', default_value = "shared,shared-wide,separate")]
     layouts: Vec<String>,
     /// Model sizes (small, large, tiny), comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "small")]
@@ -85,36 +87,37 @@ fn parse_methods(v: &[String]) -> Result<Vec<Method>, String> {
         .collect()
 }
 
-/// `--layouts` as `shared_trunk` flags, shared first.
-fn parse_layouts(v: &[String]) -> Result<Vec<bool>, String> {
-    let mut out = Vec::new();
-    for s in v {
-        let shared = match s.trim() {
-            "shared" => true,
-            "separate" => false,
-            other => return Err(format!("unknown layout '{other}' (known: shared, separate)")),
-        };
-        if !out.contains(&shared) {
-            out.push(shared);
-        }
-    }
-    out.sort_by_key(|s| !s);
+/// `--layouts`, in the order of [`Layout::ALL`] (the shipped one first).
+fn parse_layouts(v: &[String]) -> Result<Vec<Layout>, String> {
+    let mut out = v.iter().map(|s| s.parse::<Layout>()).collect::<Result<Vec<_>, _>>()?;
+    out.sort();
+    out.dedup();
     Ok(out)
 }
 
-/// The models of `method` and `size` in the asked layouts (`shared_trunk` flags), one per
-/// layout that differs (`goal` has one either way).
-fn models_of(method: Method, size: ModelSize, seed: u64, layouts: &[bool]) -> Result<Vec<IstarModel>, String> {
+/// The models of `method` and `size` in the asked layouts, one per model that differs (`goal`
+/// has one whatever the layout).
+fn models_of(method: Method, size: ModelSize, seed: u64, layouts: &[Layout]) -> Result<Vec<IstarModel>, String> {
     TrainConfig::layout_configs(method, size, layouts)
         .iter()
         .map(|cfg| bench::init(cfg, seed).map_err(|e| e.to_string()))
         .collect()
 }
 
-/// A row's label in the tables: the method and size, and "2x" for two whole instances.
+/// The layout of a model as the rows name it: `None` for the methods built one way.
+fn build_of(cfg: &IstarConfig) -> Option<&'static str> {
+    cfg.method.has_projector().then(|| Layout::of(cfg).name())
+}
+
+/// A row's label in the tables: the method and size, "wide" for the shared trunk at the
+/// backbone's width, "2x" for two whole instances.
 fn row_label(r: &Value) -> String {
-    let two = if r["layout"] == "two-instances" { " 2x" } else { "" };
-    format!("{} {}{two}", r["method"].as_str().unwrap_or(""), r["size"].as_str().unwrap_or(""))
+    let tag = match r["build"].as_str() {
+        Some("shared-wide") => " wide",
+        Some("separate") => " 2x",
+        _ => "",
+    };
+    format!("{} {}{tag}", r["method"].as_str().unwrap_or(""), r["size"].as_str().unwrap_or(""))
 }
 
 fn parse_sizes(v: &[String]) -> Result<Vec<ModelSize>, String> {
@@ -143,6 +146,7 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
                     let mut d = serde_json::to_value(describe(&model)).map_err(|e| e.to_string())?;
                     d["size"] = json!(size.name());
                     d["layout"] = json!(model.cfg.layout());
+                    d["build"] = json!(build_of(&model.cfg));
                     models.push(d);
                 }
             }
@@ -200,7 +204,7 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
             let b = bench::time_batch(policy.model(), &batch_in, 1, a.batch_reps).map_err(|e| format!("{label}: {e}"))?;
             batch_ms[i].push(median(&b));
             if let Some(d) = &data {
-                let mut step = bench::TrainStep::new(method, size, a.seed, cfg.shared_layers > 0, d, a.train_batch)?;
+                let mut step = bench::TrainStep::new(method, size, a.seed, Layout::of(cfg), d, a.train_batch)?;
                 train_ms[i].push(median(&bench::time_train_steps(&mut step, 1, a.train_steps)?));
             }
         }
@@ -213,6 +217,7 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
             stages[i].iter().map(|(s, v)| (s.name().to_string(), json!({ "median_ms": median(v), "runs": v }))).collect();
         rows.push(json!({
             "method": method.name(), "size": size.name(), "layout": policy.model().cfg.layout(),
+            "build": build_of(&policy.model().cfg), "prompt_width": policy.model().cfg.prompt_width(),
             "params": policy.model().param_counts().total,
             "query_batch1": pooled(&query[i]),
             "components": components,
@@ -226,18 +231,18 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
         }));
     }
     // The targets: small iSTAR under 5 ms at batch 1 on one core, at most 1.3x goal.
-    let p50 = |m: &str, s: &str, layout: &str| {
+    let p50 = |m: &str, s: &str, build: Option<&str>| {
         rows.iter()
-            .find(|r| r["method"] == m && r["size"] == s && r["layout"] == layout)
+            .find(|r| r["method"] == m && r["size"] == s && r["build"].as_str() == build)
             .and_then(|r| r["query_batch1"]["p50_ms"].as_f64())
     };
     let mut targets = Vec::new();
     for &size in &sizes {
-        for layout in ["shared-trunk", "two-instances"] {
-            if let Some(i) = p50("istar", size.name(), layout) {
-                let ratio = p50("goal", size.name(), "one-instance").map(|g| i / g);
+        for layout in &layouts {
+            if let Some(i) = p50("istar", size.name(), Some(layout.name())) {
+                let ratio = p50("goal", size.name(), None).map(|g| i / g);
                 targets.push(json!({
-                    "size": size.name(), "layout": layout, "istar_p50_ms": i, "under_5_ms": i < 5.0,
+                    "size": size.name(), "layout": layout.name(), "istar_p50_ms": i, "under_5_ms": i < 5.0,
                     "istar_over_goal": ratio, "ratio_at_most_1_3": ratio.map(|r| r <= 1.3),
                     "one_core": a.threads == 1,
                 }));
@@ -259,7 +264,7 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
             closed.entry("expert".into()).or_default().push(bench::policy_episodes_per_s(&mut ExpertPolicy::new(), INPUT_SEED, 3)?);
             for &method in &methods {
                 let size = sizes[0];
-                let mut p = ModelPolicy::new(bench::model(method, size, a.seed, true).map_err(|e| e.to_string())?);
+                let mut p = ModelPolicy::new(bench::model(method, size, a.seed, Layout::Shared).map_err(|e| e.to_string())?);
                 let key = format!("{} {} (untrained, to the horizon)", method.name(), size.name());
                 closed.entry(key).or_default().push(bench::policy_episodes_per_s(&mut p, INPUT_SEED, 1)?);
             }
