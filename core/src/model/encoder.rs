@@ -52,22 +52,22 @@ impl PromptEncoder {
     /// Token embeddings with positions, zero at padding. Output `[B, L, p]`.
     pub fn forward(&self, tokens: &TokenBatch) -> Tensor<3> {
         let [b, l] = tokens.word_ids.dims();
-        let x = self.content(tokens) + self.positions(b, l, &tokens.word_ids.device()); // [B, L, d]
-        let d = x.dims()[2];
-        let valid = tokens.valid.clone().reshape([b, l, 1]).repeat_dim(2, d);
-        x * valid // [B, L, d]
+        let x = self.content(tokens) + self.positions(b, l, &tokens.word_ids.device()); // [B, L, p]
+        let p = x.dims()[2];
+        let valid = tokens.valid.clone().reshape([b, l, 1]).repeat_dim(2, p);
+        x * valid // [B, L, p]
     }
 
     /// What the tokens say, without their positions (words and object references), zero
     /// at padding: the space in which subprompts are predicted and read back. `[B, L, p]`.
     pub fn content(&self, tokens: &TokenBatch) -> Tensor<3> {
         let [b, l] = tokens.word_ids.dims();
-        let words = self.word.forward(tokens.word_ids.clone()); // [B, L, d]
-        let d = words.dims()[2];
-        let objects = self.object.forward(tokens.ref_feats.clone()); // [B, L, d]
-        let x = words * tokens.is_word.clone().repeat_dim(2, d)
-            + objects * tokens.is_object.clone().repeat_dim(2, d); // [B, L, d]
-        let valid = tokens.valid.clone().reshape([b, l, 1]).repeat_dim(2, d);
+        let words = self.word.forward(tokens.word_ids.clone()); // [B, L, p]
+        let p = words.dims()[2];
+        let objects = self.object.forward(tokens.ref_feats.clone()); // [B, L, p]
+        let x = words * tokens.is_word.clone().repeat_dim(2, p)
+            + objects * tokens.is_object.clone().repeat_dim(2, p); // [B, L, p]
+        let valid = tokens.valid.clone().reshape([b, l, 1]).repeat_dim(2, p);
         x * valid
     }
 
