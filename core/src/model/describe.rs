@@ -181,14 +181,17 @@ pub fn describe(model: &IstarModel) -> ModelDescription {
             ),
             ProjectorKind::EncDec => format!("projector (EncDec): {} autoregressive steps, each attending to the graph output and the tokens so far", cfg.subprompt_len),
         });
-        let lift = |x: &str| if cfg.lifts_prompt() { format!("lift({x})") } else { x.to_string() };
+        // A narrower prompt space reaches the backbone through the lift.
+        let lifts = cfg.lifts_prompt();
+        let subprompt = if lifts { "lift(subprompt + position embeddings 0..S)" } else { "(subprompt + position embeddings 0..S)" };
         architecture.push(if shared {
             format!(
-                "the policy's own layers read {} + segment 0, the trunk's object and proprio states + segment 1, then the readout token; the goal reaches them through the trunk",
-                lift("subprompt + position embeddings 0..S")
+                "the policy's own layers read {subprompt} + segment 0, the trunk's object and proprio states + segment 1, then the readout token; the goal reaches them through the trunk"
             )
+        } else if lifts {
+            "the policy reads lift(goal ++ (subprompt + position embeddings 0..S))".to_string()
         } else {
-            format!("the policy reads {}", lift("goal ++ (subprompt + position embeddings 0..S)"))
+            "the policy reads goal ++ (subprompt + position embeddings 0..S)".to_string()
         });
     }
     architecture.push(match cfg.head {
