@@ -85,21 +85,170 @@ pub struct Insight {
     pub attention: Vec<Vec<f32>>,
 }
 
-/// The episode's prompt, encoded once against the first observation (object slots are stable).
-#[derive(Clone, Debug)]
-struct Started {
-    goal: Vec<PromptToken>,
+/// The episode's prompt, encoded once against the first observation (object slots are stable):
+/// the goal, `subs`' canonical subtask list, and the subtask vocabulary that the read-back
+/// compares the projected subprompt with. The CPU policy here and the browser's WebGPU policy
+/// both start from it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EpisodePrompt {
+    pub goal: Vec<PromptToken>,
     /// `Subs`: the canonical subtask list, concatenated.
-    subtasks: Option<Vec<PromptToken>>,
+    pub subtasks: Vec<PromptToken>,
     /// The subtask vocabulary: encoded candidates and their texts.
-    candidates: Vec<(Vec<PromptToken>, String)>,
+    pub candidates: Vec<(Vec<PromptToken>, String)>,
+}
+
+impl EpisodePrompt {
+    /// A task's goal prompt, full plan and subtask vocabulary.
+    pub fn of_task(vocab: &Vocab, task: &Task, world: &World) -> Result<Self, AgentError> {
+        let obs = Observation::of(world);
+        let goal = vocab.encode(&task.prompt, &obs)?;
+        let text = |p: &Prompt| p.text(world);
+        let mut subtasks = Vec::new();
+        for s in task.full_plan() {
+            subtasks.extend(vocab.encode(&s.prompt, &obs)?);
+        }
+        let mut candidates = Vec::new();
+        for s in task.vocabulary() {
+            candidates.push((vocab.encode(&s.prompt, &obs)?, text(&s.prompt)));
+        }
+        Ok(Self { goal, subtasks, candidates })
+    }
+
+    /// Free text ("put the red cube into the container"), resolved against the first
+    /// observation. The subtask vocabulary (for read-back and for `subs`) follows from the
+    /// goal's form and the objects it names, as for a task.
+    pub fn of_text(vocab: &Vocab, text: &str, obs: &Observation) -> Result<Self, AgentError> {
+        let goal = vocab.parse(text, obs)?;
+        let objects: Vec<usize> = goal
+            .iter()
+            .filter_map(|t| match t {
+                PromptToken::Object(s) => Some(*s),
+                PromptToken::Word(_) => None,
+            })
+            .collect();
+        let slot_of = |shape: Shape| obs.overhead.iter().position(|t| t.shape == shape);
+        let lid = slot_of(Shape::Lid);
+        let container = slot_of(Shape::Container);
+        let movable: Vec<usize> =
+            objects.iter().copied().filter(|&s| !matches!(obs.overhead[s].shape, Shape::Container | Shape::Lid)).collect();
+        let first_word = text.split_whitespace().next().unwrap_or("").to_lowercase();
+        let inst = |t: usize, slots: &[usize]| instantiate(vocab, SUBTASK_TEMPLATES[t], slots, obs);
+        let (open, close) = (lid.map(|l| inst(0, &[l])), lid.map(|l| inst(1, &[l])));
+        let mut candidates = Vec::new();
+        candidates.extend(open.clone());
+        candidates.extend(close.clone());
+        let mut plan = Vec::new();
+        match (first_word.as_str(), movable.as_slice()) {
+            ("pour", [from, ..]) => {
+                let to = objects.last().copied().unwrap_or(*from);
+                if Some(to) == container {
+                    plan.extend(open.clone());
+                }
+                let pour = inst(3, &[*from, to]);
+                candidates.push(pour.clone());
+                plan.push(pour);
+            }
+            ("stack", [top, bottom, ..]) => {
+                let stack = inst(2, &[*top, *bottom]);
+                candidates.push(stack.clone());
+                plan.push(stack);
+                if let Some(c) = container.filter(|c| objects.contains(c)) {
+                    let place = inst(5, &[c]);
+                    candidates.push(place.clone());
+                    plan.extend(open.clone());
+                    plan.push(place);
+                }
+            }
+            ("stack", [top]) => {
+                let bottom = objects.iter().copied().find(|s| s != top).unwrap_or(*top);
+                let stack = inst(2, &[*top, bottom]);
+                candidates.push(stack.clone());
+                plan.push(stack);
+            }
+            ("put", [x, ..]) => {
+                if let Some(c) = container {
+                    let place = inst(4, &[*x, c]);
+                    candidates.push(place.clone());
+                    plan.extend(open.clone());
+                    plan.push(place);
+                    if text.contains("close") {
+                        plan.extend(close.clone());
+                    }
+                }
+            }
+            ("open", _) => plan.extend(open.clone()),
+            ("close", _) => plan.extend(close.clone()),
+            _ => {}
+        }
+        let subtasks = plan.iter().flat_map(|(t, _)| t.iter().copied()).collect();
+        Ok(Self { goal, subtasks, candidates })
+    }
+
+    /// The candidates' token lists, as [`IstarModel::read_back`] takes them.
+    pub fn candidate_tokens(&self) -> Vec<Vec<PromptToken>> {
+        self.candidates.iter().map(|(t, _)| t.clone()).collect()
+    }
+
+    /// `subs`' subtask list for a batch of one sample, for [`StepExtras::subtasks`]; `None` for
+    /// the other methods.
+    pub fn subtask_batch(&self, method: Method) -> Option<Vec<Vec<PromptToken>>> {
+        (method == Method::Subs).then(|| vec![self.subtasks.clone()])
+    }
+}
+
+/// The graph's outputs at one query, read back to the host (batch row 0): the gates
+/// `[N, d]` and the attention `[H, N, N]`, row-major.
+#[derive(Clone, Copy, Debug)]
+pub struct GraphReadout<'a> {
+    pub attribute_gate: &'a [f32],
+    pub order_gate: &'a [f32],
+    pub attention: &'a [f32],
+    /// Nodes N: the batch's object nodes, then the action node.
+    pub nodes: usize,
+    /// Channels d of a gate.
+    pub width: usize,
+    /// Attention heads H.
+    pub heads: usize,
+}
+
+impl Insight {
+    /// What one query inferred, for display: `read_back` is the nearest candidate of `prompt`
+    /// (its index and cosine similarity), `graph` the gates and attention. The graph's nodes
+    /// are the observation's objects, then the action node; a batch's padding nodes are left
+    /// out.
+    pub fn of_query(prompt: &EpisodePrompt, obs: &Observation, read_back: Option<(usize, f32)>, graph: Option<GraphReadout<'_>>) -> Self {
+        let mut insight = Insight {
+            candidates: prompt.candidates.iter().map(|(_, t)| t.clone()).collect(),
+            nodes: obs.overhead.iter().map(token_name).chain(core::iter::once("action".to_string())).collect(),
+            ..Insight::default()
+        };
+        if let Some((i, sim)) = read_back {
+            insight.subprompt = Some(prompt.candidates[i].1.clone());
+            insight.subprompt_index = Some(i);
+            insight.similarity = sim;
+        }
+        if let Some(g) = graph {
+            let (n, d, h) = (g.nodes, g.width, g.heads);
+            let n_obj = obs.overhead.len();
+            let rows: Vec<usize> = (0..n).filter(|&i| i < n_obj || i == n - 1).collect(); // the objects, the action node
+            let per_node = |v: &[f32]| -> Vec<f32> { rows.iter().map(|&i| v[i * d..(i + 1) * d].iter().sum::<f32>() / d as f32).collect() };
+            insight.attribute_gate = per_node(g.attribute_gate);
+            insight.order_gate = per_node(g.order_gate);
+            insight.attention = rows
+                .iter()
+                .map(|&i| rows.iter().map(|&j| (0..h).map(|k| g.attention[(k * n + i) * n + j]).sum::<f32>() / h as f32).collect())
+                .collect();
+        }
+        insight
+    }
 }
 
 /// A trained model driving the arm.
 pub struct ModelPolicy {
     model: IstarModel,
     vocab: Vocab,
-    started: Option<Started>,
+    started: Option<EpisodePrompt>,
     state: Option<GraphState>,
     last: Option<Insight>,
 }
@@ -165,95 +314,20 @@ impl ModelPolicy {
 
     /// Starts an episode of a task (what [`Policy::reset`] does).
     pub fn begin_task(&mut self, task: &Task, world: &World) -> Result<(), AgentError> {
-        let obs = Observation::of(world);
-        let goal = self.vocab.encode(&task.prompt, &obs)?;
-        let text = |p: &Prompt| p.text(world);
-        let mut subtasks = Vec::new();
-        for s in task.full_plan() {
-            subtasks.extend(self.vocab.encode(&s.prompt, &obs)?);
-        }
-        let mut candidates = Vec::new();
-        for s in task.vocabulary() {
-            candidates.push((self.vocab.encode(&s.prompt, &obs)?, text(&s.prompt)));
-        }
-        self.start(Started { goal, subtasks: Some(subtasks), candidates });
+        let prompt = EpisodePrompt::of_task(&self.vocab, task, world)?;
+        self.start(prompt);
         Ok(())
     }
 
-    /// Starts an episode from free text ("put the red cube into the container"), resolved
-    /// against the first observation. The subtask vocabulary (for read-back and for `subs`)
-    /// follows from the goal's form and the objects it names, as for a task.
+    /// Starts an episode from free text ([`EpisodePrompt::of_text`]).
     pub fn begin_text(&mut self, text: &str, obs: &Observation) -> Result<(), AgentError> {
-        let goal = self.vocab.parse(text, obs)?;
-        let objects: Vec<usize> = goal
-            .iter()
-            .filter_map(|t| match t {
-                PromptToken::Object(s) => Some(*s),
-                PromptToken::Word(_) => None,
-            })
-            .collect();
-        let slot_of = |shape: Shape| obs.overhead.iter().position(|t| t.shape == shape);
-        let lid = slot_of(Shape::Lid);
-        let container = slot_of(Shape::Container);
-        let movable: Vec<usize> =
-            objects.iter().copied().filter(|&s| !matches!(obs.overhead[s].shape, Shape::Container | Shape::Lid)).collect();
-        let first_word = text.split_whitespace().next().unwrap_or("").to_lowercase();
-        let v = &self.vocab;
-        let inst = |t: usize, slots: &[usize]| instantiate(v, SUBTASK_TEMPLATES[t], slots, obs);
-        let (open, close) = (lid.map(|l| inst(0, &[l])), lid.map(|l| inst(1, &[l])));
-        let mut candidates = Vec::new();
-        candidates.extend(open.clone());
-        candidates.extend(close.clone());
-        let mut plan = Vec::new();
-        match (first_word.as_str(), movable.as_slice()) {
-            ("pour", [from, ..]) => {
-                let to = objects.last().copied().unwrap_or(*from);
-                if Some(to) == container {
-                    plan.extend(open.clone());
-                }
-                let pour = inst(3, &[*from, to]);
-                candidates.push(pour.clone());
-                plan.push(pour);
-            }
-            ("stack", [top, bottom, ..]) => {
-                let stack = inst(2, &[*top, *bottom]);
-                candidates.push(stack.clone());
-                plan.push(stack);
-                if let Some(c) = container.filter(|c| objects.contains(c)) {
-                    let place = inst(5, &[c]);
-                    candidates.push(place.clone());
-                    plan.extend(open.clone());
-                    plan.push(place);
-                }
-            }
-            ("stack", [top]) => {
-                let bottom = objects.iter().copied().find(|s| s != top).unwrap_or(*top);
-                let stack = inst(2, &[*top, bottom]);
-                candidates.push(stack.clone());
-                plan.push(stack);
-            }
-            ("put", [x, ..]) => {
-                if let Some(c) = container {
-                    let place = inst(4, &[*x, c]);
-                    candidates.push(place.clone());
-                    plan.extend(open.clone());
-                    plan.push(place);
-                    if text.contains("close") {
-                        plan.extend(close.clone());
-                    }
-                }
-            }
-            ("open", _) => plan.extend(open.clone()),
-            ("close", _) => plan.extend(close.clone()),
-            _ => {}
-        }
-        let subtasks = plan.iter().flat_map(|(t, _)| t.iter().copied()).collect();
-        self.start(Started { goal, subtasks: Some(subtasks), candidates });
+        let prompt = EpisodePrompt::of_text(&self.vocab, text, obs)?;
+        self.start(prompt);
         Ok(())
     }
 
-    fn start(&mut self, s: Started) {
-        self.started = Some(s);
+    fn start(&mut self, prompt: EpisodePrompt) {
+        self.started = Some(prompt);
         self.state = None;
         self.last = None;
     }
@@ -268,46 +342,32 @@ impl ModelPolicy {
         let started = self.started.as_ref().ok_or(AgentError::NotStarted)?;
         let input = step_input(obs, started.goal.clone());
         let batch = core::slice::from_ref(&input);
-        let subs = started.subtasks.clone().filter(|_| self.model.cfg.method == Method::Subs).map(|s| vec![s]);
+        let subs = started.subtask_batch(self.model.cfg.method);
         let extras = StepExtras { subtasks: subs.as_deref(), teacher_subprompts: None };
         let out = self.model.step_traced(batch, self.state.take(), extras, mark)?;
         let chunk = match &out.action {
             ActionPrediction::Chunk(t) => chunk_actions(&to_vec(t.clone())),
             ActionPrediction::Bins(_) => return Err(ModelError::Missing("a chunk head for closed-loop control").into()),
         };
-        let mut insight = Insight {
-            candidates: started.candidates.iter().map(|(_, t)| t.clone()).collect(),
-            nodes: obs.overhead.iter().map(token_name).chain(core::iter::once("action".to_string())).collect(),
-            ..Insight::default()
+        let read_back = match (&out.subprompt, started.candidates.is_empty()) {
+            (Some(sub), false) => {
+                let nearest = self.model.read_back(batch, sub, &started.candidate_tokens())?[0];
+                mark(Stage::ReadBack);
+                Some(nearest)
+            }
+            _ => None,
         };
-        if let (Some(sub), false) = (&out.subprompt, started.candidates.is_empty()) {
-            let cands: Vec<Vec<PromptToken>> = started.candidates.iter().map(|(t, _)| t.clone()).collect();
-            let (i, sim) = self.model.read_back(batch, sub, &cands)?[0];
-            insight.subprompt = Some(started.candidates[i].1.clone());
-            insight.subprompt_index = Some(i);
-            insight.similarity = sim;
-            mark(Stage::ReadBack);
-        }
-        if let Some(g) = &out.graph {
-            let n_obj = obs.overhead.len();
-            let n_nodes = g.attr_gate.dims()[1];
-            let keep = |i: usize| i < n_obj || i == n_nodes - 1; // the objects, the action node
-            let per_node = |t: &burn::tensor::Tensor<3>| -> Vec<f32> {
-                let [_, n, d] = t.dims();
-                let v = to_vec(t.clone());
-                (0..n).filter(|&i| keep(i)).map(|i| v[i * d..(i + 1) * d].iter().sum::<f32>() / d as f32).collect()
-            };
-            insight.attribute_gate = per_node(&g.attr_gate);
-            insight.order_gate = per_node(&g.order_gate);
-            let [_, h, n, _] = g.attention.dims();
-            let a = to_vec(g.attention.clone());
-            let rows: Vec<usize> = (0..n).filter(|&i| keep(i)).collect();
-            insight.attention = rows
-                .iter()
-                .map(|&i| rows.iter().map(|&j| (0..h).map(|k| a[(k * n + i) * n + j]).sum::<f32>() / h as f32).collect())
-                .collect();
-            mark(Stage::Insight);
-        }
+        let insight = match &out.graph {
+            Some(g) => {
+                let ([_, nodes, width], [_, heads, _, _]) = (g.attr_gate.dims(), g.attention.dims());
+                let (attr, order, att) = (to_vec(g.attr_gate.clone()), to_vec(g.order_gate.clone()), to_vec(g.attention.clone()));
+                let readout = GraphReadout { attribute_gate: &attr, order_gate: &order, attention: &att, nodes, width, heads };
+                let insight = Insight::of_query(started, obs, read_back, Some(readout));
+                mark(Stage::Insight);
+                insight
+            }
+            None => Insight::of_query(started, obs, read_back, None),
+        };
         self.state = out.state.map(GraphState::detach);
         self.last = Some(insight.clone());
         Ok((Decision { chunk: ActionChunk::new(chunk).map_err(|e| AgentError::Chunk(format!("{e}")))?, labels: None }, insight))
