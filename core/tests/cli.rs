@@ -170,6 +170,31 @@ fn model_info_counts_parameters_in_every_layout() {
     assert_eq!(row("stacked", "small", "two-instances", false)["config"]["shared_layers"], 0, "stacked keeps its two backbones");
 }
 
+#[test]
+fn train_builds_the_layout_it_is_asked_for() {
+    let dir = std::env::temp_dir().join(format!("istar-train-layout-{}", std::process::id()));
+    let run = |layout: Option<&str>| {
+        let out_dir = dir.join(layout.unwrap_or("default"));
+        let mut args = vec!["train", "--method", "istar", "--size", "tiny", "--steps", "2", "--lanes", "2", "--demos", "1"];
+        args.extend(["--variants", "place-lid-closed", "--checkpoint-every", "0", "--json", "--out", out_dir.to_str().unwrap()]);
+        if let Some(l) = layout {
+            args.extend(["--layout", l]);
+        }
+        let out = istar(&args);
+        assert!(out.status.success(), "{layout:?}: {}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON document");
+        let c = &v["runs"][0]["summary"]["config"];
+        (c["shared_trunk"].as_bool().unwrap(), c["narrow_prompt"].as_bool().unwrap())
+    };
+    assert_eq!(run(None), (true, true), "the shipped layout by default");
+    assert_eq!(run(Some("shared-wide")), (true, false));
+    assert_eq!(run(Some("separate")), (false, false));
+    let out = istar(&["train", "--layout", "wide", "--steps", "1", "--out", dir.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("unknown layout 'wide'") && !err.contains("panicked"), "{err}");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
 /// `istar ... | head`: the reader goes away before the output ends, and the command ends
 /// quietly (by SIGPIPE, as command-line tools do) instead of panicking.
 #[cfg(unix)]

@@ -7,7 +7,7 @@ use istar_core::data::features::ModelSize;
 use istar_core::model::{weights, Method};
 use istar_core::sim::tasks::Variant;
 use istar_core::train::eval::{self, EvalConfig, EpisodeResult};
-use istar_core::train::{Trainer, TrainConfig, TrainSummary};
+use istar_core::train::{Layout, Trainer, TrainConfig, TrainSummary};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -21,6 +21,13 @@ pub struct TrainArgs {
     /// Model size: small, large, or tiny (for quick runs).
     #[arg(long, default_value = "small")]
     size: String,
+    /// How the methods with a subprompt projector are built: "shared" (the lower half of the
+    /// policy's backbone is the concept encoder, and the graph and projector run in a prompt
+    /// space of half its width; the shipped layout), "shared-wide" (the same trunk at the
+    /// backbone's width) or "separate" (two whole instances). Goal, subs and stacked are
+    /// built one way.
+    #[arg(long, default_value = "shared")]
+    layout: String,
     /// Training seed (initialisation and episode order).
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -117,6 +124,7 @@ pub fn run_dir(out: &Path, method: Method, size: ModelSize, seed: u64) -> PathBu
 pub fn train(a: TrainArgs) -> Result<(), String> {
     let methods: Vec<Method> = a.method.iter().map(|m| parse_method(m)).collect::<Result<_, _>>()?;
     let size = parse_size(&a.size)?;
+    let layout: Layout = a.layout.parse()?;
     if !(0.0..=1.0).contains(&a.label_noise) {
         return Err(format!("--label-noise must be in [0, 1], got {}", a.label_noise));
     }
@@ -140,7 +148,7 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
     let configs: Vec<TrainConfig> = methods
         .iter()
         .map(|m| {
-            let mut c = TrainConfig::new(*m, size, a.seed);
+            let mut c = TrainConfig::with_layout(*m, size, a.seed, layout);
             c.steps = a.steps;
             c.lanes = a.lanes;
             c.lr = a.lr;
