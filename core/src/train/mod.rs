@@ -61,7 +61,7 @@ pub enum Layout {
 impl Layout {
     pub const ALL: [Layout; 3] = [Layout::Shared, Layout::SharedWide, Layout::Separate];
 
-    /// The name that `istar bench --layouts` takes.
+    /// The name that `istar train --layout` and `istar bench --layouts` take.
     pub fn name(self) -> &'static str {
         match self {
             Layout::Shared => "shared",
@@ -79,7 +79,8 @@ impl Layout {
         };
     }
 
-    /// The layout of a built model's configuration.
+    /// The layout of a built model's configuration (two instances read as `Separate` at any
+    /// prompt width).
     pub fn of(cfg: &IstarConfig) -> Layout {
         match (cfg.shared_layers > 0, cfg.lifts_prompt()) {
             (true, true) => Layout::Shared,
