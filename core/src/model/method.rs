@@ -349,7 +349,8 @@ impl IstarModel {
         let mut nodes = None;
         let mut node_pad = None;
         let mut new_action = None;
-        let mut trunk_scene = None; // the shared trunk's object and proprio states, [B, M' + 1, d]
+        // The shared trunk's object and proprio states [B, M' + 1, d], with their padding.
+        let mut trunk_scene = None;
         if let Some(pre) = &self.pre_action {
             let prev_action = state
                 .as_ref()
@@ -357,9 +358,13 @@ impl IstarModel {
                 .unwrap_or_else(|| Tensor::zeros([b, d], &device)); // a_{t-1}, [B, d]
             let (v_obj, v_act, stream) =
                 concept_extraction(pre, self.prompt.lift(goal.clone()), goal_pad.clone(), &scene, prev_action); // [B, M', d]
+            // The batch's object tokens (a sample's missing ones padded), then one real token: the
+            // padding of the graph's nodes (then the action node) and of the trunk's scene states
+            // (then the proprio token).
+            let objects_then_one = Tensor::cat(vec![scene.obj_pad.clone(), no_padding(b, 1, &device)], 1); // [B, M' + 1]
             if cfg.shared_layers > 0 {
                 let (l, m_tok) = (goal.dims()[1], v_obj.dims()[1]);
-                trunk_scene = Some(stream.slice([0..b, l..l + m_tok + 1, 0..d]));
+                trunk_scene = Some((stream.slice([0..b, l..l + m_tok + 1, 0..d]), objects_then_one.clone()));
             }
             // One node per object token (the batch's most objects, M'; a sample's missing ones
             // masked), then the action node.
@@ -368,7 +373,7 @@ impl IstarModel {
                 Some(to_prompt) => to_prompt.forward(v), // [B, M' + 1, p]
                 None => v,
             };
-            node_pad = Some(Tensor::cat(vec![scene.obj_pad.clone(), no_padding(b, 1, &device)], 1)); // [B, M' + 1]
+            node_pad = Some(objects_then_one); // [B, M' + 1]
             nodes = Some(v);
             new_action = Some(v_act);
             mark(Stage::Concepts);
@@ -439,10 +444,7 @@ impl IstarModel {
 
         // Action policy + head.
         let readout = match trunk_scene {
-            Some(states) => {
-                let pad = Tensor::cat(vec![scene.obj_pad.clone(), no_padding(b, 1, &device)], 1); // [B, M' + 1]
-                self.policy.forward_upper(cond, cond_pad, states, pad)
-            }
+            Some((states, pad)) => self.policy.forward_upper(cond, cond_pad, states, pad),
             None => self.policy.forward(cond, cond_pad, &scene),
         }; // [B, d]
         mark(Stage::Policy);

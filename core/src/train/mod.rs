@@ -203,7 +203,7 @@ impl TrainConfig {
         let mut out: Vec<IstarConfig> = Vec::new();
         for &layout in layouts {
             let cfg = TrainConfig::with_layout(method, size, 0, layout).model_config();
-            if !out.iter().any(|c| c.layout() == cfg.layout() && c.prompt_width() == cfg.prompt_width()) {
+            if !out.iter().any(|c| Layout::of(c) == Layout::of(&cfg)) {
                 out.push(cfg);
             }
         }
