@@ -46,7 +46,7 @@ fn native_probe(model: &IstarModel, variant: Variant, seed: u64) -> Value {
     let input = step_input(&obs, vocab.encode(&task.prompt, &obs).expect("prompt"));
     let subs: Vec<_> = task.full_plan().iter().flat_map(|s| vocab.encode(&s.prompt, &obs).unwrap_or_default()).collect();
     let subs = vec![subs];
-    let extras = StepExtras { subtasks: Some(&subs), teacher_subprompts: None };
+    let extras = StepExtras { subtasks: Some(&subs), teacher_subprompts: None, policy_teacher: None };
     let batch = std::slice::from_ref(&input);
     let first = model.step(batch, None, extras).expect("step 1");
     let second = model.step(batch, first.state.clone(), extras).expect("step 2");

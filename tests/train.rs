@@ -19,9 +19,9 @@ fn small_demos() -> Vec<demos::Demo> {
     let cfg = DemoConfig {
         counts: vec![(Variant::PlaceLidClosed, 2), (Variant::PlaceLidOpen, 1), (Variant::StackPlaceLidClosed, 1)],
         seed: 0,
-        noise: 0.006,
+        ..DemoConfig::default()
     };
-    let (d, failed) = demos::collect(&cfg, &mut |_, _| {}).unwrap();
+    let (d, failed) = demos::collect(&cfg, &|_, _| {}).unwrap();
     assert_eq!(failed, 0);
     d
 }
@@ -151,4 +151,114 @@ fn wilson_intervals_bracket_the_rate() {
     let all = Rate::wilson(50, 50);
     assert!(all.hi > 0.999 && all.lo > 0.9, "{all:?}");
     assert_eq!(Rate::wilson(0, 0).n, 0);
+}
+
+/// Each demonstration gives five query sequences, each starting five actions after the last:
+/// an off-phase query sees the world five actions later and learns the expert's next 25
+/// clean actions from there.
+#[test]
+fn phase_shifted_sequences_start_five_actions_apart() {
+    use istar_core::data::features::chunk_target;
+    use istar_core::model::ActionTarget;
+    use istar_core::robot::chunk::CHUNK_LEN;
+    let demos = small_demos();
+    let one = demos::label_phases(&demos, &mut PredicateLabeller, 1, 1).unwrap();
+    let five = demos::label_phases(&demos, &mut PredicateLabeller, 1, demos::PHASES).unwrap();
+    assert_eq!(one.episodes.len(), demos.len());
+    assert_eq!(five.episodes.len(), demos.len() * demos::PHASES);
+    // Phase 0 is the expert's own query sequence, unchanged.
+    let (a0, e0) = five.episodes[0];
+    let (b0, _) = one.episodes[0];
+    assert_eq!(e0 - a0, demos[0].actions.len());
+    for q in 0..e0 - a0 {
+        assert_eq!(five.samples[a0 + q].input, one.samples[b0 + q].input);
+    }
+    let demo = &demos[0];
+    let real = demo.substeps.len() / demos::PHASES;
+    assert_eq!(real + demos::HOLD_QUERIES, demo.actions.len(), "one substep row per expert query");
+    for j in 0..real {
+        assert_eq!(demo.substeps[j * demos::PHASES], demo.observations[j], "query {j}'s own observation");
+    }
+    let stream: Vec<_> = demo.actions.concat();
+    for k in 1..demos::PHASES {
+        let (a, e) = five.episodes[k];
+        assert_eq!(e - a, real + demos::HOLD_QUERIES, "phase {k}: every real query, then the hold");
+        for j in [0, real / 2] {
+            let s = &five.samples[a + j];
+            let t = j * CHUNK_LEN + k * demos::PHASE_STRIDE;
+            let ActionTarget::Chunk(target) = &s.action else { panic!("a chunk target") };
+            assert_eq!(target, &chunk_target(&stream[t..t + CHUNK_LEN]), "phase {k} query {j}");
+            // The world five actions on has moved (the arm is not still between queries).
+            assert_ne!(s.input.proprio, five.samples[a0 + j].input.proprio, "phase {k} query {j} sees another state");
+        }
+    }
+    // Off-phase labels follow the gripper events: the share of right labels stays high.
+    assert!(five.report.query_accuracy > 0.85, "{:?}", five.report);
+}
+
+#[test]
+fn a_dataset_grown_by_dagger_resumes_and_a_shrunk_one_is_refused() {
+    let data = demos::label(&small_demos(), &mut PredicateLabeller, 1).unwrap();
+    let cfg = tiny_cfg(Method::Goal);
+    let dir = scratch("grown");
+    let mut first = data.clone();
+    first.episodes.truncate(2);
+    first.samples.truncate(first.episodes[1].1);
+    Trainer::new(cfg.clone(), &first, &dir).unwrap().run_until(false, Some(3), &mut |_| {}).unwrap();
+    let s = Trainer::new(cfg.clone(), &data, &dir).unwrap().run(true, &mut |_| {}).unwrap();
+    assert_eq!(s.steps, 6);
+    let mut shrunk = data.clone();
+    shrunk.episodes.truncate(1);
+    shrunk.samples.truncate(shrunk.episodes[0].1);
+    let e = Trainer::new(cfg, &shrunk, &dir).unwrap().run(true, &mut |_| {}).unwrap_err();
+    assert!(e.to_string().contains("use the same demonstrations"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn scheduled_sampling_hands_the_policy_over_to_the_projector() {
+    let mut c = TrainConfig::new(Method::Istar, ModelSize::Small, 0);
+    c.steps = 1000;
+    c.scheduled_sampling = 0.5;
+    assert_eq!(c.teacher_prob(0), 1.0);
+    assert!((c.teacher_prob(250) - 0.5).abs() < 1e-9);
+    assert_eq!(c.teacher_prob(500), 0.0);
+    assert_eq!(c.teacher_prob(999), 0.0);
+    c.scheduled_sampling = 0.0;
+    assert_eq!(c.teacher_prob(0), 0.0, "off");
+    let goal = TrainConfig { scheduled_sampling: 0.5, ..TrainConfig::new(Method::Goal, ModelSize::Small, 0) };
+    assert_eq!(goal.teacher_prob(0), 0.0, "no projector, no subprompt to hand over");
+    let mut bad = c.clone();
+    bad.bptt = 0;
+    assert!(bad.validate().is_err());
+    bad.bptt = 4;
+    bad.scheduled_sampling = 1.5;
+    assert!(bad.validate().is_err());
+}
+
+#[test]
+fn learning_rate_warms_up_then_decays_to_its_floor() {
+    let mut c = TrainConfig::new(Method::Goal, ModelSize::Small, 0);
+    c.steps = 1000;
+    c.warmup = 100;
+    assert!((c.lr_at(0) - c.lr / 100.0).abs() < 1e-12);
+    assert!((c.lr_at(99) - c.lr).abs() < 1e-12);
+    assert!((c.lr_at(550) - (c.min_lr + 0.5 * (c.lr - c.min_lr))).abs() < 1e-9, "half-way down at the middle of the decay");
+    assert!((c.lr_at(1000) - c.min_lr).abs() < 1e-12);
+    let mut prev = c.lr_at(100);
+    for s in 101..1000 {
+        assert!(c.lr_at(s) <= prev, "monotone after the warm-up");
+        prev = c.lr_at(s);
+    }
+}
+
+#[test]
+fn seed_intervals_use_the_seeds_spread() {
+    let m = eval::Mean::over_seeds(&[0.5, 0.7, 0.6]);
+    assert!((m.mean - 0.6).abs() < 1e-12);
+    assert!((m.half_width - 4.303 * 0.1 / 3f64.sqrt()).abs() < 1e-9, "{m:?}");
+    assert!(eval::Mean::over_seeds(&[0.4]).half_width.is_infinite(), "one seed gives no interval");
+    assert_eq!(eval::seed_range(1_000_000), "test");
+    assert_eq!(eval::seed_range(500_000), "validation");
+    assert_eq!(eval::seed_range(0), "training");
 }

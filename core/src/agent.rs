@@ -343,7 +343,7 @@ impl ModelPolicy {
         let input = step_input(obs, started.goal.clone());
         let batch = core::slice::from_ref(&input);
         let subs = started.subtask_batch(self.model.cfg.method);
-        let extras = StepExtras { subtasks: subs.as_deref(), teacher_subprompts: None };
+        let extras = StepExtras { subtasks: subs.as_deref(), teacher_subprompts: None, policy_teacher: None };
         let out = self.model.step_traced(batch, self.state.take(), extras, mark)?;
         let chunk = match &out.action {
             ActionPrediction::Chunk(t) => chunk_actions(&to_vec(t.clone())),

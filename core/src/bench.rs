@@ -211,7 +211,7 @@ pub fn batch_inputs(traj: &Trajectory, batch: usize) -> Result<BatchInputs, Stri
 /// over), the chunks read out, and the read-back for methods with a projector.
 pub fn batch_query(model: &IstarModel, b: &BatchInputs, state: Option<GraphState>) -> Result<Option<GraphState>, ModelError> {
     let subs = (model.cfg.method == Method::Subs).then_some(b.subtasks.as_slice());
-    let out = model.step(&b.inputs, state, StepExtras { subtasks: subs, teacher_subprompts: None })?;
+    let out = model.step(&b.inputs, state, StepExtras { subtasks: subs, teacher_subprompts: None, policy_teacher: None })?;
     if let ActionPrediction::Chunk(t) = &out.action {
         let flat = to_vec(t.clone());
         let per = flat.len() / b.inputs.len();
@@ -281,8 +281,8 @@ pub fn time_policy_backbone(model: &IstarModel, a: &BackboneInput, b: &BackboneI
 
 /// Labelled demonstrations of the Place family, `per_variant` each (for a training step).
 pub fn place_dataset(per_variant: usize, seed: u64) -> Result<Dataset, String> {
-    let cfg = DemoConfig { counts: vec![(Variant::PlaceLidClosed, per_variant), (Variant::PlaceLidOpen, per_variant)], seed, noise: 0.006 };
-    let (demos, _) = demos::collect(&cfg, &mut |_, _| {}).map_err(|e| e.to_string())?;
+    let cfg = DemoConfig::balanced(&[Variant::PlaceLidClosed, Variant::PlaceLidOpen], per_variant, seed);
+    let (demos, _) = demos::collect(&cfg, &|_, _| {}).map_err(|e| e.to_string())?;
     demos::label(&demos, &mut PredicateLabeller, 1).map_err(|e| e.to_string())
 }
 

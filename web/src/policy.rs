@@ -120,7 +120,7 @@ mod gpu {
             let input = step_input(obs, started.goal.clone());
             let batch = core::slice::from_ref(&input);
             let subs = started.subtask_batch(self.gpu.cfg.method);
-            let extras = StepExtras { subtasks: subs.as_deref(), teacher_subprompts: None };
+            let extras = StepExtras { subtasks: subs.as_deref(), teacher_subprompts: None, policy_teacher: None };
             let out = self.gpu.step(batch, self.state.take(), extras).map_err(|e| AgentError::from(e).to_string())?;
             let ActionPrediction::Chunk(chunk_t) = &out.action else {
                 return Err(AgentError::from(ModelError::Missing("a chunk head for closed-loop control")).to_string());

@@ -88,7 +88,7 @@ async fn run(name: String, variant: String, seed: u64, backend: Backend) -> Resu
     let input = step_input(&obs, goal);
     let subs: Vec<_> = task.full_plan().iter().flat_map(|s| Vocab::suite().encode(&s.prompt, &obs).unwrap_or_default()).collect();
     let subs = vec![subs];
-    let extras = StepExtras { subtasks: Some(&subs), teacher_subprompts: None };
+    let extras = StepExtras { subtasks: Some(&subs), teacher_subprompts: None, policy_teacher: None };
     let batch = core::slice::from_ref(&input);
     let t0 = now_ms();
     let first = model.step(batch, None, extras).map_err(|e| e.to_string())?;

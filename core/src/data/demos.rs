@@ -8,8 +8,8 @@ use crate::data::features::{chunk_target, step_input};
 use crate::data::vocab::{PromptError, Vocab};
 use crate::model::{ActionTarget, PromptToken, StepTarget};
 use crate::prelude::*;
-use crate::robot::chunk::{Action, ActionChunk};
-use crate::sim::episode::{run_episode, Decision, EpisodeConfig, ExpertPolicy, Policy};
+use crate::robot::chunk::{Action, ActionChunk, CHUNK_LEN, SUBSTEPS};
+use crate::sim::episode::{run_episode_ticks, Decision, EpisodeConfig, ExpertPolicy, Policy};
 use crate::sim::observation::Observation;
 use crate::sim::tasks::{Subtask, Task, TaskError, TaskSpec, Variant};
 use crate::sim::world::World;
@@ -23,6 +23,12 @@ pub const KEYFRAMES: usize = 8;
 pub const VOTES: usize = 5;
 /// Queries of holding still appended after the expert is done, so the policy learns to stop.
 pub const HOLD_QUERIES: usize = 1;
+/// Actions between two recorded observations: a demonstration is observed every
+/// `PHASE_STRIDE` actions, so it yields `CHUNK_LEN / PHASE_STRIDE` query sequences, each
+/// shifted by `PHASE_STRIDE` actions against the last (the policy sees off-phase states).
+pub const PHASE_STRIDE: usize = 5;
+/// Phase-shifted query sequences per demonstration (offsets 0, 5, …, 20 actions).
+pub const PHASES: usize = CHUNK_LEN / PHASE_STRIDE;
 
 /// Demonstrations per variant, the paper's real-world counts (Open/Close 10+10, Stack 30,
 /// Pour 10+10, Place 20+30+30, Stack & Place 30+30).
@@ -41,11 +47,20 @@ pub struct DemoConfig {
     /// chunk stays the target), so the demonstrations show recoveries from small errors
     /// (DART-style noise injection). 0 = none.
     pub noise: f32,
+    /// Share of the chunks that drift (those that open or close the gripper never do).
+    pub drift_share: f64,
 }
 
 impl Default for DemoConfig {
     fn default() -> Self {
-        DemoConfig { counts: paper_counts(), seed: 0, noise: 0.006 }
+        DemoConfig { counts: paper_counts(), seed: 0, noise: 0.006, drift_share: 1.0 }
+    }
+}
+
+impl DemoConfig {
+    /// `per_variant` demonstrations of each of `variants`, seeds from `seed`, the default drift.
+    pub fn balanced(variants: &[Variant], per_variant: usize, seed: u64) -> Self {
+        DemoConfig { counts: variants.iter().map(|v| (*v, per_variant)).collect(), seed, ..DemoConfig::default() }
     }
 }
 
@@ -59,6 +74,10 @@ pub struct Demo {
     pub spec: TaskSpec,
     /// Observation at each query, then the final one (after the episode).
     pub observations: Vec<Observation>,
+    /// Observation every [`PHASE_STRIDE`] actions of the expert's queries (index `u` is
+    /// `u · PHASE_STRIDE` actions into the episode; `substeps[PHASES · q]` is query `q`'s).
+    #[serde(default)]
+    pub substeps: Vec<Observation>,
     /// The expert's clean chunk at each query (what the policy learns to output).
     pub actions: Vec<Vec<Action>>,
     /// Facts at each observation.
@@ -207,6 +226,7 @@ struct DriftingExpert {
     inner: ExpertPolicy,
     rng: ChaCha8Rng,
     sigma: f32,
+    share: f64,
     clean: Vec<Vec<Action>>,
 }
 
@@ -229,7 +249,7 @@ impl Policy for DriftingExpert {
         let g0 = clean[0].gripper;
         let steady = clean.iter().all(|a| (a.gripper - g0).abs() < 1e-6);
         // No drift while the gripper closes or opens: grasps stay clean, approaches vary.
-        if self.sigma <= 0.0 || !steady || !self.rng.random_bool(0.5) {
+        if self.sigma <= 0.0 || !steady || !self.rng.random_bool(self.share.clamp(0.0, 1.0)) {
             return Some(d);
         }
         let drift: [f32; 3] = core::array::from_fn(|_| self.sigma * gaussian(&mut self.rng));
@@ -267,8 +287,14 @@ fn facts(task: &Task, vocab: &[Subtask], w: &World) -> Facts {
     vocab.iter().map(|s| task.subtask_done(w, s)).collect()
 }
 
-/// Records one expert demonstration (successful or not; the caller filters).
+/// Records one expert demonstration (successful or not; the caller filters), every chunk
+/// drifting by `noise` metres (see [`record_with`]).
 pub fn record(spec: &TaskSpec, noise: f32) -> Result<(Demo, bool), DemoError> {
+    record_with(spec, noise, 1.0)
+}
+
+/// Records one expert demonstration; a share `drift_share` of its chunks drifts by `noise`.
+pub fn record_with(spec: &TaskSpec, noise: f32, drift_share: f64) -> Result<(Demo, bool), DemoError> {
     let task = Task::new(spec)?;
     let vocabulary = task.vocabulary();
     let world0 = task.build()?;
@@ -282,17 +308,32 @@ pub fn record(spec: &TaskSpec, noise: f32) -> Result<(Demo, bool), DemoError> {
         inner: ExpertPolicy::new(),
         rng: ChaCha8Rng::seed_from_u64(spec.seed ^ 0x5eed_d1f7),
         sigma: noise,
+        share: drift_share,
         clean: Vec::new(),
     };
     let mut fact_log: Vec<Facts> = Vec::new();
     let mut final_obs = None;
+    let substeps = core::cell::RefCell::new(Vec::<Observation>::new());
     let cfg = EpisodeConfig::default();
-    let ep = run_episode(spec, &mut policy, &cfg, &mut |w, d| {
-        fact_log.push(facts(&task, &vocabulary, w));
-        if d.is_none() {
-            final_obs = Some(Observation::of(w));
-        }
-    })?;
+    let stride_ticks = PHASE_STRIDE * SUBSTEPS;
+    let ep = run_episode_ticks(
+        spec,
+        &mut policy,
+        &cfg,
+        &mut |w, d| {
+            fact_log.push(facts(&task, &vocabulary, w));
+            match d {
+                Some(_) => substeps.borrow_mut().push(Observation::of(w)),
+                None => final_obs = Some(Observation::of(w)),
+            }
+        },
+        // Between queries: the world after every PHASE_STRIDE actions but the chunk's last.
+        &mut |w, tick| {
+            if tick % stride_ticks == 0 && tick < CHUNK_LEN * SUBSTEPS {
+                substeps.borrow_mut().push(Observation::of(w));
+            }
+        },
+    )?;
     let mut observations: Vec<Observation> = ep.queries.iter().map(|q| q.observation.clone()).collect();
     let mut actions = policy.clean;
     let mut expert_labels: Vec<usize> = ep
@@ -317,7 +358,7 @@ pub fn record(spec: &TaskSpec, noise: f32) -> Result<(Demo, bool), DemoError> {
         }
         observations.push(obs);
     }
-    let demo = Demo { spec: spec.clone(), observations, actions, facts: fact_log, vocabulary, full_plan, expert_labels, texts };
+    let demo = Demo { spec: spec.clone(), observations, substeps: substeps.into_inner(), actions, facts: fact_log, vocabulary, full_plan, expert_labels, texts };
     Ok((demo, ep.success))
 }
 
@@ -382,8 +423,40 @@ pub struct FlaggedSegment {
     pub disagreement: f32,
 }
 
-/// Labels demonstrations and turns them into samples.
+/// Labels demonstrations and turns them into samples: one query sequence per demonstration
+/// (its queries as the expert made them). See [`label_phases`].
 pub fn label(demos: &[Demo], labeller: &mut dyn Labeller, votes: usize) -> Result<Dataset, DemoError> {
+    label_phases(demos, labeller, votes, 1)
+}
+
+/// For each query of a demonstration, the index within its chunk of the first action at which
+/// the gripper opens or closes (as [`segments`] reads them).
+fn gripper_events(demo: &Demo) -> Vec<Option<usize>> {
+    let mut closed = false;
+    demo.actions
+        .iter()
+        .map(|chunk| {
+            let mut first = None;
+            for (i, a) in chunk.iter().enumerate() {
+                let c = a.gripper > 0.5;
+                if c != closed {
+                    closed = c;
+                    first = first.or(Some(i));
+                }
+            }
+            first
+        })
+        .collect()
+}
+
+/// Labels demonstrations and turns them into samples. Each demonstration gives `phases` query
+/// sequences (1 ≤ `phases` ≤ [`PHASES`]): sequence `k` starts `k · PHASE_STRIDE` actions
+/// into the episode and queries every chunk from there, each query's target the expert's next
+/// [`CHUNK_LEN`] clean actions; every sequence ends on the demonstration's hold query. A
+/// segment is labelled once (the labeller's votes are not repeated per phase), and an
+/// off-phase query past its segment's gripper event takes the next segment's label.
+pub fn label_phases(demos: &[Demo], labeller: &mut dyn Labeller, votes: usize, phases: usize) -> Result<Dataset, DemoError> {
+    let phases = phases.clamp(1, PHASES);
     let vocab = Vocab::suite();
     let mut ds = Dataset::default();
     let mut correct = 0usize;
@@ -398,7 +471,10 @@ pub fn label(demos: &[Demo], labeller: &mut dyn Labeller, votes: usize) -> Resul
         }
         let encoded: Vec<Vec<PromptToken>> =
             demo.vocabulary.iter().map(|s| vocab.encode(&s.prompt, obs0)).collect::<Result<_, _>>()?;
-        let start = ds.samples.len();
+        // One vote per segment; each query's segment.
+        let n = demo.actions.len();
+        let mut seg_label = Vec::with_capacity(segs.len());
+        let mut seg_of = vec![0usize; n];
         for (si, seg) in segs.iter().enumerate() {
             let v = vote(labeller, demo, &segs, si, votes);
             ds.report.segments += 1;
@@ -420,25 +496,61 @@ pub fn label(demos: &[Demo], labeller: &mut dyn Labeller, votes: usize) -> Resul
                     });
                 }
             }
-            for q in seg.start..seg.end {
-                let obs = &demo.observations[q];
-                let about = demo.vocabulary[v.label].about;
-                let node = obs.overhead.iter().position(|t| t.slot == about.0).unwrap_or(0);
-                let ok = v.label == demo.expert_labels[q];
-                correct += ok as usize;
-                ds.samples.push(Sample {
-                    input: step_input(obs, goal.clone()),
-                    action: ActionTarget::Chunk(chunk_target(&demo.actions[q])),
-                    subprompt: encoded[v.label].clone(),
-                    node,
-                    subtasks: subtasks.clone(),
-                    label: v.label,
-                    label_correct: ok,
-                });
+            seg_label.push(v.label);
+            for q in seg.start..seg.end.min(n) {
+                seg_of[q] = si;
             }
+        }
+        let events = gripper_events(demo);
+        // The label of the query that starts `offset` actions into query `q`'s chunk.
+        let label_at = |q: usize, offset: usize| -> usize {
+            let si = seg_of[q];
+            let past_event = segs[si].end == q + 1 && events[q].is_some_and(|m| offset > m);
+            seg_label[if past_event && si + 1 < segs.len() { si + 1 } else { si }]
+        };
+        let mut push = |ds: &mut Dataset, obs: &Observation, actions: &[Action], label: usize, truth: usize| {
+            let about = demo.vocabulary[label].about;
+            let node = obs.overhead.iter().position(|t| t.slot == about.0).unwrap_or(0);
+            let ok = label == truth;
+            correct += ok as usize;
+            ds.samples.push(Sample {
+                input: step_input(obs, goal.clone()),
+                action: ActionTarget::Chunk(chunk_target(actions)),
+                subprompt: encoded[label].clone(),
+                node,
+                subtasks: subtasks.clone(),
+                label,
+                label_correct: ok,
+            });
+        };
+        // Phase 0: the expert's own queries.
+        let start = ds.samples.len();
+        for q in 0..n {
+            push(&mut ds, &demo.observations[q], &demo.actions[q], label_at(q, 0), demo.expert_labels[q]);
         }
         ds.episodes.push((start, ds.samples.len()));
         ds.report.episodes += 1;
+        // Phases 1..: queries PHASE_STRIDE·k actions later, the clean actions as one stream.
+        let real = demo.substeps.len() / PHASES;
+        if phases > 1 && real > 0 && real <= n {
+            let stream: Vec<Action> = demo.actions.concat();
+            for k in 1..phases {
+                let offset = k * PHASE_STRIDE;
+                let start = ds.samples.len();
+                for j in 0..real {
+                    let t = j * CHUNK_LEN + offset;
+                    if t + CHUNK_LEN > stream.len() {
+                        break;
+                    }
+                    let truth = demo.expert_labels[(t / CHUNK_LEN).min(n - 1)];
+                    push(&mut ds, &demo.substeps[j * PHASES + k], &stream[t..t + CHUNK_LEN], label_at(j, offset), truth);
+                }
+                for q in real..n {
+                    push(&mut ds, &demo.observations[q], &demo.actions[q], label_at(q, 0), demo.expert_labels[q]);
+                }
+                ds.episodes.push((start, ds.samples.len()));
+            }
+        }
     }
     ds.report.queries = ds.samples.len();
     ds.report.query_accuracy = correct as f64 / ds.samples.len().max(1) as f64;
@@ -446,23 +558,40 @@ pub fn label(demos: &[Demo], labeller: &mut dyn Labeller, votes: usize) -> Resul
 }
 
 /// Collects the demonstrations of a configuration (failed expert episodes are left out and
-/// counted), calling `progress` after each episode.
-pub fn collect(cfg: &DemoConfig, progress: &mut dyn FnMut(usize, usize)) -> Result<(Vec<Demo>, usize), DemoError> {
-    let total: usize = cfg.counts.iter().map(|(_, n)| n).sum();
+/// counted), calling `progress(done, total)` after each episode. With `std` the episodes are
+/// recorded in parallel on rayon's pool; the result is in the configuration's order either way.
+pub fn collect(cfg: &DemoConfig, progress: &(dyn Fn(usize, usize) + Sync)) -> Result<(Vec<Demo>, usize), DemoError> {
+    let specs: Vec<TaskSpec> =
+        cfg.counts.iter().flat_map(|(variant, n)| (0..*n).map(move |i| TaskSpec::new(*variant, cfg.seed + i as u64))).collect();
+    let total = specs.len();
+    let done = core::sync::atomic::AtomicUsize::new(0);
+    let one = |spec: &TaskSpec| {
+        let r = record_with(spec, cfg.noise, cfg.drift_share);
+        progress(done.fetch_add(1, core::sync::atomic::Ordering::Relaxed) + 1, total);
+        r
+    };
+    // On every core, whatever the training's thread count (`RAYON_NUM_THREADS=1`), one
+    // episode per job (a pour takes ten times an opening; rayon splits a range only as far
+    // as it sees idle threads).
+    #[cfg(feature = "std")]
+    let recorded: Vec<Result<(Demo, bool), DemoError>> = {
+        use rayon::prelude::*;
+        let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+        match rayon::ThreadPoolBuilder::new().num_threads(cores).build() {
+            Ok(pool) => pool.install(|| specs.par_iter().with_max_len(1).map(one).collect()),
+            Err(_) => specs.par_iter().with_max_len(1).map(one).collect(),
+        }
+    };
+    #[cfg(not(feature = "std"))]
+    let recorded: Vec<Result<(Demo, bool), DemoError>> = specs.iter().map(one).collect();
     let mut demos = Vec::with_capacity(total);
     let mut failed = 0;
-    let mut done = 0;
-    for (variant, n) in &cfg.counts {
-        for i in 0..*n {
-            let spec = TaskSpec::new(*variant, cfg.seed + i as u64);
-            let (demo, ok) = record(&spec, cfg.noise)?;
-            if ok {
-                demos.push(demo);
-            } else {
-                failed += 1;
-            }
-            done += 1;
-            progress(done, total);
+    for r in recorded {
+        let (demo, ok) = r?;
+        if ok {
+            demos.push(demo);
+        } else {
+            failed += 1;
         }
     }
     Ok((demos, failed))

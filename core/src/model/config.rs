@@ -190,6 +190,10 @@ pub struct IstarConfig {
     /// Weight of the subprompt loss.
     #[config(default = 0.1)]
     pub w_subprompt: f64,
+    /// Weight, within the subprompt loss, of the pad target: the projected tokens past the true
+    /// subprompt are pulled to zero (0 leaves them unsupervised, as models trained before it).
+    #[config(default = 0.0)]
+    pub w_pad: f64,
     /// λ of eq. 7 (order-gate entropy).
     #[config(default = 0.01)]
     pub lambda_entropy: f64,

@@ -101,6 +101,17 @@ pub fn subprompt_loss(pred: Tensor<3>, target: Tensor<3>, mask: Tensor<2>) -> Te
     (cos.neg().add_scalar(1.0) * mask).sum() / count
 }
 
+/// Pad target of the subprompt tokens past the true subprompt: their mean squared value, so
+/// that the policy, which reads all S tokens, sees (near) zero where nothing was supervised.
+/// `pred [B, S, d]`, `mask [B, S]` (1 = real target token). 0 when no token is padding.
+pub fn pad_target_loss(pred: Tensor<3>, mask: Tensor<2>) -> Tensor<1> {
+    let [b, s, d] = pred.dims();
+    let pad = mask.neg().add_scalar(1.0); // [B, S]
+    let count = pad.clone().sum().clamp_min(1.0);
+    let sq = pred.powi_scalar(2).sum_dim(2).reshape([b, s]).div_scalar(d as f32); // [B, S]
+    (sq * pad).sum() / count
+}
+
 /// L1 action-chunk loss (OpenVLA-OFT): mean |pred − target|. `[B, K, A]`.
 pub fn chunk_l1_loss(pred: Tensor<3>, target: Tensor<3>) -> Tensor<1> {
     (pred - target).abs().mean()

@@ -9,7 +9,7 @@ use burn::tensor::{Bool, Device, Tensor};
 use super::encoder::{masked_mean, Backbone, PromptEncoder};
 use super::graph::{ConceptGraph, GraphOutput};
 use super::loss::{
-    bins_cross_entropy, chunk_l1_loss, structure_loss, subprompt_loss, ActionTarget, Losses,
+    bins_cross_entropy, chunk_l1_loss, pad_target_loss, structure_loss, subprompt_loss, ActionTarget, Losses,
     StepTarget,
 };
 use super::policy::{ActionHead, ActionPolicy};
@@ -65,6 +65,9 @@ pub struct StepExtras<'a> {
     pub subtasks: Option<&'a [Vec<PromptToken>]>,
     /// `EncDec` projector: the true subprompts for teacher forcing (training only).
     pub teacher_subprompts: Option<&'a [Vec<PromptToken>]>,
+    /// Scheduled sampling (training only): per sample, whether the action policy reads the
+    /// true subprompt's embedding (from `teacher_subprompts`) instead of the projected one.
+    pub policy_teacher: Option<&'a [bool]>,
 }
 
 /// The parts of a policy query, in the order they run: `istar bench` times each one by
@@ -430,6 +433,19 @@ impl IstarModel {
             }
             _ => {
                 let sp = subprompt.clone().expect("projector methods have a subprompt"); // [B, S, p]
+                let sp = match (extras.policy_teacher, extras.teacher_subprompts) {
+                    (Some(mix), Some(t)) if mix.iter().any(|m| *m) => {
+                        if mix.len() != b {
+                            return Err(ModelError::BatchMismatch { what: "policy_teacher", got: mix.len(), expected: b });
+                        }
+                        let (teacher, valid) = self.subprompt_targets(batch, t)?; // [B, S, p]
+                        let teacher = teacher.clone() * valid.unsqueeze_dim::<3>(2).expand(teacher.dims()); // zero past the subprompt
+                        let m: Vec<f32> = mix.iter().map(|&x| if x { 1.0 } else { 0.0 }).collect();
+                        let m = Tensor::<3>::from_data(burn::tensor::TensorData::new(m, [b, 1, 1]), &device).expand(sp.dims());
+                        sp * m.clone().neg().add_scalar(1.0) + teacher * m
+                    }
+                    _ => sp,
+                };
                 let s = sp.dims()[1];
                 // Subprompts are predicted as content; the policy reads them in order.
                 let sp = sp + self.prompt.positions(b, s, &device); // [B, S, p]
@@ -579,7 +595,10 @@ impl IstarModel {
         // Subprompt loss.
         let subprompt = match (&out.subprompt, &sub_targets) {
             (Some(pred), Some((emb, valid))) => {
-                let loss = subprompt_loss(pred.clone(), emb.clone(), valid.clone());
+                let mut loss = subprompt_loss(pred.clone(), emb.clone(), valid.clone());
+                if cfg.w_pad > 0.0 {
+                    loss = loss + pad_target_loss(pred.clone(), valid.clone()).mul_scalar(cfg.w_pad);
+                }
                 total = total + loss.clone().mul_scalar(cfg.w_subprompt);
                 Some(loss)
             }
@@ -597,10 +616,29 @@ impl IstarModel {
         subtasks: Option<&[Vec<PromptToken>]>,
         targets: &[StepTarget],
     ) -> Result<(StepOutput, Losses), ModelError> {
-        let teacher: Option<Vec<Vec<PromptToken>>> = (self.cfg.projector == ProjectorKind::EncDec
+        self.forward_train_mixed(batch, state, subtasks, targets, None)
+    }
+
+    /// [`IstarModel::forward_train`] with scheduled sampling: where `policy_teacher[i]` is set,
+    /// sample `i`'s action policy reads its true subprompt instead of the projected one.
+    pub fn forward_train_mixed(
+        &self,
+        batch: &[StepInput],
+        state: Option<GraphState>,
+        subtasks: Option<&[Vec<PromptToken>]>,
+        targets: &[StepTarget],
+        policy_teacher: Option<&[bool]>,
+    ) -> Result<(StepOutput, Losses), ModelError> {
+        let mixing = self.projector.is_some() && policy_teacher.is_some_and(|m| m.iter().any(|x| *x));
+        let teacher: Option<Vec<Vec<PromptToken>>> = ((self.cfg.projector == ProjectorKind::EncDec
             && self.projector.is_some())
+            || mixing)
         .then(|| targets.iter().map(|t| t.subprompt.clone().unwrap_or_default()).collect());
-        let extras = StepExtras { subtasks, teacher_subprompts: teacher.as_deref() };
+        let extras = StepExtras {
+            subtasks,
+            teacher_subprompts: teacher.as_deref(),
+            policy_teacher: if mixing { policy_teacher } else { None },
+        };
         let out = self.step(batch, state, extras)?;
         let losses = self.losses(batch, &out, targets)?;
         Ok((out, losses))

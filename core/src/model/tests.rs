@@ -477,7 +477,7 @@ fn a_sample_gets_the_same_outputs_alone_and_in_a_batch_with_more_objects() {
         let model = IstarModel::init(&cfg, &dev).unwrap();
         let batch = toy_batch(&cfg);
         let subs: Vec<Vec<PromptToken>> = vec![vec![PromptToken::Word(5)]; 2];
-        let extras = |n: usize| StepExtras { subtasks: Some(&subs[..n]), teacher_subprompts: None };
+        let extras = |n: usize| StepExtras { subtasks: Some(&subs[..n]), teacher_subprompts: None, policy_teacher: None };
         let (mut both, mut alone) = (None, None);
         for step in 0..2 {
             let a = model.step(&batch, both.take(), extras(2)).unwrap();
@@ -516,4 +516,48 @@ fn a_sample_gets_the_same_outputs_alone_and_in_a_batch_with_more_objects() {
             alone = s.state;
         }
     }
+}
+
+#[test]
+fn the_pad_target_pulls_the_tokens_past_the_subprompt_to_zero() {
+    use super::loss::pad_target_loss;
+    let dev = Device::flex();
+    let pred = Tensor::<3>::from_data(burn::tensor::TensorData::new(vec![1.0f32, 1.0, 3.0, 3.0, 0.0, 0.0, 2.0, 0.0], [2, 2, 2]), &dev);
+    // Sample 0: token 1 is padding (3, 3 → mean square 9); sample 1: token 1 is padding (2, 0 → 2).
+    let mask = Tensor::<2>::from_data(burn::tensor::TensorData::new(vec![1.0f32, 0.0, 1.0, 0.0], [2, 2]), &dev);
+    assert!((to_vec(pad_target_loss(pred.clone(), mask))[0] - 5.5).abs() < 1e-6);
+    let none = Tensor::<2>::ones([2, 2], &dev);
+    assert_eq!(to_vec(pad_target_loss(pred, none))[0], 0.0, "no padding, no pad loss");
+    // In the model: with w_pad > 0 the subprompt loss grows by the pad term, with 0 it is as before.
+    let cfg = IstarConfig::tiny(Method::Istar);
+    let model = IstarModel::init(&cfg, &device()).unwrap();
+    let batch = toy_batch(&cfg);
+    let targets = toy_targets(&cfg, 2);
+    let (_, plain) = model.forward_train(&batch, None, None, &targets).unwrap();
+    let padded = IstarModel { cfg: cfg.clone().with_w_pad(1.0), ..model.clone() };
+    let (_, with_pad) = padded.forward_train(&batch, None, None, &targets).unwrap();
+    let (p0, p1) = (plain.values().3.unwrap(), with_pad.values().3.unwrap());
+    assert!(p1 > p0, "the pad term adds to the subprompt loss: {p0} -> {p1}");
+}
+
+#[test]
+fn scheduled_sampling_feeds_the_policy_the_true_subprompt() {
+    let cfg = IstarConfig::tiny(Method::Istar);
+    let model = IstarModel::init(&cfg, &device()).unwrap();
+    let batch = toy_batch(&cfg);
+    let targets = toy_targets(&cfg, 2);
+    let action = |mix: Option<&[bool]>| {
+        let (out, _) = model.forward_train_mixed(&batch, None, None, &targets, mix).unwrap();
+        match out.action {
+            ActionPrediction::Chunk(t) => to_vec(t),
+            _ => unreachable!(),
+        }
+    };
+    let free = action(None);
+    assert_eq!(action(Some(&[false, false])), free, "no sample mixed: the projected subprompt");
+    let first = action(Some(&[true, false]));
+    let per = cfg.chunk_len * cfg.action_dim;
+    assert_ne!(first[..per], free[..per], "sample 0 reads its true subprompt");
+    assert_eq!(first[per..], free[per..], "sample 1 still reads the projected one");
+    assert!(model.forward_train_mixed(&batch, None, None, &targets, Some(&[true])).is_err(), "one flag per sample");
 }

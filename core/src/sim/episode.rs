@@ -103,6 +103,19 @@ pub fn run_episode(
     cfg: &EpisodeConfig,
     on_chunk: &mut dyn FnMut(&World, Option<&Decision>),
 ) -> Result<Episode, TaskError> {
+    run_episode_ticks(spec, policy, cfg, on_chunk, &mut |_, _| {})
+}
+
+/// [`run_episode`], with `on_tick(world, i)` called after the `i`-th control tick of every
+/// chunk (`i` from 1 to the chunk's setpoints), so a caller can observe the world between
+/// queries (the demonstrations' phase-shifted observations).
+pub fn run_episode_ticks(
+    spec: &TaskSpec,
+    policy: &mut dyn Policy,
+    cfg: &EpisodeConfig,
+    on_chunk: &mut dyn FnMut(&World, Option<&Decision>),
+    on_tick: &mut dyn FnMut(&World, usize),
+) -> Result<Episode, TaskError> {
     let task = Task::new(spec)?;
     let mut world = task.build()?;
     policy.reset(&task, &world);
@@ -114,9 +127,10 @@ pub fn run_episode(
         let Some(decision) = policy.act(&obs, &world) else { break };
         on_chunk(&world, Some(&decision));
         let setpoints = interpolate_chunk(&world.commanded, world.gripper.command, &decision.chunk);
-        for sp in &setpoints {
+        for (i, sp) in setpoints.iter().enumerate() {
             world.control_tick(sp);
             monitor.observe(&task, &world);
+            on_tick(&world, i + 1);
         }
         queries.push(Query { observation: obs, actions: decision.chunk.actions().to_vec(), labels: decision.labels });
         if cfg.stop_on_success && task.success(&world) {

@@ -78,6 +78,23 @@ impl Expert {
         }
     }
 
+    /// Plans from any state a policy can reach: the subtask sequence that the state calls
+    /// for, without the leading subtasks whose effect already holds (the lid already open, the
+    /// block already stacked). Each subtask's waypoints start from the state as it is (the
+    /// object in hand is lifted, not grasped again; a lid in hand swings on from its angle).
+    pub fn from_state(task: &Task, world: &World) -> Expert {
+        let mut plan = task.plan(world);
+        let done = plan.iter().take_while(|s| task.subtask_done(world, s)).count();
+        // The last subtask stays, so that a finished task is held rather than re-planned empty.
+        plan.drain(..done.min(plan.len().saturating_sub(1)));
+        Expert { plan, ..Expert::new(task, world) }
+    }
+
+    /// The subtask the expert works on now, if any.
+    pub fn current(&self) -> Option<&Subtask> {
+        self.plan.get(self.current)
+    }
+
     /// The subtask sequence planned from the initial state.
     pub fn plan(&self) -> &[Subtask] {
         &self.plan
@@ -188,9 +205,11 @@ impl Expert {
         let z_up = na::Vector3::new(0.0, 0.0, 0.07);
         let width = if open { 0.045 } else { 0.03 };
         let pre = 1.0 - width / crate::sim::world::GRIPPER_MAX_WIDTH;
-        q.push_back(wp(start + z_up, rot, pre, 0, FAST));
-        q.push_back(wp(start, rot, pre, 2, SLOW));
-        q.push_back(wp(start, rot, CLOSED, 8, SLOW));
+        if w.grasped() != Some(parts.lid) {
+            q.push_back(wp(start + z_up, rot, pre, 0, FAST));
+            q.push_back(wp(start, rot, pre, 2, SLOW));
+            q.push_back(wp(start, rot, CLOSED, 8, SLOW));
+        }
         let (from, to) = if open { (angle, 1.80f32) } else { (angle, 1.05f32) };
         let n = 10;
         for k in 1..=n {
@@ -364,8 +383,31 @@ fn pour(w: &World, q: &mut VecDeque<Waypoint>, from: ObjectId, to: ObjectId) {
     let radial = na::Vector3::new(dst.x, dst.y, 0.0);
     let radial = if radial.norm() > 1e-6 { radial.normalize() } else { na::Vector3::x() };
     let tangent = na::Vector3::z().cross(&radial);
+    let dirs = [radial, tangent, -tangent, -radial];
+    if w.grasped() == Some(from) {
+        // Already in hand (a state a policy reached, maybe tipped): no lift and no re-grasp;
+        // the pour goes on from the waypoint of its path (in any direction) nearest the tool.
+        let mut best: Option<(f64, VecDeque<Waypoint>)> = None;
+        for d in dirs {
+            let yaw = wrap_half_turn(libm::atan2(d.y, d.x));
+            let mut path = VecDeque::new();
+            path.push_back(wp(w.commanded.pos, down_rotation(yaw), CLOSED, 0, SLOW));
+            pour_along(w, &mut path, from, to, d);
+            path.pop_front();
+            for (k, p) in path.iter().enumerate() {
+                let cost = (p.pose.pos - w.commanded.pos).norm() + 0.05 * (p.pose.rot * w.commanded.rot.inverse()).angle();
+                if best.as_ref().is_none_or(|(c, _)| cost < *c) {
+                    best = Some((cost, path.iter().skip(k).copied().collect()));
+                }
+            }
+        }
+        if let Some((_, rest)) = best {
+            q.extend(rest);
+        }
+        return;
+    }
     // Pour away from the base if the arm can, else along another horizontal direction.
-    for d in [radial, tangent, -tangent, -radial] {
+    for d in dirs {
         let mut trial = q.clone();
         pick_at(w, &mut trial, from, grasp_height(w, from), Some(wrap_half_turn(libm::atan2(d.y, d.x))));
         pour_along(w, &mut trial, from, to, d);
@@ -456,4 +498,60 @@ fn step_towards(from: &EePose, to: &EePose, max_dist: f64, max_angle: f64) -> (E
     let pos = from.pos + dp * frac;
     let rot = from.rot.slerp(&to.rot, frac);
     (EePose { pos, rot }, false)
+}
+
+/// How far (metres, radians) the arm may be from where the labeller's last chunk would have
+/// taken it before [`Relabeller`] re-plans.
+const REPLAN_POS: f64 = 0.015;
+const REPLAN_ROT: f64 = 0.15;
+
+/// The expert as the corrective labeller of states a learned policy visits (DAgger): at each
+/// query it returns the chunk the expert would execute from that exact world state, and its
+/// subtask. While the policy follows what the expert would have done (the arm within
+/// 1.5 cm / 0.15 rad of where the expert's last chunk led, the same object in hand) the expert
+/// keeps its plan and its waypoints, holds included; otherwise it re-plans from the state
+/// ([`Expert::from_state`]).
+pub struct Relabeller {
+    task: Task,
+    expert: Expert,
+    /// Where the last chunk would have taken the tool, and what should be held after it
+    /// (unknown after a chunk that opens or closes the gripper).
+    expected: Option<(EePose, Option<Option<ObjectId>>)>,
+    /// Re-plans so far.
+    pub replans: u32,
+}
+
+impl Relabeller {
+    pub fn new(task: &Task, world: &World) -> Relabeller {
+        Relabeller { task: task.clone(), expert: Expert::from_state(task, world), expected: None, replans: 0 }
+    }
+
+    /// The expert's chunk from this state and the subtask it belongs to; once the plan is
+    /// finished, holding still (the gripper as it is) under the plan's last subtask.
+    pub fn label(&mut self, world: &World) -> (ActionChunk, Subtask) {
+        if let Some((pose, held)) = self.expected {
+            let dp = (world.commanded.pos - pose.pos).norm();
+            let dr = (world.commanded.rot * pose.rot.inverse()).angle();
+            if dp > REPLAN_POS || dr > REPLAN_ROT || held.is_some_and(|h| h != world.grasped()) {
+                self.expert = Expert::from_state(&self.task, world);
+                self.replans += 1;
+            }
+        }
+        let fallback = || {
+            let hold = vec![Action { dpos: [0.0; 3], drot: [0.0; 3], gripper: world.gripper.command }; CHUNK_LEN];
+            ActionChunk::new(hold).expect("a chunk of CHUNK_LEN actions")
+        };
+        let (chunk, subtask) = match self.expert.act(world) {
+            Some((chunk, labels)) => (chunk, labels[0].subtask.clone()),
+            None => {
+                let last = self.expert.plan.last().cloned().or_else(|| self.task.full_plan().last().cloned());
+                (fallback(), last.expect("every task has a subtask"))
+            }
+        };
+        let end = chunk.actions().iter().fold(world.commanded, |p, a| p.apply(a));
+        let closes = chunk.actions().iter().any(|a| (a.gripper - world.gripper.command).abs() > 1e-3);
+        // A chunk that opens or closes the gripper may change what is held.
+        self.expected = Some((end, (!closes).then_some(world.grasped())));
+        (chunk, subtask)
+    }
 }

@@ -186,10 +186,56 @@ impl Mean {
     }
 }
 
+/// Student's t quantile for a two-sided 95% interval with `df` degrees of freedom.
+pub fn t95(df: usize) -> f64 {
+    const T: [f64; 10] = [12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228];
+    match df {
+        0 => f64::INFINITY,
+        1..=10 => T[df - 1],
+        11..=20 => 2.145 - (df as f64 - 11.0) * (2.145 - 2.086) / 9.0,
+        21..=30 => 2.080 - (df as f64 - 21.0) * (2.080 - 2.042) / 9.0,
+        _ => 1.96,
+    }
+}
+
+impl Mean {
+    /// The mean of per-seed values with a t-interval over the seeds (the seeds' own spread;
+    /// no interval from a single seed: `half_width` is then infinite).
+    pub fn over_seeds(xs: &[f64]) -> Mean {
+        let n = xs.len();
+        if n == 0 {
+            return Mean { n, mean: 0.0, half_width: 0.0 };
+        }
+        let m = xs.iter().sum::<f64>() / n as f64;
+        if n == 1 {
+            return Mean { n, mean: m, half_width: f64::INFINITY };
+        }
+        let var = xs.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (n - 1) as f64;
+        Mean { n, mean: m, half_width: t95(n - 1) * (var / n as f64).sqrt() }
+    }
+}
+
+/// Which range of seeds an evaluation used (DEVELOPERS.md: training from 0, validation from
+/// 500,000, test from 1,000,000).
+pub fn seed_range(seed_base: u64) -> &'static str {
+    match seed_base {
+        EVAL_SEED_BASE.. => "test",
+        VALIDATION_SEED_BASE.. => "validation",
+        _ => "training",
+    }
+}
+
+/// Validation seeds start here: every choice (steps, thresholds, the page's scene) is made on
+/// them, never on the test seeds.
+pub const VALIDATION_SEED_BASE: u64 = 500_000;
+
 /// One method's results, over its training seeds.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct MethodReport {
     pub method: Method,
+    /// The row's name in the tables: the method's, or the label its weights were given.
+    #[serde(default)]
+    pub label: String,
     /// Training seeds evaluated.
     pub seeds: Vec<u64>,
     /// Success per variant, pooled over seeds.
@@ -200,6 +246,15 @@ pub struct MethodReport {
     pub average: Mean,
     /// Average success of each training seed.
     pub per_seed_average: Vec<f64>,
+    /// Success of each training seed per variant (the order of `success`).
+    #[serde(default)]
+    pub per_seed: Vec<Vec<f64>>,
+    /// Average over variants: the mean over training seeds with a t-interval over seeds.
+    #[serde(default)]
+    pub seed_average: Option<Mean>,
+    /// Per variant: the mean over training seeds with a t-interval over seeds.
+    #[serde(default)]
+    pub seed_success: Vec<(Variant, Mean)>,
     /// Staged score per stage for the staged variants: mean points with intervals.
     pub stages: Vec<(Variant, [Mean; 4], Mean)>,
     /// Read-back subtask accuracy over all queries.
@@ -233,19 +288,21 @@ pub fn report(method: Method, seeds: &[u64], runs: &[Vec<EpisodeResult>]) -> Met
     let mean = success.iter().map(|(_, r)| r.rate).sum::<f64>() / nv;
     let var = success.iter().map(|(_, r)| r.rate * (1.0 - r.rate) / r.n.max(1) as f64).sum::<f64>() / (nv * nv);
     let average = Mean { n: all.len(), mean, half_width: 1.959964 * var.sqrt() };
-    let per_seed_average = runs
+    let per_seed: Vec<Vec<f64>> = runs
         .iter()
         .map(|run| {
-            let per: Vec<f64> = variants
+            variants
                 .iter()
                 .map(|v| {
                     let sel: Vec<&EpisodeResult> = run.iter().filter(|r| r.variant == *v).collect();
                     sel.iter().filter(|r| r.success).count() as f64 / sel.len().max(1) as f64
                 })
-                .collect();
-            per.iter().sum::<f64>() / per.len().max(1) as f64
+                .collect()
         })
         .collect();
+    let per_seed_average: Vec<f64> = per_seed.iter().map(|per| per.iter().sum::<f64>() / per.len().max(1) as f64).collect();
+    let seed_success =
+        variants.iter().enumerate().map(|(i, v)| (*v, Mean::over_seeds(&per_seed.iter().map(|p| p[i]).collect::<Vec<_>>()))).collect();
     let stages = variants
         .iter()
         .filter(|v| v.staged())
@@ -260,11 +317,15 @@ pub fn report(method: Method, seeds: &[u64], runs: &[Vec<EpisodeResult>]) -> Met
     let open: Vec<f64> = all.iter().filter(|r| r.variant.lid_open() == Some(true) && r.variant.staged()).map(|r| r.redundant_opens as f64).collect();
     MethodReport {
         method,
+        label: method.name().to_string(),
         seeds: seeds.to_vec(),
         success,
         families,
         average,
+        seed_average: Some(Mean::over_seeds(&per_seed_average)),
         per_seed_average,
+        per_seed,
+        seed_success,
         stages,
         subtask_accuracy: (t > 0).then(|| Rate::wilson(c, t)),
         redundant_opens: (!open.is_empty()).then(|| Mean::of(&open)),
@@ -279,7 +340,7 @@ fn pct(r: &Rate) -> String {
 fn header(s: &mut String, first: &str, reports: &[MethodReport]) {
     s.push_str(&format!("| {first} |"));
     for r in reports {
-        s.push_str(&format!(" {} |", r.method.name()));
+        s.push_str(&format!(" {} |", r.label));
     }
     s.push_str("\n|---|");
     for _ in reports {
@@ -289,13 +350,21 @@ fn header(s: &mut String, first: &str, reports: &[MethodReport]) {
 }
 
 /// The markdown report.
-pub fn markdown(reports: &[MethodReport], episodes: usize, command: &str, notes: &str) -> String {
+pub fn markdown(reports: &[MethodReport], cfg: &EvalConfig, command: &str, notes: &str) -> String {
+    let episodes = cfg.episodes;
     let mut s = String::new();
     s.push_str("# Real-world suite in simulation: goal-only vs subtask-concatenating vs iSTAR\n\n");
     s.push_str(&format!("Produced by:\n\n```\n{command}\n```\n\n"));
+    s.push_str(&format!(
+        "Seeds: {} seeds {}..{} per variant ({} episodes per variant and weight file).\n\n",
+        seed_range(cfg.seed_base),
+        cfg.seed_base,
+        cfg.seed_base + episodes as u64,
+        episodes
+    ));
     s.push_str(notes);
     s.push_str(&format!(
-        "\n## Success rate (%) per variant, {} episodes per variant and training seed, pooled; 95% Wilson intervals\n\n",
+        "\n## Success rate (%) per variant, {} episodes per variant and training seed, pooled; 95% Wilson intervals (these ignore the seeds' variance)\n\n",
         episodes
     ));
     header(&mut s, "Variant", reports);
@@ -316,6 +385,31 @@ pub fn markdown(reports: &[MethodReport], episodes: usize, command: &str, notes:
             let v: Vec<String> = r.per_seed_average.iter().map(|x| format!("{:.1}", 100.0 * x)).collect();
             s.push_str(&format!(" {} |", v.join(" / ")));
         }
+        s.push_str("\n\n## Success rate (%) per variant: mean over training seeds ± 95% t-interval over seeds\n\n");
+        s.push_str("The interval is over the training seeds (their spread), not over episodes; with one seed there is none (±∞). An ordering is called only where these intervals separate.\n\n");
+        header(&mut s, "Variant", reports);
+        let over = |m: &Mean| {
+            if m.half_width.is_finite() {
+                format!("{:.1} ± {:.1}", 100.0 * m.mean, 100.0 * m.half_width)
+            } else {
+                format!("{:.1} (1 seed)", 100.0 * m.mean)
+            }
+        };
+        for (i, (v, _)) in first.success.iter().enumerate() {
+            s.push_str(&format!("| {} |", v.name()));
+            for r in reports {
+                let cell = r.seed_success.get(i).map(|(_, m)| {
+                    let per: Vec<String> = r.per_seed.iter().map(|p| format!("{:.0}", 100.0 * p[i])).collect();
+                    format!("{} ({})", over(m), per.join(" / "))
+                });
+                s.push_str(&format!(" {} |", cell.unwrap_or_default()));
+            }
+            s.push('\n');
+        }
+        s.push_str("| **Average SR** |");
+        for r in reports {
+            s.push_str(&format!(" **{}** |", r.seed_average.as_ref().map(over).unwrap_or_default()));
+        }
         s.push_str("\n\n## Success rate (%) per family (the paper's Table \"Real-world task success rates\")\n\n");
         header(&mut s, "Task", reports);
         for (i, (f, _)) in first.families.iter().enumerate() {
@@ -331,7 +425,7 @@ pub fn markdown(reports: &[MethodReport], episodes: usize, command: &str, notes:
             for r in reports {
                 if let Some((_, st, tot)) = r.stages.get(i) {
                     let lid = if v.lid_open() == Some(true) { "open" } else { "closed" };
-                    s.push_str(&format!("| {} ({lid}) | {} |", v.name(), r.method.name()));
+                    s.push_str(&format!("| {} ({lid}) | {} |", v.name(), r.label));
                     for m in st {
                         s.push_str(&format!(" {:.1} ± {:.1} |", m.mean, m.half_width));
                     }
@@ -343,7 +437,7 @@ pub fn markdown(reports: &[MethodReport], episodes: usize, command: &str, notes:
         for r in reports {
             let acc = r.subtask_accuracy.as_ref().map(pct).unwrap_or_else(|| "n/a (no projector)".into());
             let red = r.redundant_opens.map(|m| format!("{:.2} ± {:.2}", m.mean, m.half_width)).unwrap_or_default();
-            s.push_str(&format!("| {} | {acc} | {red} |\n", r.method.name()));
+            s.push_str(&format!("| {} | {acc} | {red} |\n", r.label));
         }
     }
     s

@@ -6,6 +6,7 @@
 //! (eq. 3's GRU hidden and a_{t-1}) as at inference, with the gradient cut between queries
 //! (truncated backpropagation through time), then takes the next episode of a seeded shuffle.
 //! Lanes start staggered, so a batch mixes early and late queries of different tasks.
+pub mod dagger;
 pub mod eval;
 pub mod metrics;
 pub mod vima;
@@ -19,7 +20,7 @@ use burn::grad_clipping::GradientClippingConfig;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::seq::SliceRandom;
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -42,6 +43,10 @@ pub enum Suite {
 
 fn enc_projector() -> ProjectorKind {
     ProjectorKind::Enc
+}
+
+fn one() -> usize {
+    1
 }
 
 /// How the methods with a subprompt projector are built: the backbone layout and the width of
@@ -126,8 +131,23 @@ pub struct TrainConfig {
     pub narrow_prompt: bool,
     /// Optimizer steps.
     pub steps: usize,
-    /// Episodes played side by side = batch size.
+    /// Episodes played side by side = batch size of each query.
     pub lanes: usize,
+    /// Consecutive queries of every lane per optimizer step, backpropagated through together:
+    /// the concept graph's state (eq. 3's GRU hidden and a_{t-1}) carries its gradient across
+    /// them, and is cut between windows. Each step sees `lanes · bptt` samples, whatever the
+    /// method. Absent in checkpoints written before it: 1.
+    #[serde(default = "one")]
+    pub bptt: usize,
+    /// Scheduled sampling for the methods with a projector: the action policy reads the true
+    /// subprompt instead of the projected one with a probability that falls linearly from 1 at
+    /// step 0 to 0 at this fraction of the run (0 = always the projected one, as before).
+    #[serde(default)]
+    pub scheduled_sampling: f64,
+    /// Weight of the pad target on the projected subprompt tokens past the true subprompt
+    /// ([`IstarConfig::w_pad`]; 0 = unsupervised, as before).
+    #[serde(default)]
+    pub w_pad: f64,
     /// Peak learning rate (Adam), after a linear warm-up, then cosine decay to `min_lr`.
     pub lr: f64,
     pub warmup: usize,
@@ -156,8 +176,11 @@ impl TrainConfig {
             projector: ProjectorKind::Enc,
             shared_trunk: true,
             narrow_prompt: true,
-            steps: 1500,
-            lanes: 32,
+            steps: 7_000,
+            lanes: 8,
+            bptt: 4,
+            scheduled_sampling: 0.5,
+            w_pad: 1.0,
             lr: 1e-3,
             warmup: 100,
             min_lr: 2e-5,
@@ -187,6 +210,7 @@ impl TrainConfig {
             .with_w_action(self.w_action)
             .with_w_structure(self.w_structure)
             .with_w_subprompt(self.w_subprompt)
+            .with_w_pad(self.w_pad)
             .with_lambda_entropy(self.lambda_entropy)
     }
 
@@ -220,10 +244,29 @@ impl TrainConfig {
         self.min_lr + 0.5 * (self.lr - self.min_lr) * (1.0 + (core::f64::consts::PI * t).cos())
     }
 
+    /// Probability at a step that a sample's action policy reads the true subprompt
+    /// (scheduled sampling; 0 for methods without a projector).
+    pub fn teacher_prob(&self, step: usize) -> f64 {
+        if self.scheduled_sampling <= 0.0 || !self.method.has_projector() {
+            return 0.0;
+        }
+        let end = self.scheduled_sampling * self.steps as f64;
+        (1.0 - step as f64 / end.max(1.0)).clamp(0.0, 1.0)
+    }
+
     pub fn validate(&self) -> Result<(), TrainError> {
         let bad = |m: &str| Err(TrainError::Config(m.into()));
-        if self.steps == 0 || self.lanes == 0 || self.log_every == 0 {
-            return bad("steps, lanes and log_every must be positive");
+        if self.steps == 0 || self.lanes == 0 || self.log_every == 0 || self.bptt == 0 {
+            return bad("steps, lanes, bptt and log_every must be positive");
+        }
+        if self.bptt > 64 {
+            return bad("bptt must be at most 64 queries");
+        }
+        if !(0.0..=1.0).contains(&self.scheduled_sampling) {
+            return bad("scheduled_sampling must be a fraction of the run in [0, 1]");
+        }
+        if !(self.w_pad >= 0.0 && self.w_pad.is_finite()) {
+            return bad("w_pad must be a finite number >= 0");
         }
         if !(self.lr > 0.0 && self.lr.is_finite()) || self.min_lr < 0.0 || self.min_lr > self.lr {
             return bad("need 0 <= min_lr <= lr and lr > 0");
@@ -287,6 +330,22 @@ pub fn train_step(
     let rec = metrics::StepLosses::read(&losses);
     let grads = GradientsParams::from_grads(losses.total.backward(), &model);
     Ok((optim.step(lr, model, grads), next, rec))
+}
+
+/// A carried graph state with the lanes that start an episode (`fresh`) reset to h_0 = 0,
+/// a_0 = 0.
+fn reset_fresh(st: GraphState, fresh: &[bool], d: usize, dev: &Device) -> GraphState {
+    let b = fresh.len();
+    let keep: Vec<f32> = fresh.iter().map(|f| if *f { 0.0 } else { 1.0 }).collect();
+    let mask2 = Tensor::<2>::from_data(TensorData::new(keep.clone(), [b, 1]), dev);
+    let mask3 = Tensor::<3>::from_data(TensorData::new(keep, [b, 1, 1]), dev);
+    GraphState {
+        hidden: st.hidden.map(|h| {
+            let dims = h.dims();
+            h * mask3.expand(dims)
+        }),
+        action: st.action * mask2.expand([b, d]),
+    }
 }
 
 /// The resumable part of a run besides the weights and the optimizer.
@@ -379,11 +438,13 @@ impl<'a> Trainer<'a> {
         let ckpt = Self::checkpoint_path(&self.out);
         let (mut model, mut progress, mut states) = if resume {
             let (m, o, p, s) = load_checkpoint(&ckpt, &dev, cfg, &mcfg)?;
-            if p.data_episodes != n_eps || p.data_samples != self.data.samples.len() {
+            // DAgger grows the dataset between rounds (new episodes after the old ones); it never
+            // shrinks, and the episodes the lanes are in must still be there.
+            if p.data_episodes > n_eps || p.data_samples > self.data.samples.len() || p.lanes.iter().any(|l| l.episode >= n_eps) {
                 return Err(TrainError::Checkpoint {
                     path: ckpt.display().to_string(),
                     what: format!(
-                        "it was trained on {} episodes / {} samples, this dataset has {} / {}: use the same demonstrations",
+                        "it was trained on {} episodes / {} samples, this dataset has {} / {}: use the same demonstrations (and DAgger rounds)",
                         p.data_episodes, p.data_samples, n_eps, self.data.samples.len()
                     ),
                 });
@@ -392,6 +453,9 @@ impl<'a> Trainer<'a> {
                 path: ckpt.display().to_string(),
                 what: format!("optimizer state: {e:?}"),
             })?;
+            let mut p = p;
+            p.data_episodes = n_eps;
+            p.data_samples = self.data.samples.len();
             (m, p, s)
         } else {
             dev.seed(cfg.seed);
@@ -428,56 +492,55 @@ impl<'a> Trainer<'a> {
         let d = mcfg.d_model;
         while progress.step < last {
             let step = progress.step;
-            // The batch: the current query of every lane.
-            let mut inputs: Vec<StepInput> = Vec::with_capacity(b);
-            let mut targets: Vec<StepTarget> = Vec::with_capacity(b);
-            let mut subtasks: Vec<Vec<PromptToken>> = Vec::with_capacity(b);
-            for lane in &progress.lanes {
-                let (a, _) = self.data.episodes[lane.episode];
-                let s = &self.data.samples[a + lane.query];
-                inputs.push(s.input.clone());
-                subtasks.push(s.subtasks.clone());
-                targets.push(s.target());
-            }
-            // Lanes that start an episode begin from h_0 = 0, a_0 = 0.
-            let state = if stateful {
-                states.take().map(|st: GraphState| {
-                    let keep: Vec<f32> = progress.fresh.iter().map(|f| if *f { 0.0 } else { 1.0 }).collect();
-                    let mask2 = Tensor::<2>::from_data(TensorData::new(keep.clone(), [b, 1]), &dev);
-                    let mask3 = Tensor::<3>::from_data(TensorData::new(keep, [b, 1, 1]), &dev);
-                    GraphState {
-                        hidden: st.hidden.map(|h| {
-                            let dims = h.dims();
-                            h * mask3.expand(dims)
-                        }),
-                        action: st.action * mask2.expand([b, d]),
-                    }
-                })
-            } else {
-                None
-            };
-            let subs = (cfg.method == Method::Subs).then_some(subtasks.as_slice());
             let lr = cfg.lr_at(step);
-            let (m, next_states, rec) = train_step(model, &mut optim, lr, &inputs, state, subs, &targets)?;
-            (model, states) = (m, next_states);
-            acc.add(&rec, b);
-
-            // Advance the lanes.
-            for (i, lane) in progress.lanes.iter_mut().enumerate() {
-                let (a, e) = self.data.episodes[lane.episode];
-                lane.query += 1;
-                progress.fresh[i] = false;
-                if a + lane.query >= e {
-                    if progress.cursor >= n_eps {
-                        progress.epoch += 1;
-                        progress.cursor = 0;
+            let p_teacher = cfg.teacher_prob(step);
+            let mut mix_rng = ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_mul(0x2545_f491_4f6c_dd1d) ^ step as u64 ^ 0x5c4e_d5a3);
+            let mut window: Option<Tensor<1>> = None;
+            for _ in 0..cfg.bptt {
+                // The batch: the current query of every lane.
+                let mut inputs: Vec<StepInput> = Vec::with_capacity(b);
+                let mut targets: Vec<StepTarget> = Vec::with_capacity(b);
+                let mut subtasks: Vec<Vec<PromptToken>> = Vec::with_capacity(b);
+                for lane in &progress.lanes {
+                    let (a, _) = self.data.episodes[lane.episode];
+                    let s = &self.data.samples[a + lane.query];
+                    inputs.push(s.input.clone());
+                    subtasks.push(s.subtasks.clone());
+                    targets.push(s.target());
+                }
+                // Lanes that start an episode begin from h_0 = 0, a_0 = 0.
+                let state = if stateful { states.take().map(|st| reset_fresh(st, &progress.fresh, d, &dev)) } else { None };
+                let subs = (cfg.method == Method::Subs).then_some(subtasks.as_slice());
+                let mix: Vec<bool> = (0..b).map(|_| p_teacher > 0.0 && mix_rng.random_bool(p_teacher)).collect();
+                let (out, losses) = model.forward_train_mixed(&inputs, state, subs, &targets, Some(&mix))?;
+                acc.add(&metrics::StepLosses::read(&losses), b);
+                states = out.state;
+                window = Some(match window {
+                    Some(w) => w + losses.total,
+                    None => losses.total,
+                });
+                // Advance the lanes.
+                for (i, lane) in progress.lanes.iter_mut().enumerate() {
+                    let (a, e) = self.data.episodes[lane.episode];
+                    lane.query += 1;
+                    progress.fresh[i] = false;
+                    if a + lane.query >= e {
+                        if progress.cursor >= n_eps {
+                            progress.epoch += 1;
+                            progress.cursor = 0;
+                        }
+                        lane.episode = order(cfg.seed, progress.epoch, n_eps)[progress.cursor];
+                        lane.query = 0;
+                        progress.cursor += 1;
+                        progress.fresh[i] = true;
                     }
-                    lane.episode = order(cfg.seed, progress.epoch, n_eps)[progress.cursor];
-                    lane.query = 0;
-                    progress.cursor += 1;
-                    progress.fresh[i] = true;
                 }
             }
+            let loss = window.expect("bptt >= 1").div_scalar(cfg.bptt as f32);
+            let grads = GradientsParams::from_grads(loss.backward(), &model);
+            model = optim.step(lr, model, grads);
+            // Truncated backpropagation through time: the gradient is cut between windows.
+            states = states.map(GraphState::detach);
             progress.step += 1;
             progress.elapsed_s = base_elapsed + t0.elapsed().as_secs_f64();
             if progress.step % cfg.log_every == 0 || progress.step == cfg.steps {
@@ -502,7 +565,7 @@ impl<'a> Trainer<'a> {
         Ok(TrainSummary {
             config: cfg.clone(),
             steps: progress.step,
-            samples_seen: progress.step * b,
+            samples_seen: progress.step * b * cfg.bptt,
             seconds: progress.elapsed_s,
             final_record: log.last().cloned(),
             params: model.param_counts().total,

@@ -323,6 +323,12 @@ impl TableConfig {
         c.narrow_prompt = false;
         c.steps = self.steps;
         c.lanes = self.lanes;
+        // The table's own recipe: one query per step, the policy always on the projected
+        // subprompt, the tokens past it unsupervised (the real-world recipe's parts are not
+        // measured on this suite yet).
+        c.bptt = 1;
+        c.scheduled_sampling = 0.0;
+        c.w_pad = 0.0;
         c.lr = self.lr;
         c.warmup = (self.steps / 10).clamp(1, 100);
         c.checkpoint_every = 0;

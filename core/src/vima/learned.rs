@@ -73,7 +73,7 @@ impl ModelVimaPolicy {
         let input = encode(&self.vocab, &self.prompt, obs).map_err(|e| e.to_string())?;
         let subs = self.subtasks.clone().map(|s| vec![s]);
         let teacher = self.teacher.take().map(|t| vec![t]);
-        let extras = StepExtras { subtasks: subs.as_deref(), teacher_subprompts: teacher.as_deref() };
+        let extras = StepExtras { subtasks: subs.as_deref(), teacher_subprompts: teacher.as_deref(), policy_teacher: None };
         let out = self.model.step(core::slice::from_ref(&input), self.state.take(), extras).map_err(|e| e.to_string())?;
         self.state = out.state;
         self.read_back = None;

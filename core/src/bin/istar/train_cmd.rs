@@ -7,7 +7,7 @@ use istar_core::data::features::ModelSize;
 use istar_core::model::{weights, Method};
 use istar_core::sim::tasks::Variant;
 use istar_core::train::eval::{self, EvalConfig, EpisodeResult};
-use istar_core::train::{Layout, Trainer, TrainConfig, TrainSummary};
+use istar_core::train::{dagger, Layout, Trainer, TrainConfig, TrainSummary};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -32,11 +32,25 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Optimizer steps per method.
-    #[arg(long, default_value_t = 1500)]
+    #[arg(long, default_value_t = 7_000)]
     steps: usize,
-    /// Episodes played side by side (the batch size).
-    #[arg(long, default_value_t = 32)]
+    /// Episodes played side by side; each step sees `lanes · bptt` samples.
+    #[arg(long, default_value_t = 8)]
     lanes: usize,
+    /// Consecutive queries of each lane per step, backpropagated through together (the
+    /// concept graph's recurrent state carries its gradient across them); 1 = cut after every
+    /// query.
+    #[arg(long, default_value_t = 4)]
+    bptt: usize,
+    /// Scheduled sampling: the share of the run over which the probability that the action
+    /// policy reads the true subprompt, instead of the projected one, falls from 1 to 0
+    /// (methods with a projector; 0 = off).
+    #[arg(long, default_value_t = 0.5)]
+    scheduled_sampling: f64,
+    /// Weight of the pad target: projected subprompt tokens past the true subprompt are pulled
+    /// to zero (the policy reads all of them); 0 leaves them unsupervised.
+    #[arg(long, default_value_t = 1.0)]
+    w_pad: f64,
     /// Peak learning rate.
     #[arg(long, default_value_t = 1e-3)]
     lr: f64,
@@ -49,10 +63,14 @@ pub struct TrainArgs {
     /// λ of eq. 7 (order-gate entropy).
     #[arg(long, default_value_t = 0.01)]
     lambda: f64,
-    /// Demonstrations per variant: "paper" (10+10, 30, 10+10, 20+30+30, 30+30) or one number
-    /// for every variant.
-    #[arg(long, default_value = "paper")]
+    /// Demonstrations per variant: one number for every variant (balanced), or "paper" for the
+    /// paper's real-world counts (10+10, 30, 10+10, 20+30+30, 30+30). Recorded in parallel.
+    #[arg(long, default_value = "200")]
     demos: String,
+    /// Phase-shifted query sequences per demonstration (1 to 5): sequence k queries every chunk
+    /// from 5·k actions in, so the policy sees off-phase states; 1 = the expert's own queries.
+    #[arg(long, default_value_t = demos::PHASES)]
+    phases: usize,
     /// Train on these variants only (comma-separated; all when not given).
     #[arg(long, value_delimiter = ',')]
     variants: Vec<String>,
@@ -62,6 +80,17 @@ pub struct TrainArgs {
     /// Drift (metres, standard deviation per chunk) injected into the executed expert chunks.
     #[arg(long, default_value_t = 0.006)]
     demo_noise: f32,
+    /// Share of the expert's chunks that drift (chunks that open or close the gripper never do).
+    #[arg(long, default_value_t = 1.0)]
+    drift_share: f64,
+    /// DAgger rounds: after each of these evenly spaced points in the run, the policy plays
+    /// fresh training seeds (from 200,000), the expert re-planned from every state it visits
+    /// labels it, and training goes on with those samples added (0 = demonstrations only).
+    #[arg(long, default_value_t = 2)]
+    dagger: usize,
+    /// Episodes per variant the policy plays in each DAgger round.
+    #[arg(long, default_value_t = 30)]
+    dagger_episodes: usize,
     /// Label noise of the annotator (0 = the predicate labeller as is).
     #[arg(long, default_value_t = 0.0)]
     label_noise: f64,
@@ -75,6 +104,9 @@ pub struct TrainArgs {
     /// (how the default weights in `weights/` are made).
     #[arg(long)]
     ship: Option<PathBuf>,
+    /// Record the demonstrations again instead of reading them from `<out>/demos/`.
+    #[arg(long)]
+    fresh_demos: bool,
     /// Continue from the checkpoints in the output folders.
     #[arg(long)]
     resume: bool,
@@ -116,6 +148,30 @@ fn bar(len: u64, quiet: bool, what: &str) -> ProgressBar {
     pb
 }
 
+/// The version of the recorded demonstrations: bump it when the expert, the simulator or
+/// what a [`demos::Demo`] holds changes, so that cached demonstrations are recorded again.
+const DEMO_FORMAT: u32 = 1;
+
+/// Demonstrations kept on disk with the configuration that recorded them.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct CachedDemos {
+    format: u32,
+    config: serde_json::Value,
+    demos: Vec<demos::Demo>,
+    failed: usize,
+}
+
+/// A file name for a demonstration configuration (FNV-1a of its JSON and the format).
+fn demo_cache_key(cfg: &DemoConfig) -> String {
+    let json = serde_json::to_string(cfg).expect("serialises");
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in json.bytes().chain(DEMO_FORMAT.to_le_bytes()) {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("demos-{h:016x}")
+}
+
 /// The run folder of a method.
 pub fn run_dir(out: &Path, method: Method, size: ModelSize, seed: u64) -> PathBuf {
     out.join(format!("{}-{}-s{}", method.name(), size_name(size), seed))
@@ -131,6 +187,12 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
     if !(a.demo_noise >= 0.0 && a.demo_noise < 0.05) {
         return Err(format!("--demo-noise must be in [0, 0.05) metres, got {}", a.demo_noise));
     }
+    if !(1..=demos::PHASES).contains(&a.phases) {
+        return Err(format!("--phases must be between 1 and {}, got {}", demos::PHASES, a.phases));
+    }
+    if !(0.0..=1.0).contains(&a.drift_share) {
+        return Err(format!("--drift-share must be in [0, 1], got {}", a.drift_share));
+    }
     let counts = match a.demos.as_str() {
         "paper" => demos::paper_counts(),
         n => {
@@ -138,6 +200,19 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
             Variant::ALL.iter().map(|v| (*v, n)).collect()
         }
     };
+    let most = counts.iter().map(|(_, n)| *n as u64).max().unwrap_or(0);
+    if a.demo_seed.saturating_add(most) > dagger::DAGGER_SEED_BASE {
+        return Err(format!(
+            "demonstration seeds {}..{} would reach DAgger's (from {}); training seeds stay below the validation seeds (from 500,000)",
+            a.demo_seed, a.demo_seed.saturating_add(most), dagger::DAGGER_SEED_BASE
+        ));
+    }
+    if a.dagger > 30 || a.dagger_episodes as u64 > dagger::ROUND_SEEDS {
+        return Err(format!("--dagger must be at most 30 rounds and --dagger-episodes at most {}", dagger::ROUND_SEEDS));
+    }
+    if a.dagger > 0 && a.dagger_episodes == 0 {
+        return Err("--dagger-episodes must be at least 1 when --dagger is set".into());
+    }
     let counts = if a.variants.is_empty() {
         counts
     } else {
@@ -151,6 +226,9 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
             let mut c = TrainConfig::with_layout(*m, size, a.seed, layout);
             c.steps = a.steps;
             c.lanes = a.lanes;
+            c.bptt = a.bptt;
+            c.scheduled_sampling = a.scheduled_sampling;
+            c.w_pad = a.w_pad;
             c.lr = a.lr;
             c.w_structure = a.w_structure;
             c.w_subprompt = a.w_subprompt;
@@ -173,17 +251,37 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
     }
 
     let t0 = Instant::now();
-    let dcfg = DemoConfig { counts, seed: a.demo_seed, noise: a.demo_noise };
+    let dcfg = DemoConfig { counts, seed: a.demo_seed, noise: a.demo_noise, drift_share: a.drift_share };
     let total: usize = dcfg.counts.iter().map(|c| c.1).sum();
-    let pb = bar(total as u64, a.json, "demos");
-    let (demos, failed) = demos::collect(&dcfg, &mut |_, _| pb.inc(1)).map_err(|e| e.to_string())?;
-    pb.finish_and_clear();
+    // Every method and seed of an experiment trains on the same demonstrations: they are
+    // recorded once and kept in `<out>/demos/`, named after their configuration.
+    let cache = a.out.join("demos").join(format!("{}.json", demo_cache_key(&dcfg)));
+    let cached: Option<CachedDemos> = if a.fresh_demos {
+        None
+    } else {
+        std::fs::read(&cache).ok().and_then(|b| serde_json::from_slice::<CachedDemos>(&b).ok()).filter(|c| c.format == DEMO_FORMAT && c.config == serde_json::to_value(&dcfg).expect("serialises"))
+    };
+    let from_cache = cached.is_some();
+    let (demos, failed) = match cached {
+        Some(c) => (c.demos, c.failed),
+        None => {
+            let pb = bar(total as u64, a.json, "demos");
+            let (demos, failed) = demos::collect(&dcfg, &|_, _| pb.inc(1)).map_err(|e| e.to_string())?;
+            pb.finish_and_clear();
+            let doc = CachedDemos { format: DEMO_FORMAT, config: serde_json::to_value(&dcfg).expect("serialises"), demos, failed };
+            if let Some(dir) = cache.parent() {
+                std::fs::create_dir_all(dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+            }
+            istar_core::train::write_atomic(&cache, &serde_json::to_vec(&doc).expect("serialises")).map_err(|e| e.to_string())?;
+            (doc.demos, doc.failed)
+        }
+    };
     let demo_s = t0.elapsed().as_secs_f64();
     let mut base = PredicateLabeller;
     let mut noisy = NoisyLabeller::new(PredicateLabeller, a.label_noise, a.seed ^ 0x1abe1);
     let labeller: &mut dyn Labeller = if a.label_noise > 0.0 { &mut noisy } else { &mut base };
     let votes = if a.label_noise > 0.0 { a.votes } else { 1 };
-    let mut data = demos::label(&demos, labeller, votes).map_err(|e| e.to_string())?;
+    let mut data = demos::label_phases(&demos, labeller, votes, a.phases).map_err(|e| e.to_string())?;
     data.report.failed_demos = failed;
     let label_path = a.out.join(format!("labels-noise{}-s{}.json", a.label_noise, a.seed));
     std::fs::write(&label_path, serde_json::to_vec_pretty(&data.report).expect("serialises"))
@@ -197,35 +295,67 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
         );
     }
 
-    let mut summaries: Vec<(TrainSummary, f64)> = Vec::new();
+    let variants: Vec<Variant> = dcfg.counts.iter().filter(|(_, n)| *n > 0).map(|(v, _)| *v).collect();
+    let mut summaries: Vec<(TrainSummary, f64, Vec<dagger::RoundSummary>)> = Vec::new();
     for c in configs {
         let dir = run_dir(&a.out, c.method, size, a.seed);
-        let trainer = Trainer::new(c.clone(), &data, &dir).map_err(|e| e.to_string())?;
         let pb = bar(c.steps as u64, a.json, c.method.name());
         let t = Instant::now();
-        let summary = trainer
-            .run(a.resume, &mut |r| {
-                pb.set_position(r.step as u64);
-                pb.set_message(format!("L1 {:.3}", r.action));
-            })
-            .map_err(|e| e.to_string())?;
+        // Training to each DAgger round, the round's rollouts (kept in the run folder, so a
+        // resumed run reads them back instead of playing again), then on with them added.
+        let mut run_data = data.clone();
+        let mut rounds = Vec::new();
+        let stops = dagger::round_steps(c.steps, a.dagger);
+        let mut summary = None;
+        for r in 0..=stops.len() {
+            let until = stops.get(r).copied().unwrap_or(c.steps);
+            let resume = a.resume || r > 0;
+            let trainer = Trainer::new(c.clone(), &run_data, &dir).map_err(|e| e.to_string())?;
+            summary = Some(
+                trainer
+                    .run_until(resume, Some(until), &mut |rec| {
+                        pb.set_position(rec.step as u64);
+                        pb.set_message(format!("L1 {:.3}", rec.action));
+                    })
+                    .map_err(|e| e.to_string())?,
+            );
+            if r == stops.len() {
+                break;
+            }
+            let file = dir.join(format!("dagger-round{}.json", r + 1));
+            let t_round = Instant::now();
+            let rollouts: Vec<dagger::Rollout> = match std::fs::read(&file) {
+                Ok(bytes) => serde_json::from_slice(&bytes).map_err(|e| format!("{}: {e}", file.display()))?,
+                Err(_) => {
+                    pb.set_message(format!("DAgger round {}", r + 1));
+                    let ckpt = Trainer::checkpoint_path(&dir).join("model.istar");
+                    let bytes = std::fs::read(&ckpt).map_err(|e| format!("cannot read {}: {e}", ckpt.display()))?;
+                    let rolled = dagger::rollouts(&bytes, &variants, a.dagger_episodes, r, 8)?;
+                    istar_core::train::write_atomic(&file, &serde_json::to_vec(&rolled).expect("serialises")).map_err(|e| e.to_string())?;
+                    rolled
+                }
+            };
+            dagger::append(&mut run_data, &rollouts).map_err(|e| e.to_string())?;
+            rounds.push(dagger::RoundSummary::of(r + 1, until, &rollouts, t_round.elapsed().as_secs_f64()));
+        }
+        let summary = summary.expect("at least one training stage");
         pb.finish_and_clear();
         if let Some(ship) = &a.ship {
             let to = ship.join(format!("{}-{}.istar", c.method.name(), size_name(size)));
             let model = weights::load(Path::new(&summary.weights), &burn::tensor::Device::flex(), None).map_err(|e| e.to_string())?;
             weights::save_half(&model, &to).map_err(|e| e.to_string())?;
         }
-        summaries.push((summary, t.elapsed().as_secs_f64()));
+        summaries.push((summary, t.elapsed().as_secs_f64(), rounds));
     }
     let total_s = t0.elapsed().as_secs_f64();
     if a.json {
-        let runs: Vec<_> = summaries.iter().map(|(s, wall)| json!({ "summary": s, "wall_s": wall })).collect();
+        let runs: Vec<_> = summaries.iter().map(|(s, wall, rounds)| json!({ "summary": s, "wall_s": wall, "dagger": rounds })).collect();
         println!("{}", json!({
-            "command": "train", "demos": data.report, "demo_seconds": demo_s, "no_motion_l1": baseline, "runs": runs, "total_seconds": total_s
+            "command": "train", "demos": data.report, "demo_seconds": demo_s, "demos_from_cache": from_cache, "no_motion_l1": baseline, "runs": runs, "total_seconds": total_s
         }));
     } else {
         println!("{:<11} {:>7} {:>10} {:>10} {:>10} {:>9} {:>9}  weights", "method", "steps", "L1", "structure", "subprompt", "params", "time (s)");
-        for (s, wall) in &summaries {
+        for (s, wall, _) in &summaries {
             let r = s.final_record.as_ref();
             let f = |v: Option<f64>| v.map(|x| format!("{x:.4}")).unwrap_or_else(|| "-".into());
             println!(
@@ -241,9 +371,11 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
 
 #[derive(Args)]
 pub struct EvalArgs {
-    /// Weight files to evaluate; files of the same method are its training seeds.
+    /// Weight files to evaluate; files of the same method are its training seeds. `NAME=FILE`
+    /// puts a file in a row of its own name (files of one name are that row's seeds), e.g. the
+    /// rows of a training ablation of one method.
     #[arg(long, num_args = 1.., required = true)]
-    weights: Vec<PathBuf>,
+    weights: Vec<String>,
     /// Episodes per variant and weight file.
     #[arg(long, default_value_t = 50)]
     episodes: usize,
@@ -269,6 +401,15 @@ pub struct EvalArgs {
     json: bool,
 }
 
+/// `NAME=FILE` as a row name and a file; a plain path (even one with `=` in a folder's name)
+/// has no name.
+fn split_label(arg: &str) -> (Option<String>, PathBuf) {
+    match arg.split_once('=') {
+        Some((name, file)) if !name.is_empty() && !name.contains('/') && !file.is_empty() => (Some(name.to_string()), PathBuf::from(file)),
+        _ => (None, PathBuf::from(arg)),
+    }
+}
+
 pub fn evaluate(a: EvalArgs) -> Result<(), String> {
     let mut cfg = EvalConfig { episodes: a.episodes, seed_base: a.seed, ..EvalConfig::default() };
     if a.episodes == 0 {
@@ -281,11 +422,12 @@ pub fn evaluate(a: EvalArgs) -> Result<(), String> {
         cfg.threads = t.max(1);
     }
     // Read and check every file first.
-    let mut files: Vec<(PathBuf, Vec<u8>, Method)> = Vec::new();
-    for p in &a.weights {
-        let bytes = std::fs::read(p).map_err(|e| format!("cannot read weights {}: {e}", p.display()))?;
+    let mut files: Vec<(PathBuf, Vec<u8>, Method, Option<String>)> = Vec::new();
+    for w in &a.weights {
+        let (label, p) = split_label(w);
+        let bytes = std::fs::read(&p).map_err(|e| format!("cannot read weights {}: {e}", p.display()))?;
         let c = weights::read_config(&bytes).map_err(|e| format!("{}: {e}", p.display()))?;
-        files.push((p.clone(), bytes, c.method));
+        files.push((p, bytes, c.method, label));
     }
     let notes = match &a.notes {
         Some(p) => std::fs::read_to_string(p).map_err(|e| format!("cannot read notes {}: {e}", p.display()))?,
@@ -296,33 +438,40 @@ pub fn evaluate(a: EvalArgs) -> Result<(), String> {
             std::fs::create_dir_all(parent).map_err(|e| format!("cannot create {}: {e}", parent.display()))?;
         }
     }
-    let mut by_method: Vec<(Method, Vec<String>, Vec<Vec<EpisodeResult>>)> = Vec::new();
+    // Rows: one per label (the method's name where none is given), its files as seeds.
+    let mut rows: Vec<(String, Method, Vec<String>, Vec<Vec<EpisodeResult>>)> = Vec::new();
     let t0 = Instant::now();
-    for (path, bytes, method) in &files {
+    for (path, bytes, method, label) in &files {
+        let name = label.clone().unwrap_or_else(|| method.name().to_string());
+        if let Some(row) = rows.iter().find(|r| r.0 == name) {
+            if row.1 != *method {
+                return Err(format!("row '{name}' mixes methods ({} and {}): give the files other names", row.1.name(), method.name()));
+            }
+        }
         let n = cfg.variants.len() * cfg.episodes;
-        let pb = bar(n as u64, a.json, method.name());
+        let pb = bar(n as u64, a.json, &name);
         let results = eval::evaluate(bytes, &cfg, &|_, _| pb.inc(1)).map_err(|e| format!("{}: {e}", path.display()))?;
         pb.finish_and_clear();
-        match by_method.iter_mut().find(|(m, _, _)| m == method) {
+        match rows.iter_mut().find(|r| r.0 == name) {
             Some(e) => {
-                e.1.push(path.display().to_string());
-                e.2.push(results);
+                e.2.push(path.display().to_string());
+                e.3.push(results);
             }
-            None => by_method.push((*method, vec![path.display().to_string()], vec![results])),
+            None => rows.push((name, *method, vec![path.display().to_string()], vec![results])),
         }
     }
     let seconds = t0.elapsed().as_secs_f64();
-    let reports: Vec<_> = by_method
+    let reports: Vec<_> = rows
         .iter()
-        .map(|(m, _, runs)| eval::report(*m, &(0..runs.len() as u64).collect::<Vec<_>>(), runs))
+        .map(|(name, m, _, runs)| eval::MethodReport { label: name.clone(), ..eval::report(*m, &(0..runs.len() as u64).collect::<Vec<_>>(), runs) })
         .collect();
     let command = a.command.clone().unwrap_or_else(|| std::env::args().collect::<Vec<_>>().join(" "));
-    let md = eval::markdown(&reports, cfg.episodes, &command, &notes);
+    let md = eval::markdown(&reports, &cfg, &command, &notes);
     let doc = json!({
-        "command": "eval", "invocation": command, "config": cfg, "seconds": seconds,
-        "weights": by_method.iter().map(|(m, f, _)| json!({ "method": m.name(), "files": f })).collect::<Vec<_>>(),
+        "command": "eval", "invocation": command, "config": cfg, "seed_range": eval::seed_range(cfg.seed_base), "seconds": seconds,
+        "weights": rows.iter().map(|(l, m, f, _)| json!({ "label": l, "method": m.name(), "files": f })).collect::<Vec<_>>(),
         "reports": reports,
-        "episodes": by_method.iter().map(|(m, _, r)| json!({ "method": m.name(), "runs": r })).collect::<Vec<_>>(),
+        "episodes": rows.iter().map(|(l, m, _, r)| json!({ "label": l, "method": m.name(), "runs": r })).collect::<Vec<_>>(),
     });
     if let Some(r) = &a.report {
         let md_path = r.with_extension("md");

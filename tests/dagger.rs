@@ -1,0 +1,161 @@
+//! DAgger's corrective labeller: the expert re-plans from any state a policy can reach and
+//! still solves the task, and a policy's rollout becomes training samples labelled by it.
+use istar_core::data::demos::Dataset;
+use istar_core::data::features::chunk_target;
+use istar_core::model::ActionTarget;
+use istar_core::robot::chunk::{Action, ActionChunk, CHUNK_LEN};
+use istar_core::sim::episode::{run_episode, Decision, EpisodeConfig, ExpertPolicy, Policy};
+use istar_core::sim::expert::{Expert, Relabeller};
+use istar_core::sim::observation::Observation;
+use istar_core::sim::predicates as pred;
+use istar_core::sim::tasks::{SubtaskKind, Task, TaskSpec, Variant};
+use istar_core::sim::World;
+use istar_core::train::dagger;
+
+/// Plays the expert until `reached(task, world)` holds at a query, executes `perturb` (if
+/// any) once, then hands over to a [`Relabeller`] built from that state: the episode must
+/// still succeed.
+struct Handover<F: Fn(&Task, &World) -> bool> {
+    expert: ExpertPolicy,
+    task: Option<Task>,
+    reached: F,
+    perturb: Option<fn(&World) -> ActionChunk>,
+    relabeller: Option<Relabeller>,
+    /// Whether the state was reached, and the plan the fresh expert made there.
+    handed_over: bool,
+    plan_there: Vec<SubtaskKind>,
+}
+
+impl<F: Fn(&Task, &World) -> bool> Policy for Handover<F> {
+    fn reset(&mut self, task: &Task, world: &World) {
+        self.expert.reset(task, world);
+        self.task = Some(task.clone());
+    }
+    fn act(&mut self, obs: &Observation, world: &World) -> Option<Decision> {
+        let task = self.task.clone()?;
+        if !self.handed_over && (self.reached)(&task, world) {
+            self.handed_over = true;
+            self.plan_there = Expert::from_state(&task, world).plan().iter().map(|s| s.kind).collect();
+            if let Some(p) = self.perturb {
+                return Some(Decision { chunk: p(world), labels: None });
+            }
+        }
+        if !self.handed_over {
+            return self.expert.act(obs, world);
+        }
+        let r = self.relabeller.get_or_insert_with(|| Relabeller::new(&task, world));
+        Some(Decision { chunk: r.label(world).0, labels: None })
+    }
+}
+
+fn hand_over<F: Fn(&Task, &World) -> bool>(variant: Variant, seed: u64, reached: F, perturb: Option<fn(&World) -> ActionChunk>) -> Vec<SubtaskKind> {
+    let mut p = Handover {
+        expert: ExpertPolicy::new(),
+        task: None,
+        reached,
+        perturb,
+        relabeller: None,
+        handed_over: false,
+        plan_there: Vec::new(),
+    };
+    let cfg = EpisodeConfig { max_chunks: 90, stop_on_success: true, ..EpisodeConfig::default() };
+    let ep = run_episode(&TaskSpec::new(variant, seed), &mut p, &cfg, &mut |_, _| {}).unwrap();
+    assert!(p.handed_over, "{variant} seed {seed}: the state was never reached");
+    assert!(ep.success, "{variant} seed {seed}: the re-planned expert failed from the state (plan there {:?})", p.plan_there);
+    p.plan_there
+}
+
+fn object(task: &Task) -> istar_core::sim::ObjectId {
+    task.object.expect("the task has an object")
+}
+
+#[test]
+fn expert_replans_holding_the_object_already() {
+    for seed in [0, 1] {
+        let plan = hand_over(Variant::PlaceLidOpen, seed, |t, w| w.grasped() == Some(object(t)), None);
+        assert!(matches!(plan.as_slice(), [SubtaskKind::Place { .. }]), "{plan:?}");
+    }
+}
+
+#[test]
+fn expert_replans_with_the_lid_half_open_in_hand() {
+    // In hand, swung part of the way (the lid counts as open from 1 rad).
+    let half_open = |t: &Task, w: &World| t.lid.is_some() && w.grasped() == t.lid && w.lid_angle().is_some_and(|a| a > 0.3 && a < 0.9);
+    let plan = hand_over(Variant::PlaceLidClosed, 2, half_open, None);
+    assert!(matches!(plan.first(), Some(SubtaskKind::OpenLid)), "{plan:?}");
+}
+
+/// Opens the gripper where it is: whatever it holds drops.
+fn let_go(_: &World) -> ActionChunk {
+    ActionChunk::new(vec![Action { dpos: [0.0; 3], drot: [0.0; 3], gripper: 0.0 }; CHUNK_LEN]).expect("a whole chunk")
+}
+
+#[test]
+fn expert_replans_after_the_block_is_dropped_beside_the_container() {
+    // Dropped while carried at full height, before it is above the container.
+    let carried = |t: &Task, w: &World| w.grasped() == Some(object(t)) && pred::lift(w, object(t)) > 0.08 && !pred::in_container(w, object(t));
+    let plan = hand_over(Variant::PlaceLidOpen, 4, carried, Some(let_go));
+    assert!(matches!(plan.as_slice(), [SubtaskKind::Place { .. }]), "{plan:?}");
+}
+
+/// How far an object's up axis leans from vertical, radians.
+fn tilt(w: &World, id: istar_core::sim::ObjectId) -> f32 {
+    let obs = Observation::of(w);
+    let t = obs.overhead.iter().find(|t| t.slot == id.0).expect("the object is seen");
+    let [x, y, _, _] = t.orientation;
+    (1.0 - 2.0 * (x * x + y * y)).clamp(-1.0, 1.0).acos()
+}
+
+#[test]
+fn expert_replans_with_the_liquid_partly_poured() {
+    // The cup in hand and tipped over its rim, the liquid running.
+    let pouring = |t: &Task, w: &World| {
+        let from = object(t);
+        w.grasped() == Some(from) && tilt(w, from) > 1.0 && pred::liquid_fraction(w, t.target.expect("a target")) < 0.8
+    };
+    let plan = hand_over(Variant::PourCupToCup, 0, pouring, None);
+    assert!(matches!(plan.as_slice(), [SubtaskKind::Pour { .. }]), "{plan:?}");
+}
+
+#[test]
+fn expert_replans_past_the_subtasks_already_done() {
+    // Place and close, the block already in: only closing the lid is left.
+    let placed = |t: &Task, w: &World| pred::in_container(w, object(t)) && w.grasped().is_none();
+    let plan = hand_over(Variant::PlaceAndClose, 1, placed, None);
+    assert_eq!(plan.len(), 1, "{plan:?}");
+    assert!(matches!(plan[0], SubtaskKind::CloseLid), "{plan:?}");
+}
+
+/// A policy's rollout is labelled with the expert's chunks from the states the policy
+/// reached, not with what the policy did, and becomes one training episode.
+#[test]
+fn rollouts_are_labelled_by_the_expert_and_join_the_dataset() {
+    let weights = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../weights/goal-small.istar")).unwrap();
+    let rolled = dagger::rollouts(&weights, &[Variant::PlaceLidClosed], 1, 0, 2).unwrap();
+    assert_eq!(rolled.len(), 1);
+    let r = &rolled[0];
+    assert_eq!(r.spec.seed, dagger::dagger_seed(0, 0));
+    assert!(r.spec.seed >= 200_000 && r.spec.seed < 500_000, "DAgger plays training seeds");
+    assert!(!r.queries.is_empty());
+    // The first label is the expert's own first chunk from the initial state: open the lid.
+    let task = Task::new(&r.spec).unwrap();
+    let world = task.build().unwrap();
+    let mut expert = Expert::new(&task, &world);
+    let (first, _) = expert.act(&world).unwrap();
+    assert_eq!(r.queries[0].actions, first.actions().to_vec());
+    let vocab = task.vocabulary();
+    assert!(matches!(vocab[r.queries[0].subtask].kind, SubtaskKind::OpenLid));
+
+    let mut ds = Dataset::default();
+    dagger::append(&mut ds, &rolled).unwrap();
+    assert_eq!(ds.episodes, vec![(0, r.queries.len())]);
+    let ActionTarget::Chunk(t) = &ds.samples[0].action else { panic!("a chunk target") };
+    assert_eq!(t, &chunk_target(&r.queries[0].actions));
+}
+
+#[test]
+fn dagger_rounds_are_spread_over_the_run() {
+    assert_eq!(dagger::round_steps(9000, 2), vec![3000, 6000]);
+    assert_eq!(dagger::round_steps(100, 0), Vec::<usize>::new());
+    assert_ne!(dagger::dagger_seed(1, 0), dagger::dagger_seed(0, 0));
+}
