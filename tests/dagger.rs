@@ -157,5 +157,6 @@ fn rollouts_are_labelled_by_the_expert_and_join_the_dataset() {
 fn dagger_rounds_are_spread_over_the_run() {
     assert_eq!(dagger::round_steps(9000, 2), vec![3000, 6000]);
     assert_eq!(dagger::round_steps(100, 0), Vec::<usize>::new());
+    assert_eq!(dagger::round_steps(2, 2), vec![1], "a round needs a step of training before it");
     assert_ne!(dagger::dagger_seed(1, 0), dagger::dagger_seed(0, 0));
 }

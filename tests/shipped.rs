@@ -29,7 +29,9 @@ fn shipped_weights_are_the_small_models_and_well_under_20_mb() {
     for (file, method) in shipped_models {
         let bytes = shipped(file);
         total += bytes.len();
-        let want = TrainConfig::new(method, ModelSize::Small, 0).model_config();
+        // The files were trained before the recipe's pad target existed (`w_pad`, a training-only
+        // loss weight); everything that shapes the network is today's default.
+        let want = TrainConfig::new(method, ModelSize::Small, 0).model_config().with_w_pad(0.0);
         weights::from_bytes(&bytes, &Device::flex(), Some(&want))
             .unwrap_or_else(|e| panic!("{file} is not the small {} model of the suite: {e}", method.name()));
     }
@@ -38,7 +40,7 @@ fn shipped_weights_are_the_small_models_and_well_under_20_mb() {
 
 // Measured with `istar eval --weights weights/istar-small.istar weights/goal-small.istar weights/subs-small.istar
 // --variant place-lid-closed --episodes 20` (the same seeds): iSTAR solves 12 of these 20
-// episodes, the goal-only baseline 10, `subs` 11 (docs/results/realworld.md has the full
+// episodes, the goal-only baseline 10, `subs` 11 (docs/results/realworld-place.md has the full
 // comparison). The
 // thresholds leave room for floating-point differences between CPUs, which a closed loop
 // amplifies, and fail if a policy stops solving the task.

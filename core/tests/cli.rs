@@ -177,13 +177,24 @@ fn train_builds_the_layout_it_is_asked_for() {
         let out_dir = dir.join(layout.unwrap_or("default"));
         let mut args = vec!["train", "--method", "istar", "--size", "tiny", "--steps", "2", "--lanes", "2", "--demos", "1"];
         args.extend(["--variants", "place-lid-closed", "--checkpoint-every", "0", "--json", "--out", out_dir.to_str().unwrap()]);
-        if let Some(l) = layout {
-            args.extend(["--layout", l]);
+        match layout {
+            Some(l) => args.extend(["--layout", l, "--dagger", "0"]),
+            // The default layout, with one short DAgger round after step 1.
+            None => args.extend(["--dagger", "1", "--dagger-episodes", "1"]),
         }
         let out = istar(&args);
         assert!(out.status.success(), "{layout:?}: {}", String::from_utf8_lossy(&out.stderr));
         let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON document");
         let c = &v["runs"][0]["summary"]["config"];
+        let rounds = v["runs"][0]["dagger"].as_array().unwrap();
+        if layout.is_none() {
+            assert_eq!(rounds.len(), 1, "{v}");
+            assert_eq!(rounds[0]["after_step"], 1);
+            assert_eq!(rounds[0]["episodes"], 1);
+            assert!(out_dir.join("istar-tiny-s0/dagger-round1.json").exists(), "the round's rollouts are kept for a resume");
+        } else {
+            assert!(rounds.is_empty());
+        }
         (c["shared_trunk"].as_bool().unwrap(), c["narrow_prompt"].as_bool().unwrap())
     };
     assert_eq!(run(None), (true, true), "the shipped layout by default");

@@ -164,7 +164,10 @@ impl RoundSummary {
 }
 
 /// The steps after which each of `rounds` DAgger rounds plays: evenly spread, the last one
-/// leaving as many steps after it as lay between two rounds.
+/// leaving as many steps after it as lay between two rounds. A run too short for them all
+/// has fewer (a round needs at least one step of training before it).
 pub fn round_steps(steps: usize, rounds: usize) -> Vec<usize> {
-    (1..=rounds).map(|r| steps * r / (rounds + 1)).collect()
+    let mut out: Vec<usize> = (1..=rounds).map(|r| steps * r / (rounds + 1)).filter(|&s| s > 0).collect();
+    out.dedup();
+    out
 }

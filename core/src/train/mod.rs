@@ -413,6 +413,13 @@ impl<'a> Trainer<'a> {
         out.join(CHECKPOINT_DIR)
     }
 
+    /// The step of the checkpoint in `out`, if there is one.
+    pub fn checkpoint_step(out: &Path) -> Option<usize> {
+        let bytes = std::fs::read(Self::checkpoint_path(out).join("progress.json")).ok()?;
+        let p: Progress = serde_json::from_slice(&bytes).ok()?;
+        Some(p.step)
+    }
+
     /// Whether `out` holds this configuration's finished run (its final weights and a
     /// checkpoint at the last step); returns the run's training time in seconds.
     pub fn finished(out: &Path, cfg: &TrainConfig) -> Option<f64> {

@@ -104,9 +104,13 @@ pub struct TrainArgs {
     /// (how the default weights in `weights/` are made).
     #[arg(long)]
     ship: Option<PathBuf>,
-    /// Record the demonstrations again instead of reading them from `<out>/demos/`.
+    /// Record the demonstrations again instead of reading them from the cache.
     #[arg(long)]
     fresh_demos: bool,
+    /// Where recorded demonstrations are kept, named after their configuration (default
+    /// `<out>/demos`); experiments in several output folders can share one.
+    #[arg(long)]
+    demo_cache: Option<PathBuf>,
     /// Continue from the checkpoints in the output folders.
     #[arg(long)]
     resume: bool,
@@ -255,7 +259,7 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
     let total: usize = dcfg.counts.iter().map(|c| c.1).sum();
     // Every method and seed of an experiment trains on the same demonstrations: they are
     // recorded once and kept in `<out>/demos/`, named after their configuration.
-    let cache = a.out.join("demos").join(format!("{}.json", demo_cache_key(&dcfg)));
+    let cache = a.demo_cache.clone().unwrap_or_else(|| a.out.join("demos")).join(format!("{}.json", demo_cache_key(&dcfg)));
     let cached: Option<CachedDemos> = if a.fresh_demos {
         None
     } else {
@@ -310,19 +314,27 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
         for r in 0..=stops.len() {
             let until = stops.get(r).copied().unwrap_or(c.steps);
             let resume = a.resume || r > 0;
+            // A resumed run past this round's training goes straight on to its rollouts (its
+            // checkpoint was written with the rounds' samples added).
+            let past = resume && r < stops.len() && Trainer::checkpoint_step(&dir).is_some_and(|s| s >= until);
             let trainer = Trainer::new(c.clone(), &run_data, &dir).map_err(|e| e.to_string())?;
-            summary = Some(
+            if !past {
+                summary = Some(
                 trainer
                     .run_until(resume, Some(until), &mut |rec| {
                         pb.set_position(rec.step as u64);
                         pb.set_message(format!("L1 {:.3}", rec.action));
                     })
                     .map_err(|e| e.to_string())?,
-            );
+                );
+            }
             if r == stops.len() {
                 break;
             }
             let file = dir.join(format!("dagger-round{}.json", r + 1));
+            if past && !file.exists() && Trainer::checkpoint_step(&dir) != Some(until) {
+                return Err(format!("{}: the run is past DAgger round {} but its rollouts are missing", file.display(), r + 1));
+            }
             let t_round = Instant::now();
             let rollouts: Vec<dagger::Rollout> = match std::fs::read(&file) {
                 Ok(bytes) => serde_json::from_slice(&bytes).map_err(|e| format!("{}: {e}", file.display()))?,

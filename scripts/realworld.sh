@@ -1,0 +1,74 @@
+#!/usr/bin/env bash
+# The real-world experiment (docs/results/realworld.md): iSTAR, goal-only and goal + subtasks
+# trained by `istar train`'s default recipe on the ten-variant suite, and the recipe's ablation on
+# `goal`. Run folders live outside the clone, in $ISTAR_RUNS (default /var/tmp/istar-runs), so a
+# later session on the same machine continues them; every run checkpoints and resumes.
+#
+#   bash scripts/realworld.sh train [SEED...]   train what is missing (default seeds 0 1 2), two
+#                                               runs side by side, one thread each
+#   bash scripts/realworld.sh ablation          the recipe ablation of `goal` (seed 0)
+#   bash scripts/realworld.sh report            evaluate every finished run on the test seeds (from
+#                                               1,000,000; 50 per variant) and write the report
+set -euo pipefail
+cd "$(dirname "$0")/.."
+RUNS="${ISTAR_RUNS:-/var/tmp/istar-runs}"
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-/var/tmp/istar-ci-target}"
+ISTAR="$CARGO_TARGET_DIR/release/istar"
+cargo build --release --locked -p istar-core --bin istar >&2
+
+# run OUT METHOD SEED [train flags...]: trains one run to its end (resuming a checkpoint).
+run() {
+  local out=$1 method=$2 seed=$3; shift 3
+  local dir="$out/$method-small-s$seed"
+  if [ -f "$dir/model.istar" ]; then echo "done: $dir" >&2; return; fi
+  local resume=()
+  [ -f "$dir/checkpoint/progress.json" ] && resume=(--resume)
+  mkdir -p "$out"
+  RAYON_NUM_THREADS=1 "$ISTAR" train --method "$method" --seed "$seed" --out "$out" --demo-cache "$RUNS/demos" "${resume[@]}" "$@" --json \
+    > "$out/train-$method-s$seed.json" 2> "$out/train-$method-s$seed.log"
+  echo "trained: $dir" >&2
+}
+
+# Two at a time: the jobs of a list run in two lanes.
+two_lanes() {
+  local jobs=("$@") pids=()
+  for lane in 0 1; do
+    (for ((i = lane; i < ${#jobs[@]}; i += 2)); do eval "${jobs[$i]}"; done) &
+    pids+=($!)
+  done
+  wait "${pids[@]}"
+}
+
+case "${1:-}" in
+  train)
+    shift
+    seeds=("${@:-0 1 2}")
+    jobs=()
+    for s in ${seeds[*]}; do for m in istar goal subs; do jobs+=("run '$RUNS' $m $s"); done; done
+    two_lanes "${jobs[@]}"
+    ;;
+  ablation)
+    # Each row adds one part of the recipe; the last row is the recipe itself (goal, seed 0).
+    two_lanes \
+      "run '$RUNS/ablation-a' goal 0 --demos paper --steps 1500 --lanes 32 --bptt 1 --phases 1 --drift-share 0.5 --dagger 0" \
+      "run '$RUNS/ablation-b' goal 0 --phases 1 --dagger 0" \
+      "run '$RUNS/ablation-c' goal 0 --dagger 0" \
+      "run '$RUNS' goal 0"
+    ;;
+  report)
+    weights=()
+    for m in istar subs goal; do
+      for f in "$RUNS"/$m-small-s*/model.istar; do [ -f "$f" ] && weights+=("$m=$f"); done
+    done
+    for row in a:paper-1500 b:+scale c:+phases; do
+      f="$RUNS/ablation-${row%%:*}/goal-small-s0/model.istar"
+      [ -f "$f" ] && weights+=("goal[${row#*:}]=$f")
+    done
+    "$ISTAR" eval --weights "${weights[@]}" --episodes 50 --report docs/results/realworld \
+      --notes docs/results/realworld-notes.md --command "bash scripts/realworld.sh report"
+    ;;
+  *)
+    sed -n '2,13p' "$0" >&2
+    exit 2
+    ;;
+esac
