@@ -90,11 +90,6 @@ impl Expert {
         Expert { plan, ..Expert::new(task, world) }
     }
 
-    /// The subtask the expert works on now, if any.
-    pub fn current(&self) -> Option<&Subtask> {
-        self.plan.get(self.current)
-    }
-
     /// The subtask sequence planned from the initial state.
     pub fn plan(&self) -> &[Subtask] {
         &self.plan

@@ -3,8 +3,9 @@
 //!
 //! Batches are built from `lanes` episodes played side by side: each lane walks one
 //! demonstration from its first query to its last, carrying the concept graph's state
-//! (eq. 3's GRU hidden and a_{t-1}) as at inference, with the gradient cut between queries
-//! (truncated backpropagation through time), then takes the next episode of a seeded shuffle.
+//! (eq. 3's GRU hidden and a_{t-1}) as at inference; each step backpropagates through `bptt`
+//! consecutive queries of every lane, and the gradient is cut between these windows (truncated
+//! backpropagation through time). A lane then takes the next episode of a seeded shuffle.
 //! Lanes start staggered, so a batch mixes early and late queries of different tasks.
 pub mod dagger;
 pub mod eval;
