@@ -13,8 +13,14 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 RUNS="${ISTAR_RUNS:-/var/tmp/istar-runs}"
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-/var/tmp/istar-ci-target}"
-ISTAR="$CARGO_TARGET_DIR/release/istar"
-cargo build --release --locked -p istar-core --bin istar >&2
+# ISTAR_BIN runs a binary built before (a copy, so that rebuilding the clone mid-experiment does
+# not change the runs still to start); by default the clone's release build.
+if [ -n "${ISTAR_BIN:-}" ]; then
+  ISTAR="$ISTAR_BIN"
+else
+  ISTAR="$CARGO_TARGET_DIR/release/istar"
+  cargo build --release --locked -p istar-core --bin istar >&2
+fi
 
 # run OUT METHOD SEED [train flags...]: trains one run to its end (resuming a checkpoint).
 run() {

@@ -119,15 +119,20 @@ pub fn chunk_target(actions: &[Action]) -> Vec<f32> {
         .collect()
 }
 
+/// Where the predicted gripper command is cut into open (0) and closed (1) at execution, as
+/// OpenVLA-OFT does: the expert only ever commands the two, and a regressed value between them
+/// would leave the fingers half shut.
+pub const GRIPPER_THRESHOLD: f32 = 0.5;
+
 /// The model's (scaled, flat, accumulated) chunk output as actions: the inverse of
-/// [`chunk_target`]; the gripper is clamped to [0, 1].
+/// [`chunk_target`], with the gripper command made binary at [`GRIPPER_THRESHOLD`].
 pub fn chunk_actions(flat: &[f32]) -> Vec<Action> {
     let mut prev = [0.0f32; ACTION_DIM];
     flat.chunks_exact(ACTION_DIM)
         .map(|c| {
             let cur: [f32; ACTION_DIM] = core::array::from_fn(|i| c[i] / ACTION_SCALE[i]);
             let mut v: [f32; ACTION_DIM] = core::array::from_fn(|i| cur[i] - prev[i]);
-            v[ACTION_DIM - 1] = cur[ACTION_DIM - 1].clamp(0.0, 1.0);
+            v[ACTION_DIM - 1] = if cur[ACTION_DIM - 1] >= GRIPPER_THRESHOLD { 1.0 } else { 0.0 };
             prev = cur;
             Action::from_array(v)
         })
@@ -189,5 +194,15 @@ mod tests {
                 assert!((x - y).abs() < 1e-5, "{a:?} vs {b:?}");
             }
         }
+    }
+
+    #[test]
+    fn the_executed_gripper_command_is_binary() {
+        let mut t = chunk_target(&[Action { dpos: [0.0; 3], drot: [0.0; 3], gripper: 0.0 }; CHUNK_LEN]);
+        for (k, g) in [0.49f32, 0.5, 0.97, -0.2, 0.1, 1.3].into_iter().enumerate() {
+            t[k * ACTION_DIM + ACTION_DIM - 1] = g;
+        }
+        let got: Vec<f32> = chunk_actions(&t).iter().take(6).map(|a| a.gripper).collect();
+        assert_eq!(got, [0.0, 1.0, 1.0, 0.0, 0.0, 1.0]);
     }
 }

@@ -198,11 +198,11 @@ impl Expert {
         let rot = down_rotation(yaw);
         let start = at(angle);
         let z_up = na::Vector3::new(0.0, 0.0, 0.07);
-        let width = if open { 0.045 } else { 0.03 };
-        let pre = 1.0 - width / crate::sim::world::GRIPPER_MAX_WIDTH;
+        // The fingers come down wide open: the expert commands the gripper open or closed, nothing
+        // between, so that a policy's binary gripper (`features::GRIPPER_THRESHOLD`) can copy it.
         if w.grasped() != Some(parts.lid) {
-            q.push_back(wp(start + z_up, rot, pre, 0, FAST));
-            q.push_back(wp(start, rot, pre, 2, SLOW));
+            q.push_back(wp(start + z_up, rot, OPEN, 0, FAST));
+            q.push_back(wp(start, rot, OPEN, 2, SLOW));
             q.push_back(wp(start, rot, CLOSED, 8, SLOW));
         }
         let (from, to) = if open { (angle, 1.80f32) } else { (angle, 1.05f32) };
@@ -370,15 +370,19 @@ fn release(q: &mut VecDeque<Waypoint>, xy: na::Vector2<f64>, z: f64, settle: f64
 }
 
 /// Grasp the cup with the fingers across the pouring direction (so that the liquid
-/// runs over the rim, not over a finger), carry it next to the target and tilt it about the horizontal axis across
-/// the radial direction (the UR3's wrist-1 axis), pivoting about the cup's lip so that
-/// the lip stays above the target; wait for the liquid to run out; tilt back.
+/// runs over the rim, not over a finger), carry it next to the target and tilt it about the
+/// horizontal axis across the pouring direction, pivoting about the cup's lip so that the lip
+/// stays above the target; wait for the liquid to run out; tilt back.
 fn pour(w: &World, q: &mut VecDeque<Waypoint>, from: ObjectId, to: ObjectId) {
     let (dst, _) = centre_of(w, to);
     let radial = na::Vector3::new(dst.x, dst.y, 0.0);
     let radial = if radial.norm() > 1e-6 { radial.normalize() } else { na::Vector3::x() };
     let tangent = na::Vector3::z().cross(&radial);
-    let dirs = [radial, tangent, -tangent, -radial];
+    // One pouring direction wherever the arm can take it, so that the tilt is a function of the
+    // target's place a policy can learn: across the radial direction (the target's left, seen
+    // from the base). A choice led by reachability (away from the base where possible, as
+    // before) gave three directions in similar shares, which a regressed chunk averages to no tilt.
+    let dirs = [tangent, -tangent, radial, -radial];
     if w.grasped() == Some(from) {
         // Already in hand (a state a policy reached, maybe tipped): no lift and no re-grasp;
         // the pour goes on from the waypoint of its path (in any direction) nearest the tool.
@@ -401,7 +405,7 @@ fn pour(w: &World, q: &mut VecDeque<Waypoint>, from: ObjectId, to: ObjectId) {
         }
         return;
     }
-    // Pour away from the base if the arm can, else along another horizontal direction.
+    // The first direction of `dirs` the arm can follow.
     for d in dirs {
         let mut trial = q.clone();
         pick_at(w, &mut trial, from, grasp_height(w, from), Some(wrap_half_turn(libm::atan2(d.y, d.x))));
@@ -411,8 +415,8 @@ fn pour(w: &World, q: &mut VecDeque<Waypoint>, from: ObjectId, to: ObjectId) {
             return;
         }
     }
-    pick_at(w, q, from, grasp_height(w, from), Some(wrap_half_turn(libm::atan2(radial.y, radial.x))));
-    pour_along(w, q, from, to, radial);
+    pick_at(w, q, from, grasp_height(w, from), Some(wrap_half_turn(libm::atan2(tangent.y, tangent.x))));
+    pour_along(w, q, from, to, tangent);
 }
 
 /// Whether the arm can follow the waypoints from its current joints without leaving
