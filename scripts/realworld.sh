@@ -9,6 +9,8 @@
 #   bash scripts/realworld.sh ablation          the recipe ablation of `goal` (seed 0)
 #   bash scripts/realworld.sh report            evaluate every finished run on the test seeds (from
 #                                               1,000,000; 50 per variant) and write the report
+#   bash scripts/realworld.sh ship              the seed-0 runs, in half precision, into weights/
+#                                               (training what is missing first)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 RUNS="${ISTAR_RUNS:-/var/tmp/istar-runs}"
@@ -61,6 +63,13 @@ case "${1:-}" in
       "run '$RUNS/ablation-c' goal 0 --dagger 0" \
       "run '$RUNS' goal 0"
     ;;
+  ship)
+    # The shipped weights are the seed-0 runs: resuming a finished run only writes its copy.
+    for m in istar goal subs; do
+      run "$RUNS" $m 0
+      RAYON_NUM_THREADS=1 "$ISTAR" train --method $m --seed 0 --out "$RUNS" --demo-cache "$RUNS/demos" --resume --ship weights --json > /dev/null
+    done
+    ;;
   report)
     weights=()
     for m in istar subs goal; do
@@ -74,7 +83,7 @@ case "${1:-}" in
       --notes docs/results/realworld-notes.md --command "bash scripts/realworld.sh report"
     ;;
   *)
-    sed -n '2,13p' "$0" >&2
+    sed -n '2,15p' "$0" >&2
     exit 2
     ;;
 esac
