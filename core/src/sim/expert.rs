@@ -271,6 +271,11 @@ pub(crate) fn wrap_half_turn(mut a: f64) -> f64 {
     a
 }
 
+/// Of the headings `a + kπ` (they grip alike), the one nearest `reference`.
+pub(crate) fn nearest_half_turn(a: f64, reference: f64) -> f64 {
+    reference + wrap_half_turn(a - reference)
+}
+
 /// Gripper heading for grasping an object across its narrow side.
 fn grasp_yaw(w: &World, obj: ObjectId) -> f64 {
     let b = &w.bodies[obj.0 as usize];
@@ -383,12 +388,22 @@ fn pour(w: &World, q: &mut VecDeque<Waypoint>, from: ObjectId, to: ObjectId) {
     // from the base). A choice led by reachability (away from the base where possible, as
     // before) gave three directions in similar shares, which a regressed chunk averages to no tilt.
     let dirs = [tangent, -tangent, radial, -radial];
+    // The gripper's heading for a direction: of the two a half turn apart (they grip alike), the
+    // one nearest a quarter turn left of the target's azimuth, so that the turn before the grasp
+    // is a smooth function of where the target is. Brought into (−π/2, π/2] instead, the
+    // across-radial heading of a target straight ahead sits on the wrap and the turn flips
+    // between +1.3 and −1.3 rad from one scene to the next: a policy learns neither.
+    let reference = libm::atan2(radial.y, radial.x) + core::f64::consts::FRAC_PI_2 - 0.1;
+    let heading = |d: &na::Vector3<f64>| nearest_half_turn(libm::atan2(d.y, d.x), reference);
     if w.grasped() == Some(from) {
         // Already in hand (a state a policy reached, maybe tipped): no lift and no re-grasp;
-        // the pour goes on from the waypoint of its path (in any direction) nearest the tool.
+        // the pour goes on from the waypoint of its path (in any direction) nearest the tool,
+        // the gripper keeping the heading it holds the cup at (up to the half turn).
+        let x = w.commanded.rot * na::Vector3::x();
+        let now = libm::atan2(x.y, x.x);
         let mut best: Option<(f64, VecDeque<Waypoint>)> = None;
         for d in dirs {
-            let yaw = wrap_half_turn(libm::atan2(d.y, d.x));
+            let yaw = nearest_half_turn(libm::atan2(d.y, d.x), now);
             let mut path = VecDeque::new();
             path.push_back(wp(w.commanded.pos, down_rotation(yaw), CLOSED, 0, SLOW));
             pour_along(w, &mut path, from, to, d);
@@ -408,14 +423,14 @@ fn pour(w: &World, q: &mut VecDeque<Waypoint>, from: ObjectId, to: ObjectId) {
     // The first direction of `dirs` the arm can follow.
     for d in dirs {
         let mut trial = q.clone();
-        pick_at(w, &mut trial, from, grasp_height(w, from), Some(wrap_half_turn(libm::atan2(d.y, d.x))));
+        pick_at(w, &mut trial, from, grasp_height(w, from), Some(heading(&d)));
         pour_along(w, &mut trial, from, to, d);
         if reachable(w, &trial) {
             *q = trial;
             return;
         }
     }
-    pick_at(w, q, from, grasp_height(w, from), Some(wrap_half_turn(libm::atan2(tangent.y, tangent.x))));
+    pick_at(w, q, from, grasp_height(w, from), Some(heading(&tangent)));
     pour_along(w, q, from, to, tangent);
 }
 
