@@ -114,6 +114,24 @@ fn pour_needs_most_of_the_liquid_in_the_target() {
     assert!(w.drops.len() >= 30);
 }
 
+/// The expert's motions are a function of the scene a policy can learn. Before grasping the
+/// cup for a pour the gripper turns to the heading it pours at; of the two headings a half turn
+/// apart (they grip alike) it takes the one that keeps the turn's sense the same from scene to
+/// scene, so that a regressed chunk does not average a left and a right turn to none.
+#[test]
+fn the_turn_before_a_pour_grasp_has_one_sense_across_scenes() {
+    let mut turns = Vec::new();
+    for v in [Variant::PourCupToCup, Variant::PourCupToContainer] {
+        for seed in 0..6 {
+            let ep = expert_episode(&TaskSpec::new(v, seed));
+            assert!(ep.success, "{v} seed {seed}");
+            let before_grasp = ep.queries.iter().flat_map(|q| &q.actions).take_while(|a| a.gripper < 0.5);
+            turns.push((v, seed, before_grasp.map(|a| a.drot[2]).sum::<f32>()));
+        }
+    }
+    assert!(turns.iter().all(|t| t.2 > 0.3), "turns about z before the grasp (rad): {turns:?}");
+}
+
 #[test]
 fn bad_task_specs_are_refused_with_a_message() {
     assert!(matches!("push-lid".parse::<Variant>(), Err(TaskError::UnknownVariant(_))));
