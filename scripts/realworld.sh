@@ -9,6 +9,8 @@
 #   bash scripts/realworld.sh ablation          the recipe ablation of `goal` (seed 0)
 #   bash scripts/realworld.sh report            evaluate every finished run on the test seeds (from
 #                                               1,000,000; 50 per variant) and write the report
+#   bash scripts/realworld.sh validate          evaluate every finished run on validation seeds
+#                                               (from 500,000; 10 per variant), where choices are made
 #   bash scripts/realworld.sh ship              the seed-0 runs, in half precision, into weights/
 #                                               (training what is missing first)
 set -euo pipefail
@@ -70,6 +72,14 @@ case "${1:-}" in
       RAYON_NUM_THREADS=1 "$ISTAR" train --method $m --seed 0 --out "$RUNS" --demo-cache "$RUNS/demos" --resume --ship weights --json > /dev/null
     done
     ;;
+  validate)
+    weights=()
+    for m in istar subs goal; do
+      for f in "$RUNS"/$m-small-s*/model.istar; do [ -f "$f" ] && weights+=("$m=$f"); done
+    done
+    "$ISTAR" eval --weights "${weights[@]}" --seed 500000 --episodes 10 --report docs/results/realworld-validation \
+      --notes docs/results/realworld-validation-notes.md --command "bash scripts/realworld.sh validate"
+    ;;
   report)
     weights=()
     for m in istar subs goal; do
@@ -83,7 +93,7 @@ case "${1:-}" in
       --notes docs/results/realworld-notes.md --command "bash scripts/realworld.sh report"
     ;;
   *)
-    sed -n '2,15p' "$0" >&2
+    sed -n '2,17p' "$0" >&2
     exit 2
     ;;
 esac

@@ -1,4 +1,4 @@
-// <istar-demo task="place" lid="closed" method="istar" seed="1000003" autoplay></istar-demo>
+// <istar-demo task="place" lid="closed" method="istar" seed="500000" autoplay></istar-demo>
 // One <script type="module" src=".../istar-demo.js"> per page; any number of widgets share
 // one wasm runtime and one copy of the weights.
 import { loadRuntime, METHOD_LABELS, messageOf } from './runtime.js';
@@ -55,7 +55,7 @@ class IstarDemo extends HTMLElement {
   }
 
   options() {
-    const o = { task: this.getAttribute('task') ?? 'place', seed: Number(this.getAttribute('seed') ?? 1000003) };
+    const o = { task: this.getAttribute('task') ?? 'place', seed: Number(this.getAttribute('seed') ?? 500000) };
     if (this.getAttribute('lid')) o.lid = this.getAttribute('lid');
     if (this.getAttribute('variant')) { o.variant = this.getAttribute('variant'); delete o.task; }
     if (this.getAttribute('prompt')) o.prompt = this.getAttribute('prompt');

@@ -362,6 +362,45 @@ pub fn record_with(spec: &TaskSpec, noise: f32, drift_share: f64) -> Result<(Dem
     Ok((demo, ep.success))
 }
 
+/// An episode's prompts, encoded once against its first observation, and the training samples
+/// built from them: demonstrations ([`label_phases`]) and DAgger rollouts
+/// (`train::dagger::append`) alike.
+pub(crate) struct EpisodePrompts<'a> {
+    vocabulary: &'a [Subtask],
+    goal: Vec<PromptToken>,
+    /// The canonical subtask list's tokens, concatenated (the `subs` baseline's prompt).
+    subtasks: Vec<PromptToken>,
+    /// Each vocabulary entry's tokens (the subprompt targets).
+    encoded: Vec<Vec<PromptToken>>,
+}
+
+impl<'a> EpisodePrompts<'a> {
+    pub(crate) fn encode(vocab: &Vocab, task: &Task, full_plan: &[&Subtask], vocabulary: &'a [Subtask], obs0: &Observation) -> Result<Self, DemoError> {
+        let goal = vocab.encode(&task.prompt, obs0)?;
+        let mut subtasks = Vec::new();
+        for s in full_plan {
+            subtasks.extend(vocab.encode(&s.prompt, obs0)?);
+        }
+        let encoded = vocabulary.iter().map(|s| vocab.encode(&s.prompt, obs0)).collect::<Result<_, _>>()?;
+        Ok(EpisodePrompts { vocabulary, goal, subtasks, encoded })
+    }
+
+    /// The sample of one query: the observation, the expert's chunk from there, and the
+    /// subtask `label` (an index into the vocabulary; the node is its object's token).
+    pub(crate) fn sample(&self, obs: &Observation, actions: &[Action], label: usize, label_correct: bool) -> Sample {
+        let about = self.vocabulary[label].about;
+        Sample {
+            input: step_input(obs, self.goal.clone()),
+            action: ActionTarget::Chunk(chunk_target(actions)),
+            subprompt: self.encoded[label].clone(),
+            node: obs.overhead.iter().position(|t| t.slot == about.0).unwrap_or(0),
+            subtasks: self.subtasks.clone(),
+            label,
+            label_correct,
+        }
+    }
+}
+
 /// One training sample: a query of a demonstration with its targets.
 #[derive(Clone, Debug)]
 pub struct Sample {
@@ -462,15 +501,9 @@ pub fn label_phases(demos: &[Demo], labeller: &mut dyn Labeller, votes: usize, p
     let mut correct = 0usize;
     for demo in demos {
         let segs = segments(demo);
-        let obs0 = &demo.observations[0];
         let task = Task::new(&demo.spec)?;
-        let goal = vocab.encode(&task.prompt, obs0)?;
-        let mut subtasks = Vec::new();
-        for &i in &demo.full_plan {
-            subtasks.extend(vocab.encode(&demo.vocabulary[i].prompt, obs0)?);
-        }
-        let encoded: Vec<Vec<PromptToken>> =
-            demo.vocabulary.iter().map(|s| vocab.encode(&s.prompt, obs0)).collect::<Result<_, _>>()?;
+        let full_plan: Vec<&Subtask> = demo.full_plan.iter().map(|&i| &demo.vocabulary[i]).collect();
+        let prompts = EpisodePrompts::encode(&vocab, &task, &full_plan, &demo.vocabulary, &demo.observations[0])?;
         // One vote per segment; each query's segment.
         let n = demo.actions.len();
         let mut seg_label = Vec::with_capacity(segs.len());
@@ -509,19 +542,9 @@ pub fn label_phases(demos: &[Demo], labeller: &mut dyn Labeller, votes: usize, p
             seg_label[if past_event && si + 1 < segs.len() { si + 1 } else { si }]
         };
         let mut push = |ds: &mut Dataset, obs: &Observation, actions: &[Action], label: usize, truth: usize| {
-            let about = demo.vocabulary[label].about;
-            let node = obs.overhead.iter().position(|t| t.slot == about.0).unwrap_or(0);
             let ok = label == truth;
             correct += ok as usize;
-            ds.samples.push(Sample {
-                input: step_input(obs, goal.clone()),
-                action: ActionTarget::Chunk(chunk_target(actions)),
-                subprompt: encoded[label].clone(),
-                node,
-                subtasks: subtasks.clone(),
-                label,
-                label_correct: ok,
-            });
+            ds.samples.push(prompts.sample(obs, actions, label, ok));
         };
         // Phase 0: the expert's own queries.
         let start = ds.samples.len();

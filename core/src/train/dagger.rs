@@ -4,16 +4,14 @@
 //! subtask that the state calls for. The rounds' samples are added to the demonstrations and
 //! training goes on from its checkpoint.
 use crate::agent::ModelPolicy;
-use crate::data::demos::{Dataset, DemoError, Sample};
-use crate::data::features::{chunk_target, step_input};
+use crate::data::demos::{Dataset, DemoError, EpisodePrompts};
 use crate::data::vocab::Vocab;
-use crate::model::{ActionTarget, PromptToken};
 use crate::prelude::*;
 use crate::robot::chunk::Action;
 use crate::sim::episode::{run_episode, Decision, EpisodeConfig, ExpertPolicy, Policy};
 use crate::sim::expert::Relabeller;
 use crate::sim::observation::Observation;
-use crate::sim::tasks::{Task, TaskSpec, Variant};
+use crate::sim::tasks::{Subtask, Task, TaskSpec, Variant};
 use crate::sim::world::World;
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
@@ -54,7 +52,7 @@ pub struct Rollout {
 struct Labelled {
     policy: ModelPolicy,
     relabeller: Option<Relabeller>,
-    vocabulary: Vec<crate::sim::tasks::Subtask>,
+    vocabulary: Vec<Subtask>,
     queries: Vec<LabelledQuery>,
 }
 
@@ -108,28 +106,14 @@ pub fn append(ds: &mut Dataset, rollouts: &[Rollout]) -> Result<(), DemoError> {
     for r in rollouts.iter().filter(|r| !r.queries.is_empty()) {
         let task = Task::new(&r.spec)?;
         let world0 = task.build()?;
-        let obs0 = Observation::of(&world0);
-        let goal = vocab.encode(&task.prompt, &obs0)?;
         let vocabulary = task.vocabulary();
-        let mut subtasks = Vec::new();
-        for s in task.full_plan() {
-            subtasks.extend(vocab.encode(&s.prompt, &obs0)?);
-        }
-        let encoded: Vec<Vec<PromptToken>> = vocabulary.iter().map(|s| vocab.encode(&s.prompt, &obs0)).collect::<Result<_, _>>()?;
+        let full_plan = task.full_plan();
+        let full_plan: Vec<&Subtask> = full_plan.iter().collect();
+        let prompts = EpisodePrompts::encode(&vocab, &task, &full_plan, &vocabulary, &Observation::of(&world0))?;
         let start = ds.samples.len();
         for q in &r.queries {
             let label = q.subtask.min(vocabulary.len().saturating_sub(1));
-            let about = vocabulary[label].about;
-            let node = q.observation.overhead.iter().position(|t| t.slot == about.0).unwrap_or(0);
-            ds.samples.push(Sample {
-                input: step_input(&q.observation, goal.clone()),
-                action: ActionTarget::Chunk(chunk_target(&q.actions)),
-                subprompt: encoded[label].clone(),
-                node,
-                subtasks: subtasks.clone(),
-                label,
-                label_correct: true,
-            });
+            ds.samples.push(prompts.sample(&q.observation, &q.actions, label, true));
         }
         ds.episodes.push((start, ds.samples.len()));
     }
