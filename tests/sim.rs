@@ -132,6 +132,30 @@ fn the_turn_before_a_pour_grasp_has_one_sense_across_scenes() {
     assert!(turns.iter().all(|t| t.2 > 0.3), "turns about z before the grasp (rad): {turns:?}");
 }
 
+/// Setting the full cup down inside the container is not pouring, although its drops are then
+/// inside the container: the liquid has to leave the cup.
+#[test]
+fn putting_the_full_cup_into_the_container_is_not_pouring() {
+    use istar_core::robot::chunk::interpolate_chunk;
+    use istar_core::sim::expert::Expert;
+    let pour = Task::new(&TaskSpec::new(Variant::PourCupToContainer, 0)).unwrap();
+    let mut world = pour.build().unwrap();
+    // The Place expert, given the cup: it carries it, upright and full, into the open container.
+    let mut place = pour.clone();
+    place.spec.variant = Variant::PlaceLidOpen;
+    let mut expert = Expert::new(&place, &world);
+    for _ in 0..40 {
+        let Some((chunk, _)) = expert.act(&world) else { break };
+        for sp in interpolate_chunk(&world.commanded, world.gripper.command, &chunk) {
+            world.control_tick(&sp);
+        }
+    }
+    let (cup, container) = (pour.object.unwrap(), pour.target.unwrap());
+    assert!(place.success(&world), "the cup was not set down in the container");
+    assert!(istar_core::sim::predicates::liquid_fraction(&world, container) >= 0.8, "the drops are inside the container");
+    assert!(!pour.success(&world), "a full cup inside the container counts as poured");
+}
+
 #[test]
 fn bad_task_specs_are_refused_with_a_message() {
     assert!(matches!("push-lid".parse::<Variant>(), Err(TaskError::UnknownVariant(_))));

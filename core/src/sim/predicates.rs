@@ -70,6 +70,13 @@ pub fn lift(w: &World, obj: ObjectId) -> f32 {
     w.pose(obj).translation.z
 }
 
+/// The liquid was poured from `from` into `to`: at least 80% of the drops are inside `to` and
+/// at most 20% are still inside `from`. The second half matters: a full cup set down inside
+/// the container has its drops inside the container too, and that is not pouring.
+pub fn poured(w: &World, from: ObjectId, to: ObjectId) -> bool {
+    liquid_fraction(w, to) >= 0.8 && liquid_fraction(w, from) <= 0.2
+}
+
 /// Fraction of the liquid drops inside `target` (a cup or the container); 0 without liquid.
 pub fn liquid_fraction(w: &World, target: ObjectId) -> f32 {
     let drops = w.drop_positions();

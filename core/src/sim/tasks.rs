@@ -509,7 +509,7 @@ impl Task {
             SubtaskKind::OpenLid => pred::lid_open(w),
             SubtaskKind::CloseLid => pred::lid_closed(w),
             SubtaskKind::Stack { top, bottom } => pred::on_top(w, top, bottom),
-            SubtaskKind::Pour { from: _, to } => pred::liquid_fraction(w, to) >= 0.8,
+            SubtaskKind::Pour { from, to } => pred::poured(w, from, to),
             SubtaskKind::Place { object } => pred::in_container(w, object),
             SubtaskKind::PlaceStack { top, bottom } => pred::in_container(w, bottom) && pred::in_container(w, top),
         }
@@ -523,7 +523,7 @@ impl Task {
             Variant::OpenLid => pred::lid_open(w),
             Variant::CloseLid => pred::lid_closed(w),
             Variant::Stack => pred::on_top(w, x, y),
-            Variant::PourCupToCup | Variant::PourCupToContainer => pred::liquid_fraction(w, y) >= 0.8,
+            Variant::PourCupToCup | Variant::PourCupToContainer => pred::poured(w, x, y),
             Variant::PlaceAndClose => pred::in_container(w, x) && pred::lid_closed(w),
             Variant::PlaceLidClosed | Variant::PlaceLidOpen => pred::in_container(w, x),
             Variant::StackPlaceLidClosed | Variant::StackPlaceLidOpen => {
