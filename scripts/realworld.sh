@@ -11,8 +11,9 @@
 #                                               1,000,000; 50 per variant) and write the report
 #   bash scripts/realworld.sh validate          evaluate every finished run on validation seeds
 #                                               (from 500,000; 10 per variant), where choices are made
-#   bash scripts/realworld.sh ship              the seed-0 runs, in half precision, into weights/
-#                                               (training what is missing first)
+#   bash scripts/realworld.sh ship [METHOD...]  the seed-0 runs of these methods (default istar goal
+#                                               subs), in half precision, into weights/ (training
+#                                               what is missing first)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 RUNS="${ISTAR_RUNS:-/var/tmp/istar-runs}"
@@ -67,7 +68,9 @@ case "${1:-}" in
     ;;
   ship)
     # The shipped weights are the seed-0 runs: resuming a finished run only writes its copy.
-    for m in istar goal subs; do
+    shift
+    methods=("${@:-istar goal subs}")
+    for m in ${methods[*]}; do
       run "$RUNS" $m 0
       RAYON_NUM_THREADS=1 "$ISTAR" train --method $m --seed 0 --out "$RUNS" --demo-cache "$RUNS/demos" --resume --ship weights --json > /dev/null
     done
@@ -93,7 +96,7 @@ case "${1:-}" in
       --notes docs/results/realworld-notes.md --command "bash scripts/realworld.sh report"
     ;;
   *)
-    sed -n '2,17p' "$0" >&2
+    sed -n '2,18p' "$0" >&2
     exit 2
     ;;
 esac

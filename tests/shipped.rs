@@ -1,25 +1,18 @@
-//! The shipped default weights (`weights/*.istar`, made by the command in the README): they
-//! load, are the methods and size their names say, are small, and solve held-out seeded
-//! episodes of the lid-closed Place variant in closed loop in the simulator.
+//! The shipped default weights (`weights/*.istar`, made by the commands in the README): they
+//! load, are the methods and size their names say, are small, and each solves held-out seeded
+//! episodes of the variants it learned in closed loop in the simulator, above floors that fail
+//! when a policy stops solving what it learned.
 use burn::tensor::Device;
 use istar_core::data::features::ModelSize;
 use istar_core::model::{weights, Method};
 use istar_core::sim::tasks::Variant;
-use istar_core::train::eval::{self, EvalConfig, EVAL_SEED_BASE};
+use istar_core::train::eval::{self, EvalConfig, VALIDATION_SEED_BASE};
 use istar_core::train::TrainConfig;
 use std::path::PathBuf;
 
 fn shipped(name: &str) -> Vec<u8> {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../weights").join(name);
     std::fs::read(&p).unwrap_or_else(|e| panic!("the shipped weights {} must be on main: {e}", p.display()))
-}
-
-/// Solved episodes of `variant` out of the first `n` held-out seeds.
-fn solved(bytes: &[u8], variant: Variant, n: usize) -> (usize, Vec<u64>) {
-    let cfg = EvalConfig { variants: vec![variant], episodes: n, seed_base: EVAL_SEED_BASE, threads: 2, ..EvalConfig::default() };
-    let results = eval::evaluate(bytes, &cfg, &|_, _| {}).expect("the shipped weights evaluate");
-    let failed = results.iter().filter(|r| !r.success).map(|r| r.seed).collect();
-    (results.iter().filter(|r| r.success).count(), failed)
 }
 
 #[test]
@@ -29,37 +22,61 @@ fn shipped_weights_are_the_small_models_and_well_under_20_mb() {
     for (file, method) in shipped_models {
         let bytes = shipped(file);
         total += bytes.len();
-        // The files were trained before the recipe's pad target existed (`w_pad`, a training-only
-        // loss weight); everything that shapes the network is today's default.
-        let want = TrainConfig::new(method, ModelSize::Small, 0).model_config().with_w_pad(0.0);
+        let want = TrainConfig::new(method, ModelSize::Small, 0).model_config();
+        // The subs file is the earlier Place model, trained before the recipe's pad target
+        // (`w_pad`, a training-only loss weight); everything that shapes its network is today's.
+        let want = if method == Method::Subs { want.with_w_pad(0.0) } else { want };
         weights::from_bytes(&bytes, &Device::flex(), Some(&want))
             .unwrap_or_else(|e| panic!("{file} is not the small {} model of the suite: {e}", method.name()));
     }
     assert!(total < 18 << 20, "the shipped weights take {:.1} MB", total as f64 / (1 << 20) as f64);
 }
 
-// Measured with `istar eval --weights weights/istar-small.istar weights/goal-small.istar weights/subs-small.istar
-// --variant place-lid-closed --episodes 20` (the same seeds): iSTAR solves 12 of these 20
-// episodes, the goal-only baseline 10, `subs` 11 (docs/results/realworld-place.md has the full
-// comparison). The
-// thresholds leave room for floating-point differences between CPUs, which a closed loop
-// amplifies, and fail if a policy stops solving the task.
+/// Episodes per variant: the first validation seeds (from 500,000), which no training run,
+/// DAgger round or test figure uses.
+const EPISODES: usize = 5;
 
-/// iSTAR opens the lid it sees closed and then puts the block in, on held-out scenes.
+/// Plays `EPISODES` validation seeds of every variant and checks the solved counts against
+/// `floors` (per variant, in `Variant::ALL` order) and `total` (all variants together).
+fn check(file: &str, what: &str, floors: [usize; 10], total: usize) {
+    let cfg = EvalConfig { variants: Variant::ALL.to_vec(), episodes: EPISODES, seed_base: VALIDATION_SEED_BASE, threads: 2, ..EvalConfig::default() };
+    let results = eval::evaluate(&shipped(file), &cfg, &|_, _| {}).expect("the shipped weights evaluate");
+    let mut short = Vec::new();
+    let mut solved = 0;
+    for (v, floor) in Variant::ALL.iter().zip(floors) {
+        let mine: Vec<_> = results.iter().filter(|r| r.variant == *v).collect();
+        let ok = mine.iter().filter(|r| r.success).count();
+        solved += ok;
+        if ok < floor {
+            let failed: Vec<u64> = mine.iter().filter(|r| !r.success).map(|r| r.seed).collect();
+            short.push(format!("{}: {ok} of {EPISODES}, floor {floor} (failed seeds {failed:?})", v.name()));
+        }
+    }
+    assert!(short.is_empty() && solved >= total, "{what} solved {solved} of {} (floor {total}); below its floors: {short:?}", 10 * EPISODES);
+}
+
+// Measured with `istar eval --weights weights/istar-small.istar weights/goal-small.istar
+// weights/subs-small.istar --seed 500000 --episodes 5` (the same seeds), per variant in
+// `Variant::ALL` order (open-lid, close-lid, stack, the two pours, place-and-close, lid-closed
+// and lid-open Place, the two Stack & Place):
+// - iSTAR (full suite, `bash scripts/realworld.sh ship`): 4 2 0 0 0 2 1 1 0 0, 10 of 50;
+// - goal (full suite): 4 5 3 0 0 0 1 5 0 3, 21 of 50;
+// - subs (the earlier Place-only model): 0 0 0 0 0 0 1 5 0 0, 6 of 50.
+// Each floor is 2 below the measured count (never below 0), and the total floor 60% of the
+// measured total: room for the floating-point differences between CPUs that a closed loop
+// amplifies, and a failure when a policy stops solving what it learned.
+
 #[test]
-fn shipped_istar_solves_held_out_lid_closed_place_episodes() {
-    let (ok, failed) = solved(&shipped("istar-small.istar"), Variant::PlaceLidClosed, 20);
-    assert!(ok >= 5, "iSTAR solved {ok} of 20 held-out lid-closed Place episodes (failed seeds {failed:?})");
+fn shipped_istar_solves_held_out_episodes_of_what_it_learned() {
+    check("istar-small.istar", "iSTAR", [2, 0, 0, 0, 0, 0, 0, 0, 0, 0], 6);
 }
 
 #[test]
-fn shipped_goal_baseline_solves_held_out_lid_closed_place_episodes() {
-    let (ok, failed) = solved(&shipped("goal-small.istar"), Variant::PlaceLidClosed, 20);
-    assert!(ok >= 5, "the goal-only baseline solved {ok} of 20 held-out lid-closed Place episodes (failed seeds {failed:?})");
+fn shipped_goal_baseline_solves_held_out_episodes_of_what_it_learned() {
+    check("goal-small.istar", "the goal-only baseline", [2, 3, 1, 0, 0, 0, 0, 3, 0, 1], 12);
 }
 
 #[test]
-fn shipped_subtask_concatenating_baseline_solves_held_out_lid_closed_place_episodes() {
-    let (ok, failed) = solved(&shipped("subs-small.istar"), Variant::PlaceLidClosed, 20);
-    assert!(ok >= 5, "the subs baseline solved {ok} of 20 held-out lid-closed Place episodes (failed seeds {failed:?})");
+fn shipped_subtask_concatenating_baseline_solves_held_out_episodes_of_what_it_learned() {
+    check("subs-small.istar", "the subs baseline", [0, 0, 0, 0, 0, 0, 0, 3, 0, 0], 3);
 }

@@ -277,11 +277,11 @@ fn the_standard_ur_rtde_client_interoperates() {
 
 /// The shipped iSTAR policy solves the lid-closed Place variant on the virtual UR3, end to
 /// end over TCP: RTDE for the joints, the camera port for the object tokens, the task's
-/// prompt as free text. The seed (`ISTAR_E2E_SEED`) is a held-out scene the shipped policy
-/// solves in the simulator directly, so small numeric differences on the way through RTDE and
-/// JSON do not decide it. Even in lockstep the episode depends on timing: the client holds the
-/// arm for as many cycles as a query takes. With the shipped weights, 1000008 was solved in 16
-/// of 16 runs with both cores loaded; 1000003, the demo's scene, in 15 of 16.
+/// prompt as free text. The seed (`ISTAR_E2E_SEED`) is a validation scene the shipped policy
+/// solves in the simulator directly (the first lid-closed one from 500,000, as in the browser
+/// test), so small numeric differences on the way through RTDE and JSON do not decide it. Even
+/// in lockstep the episode depends on timing: the client holds the arm for as many cycles as a
+/// query takes.
 #[test]
 fn shipped_istar_policy_solves_place_lid_closed_on_the_virtual_ur3() {
     use burn::tensor::Device;
@@ -289,7 +289,7 @@ fn shipped_istar_policy_solves_place_lid_closed_on_the_virtual_ur3() {
     use istar_core::rtde::session::PromptedModel;
     let weights = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../weights/istar-small.istar");
     let policy = ModelPolicy::load(&weights, &Device::flex()).unwrap();
-    let seed = std::env::var("ISTAR_E2E_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(1_000_008);
+    let seed = std::env::var("ISTAR_E2E_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(500_004);
     let robot = episode_robot(TaskSpec::new(Variant::PlaceLidClosed, seed));
     let prompt = robot.prompt();
     let cfg = SessionConfig { max_chunks: 45, stop_on_success: true, ..Default::default() };

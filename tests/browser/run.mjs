@@ -10,12 +10,12 @@ import { ROOT, serve, launch, open, waitReady } from './harness.mjs';
 const ART = path.resolve(process.env.ISTAR_ARTIFACTS ?? path.join(ROOT, 'out/browser'));
 const PARITY = process.env.ISTAR_PARITY ? path.resolve(process.env.ISTAR_PARITY) : null;
 fs.mkdirSync(ART, { recursive: true });
-// A held-out scene (evaluation seeds start at 1,000,000) that the shipped iSTAR solves natively
-// and in the browser on WebGPU and on the CPU, and the goal-only baseline does not. (The shipped
-// iSTAR solves 11 of the first 40 lid-closed seeds natively: 1, 3, 8, 11, 18, 20, 22, 26, 27, 30,
-// 38; goal fails 1, 3, 11, 26, 27 and 38 of them. A closed loop amplifies rounding, so a seed is
-// checked in the browser before it is made the default.)
-const SEED = Number(process.env.ISTAR_BROWSER_SEED ?? 1000003);
+// A validation scene (seeds from 500,000) that the shipped iSTAR solves natively: by rule, the
+// first lid-closed seed it solves (`istar eval --weights weights/istar-small.istar --variant
+// place-lid-closed --seed 500000 --episodes 10`: 500004 and 500006 of the first ten). The page's
+// own default is 500000 (the first validation seed, whatever a model does there). A closed loop
+// amplifies rounding, so a seed is checked in the browser before it is made this default.
+const SEED = Number(process.env.ISTAR_BROWSER_SEED ?? 500004);
 // The shipped weights are on main (weights/, copied into www/weights by scripts/build-web.sh):
 // without them the tests fail rather than fall back to the scripted expert.
 for (const w of ['istar-small.istar', 'goal-small.istar']) {

@@ -154,7 +154,7 @@ fn bar(len: u64, quiet: bool, what: &str) -> ProgressBar {
 
 /// The version of the recorded demonstrations: bump it when the expert, the simulator or
 /// what a [`demos::Demo`] holds changes, so that cached demonstrations are recorded again.
-const DEMO_FORMAT: u32 = 3;
+const DEMO_FORMAT: u32 = 4;
 
 /// Demonstrations kept on disk with the configuration that recorded them.
 #[derive(serde::Serialize, serde::Deserialize)]
