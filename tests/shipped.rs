@@ -23,9 +23,6 @@ fn shipped_weights_are_the_small_models_and_well_under_20_mb() {
         let bytes = shipped(file);
         total += bytes.len();
         let want = TrainConfig::new(method, ModelSize::Small, 0).model_config();
-        // The subs file is the earlier Place model, trained before the recipe's pad target
-        // (`w_pad`, a training-only loss weight); everything that shapes its network is today's.
-        let want = if method == Method::Subs { want.with_w_pad(0.0) } else { want };
         weights::from_bytes(&bytes, &Device::flex(), Some(&want))
             .unwrap_or_else(|e| panic!("{file} is not the small {} model of the suite: {e}", method.name()));
     }
@@ -59,9 +56,9 @@ fn check(file: &str, what: &str, floors: [usize; 10], total: usize) {
 // weights/subs-small.istar --seed 500000 --episodes 5` (the same seeds), per variant in
 // `Variant::ALL` order (open-lid, close-lid, stack, the two pours, place-and-close, lid-closed
 // and lid-open Place, the two Stack & Place):
-// - iSTAR (full suite, `bash scripts/realworld.sh ship`): 4 2 0 0 0 2 1 1 0 0, 10 of 50;
-// - goal (full suite): 4 5 3 0 0 0 1 5 0 3, 21 of 50;
-// - subs (the earlier Place-only model): 0 0 0 0 0 0 1 5 0 0, 6 of 50.
+// - iSTAR: 4 2 0 0 0 2 1 1 0 0, 10 of 50;
+// - goal: 4 5 3 0 0 0 1 5 0 3, 21 of 50;
+// - subs: 1 5 5 0 0 0 4 5 0 4, 24 of 50.
 // Each floor is 2 below the measured count (never below 0), and the total floor 60% of the
 // measured total: room for the floating-point differences between CPUs that a closed loop
 // amplifies, and a failure when a policy stops solving what it learned.
@@ -78,5 +75,5 @@ fn shipped_goal_baseline_solves_held_out_episodes_of_what_it_learned() {
 
 #[test]
 fn shipped_subtask_concatenating_baseline_solves_held_out_episodes_of_what_it_learned() {
-    check("subs-small.istar", "the subs baseline", [0, 0, 0, 0, 0, 0, 0, 3, 0, 0], 3);
+    check("subs-small.istar", "the subs baseline", [0, 3, 3, 0, 0, 0, 2, 3, 0, 2], 14);
 }
