@@ -176,14 +176,21 @@ pub struct Mean {
 
 impl Mean {
     pub fn of(xs: &[f64]) -> Mean {
-        let n = xs.len();
-        if n == 0 {
-            return Mean { n, mean: 0.0, half_width: 0.0 };
-        }
-        let m = xs.iter().sum::<f64>() / n as f64;
-        let var = if n > 1 { xs.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (n - 1) as f64 } else { 0.0 };
-        Mean { n, mean: m, half_width: 1.959964 * (var / n as f64).sqrt() }
+        let (mean, sem) = mean_sem(xs);
+        Mean { n: xs.len(), mean, half_width: 1.959964 * sem }
     }
+}
+
+/// The mean of `xs` and its standard error (sample variance over n − 1; 0 for fewer than two
+/// values, and (0, 0) for none).
+fn mean_sem(xs: &[f64]) -> (f64, f64) {
+    let n = xs.len();
+    if n == 0 {
+        return (0.0, 0.0);
+    }
+    let m = xs.iter().sum::<f64>() / n as f64;
+    let var = if n > 1 { xs.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (n - 1) as f64 } else { 0.0 };
+    (m, (var / n as f64).sqrt())
 }
 
 /// Student's t quantile for a two-sided 95% interval with `df` degrees of freedom.
@@ -203,15 +210,13 @@ impl Mean {
     /// no interval from a single seed: `half_width` is then infinite).
     pub fn over_seeds(xs: &[f64]) -> Mean {
         let n = xs.len();
-        if n == 0 {
-            return Mean { n, mean: 0.0, half_width: 0.0 };
-        }
-        let m = xs.iter().sum::<f64>() / n as f64;
-        if n == 1 {
-            return Mean { n, mean: m, half_width: f64::INFINITY };
-        }
-        let var = xs.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (n - 1) as f64;
-        Mean { n, mean: m, half_width: t95(n - 1) * (var / n as f64).sqrt() }
+        let (mean, sem) = mean_sem(xs);
+        let half_width = match n {
+            0 => 0.0,
+            1 => f64::INFINITY,
+            _ => t95(n - 1) * sem,
+        };
+        Mean { n, mean, half_width }
     }
 }
 
