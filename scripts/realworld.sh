@@ -14,6 +14,10 @@
 #   bash scripts/realworld.sh ship [METHOD...]  the seed-0 runs of these methods (default istar goal
 #                                               subs), in half precision, into weights/ (training
 #                                               what is missing first)
+#   bash scripts/realworld.sh rotscale          the rotation-scale experiment: `goal` on Place
+#                                               (lid open), Stack and the two pours, 2,500 steps,
+#                                               no DAgger, seeds 0 and 1, at three scale/weight
+#                                               settings; validation seeds (15 per variant)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 RUNS="${ISTAR_RUNS:-/var/tmp/istar-runs}"
@@ -74,6 +78,23 @@ case "${1:-}" in
       run "$RUNS" $m 0
       RAYON_NUM_THREADS=1 "$ISTAR" train --method $m --seed 0 --out "$RUNS" --demo-cache "$RUNS/demos" --resume --ship weights --json > /dev/null
     done
+    ;;
+  rotscale)
+    # Does the size of what the head regresses (--rot-scale) or the cost of a rotation error
+    # (--w-rot) decide whether pouring is learned? Choices are made here, on validation seeds.
+    out="$RUNS/rotscale" v=place-lid-open,stack,pour-cup-to-cup,pour-cup-to-container
+    common="--variants $v --steps 2500 --dagger 0"
+    jobs=()
+    for s in 0 1; do
+      jobs+=("run '$out/rot10' goal $s $common --rot-scale 10" "run '$out/rot1w10' goal $s $common --rot-scale 1 --w-rot 10" "run '$out/rot1' goal $s $common --rot-scale 1")
+    done
+    two_lanes "${jobs[@]}"
+    weights=()
+    for row in rot10 rot1w10 rot1; do
+      for f in "$out/$row"/goal-small-s*/model.istar; do [ -f "$f" ] && weights+=("goal[$row]=$f"); done
+    done
+    "$ISTAR" eval --weights "${weights[@]}" --variant "$v" --seed 500000 --episodes 15 --report docs/results/rotation-scale \
+      --notes docs/results/rotation-scale-notes.md --command "bash scripts/realworld.sh rotscale"
     ;;
   validate)
     weights=()

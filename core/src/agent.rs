@@ -346,7 +346,7 @@ impl ModelPolicy {
         let extras = StepExtras { subtasks: subs.as_deref(), teacher_subprompts: None, policy_teacher: None };
         let out = self.model.step_traced(batch, self.state.take(), extras, mark)?;
         let chunk = match &out.action {
-            ActionPrediction::Chunk(t) => chunk_actions(&to_vec(t.clone())),
+            ActionPrediction::Chunk(t) => chunk_actions(&to_vec(t.clone()), self.model.cfg.rot_scale),
             ActionPrediction::Bins(_) => return Err(ModelError::Missing("a chunk head for closed-loop control").into()),
         };
         let read_back = match (&out.subprompt, started.candidates.is_empty()) {

@@ -216,7 +216,7 @@ pub fn batch_query(model: &IstarModel, b: &BatchInputs, state: Option<GraphState
         let flat = to_vec(t.clone());
         let per = flat.len() / b.inputs.len();
         for c in flat.chunks(per) {
-            core::hint::black_box(chunk_actions(c));
+            core::hint::black_box(chunk_actions(c, model.cfg.rot_scale));
         }
     }
     if let Some(sub) = &out.subprompt {

@@ -139,7 +139,7 @@ mod gpu {
                 let d: TensorData = data.next().ok_or_else(|| read_err("missing tensor"))?;
                 d.convert::<f32>().try_into_vec::<f32>().map_err(read_err)
             };
-            let chunk = chunk_actions(&next_vec()?);
+            let chunk = chunk_actions(&next_vec()?, self.gpu.cfg.rot_scale);
             let mut read_back = None;
             if let Some(dims) = sub_dims {
                 let sub = next_vec()?;

@@ -620,16 +620,19 @@ pub fn collect(cfg: &DemoConfig, progress: &(dyn Fn(usize, usize) + Sync)) -> Re
     Ok((demos, failed))
 }
 
-/// The action L1 (scaled, as the training loss reports it) of a policy that never moves and
-/// always has the gripper right: what a trained model's action loss must beat by far.
-pub fn no_motion_l1(ds: &Dataset) -> f64 {
+/// The action L1 (scaled and weighted as the training loss of a model with `rot_scale` and
+/// `w_rot` reports it) of a policy that never moves and always has the gripper right: what a
+/// trained model's action loss must beat by far.
+pub fn no_motion_l1(ds: &Dataset, rot_scale: f32, w_rot: f64) -> f64 {
     let a = crate::robot::chunk::ACTION_DIM;
     let (mut sum, mut n) = (0.0f64, 0usize);
     for s in &ds.samples {
         let ActionTarget::Chunk(chunk) = &s.action else { continue };
         for (i, v) in chunk.iter().enumerate() {
-            if i % a != a - 1 {
-                sum += libm::fabs(*v as f64);
+            let d = i % a;
+            if d != a - 1 {
+                let (scale, weight) = if crate::data::features::ROT_DIMS.contains(&d) { (rot_scale as f64, w_rot) } else { (1.0, 1.0) };
+                sum += weight * libm::fabs(*v as f64 * scale);
             }
             n += 1;
         }

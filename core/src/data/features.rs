@@ -58,11 +58,26 @@ pub const PROPRIO_DIM: usize = 7 + 3 + 6;
 /// {1}") has 7 tokens.
 pub const SUBPROMPT_LEN: usize = 8;
 
-/// Action chunk targets are scaled so that every dimension weighs alike in the L1 loss and
-/// stays of order one once accumulated over a chunk (up to 25 cm and 2 rad): translations in
-/// decimetres, rotations in deci-radians, the gripper as is. Larger targets (centimetres) sat
-/// behind the head's final LayerNorm out of reach of the optimizer for most of a run.
-pub const ACTION_SCALE: [f32; ACTION_DIM] = [10.0, 10.0, 10.0, 10.0, 10.0, 10.0, 1.0];
+/// What a chunk head regresses: translations in decimetres (a chunk moves up to 25 cm),
+/// rotations in radians times the model's `rot_scale` (a chunk turns up to 2 rad), the gripper
+/// as is. Larger targets sat behind the head's final LayerNorm out of the optimizer's reach for
+/// most of a run: centimetres did for translations. Recorded targets ([`chunk_target`]) are in
+/// the units of `rot_scale` 1; the model scales them by its own ([`IstarConfig::rot_scale`]).
+pub fn action_scale(rot_scale: f32) -> [f32; ACTION_DIM] {
+    core::array::from_fn(|i| match i {
+        _ if ROT_DIMS.contains(&i) => rot_scale,
+        _ if i == ACTION_DIM - 1 => 1.0,
+        _ => 10.0,
+    })
+}
+
+/// The rotation dimensions of an action ([`Action::to_array`]: translation, rotation vector,
+/// gripper).
+pub const ROT_DIMS: core::ops::Range<usize> = 3..6;
+
+/// The rotation scale of the models `istar train` builds by default ([`IstarConfig::rot_scale`],
+/// `istar train --rot-scale`): deci-radians, as the shipped weights were trained.
+pub const ROT_SCALE: f32 = 10.0;
 
 /// The model configuration for the real-world suite.
 pub fn suite_config(method: Method, size: ModelSize) -> IstarConfig {
@@ -82,6 +97,7 @@ pub fn suite_config(method: Method, size: ModelSize) -> IstarConfig {
         .with_subprompt_len(SUBPROMPT_LEN)
         .with_chunk_len(CHUNK_LEN)
         .with_action_dim(ACTION_DIM)
+        .with_rot_scale(ROT_SCALE)
 }
 
 /// The proprioception vector of an observation ([`PROPRIO_DIM`] values).
@@ -105,6 +121,7 @@ pub fn proprio(obs: &Observation) -> Vec<f32> {
 /// command as is. Per 40 ms increments are under a millimetre; accumulated they reach the
 /// chunk's whole motion (up to ~10 cm), a signal the L1 loss can see.
 pub fn chunk_target(actions: &[Action]) -> Vec<f32> {
+    let scale = action_scale(1.0);
     let mut acc = [0.0f32; ACTION_DIM];
     actions
         .iter()
@@ -114,7 +131,7 @@ pub fn chunk_target(actions: &[Action]) -> Vec<f32> {
                 acc[i] += v[i];
             }
             acc[ACTION_DIM - 1] = v[ACTION_DIM - 1];
-            core::array::from_fn::<f32, ACTION_DIM, _>(|i| acc[i] * ACTION_SCALE[i])
+            core::array::from_fn::<f32, ACTION_DIM, _>(|i| acc[i] * scale[i])
         })
         .collect()
 }
@@ -125,12 +142,14 @@ pub fn chunk_target(actions: &[Action]) -> Vec<f32> {
 pub const GRIPPER_THRESHOLD: f32 = 0.5;
 
 /// The model's (scaled, flat, accumulated) chunk output as actions: the inverse of
-/// [`chunk_target`], with the gripper command made binary at [`GRIPPER_THRESHOLD`].
-pub fn chunk_actions(flat: &[f32]) -> Vec<Action> {
+/// [`chunk_target`] for a model whose rotations are scaled by `rot_scale`
+/// ([`IstarConfig::rot_scale`]), with the gripper command made binary at [`GRIPPER_THRESHOLD`].
+pub fn chunk_actions(flat: &[f32], rot_scale: f32) -> Vec<Action> {
+    let scale = action_scale(rot_scale);
     let mut prev = [0.0f32; ACTION_DIM];
     flat.chunks_exact(ACTION_DIM)
         .map(|c| {
-            let cur: [f32; ACTION_DIM] = core::array::from_fn(|i| c[i] / ACTION_SCALE[i]);
+            let cur: [f32; ACTION_DIM] = core::array::from_fn(|i| c[i] / scale[i]);
             let mut v: [f32; ACTION_DIM] = core::array::from_fn(|i| cur[i] - prev[i]);
             v[ACTION_DIM - 1] = if cur[ACTION_DIM - 1] >= GRIPPER_THRESHOLD { 1.0 } else { 0.0 };
             prev = cur;
@@ -189,7 +208,7 @@ mod tests {
         // The last action's target is the whole chunk's motion: 25 × 2 mm = 5 cm = 0.5 units.
         assert!((t[(CHUNK_LEN - 1) * ACTION_DIM] - 0.5).abs() < 1e-5, "{}", t[(CHUNK_LEN - 1) * ACTION_DIM]);
         assert_eq!(t[(CHUNK_LEN - 1) * ACTION_DIM + 6], 1.0, "the gripper is a command, not accumulated");
-        for (a, b) in chunk_actions(&t).iter().zip(&actions) {
+        for (a, b) in chunk_actions(&t, 1.0).iter().zip(&actions) {
             for (x, y) in a.to_array().iter().zip(b.to_array()) {
                 assert!((x - y).abs() < 1e-5, "{a:?} vs {b:?}");
             }
@@ -202,7 +221,22 @@ mod tests {
         for (k, g) in [0.49f32, 0.5, 0.97, -0.2, 0.1, 1.3].into_iter().enumerate() {
             t[k * ACTION_DIM + ACTION_DIM - 1] = g;
         }
-        let got: Vec<f32> = chunk_actions(&t).iter().take(6).map(|a| a.gripper).collect();
+        let got: Vec<f32> = chunk_actions(&t, 1.0).iter().take(6).map(|a| a.gripper).collect();
         assert_eq!(got, [0.0, 1.0, 1.0, 0.0, 0.0, 1.0]);
+    }
+
+    /// A model file keeps the rotation scale it was trained with: one written before the field
+    /// read deci-radians, so its output of 10 is a turn of 1 rad; a model of scale 1 turns 10 rad.
+    #[test]
+    fn rotations_are_read_at_the_scale_the_model_was_trained_with() {
+        let mut json = serde_json::to_value(suite_config(Method::Goal, ModelSize::Tiny).with_rot_scale(1.0)).unwrap();
+        assert_eq!(json["rot_scale"], serde_json::json!(1.0));
+        json.as_object_mut().unwrap().remove("rot_scale");
+        let old = IstarConfig::from_json(json.to_string().as_bytes()).unwrap();
+        assert_eq!(old.rot_scale, 10.0);
+        let mut t = vec![0.0f32; CHUNK_LEN * ACTION_DIM];
+        t[5] = 10.0; // the first action's accumulated turn about z
+        assert!((chunk_actions(&t, old.rot_scale)[0].drot[2] - 1.0).abs() < 1e-6);
+        assert!((chunk_actions(&t, 1.0)[0].drot[2] - 10.0).abs() < 1e-6);
     }
 }

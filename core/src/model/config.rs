@@ -166,6 +166,11 @@ pub struct IstarConfig {
     /// Action dimension.
     #[config(default = 7)]
     pub action_dim: usize,
+    /// Scale of the chunk head's rotation targets: the rotation accumulated over a chunk, in
+    /// radians, times this ([`crate::data::features::action_scale`]). Files written before it
+    /// regressed deci-radians: 10.
+    #[config(default = 10.0)]
+    pub rot_scale: f32,
     /// Hidden width of the action head.
     #[config(default = 256)]
     pub head_hidden: usize,
@@ -184,6 +189,12 @@ pub struct IstarConfig {
     /// Weight of the action loss.
     #[config(default = 1.0)]
     pub w_action: f64,
+    /// Weight of the rotation dimensions within the chunk head's L1 loss (translations and the
+    /// gripper weigh 1). With `rot_scale` it separates the size of what the head regresses from
+    /// how much a rotation error costs: L1 is homogeneous, so `rot_scale` 1 with `w_rot` 10
+    /// costs a rotation error as `rot_scale` 10 does.
+    #[config(default = 1.0)]
+    pub w_rot: f64,
     /// Weight of the structure loss (eq. 7).
     #[config(default = 0.1)]
     pub w_structure: f64,
@@ -332,6 +343,12 @@ impl IstarConfig {
         }
         if self.temperature <= 0.0 {
             return bad("temperature must be positive");
+        }
+        if !(self.rot_scale > 0.0 && self.rot_scale.is_finite()) {
+            return bad("rot_scale must be a positive number");
+        }
+        if !(self.w_rot >= 0.0 && self.w_rot.is_finite()) {
+            return bad("w_rot must be a finite number >= 0");
         }
         Ok(())
     }

@@ -196,7 +196,7 @@ pub fn describe(model: &IstarModel) -> ModelDescription {
     }
     architecture.push(match cfg.head {
         HeadKind::Chunk => format!(
-            "head (OpenVLA-OFT L1): LayerNorm, Linear(d_model, {h}), ReLU, 2 residual blocks x + ReLU(Linear(LayerNorm(x))), LayerNorm, Linear({h}, {k}x{a}); output = chunk of {k} actions scaled by ACTION_SCALE",
+            "head (OpenVLA-OFT L1): LayerNorm, Linear(d_model, {h}), ReLU, 2 residual blocks x + ReLU(Linear(LayerNorm(x))), LayerNorm, Linear({h}, {k}x{a}); output = chunk of {k} accumulated actions scaled by action_scale(rot_scale)",
             h = cfg.head_hidden,
             k = cfg.chunk_len,
             a = cfg.action_dim

@@ -112,9 +112,17 @@ pub fn pad_target_loss(pred: Tensor<3>, mask: Tensor<2>) -> Tensor<1> {
     (sq * pad).sum() / count
 }
 
-/// L1 action-chunk loss (OpenVLA-OFT): mean |pred − target|. `[B, K, A]`.
-pub fn chunk_l1_loss(pred: Tensor<3>, target: Tensor<3>) -> Tensor<1> {
-    (pred - target).abs().mean()
+/// L1 action-chunk loss (OpenVLA-OFT): mean |pred − target|, each action dimension weighted by
+/// `weight [1, 1, A]` where given. `[B, K, A]`.
+pub fn chunk_l1_loss(pred: Tensor<3>, target: Tensor<3>, weight: Option<Tensor<3>>) -> Tensor<1> {
+    let err = (pred - target).abs(); // [B, K, A]
+    match weight {
+        Some(w) => {
+            let dims = err.dims();
+            (err * w.expand(dims)).mean()
+        }
+        None => err.mean(),
+    }
 }
 
 /// Cross-entropy of the primitive bins (VIMA): mean over components of the batch-mean CE.

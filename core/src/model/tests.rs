@@ -561,3 +561,37 @@ fn scheduled_sampling_feeds_the_policy_the_true_subprompt() {
     assert_eq!(first[per..], free[per..], "sample 1 still reads the projected one");
     assert!(model.forward_train_mixed(&batch, None, None, &targets, Some(&[true])).is_err(), "one flag per sample");
 }
+
+/// The chunk loss compares the head's output with the recorded target (rotations in radians)
+/// scaled by the model's `rot_scale`, each rotation error weighted by `w_rot`; the same
+/// parameters under another scale or weight give the loss computed here by hand.
+#[test]
+fn the_chunk_loss_scales_and_weighs_the_rotations_as_configured() {
+    let dev = device();
+    let base = IstarConfig::tiny(Method::Goal);
+    let model = IstarModel::init(&base, &dev).unwrap();
+    let batch = toy_batch(&base);
+    let targets = toy_targets(&base, 2);
+    let pred = match model.step(&batch, None, StepExtras::default()).unwrap().action {
+        ActionPrediction::Chunk(t) => to_vec(t),
+        ActionPrediction::Bins(_) => unreachable!("a chunk head"),
+    };
+    let a = base.action_dim;
+    for (rot_scale, w_rot) in [(1.0f32, 1.0f64), (10.0, 1.0), (1.0, 10.0), (3.0, 0.5)] {
+        let mut m = model.clone();
+        m.cfg = base.clone().with_rot_scale(rot_scale).with_w_rot(w_rot);
+        let (_, action, _, _) = m.forward_train(&batch, None, None, &targets).unwrap().1.values();
+        let (mut sum, mut n) = (0.0f64, 0usize);
+        for (b, t) in targets.iter().enumerate() {
+            let ActionTarget::Chunk(t) = &t.action else { unreachable!() };
+            for (i, v) in t.iter().enumerate() {
+                let rot = crate::data::features::ROT_DIMS.contains(&(i % a));
+                let (s, w) = if rot { (rot_scale, w_rot) } else { (1.0, 1.0) };
+                sum += w * (pred[b * t.len() + i] - v * s).abs() as f64;
+                n += 1;
+            }
+        }
+        let want = sum / n as f64;
+        assert!((action as f64 - want).abs() < 1e-4 * want.max(1.0), "rot_scale {rot_scale}, w_rot {w_rot}: {action} vs {want}");
+    }
+}

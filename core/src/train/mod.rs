@@ -50,6 +50,14 @@ fn one() -> usize {
     1
 }
 
+fn deci_radians() -> f32 {
+    10.0
+}
+
+fn unit() -> f64 {
+    1.0
+}
+
 /// How the methods with a subprompt projector are built: the backbone layout and the width of
 /// the prompt space. `goal`, `subs` and `stacked` are built one way whatever the layout.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
@@ -149,6 +157,14 @@ pub struct TrainConfig {
     /// ([`IstarConfig::w_pad`]; 0 = unsupervised, as before).
     #[serde(default)]
     pub w_pad: f64,
+    /// The chunk head's rotation scale ([`IstarConfig::rot_scale`]). Absent in checkpoints
+    /// written before it: deci-radians, 10.
+    #[serde(default = "deci_radians")]
+    pub rot_scale: f32,
+    /// Weight of the rotation dimensions in the chunk L1 loss ([`IstarConfig::w_rot`]). Absent
+    /// in checkpoints written before it: 1.
+    #[serde(default = "unit")]
+    pub w_rot: f64,
     /// Peak learning rate (Adam), after a linear warm-up, then cosine decay to `min_lr`.
     pub lr: f64,
     pub warmup: usize,
@@ -182,6 +198,8 @@ impl TrainConfig {
             bptt: 4,
             scheduled_sampling: 0.5,
             w_pad: 1.0,
+            rot_scale: crate::data::features::ROT_SCALE,
+            w_rot: 1.0,
             lr: 1e-3,
             warmup: 100,
             min_lr: 2e-5,
@@ -212,6 +230,8 @@ impl TrainConfig {
             .with_w_structure(self.w_structure)
             .with_w_subprompt(self.w_subprompt)
             .with_w_pad(self.w_pad)
+            .with_rot_scale(self.rot_scale)
+            .with_w_rot(self.w_rot)
             .with_lambda_entropy(self.lambda_entropy)
     }
 
@@ -268,6 +288,12 @@ impl TrainConfig {
         }
         if !(self.w_pad >= 0.0 && self.w_pad.is_finite()) {
             return bad("w_pad must be a finite number >= 0");
+        }
+        if !(self.rot_scale > 0.0 && self.rot_scale.is_finite()) {
+            return bad("rot_scale must be a positive number");
+        }
+        if !(self.w_rot >= 0.0 && self.w_rot.is_finite()) {
+            return bad("w_rot must be a finite number >= 0");
         }
         if !(self.lr > 0.0 && self.lr.is_finite()) || self.min_lr < 0.0 || self.min_lr > self.lr {
             return bad("need 0 <= min_lr <= lr and lr > 0");

@@ -51,6 +51,14 @@ pub struct TrainArgs {
     /// to zero (the policy reads all of them); 0 leaves them unsupervised.
     #[arg(long, default_value_t = 1.0)]
     w_pad: f64,
+    /// Scale of the rotations the chunk head regresses: radians times this (10 = deci-radians, as
+    /// the shipped weights; 1 = radians, which keeps a pour's 1–2 rad turns in the head's reach).
+    #[arg(long, default_value_t = istar_core::data::features::ROT_SCALE)]
+    rot_scale: f32,
+    /// Weight of the rotation dimensions in the chunk L1 loss (translations and the gripper
+    /// weigh 1); `--rot-scale 1 --w-rot 10` costs a rotation error as `--rot-scale 10` does.
+    #[arg(long, default_value_t = 1.0)]
+    w_rot: f64,
     /// Peak learning rate.
     #[arg(long, default_value_t = 1e-3)]
     lr: f64,
@@ -233,6 +241,8 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
             c.bptt = a.bptt;
             c.scheduled_sampling = a.scheduled_sampling;
             c.w_pad = a.w_pad;
+            c.rot_scale = a.rot_scale;
+            c.w_rot = a.w_rot;
             c.lr = a.lr;
             c.w_structure = a.w_structure;
             c.w_subprompt = a.w_subprompt;
@@ -290,7 +300,7 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
     let label_path = a.out.join(format!("labels-noise{}-s{}.json", a.label_noise, a.seed));
     std::fs::write(&label_path, serde_json::to_vec_pretty(&data.report).expect("serialises"))
         .map_err(|e| format!("cannot write {}: {e}", label_path.display()))?;
-    let baseline = demos::no_motion_l1(&data);
+    let baseline = demos::no_motion_l1(&data, a.rot_scale, a.w_rot);
     if !a.json {
         eprintln!(
             "{} demonstrations ({} expert failures left out), {} queries, {} segments, labels {:.1}% right, {} segments flagged ({} of them wrong) in {:.0} s; a policy that never moves has action L1 {:.4}",
