@@ -117,7 +117,7 @@ case "${1:-}" in
       --notes docs/results/realworld-notes.md --command "bash scripts/realworld.sh report"
     ;;
   *)
-    sed -n '2,18p' "$0" >&2
+    sed -n '2,20p' "$0" >&2
     exit 2
     ;;
 esac
