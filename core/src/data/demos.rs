@@ -625,14 +625,14 @@ pub fn collect(cfg: &DemoConfig, progress: &(dyn Fn(usize, usize) + Sync)) -> Re
 /// trained model's action loss must beat by far.
 pub fn no_motion_l1(ds: &Dataset, rot_scale: f32, w_rot: f64) -> f64 {
     let a = crate::robot::chunk::ACTION_DIM;
+    let (scale, weight) = crate::data::features::chunk_dims(a, rot_scale, w_rot);
     let (mut sum, mut n) = (0.0f64, 0usize);
     for s in &ds.samples {
         let ActionTarget::Chunk(chunk) = &s.action else { continue };
         for (i, v) in chunk.iter().enumerate() {
             let d = i % a;
             if d != a - 1 {
-                let (scale, weight) = if crate::data::features::ROT_DIMS.contains(&d) { (rot_scale as f64, w_rot) } else { (1.0, 1.0) };
-                sum += weight * libm::fabs(*v as f64 * scale);
+                sum += (weight[d] * libm::fabsf(*v * scale[d])) as f64;
             }
             n += 1;
         }

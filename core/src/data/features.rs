@@ -75,6 +75,15 @@ pub fn action_scale(rot_scale: f32) -> [f32; ACTION_DIM] {
 /// gripper).
 pub const ROT_DIMS: core::ops::Range<usize> = 3..6;
 
+/// Per dimension of an action of `action_dim` values: the factor from a recorded target
+/// ([`chunk_target`], rotations in radians) to what a head of `rot_scale` regresses, and the
+/// weight of the dimension's error in the L1 loss ([`IstarConfig::w_rot`] on rotations).
+pub fn chunk_dims(action_dim: usize, rot_scale: f32, w_rot: f64) -> (Vec<f32>, Vec<f32>) {
+    let on_rot = |i: &usize, v: f32| if ROT_DIMS.contains(i) { v } else { 1.0 };
+    let dims = 0..action_dim;
+    (dims.clone().map(|i| on_rot(&i, rot_scale)).collect(), dims.map(|i| on_rot(&i, w_rot as f32)).collect())
+}
+
 /// The rotation scale of the models `istar train` builds by default ([`IstarConfig::rot_scale`],
 /// `istar train --rot-scale`): deci-radians, as the shipped weights were trained.
 pub const ROT_SCALE: f32 = 10.0;

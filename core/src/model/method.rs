@@ -58,16 +58,6 @@ pub fn fit_nodes(h: Tensor<3>, n: usize) -> Tensor<3> {
     Tensor::cat(parts, 1)
 }
 
-/// Per action dimension of a chunk head: the scale from recorded targets to what the head
-/// regresses (rotations by `rot_scale`), and the L1 weights (`None` when all are 1).
-fn chunk_dims(cfg: &IstarConfig) -> (Vec<f32>, Option<Vec<f32>>) {
-    let rot = crate::data::features::ROT_DIMS;
-    let dims = 0..cfg.action_dim;
-    let scale = dims.clone().map(|i| if rot.contains(&i) { cfg.rot_scale } else { 1.0 }).collect();
-    let weight = (cfg.w_rot != 1.0).then(|| dims.map(|i| if rot.contains(&i) { cfg.w_rot as f32 } else { 1.0 }).collect());
-    (scale, weight)
-}
-
 /// Per-call side inputs.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct StepExtras<'a> {
@@ -527,14 +517,14 @@ impl IstarModel {
                     }
                 }
                 // Recorded targets are in the units of rot_scale 1; the head regresses its own.
-                let (scale, weight) = chunk_dims(cfg);
+                let (scale, weight) = crate::data::features::chunk_dims(cfg.action_dim, cfg.rot_scale, cfg.w_rot);
                 if scale.iter().any(|s| *s != 1.0) {
                     for (i, v) in flat.iter_mut().enumerate() {
                         *v *= scale[i % cfg.action_dim];
                     }
                 }
                 let target = float3(flat, [b, cfg.chunk_len, cfg.action_dim], &device);
-                let weight = weight.map(|w| float3(w, [1, 1, cfg.action_dim], &device));
+                let weight = (cfg.w_rot != 1.0).then(|| float3(weight, [1, 1, cfg.action_dim], &device));
                 chunk_l1_loss(pred.clone(), target, weight)
             }
             ActionPrediction::Bins(logits) => {
