@@ -18,6 +18,11 @@
 #                                               (lid open), Stack and the two pours, 2,500 steps,
 #                                               no DAgger, seeds 0 and 1, at three scale/weight
 #                                               settings; validation seeds (15 per variant)
+#   bash scripts/realworld.sh memory            the memory experiment: iSTAR with and without its
+#                                               graph's memory across queries, beside `goal`, on
+#                                               Place and Stack & Place (lid closed and open),
+#                                               2,500 steps, no DAgger, seeds 0 and 1; validation
+#                                               seeds (15 per variant)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 RUNS="${ISTAR_RUNS:-/var/tmp/istar-runs}"
@@ -95,6 +100,24 @@ case "${1:-}" in
     done
     "$ISTAR" eval --weights "${weights[@]}" --variant "$v" --seed 500000 --episodes 15 --report docs/results/rotation-scale \
       --notes docs/results/rotation-scale-notes.md --command "bash scripts/realworld.sh rotscale"
+    ;;
+  memory)
+    # Does iSTAR's recurrence (eq. 3's h_{t-1} and a_{t-1}, carried across queries) help or hurt
+    # closed-loop success where the scene decides the plan? Choices are made here, on
+    # validation seeds.
+    out="$RUNS/memory" v=place-lid-closed,place-lid-open,stack-place-lid-closed,stack-place-lid-open
+    common="--variants $v --steps 2500 --dagger 0"
+    jobs=()
+    for s in 0 1; do
+      jobs+=("run '$out/memory' istar $s $common" "run '$out/no-memory' istar $s $common --no-memory" "run '$out/goal' goal $s $common")
+    done
+    two_lanes "${jobs[@]}"
+    weights=()
+    for row in memory no-memory goal; do
+      for f in "$out/$row"/*-small-s*/model.istar; do [ -f "$f" ] && weights+=("$row=$f"); done
+    done
+    "$ISTAR" eval --weights "${weights[@]}" --variant "$v" --seed 500000 --episodes 15 --report docs/results/memory \
+      --notes docs/results/memory-notes.md --command "bash scripts/realworld.sh memory"
     ;;
   validate)
     weights=()

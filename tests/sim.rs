@@ -85,6 +85,35 @@ fn every_chunk_runs_25_actions_at_125_hz() {
     assert_eq!(ticks, vec![0, 125, 250]);
 }
 
+/// A policy that moves the tool 1 mm up per action, counting its queries.
+struct Rise;
+impl istar_core::sim::episode::Policy for Rise {
+    fn reset(&mut self, _: &Task, _: &istar_core::sim::world::World) {}
+    fn act(&mut self, _: &Observation, _: &istar_core::sim::world::World) -> Option<istar_core::sim::episode::Decision> {
+        let a = istar_core::robot::chunk::Action { dpos: [0.0, 0.0, 0.001], drot: [0.0; 3], gripper: 0.0 };
+        Some(istar_core::sim::episode::Decision { chunk: istar_core::robot::chunk::ActionChunk::new(vec![a; CHUNK_LEN]).unwrap(), labels: None })
+    }
+}
+
+/// Executing the first `execute` actions of each chunk queries the policy more often over the
+/// same time: the limit is seconds of actions, not queries.
+#[test]
+fn a_shorter_execution_horizon_queries_more_often_in_the_same_time() {
+    let spec = TaskSpec::new(Variant::OpenLid, 9);
+    for (execute, queries) in [(25, 2), (10, 5), (5, 10), (7, 8)] {
+        let cfg = EpisodeConfig { max_chunks: 2, settle_ticks: 0, execute, ..EpisodeConfig::default() };
+        let ep = run_episode(&spec, &mut Rise, &cfg, &mut |_, _| {}).unwrap();
+        assert_eq!(ep.queries.len(), queries, "execute {execute}");
+        assert_eq!(ep.ticks, (2 * CHUNK_LEN * SUBSTEPS) as u64, "execute {execute}: two seconds of actions");
+        let ticks: Vec<u64> = ep.queries.iter().map(|q| q.observation.tick).collect();
+        let want: Vec<u64> = (0..queries as u64).map(|k| k * (execute * SUBSTEPS) as u64).collect();
+        assert_eq!(ticks, want, "execute {execute}");
+    }
+    for execute in [0, 26] {
+        assert!(EpisodeConfig { execute, ..EpisodeConfig::default() }.check().is_err(), "execute {execute} is refused");
+    }
+}
+
 #[test]
 fn observations_carry_geometry_not_a_lid_flag() {
     let closed = Task::new(&TaskSpec::new(Variant::PlaceLidClosed, 11)).unwrap();

@@ -262,3 +262,41 @@ fn seed_intervals_use_the_seeds_spread() {
     assert_eq!(eval::seed_range(500_000), "validation");
     assert_eq!(eval::seed_range(0), "training");
 }
+
+/// The oracle-subprompt diagnostic replaces what iSTAR's action policy reads, and only that:
+/// the chunk changes, the read-back (what the projector said) does not; `goal` ignores it.
+#[test]
+fn an_oracle_subprompt_changes_what_the_policy_reads_not_what_the_projector_says() {
+    use burn::tensor::Device;
+    use istar_core::agent::ModelPolicy;
+    use istar_core::data::features::{suite_config, ModelSize};
+    use istar_core::model::IstarModel;
+    use istar_core::sim::observation::Observation;
+    use istar_core::sim::tasks::{Task, TaskSpec};
+    let task = Task::new(&TaskSpec::new(Variant::PlaceLidClosed, 500_000)).unwrap();
+    let world = task.build().unwrap();
+    let obs = Observation::of(&world);
+    for method in [Method::Istar, Method::Goal] {
+        let model = IstarModel::init(&suite_config(method, ModelSize::Tiny), &Device::flex()).unwrap();
+        let mut policy = ModelPolicy::new(model);
+        let mut query = |oracle: bool| {
+            policy.begin_task(&task, &world).unwrap();
+            let truth = policy.episode_prompt().unwrap().candidates[0].0.clone();
+            policy.set_oracle_subprompt(oracle.then_some(truth));
+            let (decision, insight) = policy.next(&obs).unwrap();
+            (decision.chunk, insight.subprompt)
+        };
+        let (own, own_said) = query(false);
+        let (oracle, oracle_said) = query(true);
+        assert_eq!(own_said, oracle_said, "{method:?}: the read-back is the projector's own");
+        match method {
+            Method::Istar => assert_ne!(own, oracle, "iSTAR acts on the oracle's subprompt"),
+            _ => assert_eq!(own, oracle, "{method:?} has no subprompt to replace"),
+        }
+    }
+    let cfg = EvalConfig { variants: vec![Variant::PlaceLidOpen], episodes: 1, extra_chunks: 1, threads: 1, oracle_subprompt: true, execute: 10, ..EvalConfig::default() };
+    let bad = EvalConfig { execute: 0, ..cfg.clone() };
+    let bytes = istar_core::model::weights::to_bytes(&IstarModel::init(&suite_config(Method::Istar, ModelSize::Tiny), &Device::flex()).unwrap()).unwrap();
+    assert_eq!(eval::evaluate(&bytes, &cfg, &|_, _| {}).unwrap().len(), 1);
+    assert!(eval::evaluate(&bytes, &bad, &|_, _| {}).unwrap_err().contains("execute"), "execute 0 is refused");
+}

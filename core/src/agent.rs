@@ -251,6 +251,9 @@ pub struct ModelPolicy {
     started: Option<EpisodePrompt>,
     state: Option<GraphState>,
     last: Option<Insight>,
+    /// A diagnostic: the subprompt the action policy reads at the next query instead of the
+    /// projected one ([`ModelPolicy::set_oracle_subprompt`]).
+    oracle: Option<Vec<PromptToken>>,
 }
 
 /// The name of an object token as prompts say it.
@@ -285,7 +288,7 @@ fn instantiate(vocab: &Vocab, template: &str, slots: &[usize], obs: &Observation
 
 impl ModelPolicy {
     pub fn new(model: IstarModel) -> Self {
-        Self { model, vocab: Vocab::suite(), started: None, state: None, last: None }
+        Self { model, vocab: Vocab::suite(), started: None, state: None, last: None, oracle: None }
     }
 
     /// From the bytes of a weight file.
@@ -305,6 +308,11 @@ impl ModelPolicy {
 
     pub fn model(&self) -> &IstarModel {
         &self.model
+    }
+
+    /// The prompt of the episode under way, once started.
+    pub fn episode_prompt(&self) -> Option<&EpisodePrompt> {
+        self.started.as_ref()
     }
 
     /// What the model inferred at the last query.
@@ -332,6 +340,17 @@ impl ModelPolicy {
         self.last = None;
     }
 
+    /// A diagnostic for methods with a subprompt projector: at the next queries the action
+    /// policy reads `tokens` (the true subprompt of the subtask the scene needs, from the
+    /// predicates) in place of the projected subprompt, as in training under teacher forcing.
+    /// The pre-action module, graph and projector still run, and the read-back still reports
+    /// what the projector said (for the default `Enc` projector; an `EncDec` one is
+    /// teacher-forced with `tokens`). `None` restores the model's own subprompt. Other methods
+    /// ignore it.
+    pub fn set_oracle_subprompt(&mut self, tokens: Option<Vec<PromptToken>>) {
+        self.oracle = tokens;
+    }
+
     /// One policy query: the next chunk of actions and what the model inferred.
     pub fn next(&mut self, obs: &Observation) -> Result<(Decision, Insight), AgentError> {
         self.next_traced(obs, &mut |_| {})
@@ -343,7 +362,12 @@ impl ModelPolicy {
         let input = step_input(obs, started.goal.clone());
         let batch = core::slice::from_ref(&input);
         let subs = started.subtask_batch(self.model.cfg.method);
-        let extras = StepExtras { subtasks: subs.as_deref(), teacher_subprompts: None, policy_teacher: None };
+        let oracle = self.oracle.clone().filter(|_| self.model.projector.is_some()).map(|t| vec![t]);
+        let extras = StepExtras {
+            subtasks: subs.as_deref(),
+            teacher_subprompts: oracle.as_deref(),
+            policy_teacher: oracle.as_ref().map(|_| &[true][..]),
+        };
         let out = self.model.step_traced(batch, self.state.take(), extras, mark)?;
         let chunk = match &out.action {
             ActionPrediction::Chunk(t) => chunk_actions(&to_vec(t.clone()), self.model.cfg.rot_scale),

@@ -151,6 +151,13 @@ pub struct IstarConfig {
     /// Use pairwise edge embeddings E in eq. 6.
     #[config(default = true)]
     pub use_edges: bool,
+    /// Memory across queries: the concept graph's GRU hidden h_{t-1} (eq. 3) and the previous
+    /// action concept a_{t-1} (eq. 1) carry from one query of an episode to the next. Off,
+    /// every query starts from h_0 = 0 and a_0 = 0, as the first query of an episode does: the
+    /// model is a function of the current observation and prompt alone, as `goal` and `subs`
+    /// are. Files written before the field have memory.
+    #[config(default = true)]
+    pub memory: bool,
     /// Subprompt length S.
     #[config(default = 15)]
     pub subprompt_len: usize,

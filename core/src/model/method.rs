@@ -325,6 +325,8 @@ impl IstarModel {
     ) -> Result<StepOutput, ModelError> {
         let cfg = &self.cfg;
         validate_batch(cfg, batch)?;
+        // Without memory across queries every query starts from h_0 = 0, a_0 = 0.
+        let state = if cfg.memory { state } else { None };
         let device = self.device();
         let (b, d) = (batch.len(), cfg.d_model);
         let scene = scene_batch(cfg, batch, &device);

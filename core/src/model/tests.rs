@@ -595,3 +595,49 @@ fn the_chunk_loss_scales_and_weighs_the_rotations_as_configured() {
         assert!((action as f64 - want).abs() < 1e-4 * want.max(1.0), "rot_scale {rot_scale}, w_rot {w_rot}: {action} vs {want}");
     }
 }
+
+/// Without memory across queries a carried state changes nothing: the model is a function of
+/// the current observation and prompt, as at an episode's first query.
+#[test]
+fn without_memory_a_carried_state_is_ignored() {
+    let dev = device();
+    let batch = toy_batch(&IstarConfig::tiny(Method::Istar));
+    let outputs = |memory: bool| {
+        let model = IstarModel::init(&IstarConfig::tiny(Method::Istar).with_memory(memory), &dev).unwrap();
+        let first = model.step(&batch, None, StepExtras::default()).unwrap();
+        let fresh = model.step(&batch, None, StepExtras::default()).unwrap();
+        let carried = model.step(&batch, first.state, StepExtras::default()).unwrap();
+        let chunk = |o: &StepOutput| match &o.action {
+            ActionPrediction::Chunk(t) => to_vec(t.clone()),
+            ActionPrediction::Bins(_) => unreachable!("a chunk head"),
+        };
+        (chunk(&fresh), chunk(&carried))
+    };
+    let (fresh, carried) = outputs(true);
+    assert!(fresh.iter().zip(&carried).map(|(x, y)| (x - y).abs()).sum::<f32>() > 1e-4, "with memory the state matters");
+    let (fresh, carried) = outputs(false);
+    assert_eq!(fresh, carried, "without memory the state is ignored");
+}
+
+/// The training loop runs a method without a recurrent state on a window's `bptt` slices as one
+/// batch: that is the same loss because every loss is a mean over equal-sized samples.
+#[test]
+fn one_batch_has_the_loss_of_its_equal_slices_averaged() {
+    for method in [Method::Goal, Method::Subs, Method::Istar] {
+        let cfg = IstarConfig::tiny(method).with_memory(false);
+        let model = IstarModel::init(&cfg, &device()).unwrap();
+        let mut rng = Lcg(3);
+        let batch: Vec<StepInput> = (0..4)
+            .map(|i| sample(&cfg, &mut rng, if i == 0 { 2 } else { 3 }, vec![PromptToken::Word(1 + i as u32), PromptToken::Object(0)]))
+            .collect();
+        let targets = toy_targets(&cfg, 4);
+        let subs: Vec<Vec<PromptToken>> = (0..4).map(|i| vec![PromptToken::Word(5 + i), PromptToken::Object(1)]).collect();
+        let subs = (method == Method::Subs).then_some(&subs[..]);
+        let total = |r: core::ops::Range<usize>| {
+            let s = subs.map(|s| &s[r.clone()]);
+            model.forward_train(&batch[r.clone()], None, s, &targets[r]).unwrap().1.values().0 as f64
+        };
+        let (whole, halves) = (total(0..4), (total(0..2) + total(2..4)) / 2.0);
+        assert!((whole - halves).abs() < 1e-5 * whole.abs().max(1.0), "{method:?}: {whole} vs {halves}");
+    }
+}

@@ -1,7 +1,8 @@
 //! Running an episode: a policy queried for a chunk at 25 Hz / 25 actions, the chunk
-//! interpolated to the 125 Hz control loop and executed whole, then re-queried.
+//! interpolated to the 125 Hz control loop and executed (whole, or its first
+//! [`EpisodeConfig::execute`] actions), then re-queried.
 use crate::prelude::*;
-use crate::robot::chunk::{interpolate_chunk, Action, ActionChunk};
+use crate::robot::chunk::{interpolate_chunk, Action, ActionChunk, CHUNK_LEN, SUBSTEPS};
 use crate::sim::expert::{Expert, StepLabel};
 use crate::sim::observation::Observation;
 use crate::sim::score::{Monitor, StagedScore};
@@ -55,7 +56,8 @@ impl Policy for ExpertPolicy {
 /// Episode limits.
 #[derive(Clone, Copy, Debug, Serialize, Deserialize)]
 pub struct EpisodeConfig {
-    /// Policy queries at most (one chunk = 1 s).
+    /// How long the episode may run, in chunks' worth of actions (one chunk = 25 actions = 1 s):
+    /// the policy is queried until this many seconds of actions were executed.
     pub max_chunks: usize,
     /// Control ticks to let the scene settle after the last chunk.
     pub settle_ticks: usize,
@@ -63,11 +65,31 @@ pub struct EpisodeConfig {
     /// environment's "done", as in VIMA-Bench); a learned policy has no stop signal of its own.
     #[serde(default)]
     pub stop_on_success: bool,
+    /// Actions of each chunk executed before the policy is queried again (1 to [`CHUNK_LEN`];
+    /// the whole chunk by default). Fewer is closed-loop more often: the receding horizon of
+    /// action-chunking policies. The scripted expert plans whole chunks and is always run with
+    /// [`CHUNK_LEN`].
+    #[serde(default = "whole_chunk")]
+    pub execute: usize,
+}
+
+pub(crate) fn whole_chunk() -> usize {
+    CHUNK_LEN
 }
 
 impl Default for EpisodeConfig {
     fn default() -> Self {
-        EpisodeConfig { max_chunks: 45, settle_ticks: 100, stop_on_success: false }
+        EpisodeConfig { max_chunks: 45, settle_ticks: 100, stop_on_success: false, execute: CHUNK_LEN }
+    }
+}
+
+impl EpisodeConfig {
+    /// Refuses an `execute` outside 1..=[`CHUNK_LEN`].
+    pub fn check(&self) -> Result<(), String> {
+        if !(1..=CHUNK_LEN).contains(&self.execute) {
+            return Err(format!("execute must be 1 to {CHUNK_LEN} actions per query, got {}", self.execute));
+        }
+        Ok(())
     }
 }
 
@@ -75,6 +97,7 @@ impl Default for EpisodeConfig {
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Query {
     pub observation: Observation,
+    /// The chunk the policy returned (its first [`EpisodeConfig::execute`] actions were run).
     pub actions: Vec<Action>,
     pub labels: Option<Vec<StepLabel>>,
 }
@@ -122,11 +145,17 @@ pub fn run_episode_ticks(
     let plan: Vec<String> = task.plan(&world).iter().map(|s| s.prompt.text(&world)).collect();
     let mut monitor = Monitor::new(&world);
     let mut queries = Vec::new();
-    for _ in 0..cfg.max_chunks {
+    let execute = cfg.execute.clamp(1, CHUNK_LEN);
+    let budget = cfg.max_chunks * CHUNK_LEN;
+    let mut executed = 0;
+    while executed < budget {
         let obs = Observation::of(&world);
         let Some(decision) = policy.act(&obs, &world) else { break };
         on_chunk(&world, Some(&decision));
-        let setpoints = interpolate_chunk(&world.commanded, world.gripper.command, &decision.chunk);
+        let n = execute.min(budget - executed);
+        executed += n;
+        let mut setpoints = interpolate_chunk(&world.commanded, world.gripper.command, &decision.chunk);
+        setpoints.truncate(n * SUBSTEPS);
         for (i, sp) in setpoints.iter().enumerate() {
             world.control_tick(sp);
             monitor.observe(&task, &world);

@@ -27,6 +27,14 @@ pub struct EvalConfig {
     pub seed_base: u64,
     /// Horizon: the expert's number of chunks on the same seed plus this many.
     pub extra_chunks: usize,
+    /// Actions of each chunk executed before the next query ([`EpisodeConfig::execute`]).
+    #[serde(default = "crate::sim::episode::whole_chunk")]
+    pub execute: usize,
+    /// A diagnostic: the action policy of a method with a projector reads the true subprompt
+    /// of the subtask the scene needs next instead of its projected one
+    /// ([`ModelPolicy::set_oracle_subprompt`]); the other methods are evaluated as usual.
+    #[serde(default)]
+    pub oracle_subprompt: bool,
     /// Worker threads.
     pub threads: usize,
 }
@@ -38,6 +46,8 @@ impl Default for EvalConfig {
             episodes: 50,
             seed_base: EVAL_SEED_BASE,
             extra_chunks: 8,
+            execute: crate::robot::chunk::CHUNK_LEN,
+            oracle_subprompt: false,
             threads: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
         }
     }
@@ -66,6 +76,8 @@ struct Scored {
     texts: Vec<String>,
     correct: u32,
     total: u32,
+    /// Feed the policy the true next subtask's subprompt ([`EvalConfig::oracle_subprompt`]).
+    oracle: bool,
 }
 
 impl Policy for Scored {
@@ -76,13 +88,19 @@ impl Policy for Scored {
         self.task = Some(task.clone());
     }
     fn act(&mut self, obs: &Observation, world: &World) -> Option<Decision> {
+        let truth = self.task.as_ref().and_then(|task| {
+            let next = self.plan.iter().position(|s| !task.subtask_done(world, s));
+            next.or(self.plan.len().checked_sub(1)).map(|i| self.texts[i].clone())
+        });
+        if self.oracle {
+            let tokens = self.inner.episode_prompt().and_then(|p| p.candidates.iter().find(|(_, t)| Some(t) == truth.as_ref()).map(|(k, _)| k.clone()));
+            self.inner.set_oracle_subprompt(tokens);
+        }
         let d = self.inner.act(obs, world)?;
-        if let (Some(task), Some(insight)) = (&self.task, self.inner.last_insight()) {
+        if let Some(insight) = self.inner.last_insight() {
             if let Some(said) = &insight.subprompt {
-                let next = self.plan.iter().position(|s| !task.subtask_done(world, s));
-                let truth = next.or(self.plan.len().checked_sub(1)).map(|i| &self.texts[i]);
                 self.total += 1;
-                self.correct += (truth == Some(said)) as u32;
+                self.correct += (truth.as_ref() == Some(said)) as u32;
             }
         }
         Some(d)
@@ -106,13 +124,13 @@ pub fn evaluate(weights_bytes: &[u8], cfg: &EvalConfig, progress: &(dyn Fn(usize
         for _ in 0..cfg.threads.max(1) {
             s.spawn(|| {
                 let mut policy = match ModelPolicy::from_bytes(weights_bytes, &device) {
-                    Ok(p) => Scored { inner: p, task: None, plan: vec![], texts: vec![], correct: 0, total: 0 },
+                    Ok(p) => Scored { inner: p, task: None, plan: vec![], texts: vec![], correct: 0, total: 0, oracle: cfg.oracle_subprompt },
                     Err(_) => return,
                 };
                 loop {
                     let i = next.fetch_add(1, Ordering::SeqCst);
                     let Some(&(variant, seed)) = jobs.get(i) else { break };
-                    let r = one(&mut policy, variant, seed, cfg.extra_chunks);
+                    let r = one(&mut policy, variant, seed, cfg.extra_chunks, cfg.execute);
                     results.lock().unwrap()[i] = Some(r);
                     progress(done.fetch_add(1, Ordering::SeqCst) + 1, jobs.len());
                 }
@@ -122,11 +140,12 @@ pub fn evaluate(weights_bytes: &[u8], cfg: &EvalConfig, progress: &(dyn Fn(usize
     results.into_inner().unwrap().into_iter().map(|r| r.unwrap_or_else(|| Err("worker failed".into()))).collect()
 }
 
-fn one(policy: &mut Scored, variant: Variant, seed: u64, extra: usize) -> Result<EpisodeResult, String> {
+fn one(policy: &mut Scored, variant: Variant, seed: u64, extra: usize, execute: usize) -> Result<EpisodeResult, String> {
     let spec = TaskSpec::new(variant, seed);
     let expert = run_episode(&spec, &mut ExpertPolicy::new(), &EpisodeConfig::default(), &mut |_, _| {})
         .map_err(|e| e.to_string())?;
-    let cfg = EpisodeConfig { max_chunks: expert.queries.len() + extra, stop_on_success: true, ..EpisodeConfig::default() };
+    let cfg = EpisodeConfig { max_chunks: expert.queries.len() + extra, stop_on_success: true, execute, ..EpisodeConfig::default() };
+    cfg.check()?;
     policy.correct = 0;
     policy.total = 0;
     let ep = run_episode(&spec, policy, &cfg, &mut |_, _| {}).map_err(|e| e.to_string())?;
@@ -367,6 +386,16 @@ pub fn markdown(reports: &[MethodReport], cfg: &EvalConfig, command: &str, notes
         cfg.seed_base + episodes as u64,
         episodes
     ));
+    if cfg.execute != crate::robot::chunk::CHUNK_LEN {
+        s.push_str(&format!("Execution: the first {} of each chunk's 25 actions, then the next query.
+
+", cfg.execute));
+    }
+    if cfg.oracle_subprompt {
+        s.push_str("**Diagnostic, oracle subprompts:** the action policies of the methods with a projector read the true subprompt of the subtask the scene needs next, not their projected one.
+
+");
+    }
     s.push_str(notes);
     s.push_str(&format!(
         "\n## Success rate (%) per variant, {} episodes per variant and training seed, pooled; 95% Wilson intervals (these ignore the seeds' variance)\n\n",

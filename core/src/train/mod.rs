@@ -58,6 +58,10 @@ fn unit() -> f64 {
     1.0
 }
 
+fn yes() -> bool {
+    true
+}
+
 /// How the methods with a subprompt projector are built: the backbone layout and the width of
 /// the prompt space. `goal`, `subs` and `stacked` are built one way whatever the layout.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
@@ -165,6 +169,10 @@ pub struct TrainConfig {
     /// in checkpoints written before it: 1.
     #[serde(default = "unit")]
     pub w_rot: f64,
+    /// Memory across queries ([`IstarConfig::memory`]). Absent in checkpoints written before
+    /// it: on.
+    #[serde(default = "yes")]
+    pub memory: bool,
     /// Peak learning rate (Adam), after a linear warm-up, then cosine decay to `min_lr`.
     pub lr: f64,
     pub warmup: usize,
@@ -200,6 +208,7 @@ impl TrainConfig {
             w_pad: 1.0,
             rot_scale: crate::data::features::ROT_SCALE,
             w_rot: 1.0,
+            memory: true,
             lr: 1e-3,
             warmup: 100,
             min_lr: 2e-5,
@@ -232,6 +241,7 @@ impl TrainConfig {
             .with_w_pad(self.w_pad)
             .with_rot_scale(self.rot_scale)
             .with_w_rot(self.w_rot)
+            .with_memory(self.memory)
             .with_lambda_entropy(self.lambda_entropy)
     }
 
@@ -521,7 +531,7 @@ impl<'a> Trainer<'a> {
         let t0 = Instant::now();
         let base_elapsed = progress.elapsed_s;
         let mut acc = metrics::Accumulator::default();
-        let stateful = cfg.method.has_pre_action();
+        let stateful = cfg.method.has_pre_action() && mcfg.memory;
         let b = cfg.lanes;
         let d = mcfg.d_model;
         while progress.step < last {
@@ -530,11 +540,15 @@ impl<'a> Trainer<'a> {
             let p_teacher = cfg.teacher_prob(step);
             let mut mix_rng = ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_mul(0x2545_f491_4f6c_dd1d) ^ step as u64 ^ 0x5c4e_d5a3);
             let mut window: Option<Tensor<1>> = None;
-            for _ in 0..cfg.bptt {
+            // A method without a recurrent state sees the window's `bptt` slices as one batch of
+            // `lanes · bptt` samples: the same loss (the mean over equal slices), in one forward
+            // pass instead of `bptt` small ones.
+            let (mut inputs, mut targets, mut subtasks) = (Vec::new(), Vec::new(), Vec::new());
+            for slice in 0..cfg.bptt {
                 // The batch: the current query of every lane.
-                let mut inputs: Vec<StepInput> = Vec::with_capacity(b);
-                let mut targets: Vec<StepTarget> = Vec::with_capacity(b);
-                let mut subtasks: Vec<Vec<PromptToken>> = Vec::with_capacity(b);
+                if stateful {
+                    (inputs, targets, subtasks) = (Vec::with_capacity(b), Vec::with_capacity(b), Vec::with_capacity(b));
+                }
                 for lane in &progress.lanes {
                     let (a, _) = self.data.episodes[lane.episode];
                     let s = &self.data.samples[a + lane.query];
@@ -542,17 +556,23 @@ impl<'a> Trainer<'a> {
                     subtasks.push(s.subtasks.clone());
                     targets.push(s.target());
                 }
-                // Lanes that start an episode begin from h_0 = 0, a_0 = 0.
-                let state = if stateful { states.take().map(|st| reset_fresh(st, &progress.fresh, d, &dev)) } else { None };
-                let subs = (cfg.method == Method::Subs).then_some(subtasks.as_slice());
-                let mix: Vec<bool> = (0..b).map(|_| p_teacher > 0.0 && mix_rng.random_bool(p_teacher)).collect();
-                let (out, losses) = model.forward_train_mixed(&inputs, state, subs, &targets, Some(&mix))?;
-                acc.add(&metrics::StepLosses::read(&losses), b);
-                states = out.state;
-                window = Some(match window {
-                    Some(w) => w + losses.total,
-                    None => losses.total,
-                });
+                if stateful || slice + 1 == cfg.bptt {
+                    // Lanes that start an episode begin from h_0 = 0, a_0 = 0.
+                    let state = if stateful { states.take().map(|st| reset_fresh(st, &progress.fresh, d, &dev)) } else { None };
+                    let subs = (cfg.method == Method::Subs).then_some(subtasks.as_slice());
+                    let n = inputs.len();
+                    let mix: Vec<bool> = (0..n).map(|_| p_teacher > 0.0 && mix_rng.random_bool(p_teacher)).collect();
+                    let (out, losses) = model.forward_train_mixed(&inputs, state, subs, &targets, Some(&mix))?;
+                    acc.add(&metrics::StepLosses::read(&losses), n);
+                    states = out.state;
+                    // Stateful: the window's sum of slice means, divided by `bptt` below; stateless:
+                    // the whole window's mean, multiplied by `bptt` here to match.
+                    let total = if stateful { losses.total } else { losses.total.mul_scalar(cfg.bptt as f32) };
+                    window = Some(match window {
+                        Some(w) => w + total,
+                        None => total,
+                    });
+                }
                 // Advance the lanes.
                 for (i, lane) in progress.lanes.iter_mut().enumerate() {
                     let (a, e) = self.data.episodes[lane.episode];

@@ -59,6 +59,11 @@ pub struct TrainArgs {
     /// weigh 1); `--rot-scale 1 --w-rot 10` costs a rotation error as `--rot-scale 10` does.
     #[arg(long, default_value_t = 1.0)]
     w_rot: f64,
+    /// No memory across queries: iSTAR's graph state (eq. 3's h_{t-1}) and previous action
+    /// concept start from zero at every query, so the model reads the current observation and
+    /// prompt alone, as `goal` and `subs` do (an ablation of the recurrence).
+    #[arg(long)]
+    no_memory: bool,
     /// Peak learning rate.
     #[arg(long, default_value_t = 1e-3)]
     lr: f64,
@@ -243,6 +248,7 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
             c.w_pad = a.w_pad;
             c.rot_scale = a.rot_scale;
             c.w_rot = a.w_rot;
+            c.memory = !a.no_memory;
             c.lr = a.lr;
             c.w_structure = a.w_structure;
             c.w_subprompt = a.w_subprompt;
@@ -410,6 +416,15 @@ pub struct EvalArgs {
     /// Worker threads (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
+    /// Actions of each predicted chunk executed before the policy is queried again (1 to 25;
+    /// 25 = the whole chunk). The episode's time limit stays the same.
+    #[arg(long, default_value_t = istar_core::robot::chunk::CHUNK_LEN)]
+    execute: usize,
+    /// A diagnostic: methods with a subprompt projector act on the true subprompt of the
+    /// subtask the scene needs next (from the predicates) instead of their projected one, so
+    /// their action policy is measured apart from their pre-action module.
+    #[arg(long)]
+    oracle_subprompt: bool,
     /// Write the report as `<report>.md` and `<report>.json`.
     #[arg(long)]
     report: Option<PathBuf>,
@@ -433,10 +448,11 @@ fn split_label(arg: &str) -> (Option<String>, PathBuf) {
 }
 
 pub fn evaluate(a: EvalArgs) -> Result<(), String> {
-    let mut cfg = EvalConfig { episodes: a.episodes, seed_base: a.seed, ..EvalConfig::default() };
+    let mut cfg = EvalConfig { episodes: a.episodes, seed_base: a.seed, execute: a.execute, oracle_subprompt: a.oracle_subprompt, ..EvalConfig::default() };
     if a.episodes == 0 {
         return Err("--episodes must be at least 1".into());
     }
+    istar_core::sim::episode::EpisodeConfig { execute: a.execute, ..Default::default() }.check()?;
     if !a.variant.is_empty() {
         cfg.variants = a.variant.iter().map(|v| v.parse::<Variant>().map_err(|e| e.to_string())).collect::<Result<_, _>>()?;
     }
