@@ -28,9 +28,6 @@
 #                                               (default seed 0): iSTAR with and without memory,
 #                                               then goal and subs, at one commit; validation
 #                                               seeds (10 per variant)
-#   bash scripts/realworld.sh diagnose          the shipped weights on validation seeds (10 per
-#                                               variant): executing 25, 10 and 5 actions of each
-#                                               chunk, and iSTAR acting on oracle subprompts
 set -euo pipefail
 cd "$(dirname "$0")/.."
 RUNS="${ISTAR_RUNS:-/var/tmp/istar-runs}"
@@ -142,19 +139,6 @@ case "${1:-}" in
     done
     "$ISTAR" eval --weights "${weights[@]}" --seed 500000 --episodes 10 --report docs/results/memory-full \
       --notes docs/results/memory-full-notes.md --command "bash scripts/realworld.sh memory-full"
-    ;;
-  diagnose)
-    # Diagnostics of the shipped weights, where choices are made (validation seeds): how many
-    # actions of a chunk to execute, and whether iSTAR's action policy or its subprompt falls
-    # short.
-    shipped=(istar=weights/istar-small.istar goal=weights/goal-small.istar subs=weights/subs-small.istar)
-    mkdir -p docs/results/diagnose
-    for k in 25 10 5; do
-      "$ISTAR" eval --weights "${shipped[@]}" --seed 500000 --episodes 10 --execute $k --report docs/results/diagnose/execute-$k \
-        --notes docs/results/diagnose/notes.md --command "bash scripts/realworld.sh diagnose"
-    done
-    "$ISTAR" eval --weights "istar[oracle]=weights/istar-small.istar" --seed 500000 --episodes 10 --oracle-subprompt \
-      --report docs/results/diagnose/oracle-subprompt --notes docs/results/diagnose/notes.md --command "bash scripts/realworld.sh diagnose"
     ;;
   validate)
     weights=()
