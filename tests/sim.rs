@@ -179,7 +179,7 @@ fn putting_the_full_cup_into_the_container_is_not_pouring() {
             world.control_tick(&sp);
         }
     }
-    let (cup, container) = (pour.object.unwrap(), pour.target.unwrap());
+    let container = pour.target.unwrap();
     assert!(place.success(&world), "the cup was not set down in the container");
     assert!(istar_core::sim::predicates::liquid_fraction(&world, container) >= 0.8, "the drops are inside the container");
     assert!(!pour.success(&world), "a full cup inside the container counts as poured");

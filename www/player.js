@@ -23,6 +23,9 @@ export class Player {
     this.last = null;
     this.reports = [];
     this.generation = 0;
+    this.inflight = null; // the promise of the policy query now running
+    this.run = null; // the promise of the "run to end" now running
+    this.stopRun = false;
   }
 
   /** Resets a seeded scene; throws the wasm's message on bad options (unknown word, ...). */
@@ -34,6 +37,9 @@ export class Player {
     this.options = options;
     this.reports = [];
     this.busy = false;
+    this.inflight = null;
+    this.run = null;
+    this.stopRun = false;
     this.failed = null;
     this.acc = 0;
     this.view.setScene(ep.scene());
@@ -44,12 +50,13 @@ export class Player {
   }
 
   play() { this.playing = true; this.last = null; }
-  pause() { this.playing = false; }
+  /** Stops playing, and stops a "run to end" after the query it may be waiting for. */
+  pause() { this.playing = false; if (this.run) this.stopRun = true; }
 
   /** Advances by `dt` seconds of wall time (called every animation frame). */
   advance(dt) {
     const ep = this.episode;
-    if (!ep || !this.playing || this.busy) return;
+    if (!ep || !this.playing || this.busy || this.run) return;
     if (ep.done()) { this.playing = false; return; }
     if (ep.needsQuery()) { this.query(); return; }
     this.acc += dt * CONTROL_HZ * this.speed;
@@ -62,7 +69,17 @@ export class Player {
     if (ep.done()) this.finish();
   }
 
-  async query() {
+  /** One policy query; while one runs, the same promise (a second never starts). */
+  query() {
+    if (!this.inflight) {
+      // A reset clears it; a query of the episode before must not clear the next one's.
+      const q = this.queryOnce().finally(() => { if (this.inflight === q) this.inflight = null; });
+      this.inflight = q;
+    }
+    return this.inflight;
+  }
+
+  async queryOnce() {
     const ep = this.episode;
     const gen = this.generation;
     this.busy = true;
@@ -86,7 +103,7 @@ export class Player {
   /** One policy query and its whole chunk. */
   async step() {
     const ep = this.episode;
-    if (!ep || this.busy || ep.done()) return;
+    if (!ep || this.busy || this.run || ep.done()) return;
     if (ep.needsQuery()) await this.query();
     if (this.episode !== ep) return;
     this.frame = ep.tick(ep.pendingTicks() || 1);
@@ -101,21 +118,48 @@ export class Player {
     this.hooks.onDone?.(this.episode.summary());
   }
 
-  /** Runs the rest of the episode as fast as possible (no drawing in between). */
-  async runToEnd() {
+  /**
+   * Runs the rest of the episode as fast as possible, drawing between chunks; a Promise of the
+   * summary (null when stopped by pause, a reset or an error). Pressed again while it runs, it
+   * returns the same promise. A query already running (from play or step) is awaited first.
+   */
+  runToEnd() {
+    if (!this.run) {
+      const r = this.runOnce().finally(() => { if (this.run === r) { this.run = null; this.stopRun = false; } });
+      this.run = r;
+    }
+    return this.run;
+  }
+
+  async runOnce() {
     const ep = this.episode;
     const gen = this.generation;
+    this.playing = false;
+    this.stopRun = false;
     this.failed = null;
-    while (!ep.done() && !this.failed) {
-      if (ep.needsQuery()) {
+    if (!ep) return null;
+    const stopped = () => gen !== this.generation || this.stopRun || this.failed;
+    while (!ep.done() && !stopped()) {
+      if (this.inflight) {
+        await this.inflight;
+      } else if (ep.needsQuery()) {
         await this.query();
-        if (gen !== this.generation) return null;
+      } else if (ep.pendingTicks() > 0 || ep.phase() === 'settling') {
+        this.frame = ep.tick(ep.pendingTicks() || CONTROL_HZ);
+        // Draw the chunk's end and let the page answer (pause, reset) before the next query.
+        this.view.setFrame(this.frame);
+        this.hooks.onFrame?.(this.frame);
+        await new Promise((r) => setTimeout(r, 0));
       } else {
-        this.frame = ep.tick(CONTROL_HZ);
+        // Acting, nothing to execute and no query possible: never spin on it.
+        this.failed = `the episode cannot go on (phase ${ep.phase()}, no query possible)`;
+        this.hooks.onError?.(this.failed);
       }
     }
+    if (gen !== this.generation) return null;
     this.view.setFrame(this.frame = ep.frame());
     this.view.render();
+    if (!ep.done()) return null;
     const s = ep.summary();
     if (s) this.hooks.onDone?.(s);
     return s;

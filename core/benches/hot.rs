@@ -111,7 +111,7 @@ fn train_step(c: &mut Criterion) {
     let mut g = c.benchmark_group("train_step_batch32_small");
     g.sample_size(10);
     for method in [Method::Goal, Method::Istar] {
-        let mut step = bench::TrainStep::new(method, ModelSize::Small, 0, Layout::Shared, &data, 32).expect("model");
+        let mut step = bench::TrainStep::new(method, ModelSize::Small, 0, Layout::Shared, &data, 32, 1).expect("model");
         g.bench_function(method.name(), |b| b.iter(|| step.step().expect("step")));
     }
     g.finish();

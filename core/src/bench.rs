@@ -10,15 +10,19 @@ use crate::data::demos::{self, Dataset, DemoConfig, PredicateLabeller};
 use crate::data::features::{chunk_actions, encode, ModelSize};
 use crate::data::vocab::Vocab;
 use crate::model::tensors::to_vec;
-use crate::model::{ActionPrediction, GraphState, IstarConfig, IstarModel, Method, ModelError, PromptToken, Stage, StepExtras, StepInput, StepTarget};
+use crate::model::{ActionPrediction, GraphState, IstarConfig, IstarModel, Method, ModelError, PromptToken, Stage, StepExtras, StepInput};
 use crate::prelude::*;
 use crate::sim::episode::{run_episode, EpisodeConfig, ExpertPolicy, Policy};
 use crate::sim::observation::Observation;
 use crate::sim::tasks::{Task, TaskSpec, Variant};
 use crate::sim::world::PHYSICS_SUBSTEPS;
 use crate::sim::World;
-use crate::train::{optimizer, train_step, Layout, TrainConfig};
+use crate::train::metrics::Accumulator;
+use crate::train::{optimizer, window_loss, Layout, TrainConfig, WindowSlice};
+use burn::optim::GradientsParams;
 use burn::tensor::Device;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -286,52 +290,149 @@ pub fn place_dataset(per_variant: usize, seed: u64) -> Result<Dataset, String> {
     demos::label(&demos, &mut PredicateLabeller, 1).map_err(|e| e.to_string())
 }
 
-/// A model, its optimizer and one fixed batch, ready for training steps.
+/// A model, its optimizer and one fixed training window, ready for training steps: `lanes`
+/// episodes side by side, `bptt` consecutive queries of each, run by the trainer's own
+/// [`window_loss`] (a method with memory runs the slices in turn, carrying eq. 3's state; a
+/// stateless one runs the window as one batch), then backward and Adam. `lanes` 32, `bptt` 1
+/// is a plain step at batch 32; `lanes` 8, `bptt` 4 is the recipe's step.
 pub struct TrainStep {
     model: Option<IstarModel>,
     optim: burn::optim::ModuleOptimizer,
     lr: f64,
-    inputs: Vec<StepInput>,
-    subtasks: Option<Vec<Vec<PromptToken>>>,
-    targets: Vec<StepTarget>,
+    stateful: bool,
+    slices: Vec<WindowSlice>,
     state: Option<GraphState>,
+    device: Device,
 }
 
 impl TrainStep {
-    /// `batch` samples spread over the dataset, a freshly initialised model and Adam.
-    pub fn new(method: Method, size: ModelSize, seed: u64, layout: Layout, data: &Dataset, batch: usize) -> Result<Self, String> {
-        if data.samples.is_empty() || batch == 0 {
-            return Err("a training step needs samples and a batch of at least 1".into());
+    /// A freshly initialised model and Adam, and a window of `lanes` × `bptt` samples: lane
+    /// `i` walks `bptt` consecutive queries of an episode spread over the dataset (and on into
+    /// the next episode where one ends).
+    pub fn new(method: Method, size: ModelSize, seed: u64, layout: Layout, data: &Dataset, lanes: usize, bptt: usize) -> Result<Self, String> {
+        if data.samples.is_empty() || data.episodes.is_empty() || lanes == 0 || bptt == 0 {
+            return Err("a training step needs samples and a window of at least 1 lane and 1 query".into());
         }
         let cfg = TrainConfig::with_layout(method, size, seed, layout);
+        let mcfg = cfg.model_config();
         let device = Device::flex().autodiff();
         device.seed(seed);
-        let model = IstarModel::init(&cfg.model_config(), &device).map_err(|e| e.to_string())?;
-        let stride = (data.samples.len() / batch).max(1);
-        let picked: Vec<_> = (0..batch).map(|i| &data.samples[(i * stride) % data.samples.len()]).collect();
+        let model = IstarModel::init(&mcfg, &device).map_err(|e| e.to_string())?;
+        let n = data.samples.len();
+        let stride = (data.episodes.len() / lanes).max(1);
+        let starts: Vec<usize> = (0..lanes).map(|i| data.episodes[(i * stride) % data.episodes.len()].0).collect();
+        let slices = (0..bptt)
+            .map(|q| {
+                let mut slice = WindowSlice { fresh: vec![q == 0; lanes], ..WindowSlice::with_capacity(lanes) };
+                for &a in &starts {
+                    slice.push(&data.samples[(a + q) % n]);
+                }
+                slice
+            })
+            .collect();
         Ok(TrainStep {
             model: Some(model),
             optim: optimizer(&cfg),
             lr: cfg.lr,
-            inputs: picked.iter().map(|s| s.input.clone()).collect(),
-            subtasks: (method == Method::Subs).then(|| picked.iter().map(|s| s.subtasks.clone()).collect()),
-            targets: picked
-                .iter()
-                .map(|s| s.target())
-                .collect(),
+            stateful: method.has_pre_action() && mcfg.memory,
+            slices,
             state: None,
+            device,
         })
+    }
+
+    /// Samples per step (`lanes · bptt`).
+    pub fn samples(&self) -> usize {
+        self.slices.iter().map(|s| s.inputs.len()).sum()
     }
 
     /// One step (forward, backward, Adam), the graph state carried over as in training.
     /// Returns the total loss.
     pub fn step(&mut self) -> Result<f64, String> {
-        let model = self.model.take().ok_or("a previous training step failed")?;
-        let (m, next, losses) =
-            train_step(model, &mut self.optim, self.lr, &self.inputs, self.state.take(), self.subtasks.as_deref(), &self.targets).map_err(|e| e.to_string())?;
-        (self.model, self.state) = (Some(m), next);
-        Ok(losses.total)
+        Ok(self.step_phases()?.0)
     }
+
+    /// [`TrainStep::step`] with the milliseconds of its phases: the forward pass with the
+    /// losses (the trainer's [`window_loss`]), the backward pass, and the gradients' collection
+    /// with Adam's update. The CPU backend computes eagerly, so each phase's time is its own.
+    pub fn step_phases(&mut self) -> Result<(f64, StepPhases), String> {
+        let model = self.model.take().ok_or("a previous training step failed")?;
+        let mut acc = Accumulator::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let t = Instant::now();
+        let (loss, next) = window_loss(&model, self.stateful, self.slices.clone(), self.state.take(), 0.0, &mut rng, &mut acc, &self.device)
+            .map_err(|e| e.to_string())?;
+        let total = f64::from(loss.clone().into_scalar::<f32>());
+        let forward_ms = ms(t);
+        let t = Instant::now();
+        let grads = loss.backward();
+        let backward_ms = ms(t);
+        let t = Instant::now();
+        let grads = GradientsParams::from_grads(grads, &model);
+        self.model = Some(self.optim.step(self.lr, model, grads));
+        let optimizer_ms = ms(t);
+        self.state = next.map(GraphState::detach);
+        Ok((total, StepPhases { forward_ms, backward_ms, optimizer_ms }))
+    }
+}
+
+/// Where a training step's time goes (milliseconds).
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct StepPhases {
+    pub forward_ms: f64,
+    pub backward_ms: f64,
+    pub optimizer_ms: f64,
+}
+
+/// `reps` training steps after `warmup`: the milliseconds of each whole step, and each
+/// phase's median.
+pub fn time_train_phases(step: &mut TrainStep, warmup: usize, reps: usize) -> Result<(Vec<f64>, StepPhases), String> {
+    let (mut total, mut f, mut b, mut o) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for i in 0..warmup + reps {
+        let t = Instant::now();
+        let (_, p) = step.step_phases()?;
+        if i >= warmup {
+            total.push(ms(t));
+            f.push(p.forward_ms);
+            b.push(p.backward_ms);
+            o.push(p.optimizer_ms);
+        }
+    }
+    Ok((total, StepPhases { forward_ms: median(&f), backward_ms: median(&b), optimizer_ms: median(&o) }))
+}
+
+/// How a matrix product's operands are laid out: `Nn` is a layer's forward (`X · W`), `Tn`
+/// its weight gradient (`Xᵀ · G`), `Nt` its input gradient (`G · Wᵀ`). The transposed operand
+/// is a strided view, as autodiff hands it to the kernel.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MatmulForm {
+    Nn,
+    Tn,
+    Nt,
+}
+
+/// GFLOP/s of the CPU backend's matrix product `[m, k] · [k, n]` (2·m·k·n FLOPs) in `form`,
+/// the median of `reps` products after one warm-up.
+pub fn matmul_gflops(m: usize, k: usize, n: usize, form: MatmulForm, reps: usize) -> f64 {
+    use burn::tensor::{Distribution, Tensor};
+    let dev = Device::flex();
+    let (a, b) = match form {
+        MatmulForm::Nn => (Tensor::<2>::random([m, k], Distribution::Default, &dev), Tensor::<2>::random([k, n], Distribution::Default, &dev)),
+        MatmulForm::Tn => (Tensor::<2>::random([k, m], Distribution::Default, &dev).transpose(), Tensor::<2>::random([k, n], Distribution::Default, &dev)),
+        MatmulForm::Nt => (Tensor::<2>::random([m, k], Distribution::Default, &dev), Tensor::<2>::random([n, k], Distribution::Default, &dev).transpose()),
+    };
+    let mut times = Vec::with_capacity(reps);
+    for i in 0..=reps {
+        let t = Instant::now();
+        let c = a.clone().matmul(b.clone());
+        let elapsed = ms(t);
+        drop(c);
+        if i > 0 {
+            times.push(elapsed);
+        }
+    }
+    2.0 * (m * k * n) as f64 / (median(&times) * 1e-3) / 1e9
 }
 
 /// Milliseconds per training step of [`TrainStep`], `reps` of them after `warmup`.

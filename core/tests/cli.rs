@@ -86,6 +86,21 @@ fn bench_json_times_every_component_of_the_policy_query() {
     }
     assert!(istar["batch"]["queries_per_s"].as_f64().unwrap() > 0.0);
     assert!(istar["train_step"]["median_ms"].as_f64().unwrap() > 0.0);
+    // The recipe's step: 8 lanes x 4 queries; iSTAR (with memory) runs the slices in turn,
+    // goal as one batch; samples/s is what the step time implies.
+    for (r, in_turn) in [(istar, true), (goal, false)] {
+        let w = &r["train_recipe_step"];
+        assert_eq!((w["lanes"].as_u64(), w["bptt"].as_u64(), w["samples"].as_u64()), (Some(8), Some(4), Some(32)));
+        assert_eq!(w["slices_in_turn"], in_turn);
+        let ms = w["median_ms"].as_f64().unwrap();
+        assert!((w["samples_per_s"].as_f64().unwrap() - 32e3 / ms).abs() < 1e-6 * (32e3 / ms));
+        let phases: f64 = ["forward", "backward", "gradients_and_adam"].iter().map(|p| w["phases_ms"][*p].as_f64().unwrap()).sum();
+        assert!(phases > 0.0 && phases <= 1.5 * ms, "the phases ({phases} ms) are parts of the step ({ms} ms)");
+    }
+    // Matrix products at the step's shapes: three layers, three operand forms each.
+    let mm = v["matmul"].as_array().unwrap();
+    assert_eq!(mm.len(), 9);
+    assert!(mm.iter().all(|m| m["gflops"].as_f64().unwrap() > 0.0));
     let layouts: Vec<&str> = v["targets"].as_array().unwrap().iter().map(|t| t["layout"].as_str().unwrap()).collect();
     assert_eq!(layouts, ["shared", "shared-wide", "separate"]);
     let ratio = v["targets"][0]["istar_over_goal"].as_f64().unwrap();

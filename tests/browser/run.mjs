@@ -96,6 +96,33 @@ const TESTS = {
     } finally { await b.close(); }
   },
 
+  async run_to_end_during_a_query(server) {
+    // "Run to end" pressed twice while a policy query is running (WebGPU on SwiftShader takes
+    // seconds a query) must neither spin nor start a second run, and pause must stop it.
+    const b = await launch({ webgpu: true });
+    try {
+      const { page, problems } = await open(b.ctx, `${server.url}/index.html?task=place&lid=closed&seed=${SEED}&method=istar&compare=`);
+      await waitReady(page);
+      await page.click('#play');
+      await page.waitForFunction(() => window.istar.panels[0].player.inflight !== null, null, { timeout: 60000 });
+      await page.click('#run');
+      await page.click('#run');
+      const answers = (ms) => Promise.race([page.evaluate(() => true), new Promise((r) => setTimeout(() => r(false), ms))]);
+      check(await answers(10000), 'the page stopped answering after "run to end" was pressed during a query');
+      const one = await page.evaluate(() => { const p = window.istar.panels[0].player; return p.run !== null && p.runToEnd() === p.run; });
+      check(one, 'pressing "run to end" again while it runs must not start a second run');
+      await page.click('#pause');
+      await page.waitForFunction(() => window.istar.panels[0].player.run === null, null, { timeout: 120000 });
+      const after = await page.evaluate(() => { const p = window.istar.panels[0].player; return { done: p.episode.done(), queries: p.reports.length, playing: p.playing }; });
+      check(!after.done && !after.playing, `pause must stop "run to end" before the episode ends: ${JSON.stringify(after)}`);
+      check(await answers(5000), 'the page must answer after the run stopped');
+      await page.click('#step');
+      await page.waitForFunction((n) => window.istar.panels[0].player.reports.length > n, after.queries, { timeout: 120000 });
+      check(problems.length === 0, `page errors: ${problems.join(' | ')}`);
+      return { queries_before_pause: after.queries };
+    } finally { await b.close(); }
+  },
+
   async widgets(server) {
     const b = await launch({ webgpu: true });
     try {

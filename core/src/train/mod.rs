@@ -350,23 +350,86 @@ pub fn optimizer(cfg: &TrainConfig) -> ModuleOptimizer {
     AdamConfig::new().with_grad_clipping(Some(GradientClippingConfig::Norm(cfg.grad_clip))).init()
 }
 
-/// One optimizer step at learning rate `lr`: forward with the losses, backward, Adam. Returns
-/// the updated model, the graph state for the next step (detached: truncated BPTT) and the
-/// losses as numbers.
-pub fn train_step(
-    model: IstarModel,
-    optim: &mut ModuleOptimizer,
-    lr: f64,
-    inputs: &[StepInput],
-    state: Option<GraphState>,
-    subtasks: Option<&[Vec<PromptToken>]>,
-    targets: &[StepTarget],
-) -> Result<(IstarModel, Option<GraphState>, metrics::StepLosses), ModelError> {
-    let (out, losses) = model.forward_train(inputs, state, subtasks, targets)?;
-    let next = out.state.map(GraphState::detach);
-    let rec = metrics::StepLosses::read(&losses);
-    let grads = GradientsParams::from_grads(losses.total.backward(), &model);
-    Ok((optim.step(lr, model, grads), next, rec))
+/// One slice of a training window: the current query of every lane, and which lanes start
+/// an episode at it (their graph state is reset to h_0 = 0, a_0 = 0 first).
+#[derive(Clone, Debug, Default)]
+pub struct WindowSlice {
+    pub inputs: Vec<StepInput>,
+    pub subtasks: Vec<Vec<PromptToken>>,
+    pub targets: Vec<StepTarget>,
+    pub fresh: Vec<bool>,
+}
+
+impl WindowSlice {
+    pub fn with_capacity(lanes: usize) -> Self {
+        Self {
+            inputs: Vec::with_capacity(lanes),
+            subtasks: Vec::with_capacity(lanes),
+            targets: Vec::with_capacity(lanes),
+            fresh: Vec::new(),
+        }
+    }
+
+    /// Adds one lane's query.
+    pub fn push(&mut self, s: &crate::data::demos::Sample) {
+        self.inputs.push(s.input.clone());
+        self.subtasks.push(s.subtasks.clone());
+        self.targets.push(s.target());
+    }
+}
+
+/// The loss of one training window of `slices.len()` (`bptt`) slices: the mean over the
+/// slices of each slice's mean loss, and the graph state after the last one (still attached:
+/// the caller detaches it after the step, which cuts the gradient between windows).
+///
+/// A `stateful` method (a pre-action module with memory) runs the slices in turn, carrying
+/// eq. 3's state. A stateless one sees the window as one batch of `lanes · bptt` samples: the
+/// same loss (the mean over equal slices), in one forward pass instead of `bptt` small ones.
+/// With probability `p_teacher` a sample's policy reads its true subprompt (scheduled
+/// sampling); `acc` gets each forward pass's losses.
+#[allow(clippy::too_many_arguments)]
+pub fn window_loss(
+    model: &IstarModel,
+    stateful: bool,
+    slices: Vec<WindowSlice>,
+    mut states: Option<GraphState>,
+    p_teacher: f64,
+    mix_rng: &mut ChaCha8Rng,
+    acc: &mut metrics::Accumulator,
+    dev: &Device,
+) -> Result<(Tensor<1>, Option<GraphState>), ModelError> {
+    let bptt = slices.len();
+    let d = model.cfg.d_model;
+    let batches = if stateful {
+        slices
+    } else {
+        let mut all = WindowSlice::with_capacity(slices.iter().map(|s| s.inputs.len()).sum());
+        for s in slices {
+            all.inputs.extend(s.inputs);
+            all.subtasks.extend(s.subtasks);
+            all.targets.extend(s.targets);
+        }
+        vec![all]
+    };
+    let mut window: Option<Tensor<1>> = None;
+    for s in batches {
+        let state = if stateful { states.take().map(|st| reset_fresh(st, &s.fresh, d, dev)) } else { None };
+        let subs = (model.cfg.method == Method::Subs).then_some(s.subtasks.as_slice());
+        let n = s.inputs.len();
+        let mix: Vec<bool> = (0..n).map(|_| p_teacher > 0.0 && mix_rng.random_bool(p_teacher)).collect();
+        let (out, losses) = model.forward_train_mixed(&s.inputs, state, subs, &s.targets, Some(&mix))?;
+        acc.add(&metrics::StepLosses::read(&losses), n);
+        states = out.state;
+        // Stateful: the window's sum of slice means, divided by `bptt` below; stateless: the
+        // whole window's mean, multiplied by `bptt` here to match.
+        let total = if stateful { losses.total } else { losses.total.mul_scalar(bptt as f32) };
+        window = Some(match window {
+            Some(w) => w + total,
+            None => total,
+        });
+    }
+    let window = window.ok_or(ModelError::EmptyBatch)?;
+    Ok((window.div_scalar(bptt as f32), states))
 }
 
 /// A carried graph state with the lanes that start an episode (`fresh`) reset to h_0 = 0,
@@ -533,47 +596,20 @@ impl<'a> Trainer<'a> {
         let mut acc = metrics::Accumulator::default();
         let stateful = cfg.method.has_pre_action() && mcfg.memory;
         let b = cfg.lanes;
-        let d = mcfg.d_model;
         while progress.step < last {
             let step = progress.step;
             let lr = cfg.lr_at(step);
             let p_teacher = cfg.teacher_prob(step);
             let mut mix_rng = ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_mul(0x2545_f491_4f6c_dd1d) ^ step as u64 ^ 0x5c4e_d5a3);
-            let mut window: Option<Tensor<1>> = None;
-            // A method without a recurrent state sees the window's `bptt` slices as one batch of
-            // `lanes · bptt` samples: the same loss (the mean over equal slices), in one forward
-            // pass instead of `bptt` small ones.
-            let (mut inputs, mut targets, mut subtasks) = (Vec::new(), Vec::new(), Vec::new());
-            for slice in 0..cfg.bptt {
-                // The batch: the current query of every lane.
-                if stateful {
-                    (inputs, targets, subtasks) = (Vec::with_capacity(b), Vec::with_capacity(b), Vec::with_capacity(b));
-                }
+            // The window: the current query of every lane, `bptt` times, advancing the lanes.
+            let mut slices = Vec::with_capacity(cfg.bptt);
+            for _ in 0..cfg.bptt {
+                let mut slice = WindowSlice { fresh: progress.fresh.clone(), ..WindowSlice::with_capacity(b) };
                 for lane in &progress.lanes {
                     let (a, _) = self.data.episodes[lane.episode];
-                    let s = &self.data.samples[a + lane.query];
-                    inputs.push(s.input.clone());
-                    subtasks.push(s.subtasks.clone());
-                    targets.push(s.target());
+                    slice.push(&self.data.samples[a + lane.query]);
                 }
-                if stateful || slice + 1 == cfg.bptt {
-                    // Lanes that start an episode begin from h_0 = 0, a_0 = 0.
-                    let state = if stateful { states.take().map(|st| reset_fresh(st, &progress.fresh, d, &dev)) } else { None };
-                    let subs = (cfg.method == Method::Subs).then_some(subtasks.as_slice());
-                    let n = inputs.len();
-                    let mix: Vec<bool> = (0..n).map(|_| p_teacher > 0.0 && mix_rng.random_bool(p_teacher)).collect();
-                    let (out, losses) = model.forward_train_mixed(&inputs, state, subs, &targets, Some(&mix))?;
-                    acc.add(&metrics::StepLosses::read(&losses), n);
-                    states = out.state;
-                    // Stateful: the window's sum of slice means, divided by `bptt` below; stateless:
-                    // the whole window's mean, multiplied by `bptt` here to match.
-                    let total = if stateful { losses.total } else { losses.total.mul_scalar(cfg.bptt as f32) };
-                    window = Some(match window {
-                        Some(w) => w + total,
-                        None => total,
-                    });
-                }
-                // Advance the lanes.
+                slices.push(slice);
                 for (i, lane) in progress.lanes.iter_mut().enumerate() {
                     let (a, e) = self.data.episodes[lane.episode];
                     lane.query += 1;
@@ -590,7 +626,8 @@ impl<'a> Trainer<'a> {
                     }
                 }
             }
-            let loss = window.expect("bptt >= 1").div_scalar(cfg.bptt as f32);
+            let (loss, next) = window_loss(&model, stateful, slices, states.take(), p_teacher, &mut mix_rng, &mut acc, &dev)?;
+            states = next;
             let grads = GradientsParams::from_grads(loss.backward(), &model);
             model = optim.step(lr, model, grads);
             // Truncated backpropagation through time: the gradient is cut between windows.

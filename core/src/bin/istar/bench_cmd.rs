@@ -178,7 +178,10 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
     let mut other = vec![Vec::new(); k];
     let mut stages: Vec<BTreeMap<Stage, Vec<f64>>> = vec![BTreeMap::new(); k];
     let (mut trimmed, mut padded) = (vec![Vec::new(); k], vec![Vec::new(); k]);
-    let (mut batch_ms, mut train_ms) = (vec![Vec::new(); k], vec![Vec::new(); k]);
+    let (mut batch_ms, mut train_ms, mut window_ms) = (vec![Vec::new(); k], vec![Vec::new(); k], vec![Vec::new(); k]);
+    let mut window_phases: Vec<Vec<bench::StepPhases>> = vec![Vec::new(); k];
+    // The recipe's step: `lanes` episodes side by side, `bptt` queries each (`istar train`).
+    let recipe = TrainConfig::new(Method::Istar, ModelSize::Small, a.seed);
     for _ in 0..a.runs {
         let times = bench::time_queries(&mut policies, &traj, a.warmup, a.queries).map_err(|e| e.to_string())?;
         for (i, t) in times.iter().enumerate() {
@@ -204,8 +207,12 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
             let b = bench::time_batch(policy.model(), &batch_in, 1, a.batch_reps).map_err(|e| format!("{label}: {e}"))?;
             batch_ms[i].push(median(&b));
             if let Some(d) = &data {
-                let mut step = bench::TrainStep::new(method, size, a.seed, Layout::of(cfg), d, a.train_batch)?;
+                let mut step = bench::TrainStep::new(method, size, a.seed, Layout::of(cfg), d, a.train_batch, 1)?;
                 train_ms[i].push(median(&bench::time_train_steps(&mut step, 1, a.train_steps)?));
+                let mut window = bench::TrainStep::new(method, size, a.seed, Layout::of(cfg), d, recipe.lanes, recipe.bptt)?;
+                let (total, phases) = bench::time_train_phases(&mut window, 1, a.train_steps)?;
+                window_ms[i].push(median(&total));
+                window_phases[i].push(phases);
             }
         }
     }
@@ -228,6 +235,21 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
             })),
             "batch": { "size": a.batch, "ms_per_batch": per_batch, "queries_per_s": a.batch as f64 * 1e3 / per_batch, "runs_ms": batch_ms[i] },
             "train_step": (!train_ms[i].is_empty()).then(|| json!({ "batch": a.train_batch, "median_ms": median(&train_ms[i]), "runs_ms": train_ms[i] })),
+            "train_recipe_step": (!window_ms[i].is_empty()).then(|| {
+                let ms = median(&window_ms[i]);
+                let samples = recipe.lanes * recipe.bptt;
+                json!({
+                    "lanes": recipe.lanes, "bptt": recipe.bptt, "samples": samples,
+                    "slices_in_turn": method.has_pre_action() && policy.model().cfg.memory,
+                    "median_ms": ms, "steps_per_s": 1e3 / ms, "samples_per_s": samples as f64 * 1e3 / ms,
+                    "runs_ms": window_ms[i],
+                    "phases_ms": {
+                        "forward": median(&window_phases[i].iter().map(|p| p.forward_ms).collect::<Vec<_>>()),
+                        "backward": median(&window_phases[i].iter().map(|p| p.backward_ms).collect::<Vec<_>>()),
+                        "gradients_and_adam": median(&window_phases[i].iter().map(|p| p.optimizer_ms).collect::<Vec<_>>()),
+                    },
+                })
+            }),
         }));
     }
     // The targets: small iSTAR under 5 ms at batch 1 on one core, at most 1.3x goal.
@@ -249,6 +271,24 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
             }
         }
     }
+    // The matrix products of a training step at batch `train_batch`: rows = samples x the goal
+    // policy's tokens per sample (prompt, objects, proprio, readout) of these inputs; the
+    // layer shapes of the first size's backbone (attention projections d x d, feed-forward d x 4d
+    // and 4d x d), in the three forms a step computes.
+    let matmul = if a.no_train {
+        None
+    } else {
+        let (d, ff) = { let c = TrainConfig::new(Method::Goal, sizes[0], 0).model_config(); (c.d_model, c.d_ff) };
+        let rows = a.train_batch * (goal_tokens + traj.observations[0].overhead.len() + 2);
+        let mut out = Vec::new();
+        for (k, n, what) in [(d, d, "attention projection"), (d, ff, "feed-forward up"), (ff, d, "feed-forward down")] {
+            for form in [bench::MatmulForm::Nn, bench::MatmulForm::Tn, bench::MatmulForm::Nt] {
+                let runs: Vec<f64> = (0..a.runs).map(|_| bench::matmul_gflops(rows, k, n, form, 20)).collect();
+                out.push(json!({ "layer": what, "m": rows, "k": k, "n": n, "form": form, "gflops": median(&runs), "runs_gflops": runs }));
+            }
+        }
+        Some(out)
+    };
     let sim = if a.no_sim {
         None
     } else {
@@ -283,7 +323,7 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
         "queries_per_run": a.queries, "warmup": a.warmup, "seed": a.seed,
         "inputs": format!("observations of the expert's episode on place-lid-closed seed {INPUT_SEED}"),
         "input_tokens": { "goal_prompt": goal_tokens, "objects": traj.observations[0].overhead.len(), "queries_in_episode": traj.observations.len() },
-        "models": rows, "targets": targets, "simulator": sim,
+        "models": rows, "targets": targets, "matmul": matmul, "simulator": sim,
     });
     if !a.json {
         print_table(&doc);
@@ -318,20 +358,22 @@ fn print_table(doc: &Value) {
     );
     println!();
     println!(
-        "{:<17} {:>9} {:>9} {:>9} {:>14} {:>13}",
-        "model", "params", "p50 ms", "p99 ms", "batch q/s", "train step ms"
+        "{:<17} {:>9} {:>9} {:>9} {:>14} {:>13} {:>16}",
+        "model", "params", "p50 ms", "p99 ms", "batch q/s", "train step ms", "recipe steps/s"
     );
     let rows = doc["models"].as_array().cloned().unwrap_or_default();
     for r in &rows {
         let train = r["train_step"]["median_ms"].as_f64().map(|v| format!("{v:.1}")).unwrap_or_else(|| "-".into());
+        let recipe = r["train_recipe_step"]["steps_per_s"].as_f64().map(|v| format!("{v:.2}")).unwrap_or_else(|| "-".into());
         println!(
-            "{:<17} {:>9} {:>9.2} {:>9.2} {:>14.0} {:>13}",
+            "{:<17} {:>9} {:>9.2} {:>9.2} {:>14.0} {:>13} {:>16}",
             row_label(r),
             r["params"],
             f(&r["query_batch1"]["p50_ms"]),
             f(&r["query_batch1"]["p99_ms"]),
             f(&r["batch"]["queries_per_s"]),
-            train
+            train,
+            recipe
         );
     }
     println!();
@@ -360,6 +402,30 @@ fn print_table(doc: &Value) {
             f(&p["scene_objects_ms"]),
             f(&p["all_slots_padded_ms"])
         );
+    }
+    if rows.iter().any(|r| !r["train_recipe_step"].is_null()) {
+        println!();
+        println!("training step of the recipe (lanes x bptt samples; ms): forward, backward, gradients + Adam; samples/s");
+        for r in rows.iter().filter(|r| !r["train_recipe_step"].is_null()) {
+            let w = &r["train_recipe_step"];
+            println!(
+                "{:<17} {}x{} {:>9.1} {:>9.1} {:>9.1} {:>9.0}",
+                row_label(r),
+                w["lanes"],
+                w["bptt"],
+                f(&w["phases_ms"]["forward"]),
+                f(&w["phases_ms"]["backward"]),
+                f(&w["phases_ms"]["gradients_and_adam"]),
+                f(&w["samples_per_s"])
+            );
+        }
+    }
+    if let Some(mm) = doc["matmul"].as_array() {
+        println!();
+        println!("matrix products of a training step (GFLOP/s): nn = X.W (forward), tn = Xt.G (weight gradient), nt = G.Wt (input gradient)");
+        for m in mm {
+            println!("{:<21} {:>5} x {:>4} x {:>4} {:>3} {:>8.1}", m["layer"].as_str().unwrap_or(""), m["m"], m["k"], m["n"], m["form"].as_str().unwrap_or(""), f(&m["gflops"]));
+        }
     }
     for t in doc["targets"].as_array().cloned().unwrap_or_default() {
         let ratio = t["istar_over_goal"].as_f64();

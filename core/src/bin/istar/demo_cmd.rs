@@ -156,9 +156,12 @@ fn percent_decode(s: &str) -> String {
     let mut out = Vec::with_capacity(b.len());
     let mut i = 0;
     while i < b.len() {
+        // Two hex digits read as bytes: slicing the `&str` there would split a multi-byte
+        // character after a lone '%' ("%a\u{e9}") and panic.
+        let hex = |c: u8| (c as char).to_digit(16);
         if b[i] == b'%' && i + 2 < b.len() {
-            if let Ok(v) = u8::from_str_radix(&s[i + 1..i + 3], 16) {
-                out.push(v);
+            if let (Some(hi), Some(lo)) = (hex(b[i + 1]), hex(b[i + 2])) {
+                out.push((hi * 16 + lo) as u8);
                 i += 3;
                 continue;
             }
@@ -171,7 +174,17 @@ fn percent_decode(s: &str) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::precompressed;
+    use super::{percent_decode, precompressed};
+
+    #[test]
+    fn percent_decoding_reads_escapes_and_leaves_the_rest_without_panicking() {
+        assert_eq!(percent_decode("a%20b%2Fc"), "a b/c");
+        assert_eq!(percent_decode("%zz%4"), "%zz%4");
+        // A lone '%' before a multi-byte character (this panicked the connection's thread).
+        assert_eq!(percent_decode("%a\u{e9}"), "%a\u{e9}");
+        assert_eq!(percent_decode("%\u{e9}x"), "%\u{e9}x");
+        assert_eq!(percent_decode("%C3%A9"), "\u{e9}");
+    }
 
     #[test]
     fn the_smallest_accepted_precompressed_copy_is_served() {
