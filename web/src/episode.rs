@@ -206,6 +206,8 @@ impl Inner {
             settle_ticks: defaults.settle_ticks,
             // A learned policy has no stop signal of its own: stop when the goal holds.
             stop_on_success: o.stop_on_success.unwrap_or(is_model),
+            // The page executes whole chunks (its tick machine queries when one ends).
+            ..defaults
         };
         let monitor = Monitor::new(&world);
         let colliders = drawn_colliders(&world);
