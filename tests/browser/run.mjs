@@ -116,10 +116,17 @@ const TESTS = {
       const after = await page.evaluate(() => { const p = window.istar.panels[0].player; return { done: p.episode.done(), queries: p.reports.length, playing: p.playing }; });
       check(!after.done && !after.playing, `pause must stop "run to end" before the episode ends: ${JSON.stringify(after)}`);
       check(await answers(5000), 'the page must answer after the run stopped');
-      await page.click('#step');
-      await page.waitForFunction((n) => window.istar.panels[0].player.reports.length > n, after.queries, { timeout: 120000 });
+      // Stepping goes on from there: the first step finishes the chunk the run left, the next
+      // one queries the policy again.
+      const steps = await page.evaluate(async () => {
+        const p = window.istar.panels[0].player;
+        await p.step();
+        await p.step();
+        return p.reports.length;
+      });
+      check(steps > after.queries, `stepping after the run stopped must query again: ${after.queries} queries before, ${steps} after`);
       check(problems.length === 0, `page errors: ${problems.join(' | ')}`);
-      return { queries_before_pause: after.queries };
+      return { queries_before_pause: after.queries, queries_after_two_steps: steps };
     } finally { await b.close(); }
   },
 

@@ -5,6 +5,17 @@ use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::path::{Component, Path, PathBuf};
 use std::process::Command;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+/// The most a request's line and headers may take together, and how many header lines.
+const MAX_HEAD: u64 = 16 * 1024;
+const MAX_HEADER_LINES: usize = 100;
+/// How long a client may take to send its request; a silent one is dropped after it.
+const READ_TIMEOUT: Duration = Duration::from_secs(10);
+/// Connections served at once; more are answered 503 and closed.
+const MAX_CONNECTIONS: usize = 64;
 
 #[derive(Args)]
 pub struct DemoArgs {
@@ -49,11 +60,19 @@ pub fn demo(a: DemoArgs) -> Result<(), String> {
     println!("  the demo page:        http://{local}/index.html");
     println!("  two embedded widgets: http://{local}/embed.html");
     std::io::stdout().flush().ok();
+    let open = Arc::new(AtomicUsize::new(0));
     for stream in listener.incoming() {
-        let Ok(stream) = stream else { continue };
-        let root = root.clone();
+        let Ok(mut stream) = stream else { continue };
+        if open.fetch_add(1, Ordering::SeqCst) >= MAX_CONNECTIONS {
+            open.fetch_sub(1, Ordering::SeqCst);
+            let _ = stream.set_write_timeout(Some(Duration::from_secs(1)));
+            let _ = respond(&mut stream, "503 Service Unavailable", "text/plain", &[], b"too many connections\n", false);
+            continue;
+        }
+        let (root, open) = (root.clone(), open.clone());
         std::thread::spawn(move || {
-            let _ = serve(stream, &root);
+            let _ = serve(stream, &root, READ_TIMEOUT);
+            open.fetch_sub(1, Ordering::SeqCst);
         });
     }
     Ok(())
@@ -87,14 +106,34 @@ pub fn resolve(root: &Path, url_path: &str) -> Option<PathBuf> {
     p.is_file().then_some(p)
 }
 
-fn serve(mut stream: TcpStream, root: &Path) -> std::io::Result<()> {
-    let mut reader = BufReader::new(stream.try_clone()?);
+/// Answers one request. The request's line and headers are bounded ([`MAX_HEAD`],
+/// [`MAX_HEADER_LINES`]: 431 beyond them), and a client that sends nothing for `read_timeout`
+/// is dropped.
+fn serve(mut stream: TcpStream, root: &Path, read_timeout: Duration) -> std::io::Result<()> {
+    stream.set_read_timeout(Some(read_timeout))?;
+    stream.set_write_timeout(Some(Duration::from_secs(30)))?;
+    let mut reader = BufReader::new(stream.try_clone()?).take(MAX_HEAD);
     let mut line = String::new();
-    reader.read_line(&mut line)?;
+    if reader.read_line(&mut line)? == 0 {
+        return Ok(());
+    }
+    // The answer, then the rest of what the client sends is read and dropped (a bounded
+    // amount): closing with unread input would reset the connection before the answer arrives.
+    let too_large = |s: &mut TcpStream| {
+        respond(s, "431 Request Header Fields Too Large", "text/plain", &[], b"request head too large\n", false)?;
+        s.shutdown(std::net::Shutdown::Write)?;
+        std::io::copy(&mut Read::by_ref(s).take(1 << 20), &mut std::io::sink()).map(|_| ())
+    };
     let mut accept_encoding = String::new();
+    let mut lines = 0;
     loop {
         let mut h = String::new();
-        if reader.read_line(&mut h)? == 0 || h == "\r\n" || h == "\n" {
+        let n = reader.read_line(&mut h)?;
+        if reader.limit() == 0 || lines == MAX_HEADER_LINES {
+            return too_large(&mut stream);
+        }
+        lines += 1;
+        if n == 0 || h == "\r\n" || h == "\n" {
             break;
         }
         let lower = h.to_ascii_lowercase();
@@ -174,7 +213,42 @@ fn percent_decode(s: &str) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::{percent_decode, precompressed};
+    use super::{percent_decode, precompressed, serve};
+    use std::io::{Read, Write};
+    use std::net::{TcpListener, TcpStream};
+    use std::time::{Duration, Instant};
+
+    /// What the server answers to `request` (the client then closes its side).
+    fn exchange(request: &[u8], read_timeout: Duration) -> String {
+        let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+        let addr = listener.local_addr().unwrap();
+        let server = std::thread::spawn(move || {
+            let (s, _) = listener.accept().unwrap();
+            let _ = serve(s, &std::env::temp_dir(), read_timeout);
+        });
+        let mut c = TcpStream::connect(addr).unwrap();
+        c.set_read_timeout(Some(Duration::from_secs(20))).unwrap();
+        let _ = c.write_all(request);
+        let mut out = Vec::new();
+        let _ = c.read_to_end(&mut out);
+        drop(c);
+        server.join().unwrap();
+        String::from_utf8_lossy(&out).into_owned()
+    }
+
+    #[test]
+    fn oversized_request_heads_are_refused_and_silent_clients_dropped() {
+        let long = format!("GET / HTTP/1.1\r\nX-Long: {}\r\n\r\n", "a".repeat(20_000));
+        assert!(exchange(long.as_bytes(), Duration::from_secs(5)).starts_with("HTTP/1.1 431"));
+        let many: String = std::iter::once("GET / HTTP/1.1\r\n".to_string()).chain((0..200).map(|i| format!("X-{i}: 1\r\n"))).collect::<String>() + "\r\n";
+        assert!(exchange(many.as_bytes(), Duration::from_secs(5)).starts_with("HTTP/1.1 431"));
+        // A request that never ends is dropped after the read timeout, without an answer.
+        let t = Instant::now();
+        assert_eq!(exchange(b"GET / HTTP/1.1\r\nHost: x\r\n", Duration::from_millis(300)), "");
+        assert!(t.elapsed() < Duration::from_secs(10));
+        // A plain request still gets its answer.
+        assert!(exchange(b"GET /no-such-file HTTP/1.1\r\n\r\n", Duration::from_secs(5)).starts_with("HTTP/1.1 404"));
+    }
 
     #[test]
     fn percent_decoding_reads_escapes_and_leaves_the_rest_without_panicking() {
