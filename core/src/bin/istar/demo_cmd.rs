@@ -129,12 +129,15 @@ fn serve(mut stream: TcpStream, root: &Path, read_timeout: Duration) -> std::io:
     loop {
         let mut h = String::new();
         let n = reader.read_line(&mut h)?;
-        if reader.limit() == 0 || lines == MAX_HEADER_LINES {
+        if reader.limit() == 0 {
             return too_large(&mut stream);
         }
-        lines += 1;
         if n == 0 || h == "\r\n" || h == "\n" {
             break;
+        }
+        lines += 1;
+        if lines > MAX_HEADER_LINES {
+            return too_large(&mut stream);
         }
         let lower = h.to_ascii_lowercase();
         if let Some(v) = lower.strip_prefix("accept-encoding:") {
@@ -242,6 +245,8 @@ mod tests {
         assert!(exchange(long.as_bytes(), Duration::from_secs(5)).starts_with("HTTP/1.1 431"));
         let many: String = std::iter::once("GET / HTTP/1.1\r\n".to_string()).chain((0..200).map(|i| format!("X-{i}: 1\r\n"))).collect::<String>() + "\r\n";
         assert!(exchange(many.as_bytes(), Duration::from_secs(5)).starts_with("HTTP/1.1 431"));
+        let hundred: String = std::iter::once("GET /no-such-file HTTP/1.1\r\n".to_string()).chain((0..100).map(|i| format!("X-{i}: 1\r\n"))).collect::<String>() + "\r\n";
+        assert!(exchange(hundred.as_bytes(), Duration::from_secs(5)).starts_with("HTTP/1.1 404"), "100 header lines are allowed");
         // A request that never ends is dropped after the read timeout, without an answer.
         let t = Instant::now();
         assert_eq!(exchange(b"GET / HTTP/1.1\r\nHost: x\r\n", Duration::from_millis(300)), "");
