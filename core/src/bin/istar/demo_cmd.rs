@@ -103,7 +103,12 @@ pub fn resolve(root: &Path, url_path: &str) -> Option<PathBuf> {
     if p.is_dir() {
         p = p.join("index.html");
     }
-    p.is_file().then_some(p)
+    // A symbolic link inside `root` that leads out of it is refused too.
+    let inside = match (p.canonicalize(), root.canonicalize()) {
+        (Ok(file), Ok(root)) => file.starts_with(root),
+        _ => false,
+    };
+    (inside && p.is_file()).then_some(p)
 }
 
 /// Answers one request. The request's line and headers are bounded ([`MAX_HEAD`],
@@ -237,6 +242,28 @@ mod tests {
         drop(c);
         server.join().unwrap();
         String::from_utf8_lossy(&out).into_owned()
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn paths_that_leave_the_served_folder_are_refused_symbolic_links_included() {
+        use super::resolve;
+        let base = std::env::temp_dir().join(format!("istar-demo-resolve-{}", std::process::id()));
+        let (root, outside) = (base.join("www"), base.join("secret.txt"));
+        std::fs::create_dir_all(root.join("sub")).unwrap();
+        std::fs::write(root.join("index.html"), "page").unwrap();
+        std::fs::write(root.join("sub/a.js"), "js").unwrap();
+        std::fs::write(&outside, "secret").unwrap();
+        std::os::unix::fs::symlink(&outside, root.join("link.txt")).unwrap();
+        std::os::unix::fs::symlink(&base, root.join("up")).unwrap();
+        std::os::unix::fs::symlink(root.join("sub/a.js"), root.join("inner.js")).unwrap();
+        assert_eq!(resolve(&root, "/"), Some(root.join("index.html")));
+        assert_eq!(resolve(&root, "/sub/a.js?v=1"), Some(root.join("sub/a.js")));
+        assert_eq!(resolve(&root, "/inner.js"), Some(root.join("inner.js")), "a link that stays inside is served");
+        for bad in ["/../secret.txt", "/sub/../../secret.txt", "//etc/passwd", "/link.txt", "/up/secret.txt", "/missing.js"] {
+            assert_eq!(resolve(&root, bad), None, "{bad}");
+        }
+        std::fs::remove_dir_all(&base).unwrap();
     }
 
     #[test]
