@@ -133,8 +133,10 @@ async function main() {
   const b = rt.backend;
   $('backend').textContent = b.backend === 'webgpu' ? 'model on WebGPU' : 'model on the CPU';
   $('backend').className = `badge ${b.backend}`;
-  $('backend-reason').textContent = `${b.reason} · wasm ready in ${rt.wasmMs.toFixed(0)} ms`;
-  if (b.backend !== 'webgpu' && prefer !== 'cpu') say(`WebGPU is not in use: ${b.reason}`, 'info', 'backend');
+  // The reason is said once: in the messages when WebGPU was wanted and is not in use.
+  const fellBack = b.backend !== 'webgpu' && prefer !== 'cpu';
+  $('backend-reason').textContent = `${fellBack ? '' : `${b.reason} · `}wasm ready in ${rt.wasmMs.toFixed(0)} ms`;
+  if (fellBack) say(`WebGPU is not in use: ${b.reason}`, 'info', 'backend');
   for (const e of rt.errors) say(`${e.message} — the other methods keep working`, 'error', e.what);
   $('vocab').textContent = `words the models know: ${rt.wasm.vocabulary().join(' ')} (objects: "the <colour> <shape>", "the container", "the lid")`;
   setMethods(rt);

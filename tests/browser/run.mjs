@@ -217,7 +217,11 @@ const TESTS = {
       const backend = await page.evaluate(() => window.istar.rt.backend);
       check(backend.backend === 'cpu', `without an adapter the CPU runs the model, got ${backend.backend}`);
       const msg = await page.textContent('#messages');
-      check(/WebGPU is not in use/.test(msg), `the reason is shown; messages: "${msg}"`);
+      check(/WebGPU is not in use: no WebGPU adapter is available/.test(msg), `the reason is shown; messages: "${msg}"`);
+      // In one short sentence, once on the page, not as wgpu's raw error.
+      const text = await page.evaluate(() => document.body.innerText);
+      check(text.split(backend.reason).length === 2, `the reason "${backend.reason}" must appear once on the page`);
+      check(!/WgpuDevice|DefaultDevice/.test(text), 'the raw wgpu error must not be shown');
       await page.click('#step');
       await page.waitForFunction(() => window.istar.panels[0].player.reports.length > 0, null, { timeout: 120000 });
       await page.screenshot({ path: path.join(ART, 'no-adapter.png'), fullPage: true });

@@ -186,7 +186,13 @@ async fn init_gpu(gpu_in_browser: bool) -> (Option<Device>, String) {
                 Err(e) => (None, format!("WebGPU failed a test computation ({e:?}): running on the CPU")),
             }
         }
-        Err(e) => (None, format!("WebGPU did not initialise ({e}): running on the CPU")),
+        Err(e) => {
+            // One short sentence for the page; wgpu's own message goes to the console.
+            let raw = e.to_string();
+            web_sys::console::warn_1(&JsValue::from_str(&format!("WebGPU did not initialise: {raw}")));
+            let why = if raw.to_ascii_lowercase().contains("adapter") { "no WebGPU adapter is available" } else { "WebGPU did not start" };
+            (None, format!("{why}: running on the CPU"))
+        }
     }
 }
 
