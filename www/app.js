@@ -152,16 +152,18 @@ async function main() {
   $('speed').onchange = () => state.panels.forEach((p) => { p.player.speed = Number($('speed').value); });
   state.panels.forEach((p) => { p.player.speed = Number($('speed').value); });
 
-  let last = performance.now(), frames = 0, fpsT = last;
+  let last = performance.now(), frames = 0, fpsT = last, drew = false;
   const loop = (t) => {
     const dt = Math.min(0.25, (t - last) / 1000);
     last = t;
     for (const p of state.panels) {
       p.player.speed = Number($('speed').value);
       p.player.advance(dt);
-      p.player.view.render();
+      drew = p.player.view.renderIfDirty() || drew;
     }
-    frames += 1;
+    // Frames drawn: nothing is drawn while nothing moves (paused, or waiting on a query).
+    if (drew) frames += 1;
+    drew = false;
     if (t - fpsT > 1000) {
       state.fps = (1000 * frames) / (t - fpsT);
       frames = 0; fpsT = t;

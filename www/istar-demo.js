@@ -103,7 +103,7 @@ class IstarDemo extends HTMLElement {
       this.player.speed = Number(this.getAttribute('speed') ?? 1);
       this.player.advance(Math.min(0.25, (t - last) / 1000));
       last = t;
-      this.player.view.render();
+      this.player.view.renderIfDirty();
       requestAnimationFrame(loop);
     };
     requestAnimationFrame(loop);

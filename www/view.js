@@ -34,6 +34,9 @@ export class TableView {
     this.armMeshes = [];
     this.armMaterial = new THREE.MeshStandardMaterial({ color: 0xaab4c3, metalness: 0.3, roughness: 0.5 });
     this.dragging = null;
+    // Drawn only when something changed (a frame, the scene, the camera, the size).
+    this.dirty = true;
+    this.draws = 0;
     const el = this.renderer.domElement;
     el.addEventListener('pointerdown', (e) => { this.dragging = [e.clientX, e.clientY]; el.setPointerCapture(e.pointerId); });
     el.addEventListener('pointerup', () => { this.dragging = null; });
@@ -65,6 +68,7 @@ export class TableView {
   }
 
   resize(width, height) {
+    this.dirty = true;
     this.renderer.setSize(width, height);
     this.camera.aspect = width / height;
     this.camera.updateProjectionMatrix();
@@ -72,6 +76,7 @@ export class TableView {
 
   /** Builds the meshes of a scene (from `episode.scene()`). */
   setScene(info) {
+    this.dirty = true;
     for (const m of [...this.parts, ...this.armMeshes]) {
       this.scene.remove(m);
       m.geometry.dispose();
@@ -110,6 +115,7 @@ export class TableView {
 
   /** Poses every part and the arm (from `episode.tick()` / `episode.frame()`). */
   setFrame(f) {
+    this.dirty = true;
     const P = f.poses;
     for (let i = 0; i < this.parts.length; i++) {
       const m = this.parts[i];
@@ -146,5 +152,14 @@ export class TableView {
 
   render() {
     this.renderer.render(this.scene, this.camera);
+    this.dirty = false;
+    this.draws += 1;
+  }
+
+  /** Draws if anything changed since the last draw; whether it drew. */
+  renderIfDirty() {
+    if (!this.dirty) return false;
+    this.render();
+    return true;
   }
 }

@@ -96,6 +96,27 @@ const TESTS = {
     } finally { await b.close(); }
   },
 
+  async idle_page_draws_nothing(server) {
+    // Nothing is drawn while nothing moves; playing draws again.
+    const b = await launch({ webgpu: false });
+    try {
+      const { page, problems } = await open(b.ctx, `${server.url}/index.html?task=place&lid=closed&seed=${SEED}&method=expert&compare=`);
+      await waitReady(page);
+      const draws = () => page.evaluate(() => window.istar.panels[0].player.view.draws);
+      await page.waitForTimeout(500);
+      const d0 = await draws();
+      await page.waitForTimeout(1500);
+      const d1 = await draws();
+      check(d1 === d0, `a paused page must not redraw: ${d1 - d0} draws in 1.5 s`);
+      await page.click('#play');
+      await page.waitForTimeout(1500);
+      const d2 = await draws();
+      check(d2 >= d1 + 3, `a playing page must draw: ${d2 - d1} draws in 1.5 s`);
+      check(problems.length === 0, `page errors: ${problems.join(' | ')}`);
+      return { paused_draws: d1 - d0, playing_draws: d2 - d1 };
+    } finally { await b.close(); }
+  },
+
   async run_to_end_during_a_query(server) {
     // "Run to end" pressed twice while a policy query is running (WebGPU on SwiftShader takes
     // seconds a query) must neither spin nor start a second run, and pause must stop it.
