@@ -117,6 +117,24 @@ const TESTS = {
     } finally { await b.close(); }
   },
 
+  async narrow_window(server) {
+    // A phone-sized window: the page fits its width (no sideways scrolling).
+    const b = await launch({ webgpu: false });
+    try {
+      const { page, problems } = await open(b.ctx, 'about:blank');
+      await page.setViewportSize({ width: 390, height: 844 });
+      await page.goto(`${server.url}/index.html?task=place&lid=closed&seed=${SEED}&method=expert&compare=goal`);
+      await waitReady(page);
+      await page.click('#step');
+      await page.waitForFunction(() => window.istar.panels.every((p) => p.player.reports.length > 0), null, { timeout: 120000 });
+      const width = await page.evaluate(() => document.documentElement.scrollWidth);
+      await page.screenshot({ path: path.join(ART, 'narrow-window.png'), fullPage: true });
+      check(width <= 390, `at a 390 px window the page must not scroll sideways: it is ${width} px wide`);
+      check(problems.length === 0, `page errors: ${problems.join(' | ')}`);
+      return { scroll_width: width };
+    } finally { await b.close(); }
+  },
+
   async run_to_end_during_a_query(server) {
     // "Run to end" pressed twice while a policy query is running (WebGPU on SwiftShader takes
     // seconds a query) must neither spin nor start a second run, and pause must stop it.
