@@ -138,8 +138,9 @@ export class Player {
     this.stopRun = false;
     this.failed = null;
     if (!ep) return null;
+    // Checked before touching `ep`: a reset frees the episode this run was started on.
     const stopped = () => gen !== this.generation || this.stopRun || this.failed;
-    while (!ep.done() && !stopped()) {
+    while (!stopped() && !ep.done()) {
       if (this.inflight) {
         await this.inflight;
       } else if (ep.needsQuery()) {

@@ -135,6 +135,43 @@ const TESTS = {
     } finally { await b.close(); }
   },
 
+  async random_clicks(server) {
+    // 60 s of the controls clicked at random (a fixed seed; two views, models on the CPU): the
+    // page keeps answering, with no page error. (On SwiftShader's WebGPU a query holds the
+    // drawing thread for seconds, so clicks time out there until inference leaves that thread.)
+    const b = await launch({ webgpu: false });
+    try {
+      const { page, problems } = await open(b.ctx, `${server.url}/index.html?task=place&lid=closed&seed=${SEED}&method=istar&compare=goal`);
+      await waitReady(page);
+      let x = 20261221;
+      const rand = (n) => { x = (x * 1103515245 + 12345) % 2147483648; return x % n; };
+      const actions = [
+        ['click', '#play'], ['click', '#pause'], ['click', '#step'], ['click', '#run'], ['click', '#run'],
+        ['click', '#reset'], ['select', '#lid'], ['select', '#speed'], ['select', '#compare'], ['seed', '#seed'],
+      ];
+      const answers = (ms) => Promise.race([page.evaluate(() => true), new Promise((r) => setTimeout(() => r(false), ms))]);
+      const done = [];
+      const t0 = Date.now();
+      while (Date.now() - t0 < 60000) {
+        const [kind, sel] = actions[rand(actions.length)];
+        done.push(`${kind} ${sel} at ${((Date.now() - t0) / 1000).toFixed(1)} s`);
+        try {
+          if (kind === 'click') await page.click(sel, { timeout: 10000 });
+          else if (kind === 'select') {
+            const values = await page.$$eval(`${sel} option`, (os) => os.map((o) => o.value));
+            await page.selectOption(sel, values[rand(values.length)], { timeout: 10000 });
+          } else await page.fill(sel, String(500000 + rand(20)), { timeout: 10000 }).then(() => page.dispatchEvent(sel, 'change'));
+        } catch (e) {
+          throw new Error(`${e.message.split('\n')[0]} after: ${done.slice(-6).join(', ')}`);
+        }
+        check(await answers(10000), `the page stopped answering after: ${done.slice(-5).join(', ')}`);
+        await page.waitForTimeout(100 + rand(700));
+      }
+      check(problems.length === 0, `page errors: ${problems.join(' | ')}`);
+      return { actions: done.length };
+    } finally { await b.close(); }
+  },
+
   async run_to_end_during_a_query(server) {
     // "Run to end" pressed twice while a policy query is running (WebGPU on SwiftShader takes
     // seconds a query) must neither spin nor start a second run, and pause must stop it.
