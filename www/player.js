@@ -18,7 +18,6 @@ export class Player {
     this.episode = null;
     this.playing = false;
     this.speed = 1;
-    this.busy = false;
     this.acc = 0;
     this.last = null;
     this.reports = [];
@@ -36,7 +35,6 @@ export class Player {
     this.generation += 1;
     this.options = options;
     this.reports = [];
-    this.busy = false;
     this.inflight = null;
     this.run = null;
     this.stopRun = false;
@@ -48,6 +46,9 @@ export class Player {
     this.view.render();
     return ep;
   }
+
+  /** Whether a policy query is running. */
+  get busy() { return this.inflight !== null; }
 
   play() { this.playing = true; this.last = null; }
   /** Stops playing, and stops a "run to end" after the query it may be waiting for. */
@@ -82,7 +83,6 @@ export class Player {
   async queryOnce() {
     const ep = this.episode;
     const gen = this.generation;
-    this.busy = true;
     try {
       const report = await ep.query();
       if (gen !== this.generation) return;
@@ -95,8 +95,6 @@ export class Player {
       this.playing = false;
       this.failed = messageOf(e);
       this.hooks.onError?.(this.failed);
-    } finally {
-      if (gen === this.generation) this.busy = false;
     }
   }
 
