@@ -251,3 +251,42 @@ fn bench_refuses_unknown_methods_and_empty_runs() {
         assert!(err.starts_with("error: ") && !err.contains("panicked"), "{args:?}: {err}");
     }
 }
+
+/// `istar trace` plays one episode of the shipped goal-only weights beside the expert: one row
+/// per query with both chunks' motions, the tool's pose, the needed subtask; a bad variant,
+/// seed range or weight file is refused with a message.
+#[test]
+fn trace_shows_the_policy_beside_the_expert_at_every_query() {
+    let weights = concat!(env!("CARGO_MANIFEST_DIR"), "/../weights/goal-small.istar");
+    let out = istar(&["trace", "--weights", weights, "--variant", "open-lid", "--seed", "500000", "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON document");
+    let rows = v["rows"].as_array().unwrap();
+    assert!(!rows.is_empty());
+    assert_eq!(v["prompt"], "open the lid");
+    for (i, r) in rows.iter().enumerate() {
+        assert_eq!(r["query"].as_u64(), Some(i as u64));
+        assert_eq!(r["policy"]["translation"].as_array().unwrap().len(), 3, "{r}");
+        assert_eq!(r["expert"]["rotation"].as_array().unwrap().len(), 3, "{r}");
+        assert!(r["error"].is_null(), "{r}");
+    }
+    // The first query: the tool at home (22 cm out, 22 cm up), holding nothing, and the expert's
+    // first chunk reaching towards the lid.
+    assert_eq!(rows[0]["needed"], "open the lid");
+    assert!(rows[0]["held"].is_null());
+    let moved: f64 = rows[0]["expert"]["translation"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap().powi(2)).sum();
+    assert!(moved.sqrt() > 0.02, "{}", rows[0]);
+    let text = istar(&["trace", "--weights", weights, "--variant", "open-lid", "--seed", "500000"]);
+    let text = String::from_utf8_lossy(&text.stdout);
+    assert!(text.contains("(validation)") && text.contains("policy") && text.contains("expert"), "{text}");
+    for args in [
+        vec!["trace", "--weights", weights, "--variant", "juggle"],
+        vec!["trace", "--weights", "/nonexistent.istar", "--variant", "stack"],
+        vec!["trace", "--weights", weights, "--variant", "stack", "--execute", "0"],
+    ] {
+        let out = istar(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.starts_with("error: ") && !err.contains("panicked"), "{args:?}: {err}");
+    }
+}

@@ -36,6 +36,30 @@ pub fn paper_counts() -> Vec<(Variant, usize)> {
     Variant::ALL.iter().map(|v| (*v, v.paper_demos())).collect()
 }
 
+/// Demonstrations per variant from `istar train --demos`: `paper` ([`paper_counts`]), one
+/// number for every variant (balanced), and after either, comma-separated `VARIANT=N`
+/// overrides for single variants (`200,pour-cup-to-cup=400,pour-cup-to-container=400`).
+pub fn counts_from_spec(spec: &str) -> Result<Vec<(Variant, usize)>, String> {
+    let mut parts = spec.split(',').map(str::trim);
+    let base = parts.next().unwrap_or("");
+    let mut counts = match base {
+        "paper" => paper_counts(),
+        n => {
+            let n: usize = n.parse().map_err(|_| format!("--demos must start with 'paper' or a number, got '{n}'"))?;
+            Variant::ALL.iter().map(|v| (*v, n)).collect()
+        }
+    };
+    for part in parts {
+        let (name, n) = part.split_once('=').ok_or_else(|| format!("--demos: '{part}' is not VARIANT=N"))?;
+        let variant: Variant = name.trim().parse().map_err(|e: crate::sim::tasks::TaskError| format!("--demos: {e}"))?;
+        let n: usize = n.trim().parse().map_err(|_| format!("--demos: '{}' in '{part}' is not a number", n.trim()))?;
+        for c in counts.iter_mut().filter(|c| c.0 == variant) {
+            c.1 = n;
+        }
+    }
+    Ok(counts)
+}
+
 /// How demonstrations are collected.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct DemoConfig {
@@ -647,6 +671,30 @@ pub fn check(demo: &Demo) -> bool {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn demo_counts_take_a_base_and_per_variant_overrides() {
+        use super::counts_from_spec;
+        let c = counts_from_spec("200").unwrap();
+        assert_eq!(c.len(), Variant::ALL.len());
+        assert!(c.iter().all(|(_, n)| *n == 200));
+        let c = counts_from_spec("200, pour-cup-to-cup=400,pour-cup-to-container=0").unwrap();
+        for (v, n) in &c {
+            let want = match v {
+                Variant::PourCupToCup => 400,
+                Variant::PourCupToContainer => 0,
+                _ => 200,
+            };
+            assert_eq!(*n, want, "{v}");
+        }
+        let p = counts_from_spec("paper,stack=5").unwrap();
+        assert_eq!(p.iter().find(|c| c.0 == Variant::Stack).unwrap().1, 5);
+        assert_eq!(p.iter().find(|c| c.0 == Variant::OpenLid).unwrap().1, Variant::OpenLid.paper_demos());
+        for bad in ["", "many", "200,stack", "200,stak=3", "200,stack=-1", "200,stack=x"] {
+            let e = counts_from_spec(bad).unwrap_err();
+            assert!(e.starts_with("--demos"), "{bad}: {e}");
+        }
+    }
+
     use super::*;
 
     #[test]

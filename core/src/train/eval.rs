@@ -140,12 +140,19 @@ pub fn evaluate(weights_bytes: &[u8], cfg: &EvalConfig, progress: &(dyn Fn(usize
     results.into_inner().unwrap().into_iter().map(|r| r.unwrap_or_else(|| Err("worker failed".into()))).collect()
 }
 
-fn one(policy: &mut Scored, variant: Variant, seed: u64, extra: usize, execute: usize) -> Result<EpisodeResult, String> {
-    let spec = TaskSpec::new(variant, seed);
-    let expert = run_episode(&spec, &mut ExpertPolicy::new(), &EpisodeConfig::default(), &mut |_, _| {})
+/// The limits of an evaluated episode: a horizon of the expert's chunks on the same seed plus
+/// `extra`, stopping on success, `execute` actions per query. Also returns the expert's chunks.
+pub fn episode_config(spec: &TaskSpec, extra: usize, execute: usize) -> Result<(EpisodeConfig, usize), String> {
+    let expert = run_episode(spec, &mut ExpertPolicy::new(), &EpisodeConfig::default(), &mut |_, _| {})
         .map_err(|e| e.to_string())?;
     let cfg = EpisodeConfig { max_chunks: expert.queries.len() + extra, stop_on_success: true, execute, ..EpisodeConfig::default() };
     cfg.check()?;
+    Ok((cfg, expert.queries.len()))
+}
+
+fn one(policy: &mut Scored, variant: Variant, seed: u64, extra: usize, execute: usize) -> Result<EpisodeResult, String> {
+    let spec = TaskSpec::new(variant, seed);
+    let (cfg, expert_chunks) = episode_config(&spec, extra, execute)?;
     policy.correct = 0;
     policy.total = 0;
     let ep = run_episode(&spec, policy, &cfg, &mut |_, _| {}).map_err(|e| e.to_string())?;
@@ -156,7 +163,7 @@ fn one(policy: &mut Scored, variant: Variant, seed: u64, extra: usize, execute: 
         stages: ep.score.stages,
         redundant_opens: ep.monitor.redundant_opens,
         chunks: ep.queries.len(),
-        expert_chunks: expert.queries.len(),
+        expert_chunks,
         subtask_correct: (policy.total > 0).then_some((policy.correct, policy.total)),
     })
 }

@@ -10,6 +10,7 @@
 pub mod dagger;
 pub mod eval;
 pub mod metrics;
+pub mod trace;
 pub mod vima;
 
 use crate::data::demos::Dataset;

@@ -34,6 +34,9 @@ enum Command {
     Train(train_cmd::TrainArgs),
     /// Evaluate trained weights in closed loop on held-out seeds and write a report.
     Eval(train_cmd::EvalArgs),
+    /// Play one episode of trained weights beside the expert: per query, the subtask the scene
+    /// needs, the tool's pose, and the motion of the policy's chunk and of the expert's.
+    Trace(train_cmd::TraceArgs),
     /// Time policy queries (batch 1 by component, batch 64), a training step and the simulator;
     /// `--describe` prints the full model description.
     Bench(bench_cmd::BenchArgs),
@@ -151,6 +154,7 @@ fn main() -> ExitCode {
         Command::Model(ModelCommand::Info { json }) => model_cmd::info(json),
         Command::Train(a) => train_cmd::train(a),
         Command::Eval(a) => train_cmd::evaluate(a),
+        Command::Trace(a) => train_cmd::trace(a),
         Command::Bench(a) => bench_cmd::bench(a),
         Command::Demo(a) => demo_cmd::demo(a),
         Command::Ur3(c) => ur3_cmd::run(c),

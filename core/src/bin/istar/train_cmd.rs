@@ -77,7 +77,8 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 0.01)]
     lambda: f64,
     /// Demonstrations per variant: one number for every variant (balanced), or "paper" for the
-    /// paper's real-world counts (10+10, 30, 10+10, 20+30+30, 30+30). Recorded in parallel.
+    /// paper's real-world counts (10+10, 30, 10+10, 20+30+30, 30+30), then optionally
+    /// `,VARIANT=N` for single variants (e.g. `200,pour-cup-to-cup=400`). Recorded in parallel.
     #[arg(long, default_value = "200")]
     demos: String,
     /// Phase-shifted query sequences per demonstration (1 to 5): sequence k queries every chunk
@@ -210,13 +211,7 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
     if !(0.0..=1.0).contains(&a.drift_share) {
         return Err(format!("--drift-share must be in [0, 1], got {}", a.drift_share));
     }
-    let counts = match a.demos.as_str() {
-        "paper" => demos::paper_counts(),
-        n => {
-            let n: usize = n.parse().map_err(|_| format!("--demos must be 'paper' or a number, got '{n}'"))?;
-            Variant::ALL.iter().map(|v| (*v, n)).collect()
-        }
-    };
+    let counts = demos::counts_from_spec(&a.demos)?;
     let most = counts.iter().map(|(_, n)| *n as u64).max().unwrap_or(0);
     if a.demo_seed.saturating_add(most) > dagger::DAGGER_SEED_BASE {
         return Err(format!(
@@ -445,6 +440,66 @@ fn split_label(arg: &str) -> (Option<String>, PathBuf) {
         Some((name, file)) if !name.is_empty() && !name.contains('/') && !file.is_empty() => (Some(name.to_string()), PathBuf::from(file)),
         _ => (None, PathBuf::from(arg)),
     }
+}
+
+#[derive(Args)]
+pub struct TraceArgs {
+    /// The weight file.
+    #[arg(long)]
+    weights: PathBuf,
+    /// The task variant.
+    #[arg(long)]
+    variant: String,
+    /// The episode's seed (validation seeds start at 500,000).
+    #[arg(long, default_value_t = eval::VALIDATION_SEED_BASE)]
+    seed: u64,
+    /// Actions of each chunk executed before the next query (1 to 25).
+    #[arg(long, default_value_t = istar_core::robot::chunk::CHUNK_LEN)]
+    execute: usize,
+    /// Print one JSON document instead of the table.
+    #[arg(long)]
+    json: bool,
+}
+
+/// `istar trace`: one episode of a policy beside the expert re-planned at every query.
+pub fn trace(a: TraceArgs) -> Result<(), String> {
+    use istar_core::train::trace::{trace_episode, Motion};
+    let variant: Variant = a.variant.parse().map_err(|e: istar_core::sim::tasks::TaskError| e.to_string())?;
+    let bytes = std::fs::read(&a.weights).map_err(|e| format!("cannot read weights {}: {e}", a.weights.display()))?;
+    let device = burn::tensor::Device::flex();
+    let mut policy = istar_core::agent::ModelPolicy::from_bytes(&bytes, &device).map_err(|e| format!("{}: {e}", a.weights.display()))?;
+    let spec = istar_core::sim::tasks::TaskSpec::new(variant, a.seed);
+    let (cfg, _) = eval::episode_config(&spec, EvalConfig::default().extra_chunks, a.execute)?;
+    let t = trace_episode(&mut policy, &spec, &cfg)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&t).map_err(|e| e.to_string())?);
+        return Ok(());
+    }
+    println!("{} seed {} ({}): \"{}\"", variant, a.seed, eval::seed_range(a.seed), t.prompt);
+    println!("translation in cm, rotation in rad (base frame), gripper of the last action; expert re-planned from each state");
+    let m = |m: &Motion| {
+        let [x, y, z] = m.translation.map(|v| v * 100.0);
+        let [rx, ry, rz] = m.rotation;
+        format!("{x:+5.1} {y:+5.1} {z:+5.1} | {rx:+5.2} {ry:+5.2} {rz:+5.2} | {:.0}", m.gripper)
+    };
+    for r in &t.rows {
+        let policy = r.policy.as_ref().map(m).unwrap_or_else(|| format!("error: {}", r.error.as_deref().unwrap_or("?")));
+        println!(
+            "q{:<3} tcp {:5.1} {:5.1} {:5.1} cm, tilt {:4.2}, holds {:<16} needs \"{}\"{}",
+            r.query,
+            r.tcp[0] * 100.0,
+            r.tcp[1] * 100.0,
+            r.tcp[2] * 100.0,
+            r.tool_tilt,
+            r.held.as_deref().unwrap_or("nothing"),
+            r.needed,
+            r.read_back.as_ref().map(|s| format!(", reads back \"{s}\"")).unwrap_or_default()
+        );
+        println!("      policy {policy}");
+        println!("      expert {}", m(&r.expert));
+    }
+    println!("success: {}, staged score {:?}", t.success, t.score.stages);
+    Ok(())
 }
 
 pub fn evaluate(a: EvalArgs) -> Result<(), String> {
