@@ -75,7 +75,7 @@ case "${1:-}" in
   ablation)
     # Each row adds one part of the recipe; the last row is the recipe itself (goal, seed 0).
     two_lanes \
-      "run '$RUNS/ablation-a' goal 0 --demos paper --steps 1500 --lanes 32 --bptt 1 --phases 1 --drift-share 0.5 --dagger 0" \
+      "run '$RUNS/ablation-a' goal 0 --demos paper --steps 1500 --lanes 32 --bptt 1 --phases 1 --drift-share 0.5 --dagger 0 --rot-scale 10" \
       "run '$RUNS/ablation-b' goal 0 --phases 1 --dagger 0" \
       "run '$RUNS/ablation-c' goal 0 --dagger 0" \
       "run '$RUNS' goal 0"

@@ -56,24 +56,25 @@ fn check(file: &str, what: &str, floors: [usize; 10], total: usize) {
 // weights/subs-small.istar --seed 500000 --episodes 5` (the same seeds), per variant in
 // `Variant::ALL` order (open-lid, close-lid, stack, the two pours, place-and-close, lid-closed
 // and lid-open Place, the two Stack & Place):
-// - iSTAR: 4 2 0 0 0 2 1 1 0 0, 10 of 50;
-// - goal: 4 5 3 0 0 0 1 5 0 3, 21 of 50;
-// - subs: 1 5 5 0 0 0 4 5 0 4, 24 of 50.
+// - iSTAR: 4 5 0 0 3 1 1 1 0 0, 15 of 50;
+// - goal: 1 5 2 0 5 1 2 5 0 2, 23 of 50;
+// - subs: 1 5 4 4 5 0 3 5 0 3, 30 of 50.
 // Each floor is 2 below the measured count (never below 0), and the total floor 60% of the
 // measured total: room for the floating-point differences between CPUs that a closed loop
-// amplifies, and a failure when a policy stops solving what it learned.
+// amplifies, and a failure when a policy stops solving what it learned (every model pours into
+// the container, which no shipped model did before rotations were regressed in radians).
 
 #[test]
 fn shipped_istar_solves_held_out_episodes_of_what_it_learned() {
-    check("istar-small.istar", "iSTAR", [2, 0, 0, 0, 0, 0, 0, 0, 0, 0], 6);
+    check("istar-small.istar", "iSTAR", [2, 3, 0, 0, 1, 0, 0, 0, 0, 0], 9);
 }
 
 #[test]
 fn shipped_goal_baseline_solves_held_out_episodes_of_what_it_learned() {
-    check("goal-small.istar", "the goal-only baseline", [2, 3, 1, 0, 0, 0, 0, 3, 0, 1], 12);
+    check("goal-small.istar", "the goal-only baseline", [0, 3, 0, 0, 3, 0, 0, 3, 0, 0], 13);
 }
 
 #[test]
 fn shipped_subtask_concatenating_baseline_solves_held_out_episodes_of_what_it_learned() {
-    check("subs-small.istar", "the subs baseline", [0, 3, 3, 0, 0, 0, 2, 3, 0, 2], 14);
+    check("subs-small.istar", "the subs baseline", [0, 3, 2, 2, 3, 0, 1, 3, 0, 1], 18);
 }

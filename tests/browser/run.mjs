@@ -12,7 +12,7 @@ const PARITY = process.env.ISTAR_PARITY ? path.resolve(process.env.ISTAR_PARITY)
 fs.mkdirSync(ART, { recursive: true });
 // A validation scene (seeds from 500,000) that the shipped iSTAR solves natively: by rule, the
 // first lid-closed seed it solves (`istar eval --weights weights/istar-small.istar --variant
-// place-lid-closed --seed 500000 --episodes 10`: 500004 and 500006 of the first ten). The page's
+// place-lid-closed --seed 500000 --episodes 10`: 500004, the only one of the first ten). The page's
 // own default is 500000 (the first validation seed, whatever a model does there). A closed loop
 // amplifies rounding, so a seed is checked in the browser before it is made this default.
 const SEED = Number(process.env.ISTAR_BROWSER_SEED ?? 500004);

@@ -36,6 +36,10 @@ pub fn paper_counts() -> Vec<(Variant, usize)> {
     Variant::ALL.iter().map(|v| (*v, v.paper_demos())).collect()
 }
 
+/// The recipe's demonstrations (`istar train --demos`' default): 200 per variant, 400 of each
+/// pour, whose turns the policy needs more of to learn (`docs/results/realworld-validation-notes.md`).
+pub const RECIPE_DEMOS: &str = "200,pour-cup-to-cup=400,pour-cup-to-container=400";
+
 /// Demonstrations per variant from `istar train --demos`: `paper` ([`paper_counts`]), one
 /// number for every variant (balanced), and after either, comma-separated `VARIANT=N`
 /// overrides for single variants (`200,pour-cup-to-cup=400,pour-cup-to-container=400`).

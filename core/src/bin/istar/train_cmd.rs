@@ -51,8 +51,8 @@ pub struct TrainArgs {
     /// to zero (the policy reads all of them); 0 leaves them unsupervised.
     #[arg(long, default_value_t = 1.0)]
     w_pad: f64,
-    /// Scale of the rotations the chunk head regresses: radians times this (10 = deci-radians, as
-    /// the shipped weights; 1 = radians, which keeps a pour's 1–2 rad turns in the head's reach).
+    /// Scale of the rotations the chunk head regresses: radians times this (1 = radians, which
+    /// keeps a pour's 1–2 rad turns in the head's reach; 10 = deci-radians, the earlier recipe).
     #[arg(long, default_value_t = istar_core::data::features::ROT_SCALE)]
     rot_scale: f32,
     /// Weight of the rotation dimensions in the chunk L1 loss (translations and the gripper
@@ -79,7 +79,7 @@ pub struct TrainArgs {
     /// Demonstrations per variant: one number for every variant (balanced), or "paper" for the
     /// paper's real-world counts (10+10, 30, 10+10, 20+30+30, 30+30), then optionally
     /// `,VARIANT=N` for single variants (e.g. `200,pour-cup-to-cup=400`). Recorded in parallel.
-    #[arg(long, default_value = "200")]
+    #[arg(long, default_value = demos::RECIPE_DEMOS)]
     demos: String,
     /// Phase-shifted query sequences per demonstration (1 to 5): sequence k queries every chunk
     /// from 5·k actions in, so the policy sees off-phase states; 1 = the expert's own queries.
