@@ -37,7 +37,7 @@ pub fn paper_counts() -> Vec<(Variant, usize)> {
 }
 
 /// The recipe's demonstrations (`istar train --demos`' default): 200 per variant, 400 of each
-/// pour, whose turns the policy needs more of to learn (`docs/results/realworld-validation-notes.md`).
+/// pour, whose turns the policy needs more of to learn (`docs/results/realworld-notes.md`).
 pub const RECIPE_DEMOS: &str = "200,pour-cup-to-cup=400,pour-cup-to-container=400";
 
 /// Demonstrations per variant from `istar train --demos`: `paper` ([`paper_counts`]), one
