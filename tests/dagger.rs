@@ -4,7 +4,7 @@ use istar_core::data::demos::Dataset;
 use istar_core::data::features::chunk_target;
 use istar_core::model::ActionTarget;
 use istar_core::robot::chunk::{Action, ActionChunk, CHUNK_LEN};
-use istar_core::sim::episode::{run_episode, Decision, EpisodeConfig, ExpertPolicy, Policy};
+use istar_core::sim::episode::{run_episode, Decision, EpisodeConfig, ExpertPolicy, Policy, PolicyError};
 use istar_core::sim::expert::{Expert, Relabeller};
 use istar_core::sim::observation::Observation;
 use istar_core::sim::predicates as pred;
@@ -27,24 +27,24 @@ struct Handover<F: Fn(&Task, &World) -> bool> {
 }
 
 impl<F: Fn(&Task, &World) -> bool> Policy for Handover<F> {
-    fn reset(&mut self, task: &Task, world: &World) {
-        self.expert.reset(task, world);
+    fn reset(&mut self, task: &Task, world: &World) -> Result<(), PolicyError> {
         self.task = Some(task.clone());
+        self.expert.reset(task, world)
     }
-    fn act(&mut self, obs: &Observation, world: &World) -> Option<Decision> {
-        let task = self.task.clone()?;
+    fn act(&mut self, obs: &Observation, world: &World) -> Result<Option<Decision>, PolicyError> {
+        let task = self.task.clone().ok_or_else(|| PolicyError("not reset".into()))?;
         if !self.handed_over && (self.reached)(&task, world) {
             self.handed_over = true;
             self.plan_there = Expert::from_state(&task, world).plan().iter().map(|s| s.kind).collect();
             if let Some(p) = self.perturb {
-                return Some(Decision { chunk: p(world), labels: None });
+                return Ok(Some(Decision { chunk: p(world), labels: None }));
             }
         }
         if !self.handed_over {
             return self.expert.act(obs, world);
         }
         let r = self.relabeller.get_or_insert_with(|| Relabeller::new(&task, world));
-        Some(Decision { chunk: r.label(world).0, labels: None })
+        Ok(Some(Decision { chunk: r.label(world).0, labels: None }))
     }
 }
 

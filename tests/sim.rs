@@ -1,6 +1,6 @@
 //! The simulator, the task suite and the scripted expert, as a user meets them.
 use istar_core::robot::chunk::{CHUNK_LEN, SUBSTEPS};
-use istar_core::sim::episode::{run_episode, EpisodeConfig, ExpertPolicy};
+use istar_core::sim::episode::{run_episode, Ended, EpisodeConfig, ExpertPolicy, PolicyError};
 use istar_core::sim::observation::Observation;
 use istar_core::sim::tasks::{ObjectName, Task, TaskError, TaskSpec, Variant};
 use istar_core::sim::Shape;
@@ -88,10 +88,12 @@ fn every_chunk_runs_25_actions_at_125_hz() {
 /// A policy that moves the tool 1 mm up per action, counting its queries.
 struct Rise;
 impl istar_core::sim::episode::Policy for Rise {
-    fn reset(&mut self, _: &Task, _: &istar_core::sim::world::World) {}
-    fn act(&mut self, _: &Observation, _: &istar_core::sim::world::World) -> Option<istar_core::sim::episode::Decision> {
+    fn reset(&mut self, _: &Task, _: &istar_core::sim::world::World) -> Result<(), PolicyError> {
+        Ok(())
+    }
+    fn act(&mut self, _: &Observation, _: &istar_core::sim::world::World) -> Result<Option<istar_core::sim::episode::Decision>, PolicyError> {
         let a = istar_core::robot::chunk::Action { dpos: [0.0, 0.0, 0.001], drot: [0.0; 3], gripper: 0.0 };
-        Some(istar_core::sim::episode::Decision { chunk: istar_core::robot::chunk::ActionChunk::new(vec![a; CHUNK_LEN]).unwrap(), labels: None })
+        Ok(Some(istar_core::sim::episode::Decision { chunk: istar_core::robot::chunk::ActionChunk::new(vec![a; CHUNK_LEN]).unwrap(), labels: None }))
     }
 }
 
@@ -112,6 +114,45 @@ fn a_shorter_execution_horizon_queries_more_often_in_the_same_time() {
     for execute in [0, 26] {
         assert!(EpisodeConfig { execute, ..EpisodeConfig::default() }.check().is_err(), "execute {execute} is refused");
     }
+}
+
+/// The expert until it has finished, then an error where the expert would say "done".
+struct FailsWhenDone(ExpertPolicy);
+impl istar_core::sim::episode::Policy for FailsWhenDone {
+    fn reset(&mut self, task: &Task, world: &istar_core::sim::world::World) -> Result<(), PolicyError> {
+        self.0.reset(task, world)
+    }
+    fn act(&mut self, obs: &Observation, world: &istar_core::sim::world::World) -> Result<Option<istar_core::sim::episode::Decision>, PolicyError> {
+        match self.0.act(obs, world)? {
+            Some(d) => Ok(Some(d)),
+            None => Err(PolicyError("the model's action chunk is not executable: NaN".into())),
+        }
+    }
+}
+
+/// A policy that fails ends its episode, and the episode says so: it is never taken for the
+/// policy's "finished", and never counted as a success, even where the world looks solved.
+#[test]
+fn a_policy_error_ends_the_episode_and_is_never_a_success() {
+    let spec = TaskSpec::new(Variant::CloseLid, 3);
+    let done = run_episode(&spec, &mut ExpertPolicy::new(), &EpisodeConfig::default(), &mut |_, _| {}).unwrap();
+    assert!(done.success);
+    assert_eq!(done.ended, Ended::Done);
+    assert_eq!(done.error, None);
+    let failed = run_episode(&spec, &mut FailsWhenDone(ExpertPolicy::new()), &EpisodeConfig::default(), &mut |_, _| {}).unwrap();
+    assert_eq!(failed.ended, Ended::PolicyError);
+    assert_eq!(failed.error.as_deref(), Some("the model's action chunk is not executable: NaN"));
+    assert_eq!(failed.queries.len(), done.queries.len(), "the episode ends at the failing query");
+    assert!(!failed.success, "a policy error is a failure whatever the world shows");
+    let json = serde_json::to_value(&failed).unwrap();
+    assert_eq!(json["ended"], "policy_error");
+    assert_eq!(json["error"], "the model's action chunk is not executable: NaN");
+    // Stopping on success is its own reason.
+    let cfg = EpisodeConfig { stop_on_success: true, ..EpisodeConfig::default() };
+    let solved = run_episode(&spec, &mut ExpertPolicy::new(), &cfg, &mut |_, _| {}).unwrap();
+    assert_eq!((solved.ended, solved.success), (Ended::Success, true));
+    let stopped = run_episode(&spec, &mut Rise, &cfg, &mut |_, _| {}).unwrap();
+    assert_eq!(stopped.ended, Ended::Horizon, "a rising tool never closes the lid");
 }
 
 #[test]

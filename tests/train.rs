@@ -300,3 +300,27 @@ fn an_oracle_subprompt_changes_what_the_policy_reads_not_what_the_projector_says
     assert_eq!(eval::evaluate(&bytes, &cfg, &|_, _| {}).unwrap().len(), 1);
     assert!(eval::evaluate(&bytes, &bad, &|_, _| {}).unwrap_err().contains("execute"), "execute 0 is refused");
 }
+
+/// A learned policy that cannot answer (here: a model with fewer object slots than the scene has
+/// objects) fails its episodes with the model's message, and the report counts them as failures
+/// and says so, instead of taking the error for the policy's "finished".
+#[test]
+fn an_evaluation_reports_the_episodes_a_policy_error_ended() {
+    use burn::tensor::Device;
+    use istar_core::data::features::suite_config;
+    use istar_core::model::IstarModel;
+    let small = suite_config(Method::Goal, ModelSize::Tiny).with_max_objects(2);
+    let bytes = weights::to_bytes(&IstarModel::init(&small, &Device::flex()).unwrap()).unwrap();
+    let cfg = EvalConfig { variants: vec![Variant::PlaceLidOpen], episodes: 2, extra_chunks: 1, threads: 1, ..EvalConfig::default() };
+    let results = eval::evaluate(&bytes, &cfg, &|_, _| {}).unwrap();
+    assert_eq!(results.len(), 2);
+    for r in &results {
+        assert!(!r.success);
+        let e = r.policy_error.as_deref().unwrap_or_else(|| panic!("no policy error recorded: {r:?}"));
+        assert!(e.contains("object"), "the model's own message: {e}");
+    }
+    let report = eval::report(Method::Goal, &[0], &[results]);
+    assert_eq!(report.policy_errors.episodes, 2);
+    let md = eval::markdown(&[report], &cfg, "istar eval", "");
+    assert!(md.contains("**Policy errors:** 2 episodes of goal"), "{md}");
+}

@@ -11,7 +11,7 @@ use crate::model::weights::{self, WeightsError};
 use crate::model::{ActionPrediction, GraphState, IstarModel, Method, ModelError, PromptToken, Stage, StepExtras};
 use crate::prelude::*;
 use crate::robot::chunk::ActionChunk;
-use crate::sim::episode::{Decision, Policy};
+use crate::sim::episode::{Decision, Policy, PolicyError};
 use crate::sim::object::Shape;
 use crate::sim::observation::{ObjectToken, Observation};
 use crate::sim::prompt::Prompt;
@@ -398,13 +398,20 @@ impl ModelPolicy {
     }
 }
 
-impl Policy for ModelPolicy {
-    fn reset(&mut self, task: &Task, world: &World) {
-        if self.begin_task(task, world).is_err() {
-            self.started = None;
-        }
+impl From<AgentError> for PolicyError {
+    fn from(e: AgentError) -> Self {
+        PolicyError(e.to_string())
     }
-    fn act(&mut self, obs: &Observation, _world: &World) -> Option<Decision> {
-        self.next(obs).ok().map(|(d, _)| d)
+}
+
+impl Policy for ModelPolicy {
+    fn reset(&mut self, task: &Task, world: &World) -> Result<(), PolicyError> {
+        self.started = None;
+        Ok(self.begin_task(task, world)?)
+    }
+    /// A learned policy never says it is finished: it answers every query, or fails with the
+    /// model's error.
+    fn act(&mut self, obs: &Observation, _world: &World) -> Result<Option<Decision>, PolicyError> {
+        Ok(Some(self.next(obs)?.0))
     }
 }

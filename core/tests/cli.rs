@@ -270,6 +270,10 @@ fn trace_shows_the_policy_beside_the_expert_at_every_query() {
         assert_eq!(r["expert"]["rotation"].as_array().unwrap().len(), 3, "{r}");
         assert!(r["error"].is_null(), "{r}");
     }
+    assert!(v["error"].is_null());
+    let ended = v["ended"].as_str().unwrap();
+    assert!(["success", "horizon"].contains(&ended), "a learned policy ends on success or at the horizon: {ended}");
+    assert_eq!(ended == "success", v["success"].as_bool().unwrap());
     // The first query: the tool at home (22 cm out, 22 cm up), holding nothing, and the expert's
     // first chunk reaching towards the lid.
     assert_eq!(rows[0]["needed"], "open the lid");

@@ -9,7 +9,7 @@ use crate::data::vocab::{PromptError, Vocab};
 use crate::model::{ActionTarget, PromptToken, StepTarget};
 use crate::prelude::*;
 use crate::robot::chunk::{Action, ActionChunk, CHUNK_LEN, SUBSTEPS};
-use crate::sim::episode::{run_episode_ticks, Decision, EpisodeConfig, ExpertPolicy, Policy};
+use crate::sim::episode::{run_episode_ticks, Decision, EpisodeConfig, ExpertPolicy, Policy, PolicyError};
 use crate::sim::observation::Observation;
 use crate::sim::tasks::{Subtask, Task, TaskError, TaskSpec, Variant};
 use crate::sim::world::World;
@@ -266,19 +266,19 @@ fn gaussian(rng: &mut ChaCha8Rng) -> f32 {
 }
 
 impl Policy for DriftingExpert {
-    fn reset(&mut self, task: &Task, world: &World) {
-        self.inner.reset(task, world);
+    fn reset(&mut self, task: &Task, world: &World) -> Result<(), PolicyError> {
         self.clean.clear();
+        self.inner.reset(task, world)
     }
-    fn act(&mut self, obs: &Observation, world: &World) -> Option<Decision> {
-        let d = self.inner.act(obs, world)?;
+    fn act(&mut self, obs: &Observation, world: &World) -> Result<Option<Decision>, PolicyError> {
+        let Some(d) = self.inner.act(obs, world)? else { return Ok(None) };
         let clean = d.chunk.actions().to_vec();
         self.clean.push(clean.clone());
         let g0 = clean[0].gripper;
         let steady = clean.iter().all(|a| (a.gripper - g0).abs() < 1e-6);
         // No drift while the gripper closes or opens: grasps stay clean, approaches vary.
         if self.sigma <= 0.0 || !steady || !self.rng.random_bool(self.share.clamp(0.0, 1.0)) {
-            return Some(d);
+            return Ok(Some(d));
         }
         let drift: [f32; 3] = core::array::from_fn(|_| self.sigma * gaussian(&mut self.rng));
         let n = clean.len() as f32;
@@ -292,7 +292,8 @@ impl Policy for DriftingExpert {
                 a
             })
             .collect();
-        Some(Decision { chunk: ActionChunk::new(noisy).ok()?, labels: d.labels })
+        let chunk = ActionChunk::new(noisy).map_err(|e| PolicyError(format!("the drifted chunk is not executable: {e}")))?;
+        Ok(Some(Decision { chunk, labels: d.labels }))
     }
 }
 

@@ -18,13 +18,44 @@ pub struct Decision {
     pub labels: Option<Vec<StepLabel>>,
 }
 
+/// Why a policy could not start an episode or answer a query, in words for the person who
+/// reads the episode's result (a learned policy's model error, a prompt it cannot read).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PolicyError(pub String);
+
+impl core::fmt::Display for PolicyError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl core::error::Error for PolicyError {}
+
 /// The face every policy shares: the scripted expert, iSTAR and every baseline.
 pub trait Policy {
-    /// Called once at the start of an episode.
-    fn reset(&mut self, task: &Task, world: &World);
-    /// The next chunk, or `None` when the policy considers the task finished.
+    /// Called once at the start of an episode; an error ends the episode before its first
+    /// query ([`Ended::PolicyError`]).
+    fn reset(&mut self, task: &Task, world: &World) -> Result<(), PolicyError>;
+    /// The next chunk; `Ok(None)` when the policy considers the task finished, an error when
+    /// it could not answer (the episode ends, and says so: it is never taken for "finished").
     /// `world` is there for privileged policies (the expert); learned ones read `obs` only.
-    fn act(&mut self, obs: &Observation, world: &World) -> Option<Decision>;
+    fn act(&mut self, obs: &Observation, world: &World) -> Result<Option<Decision>, PolicyError>;
+}
+
+/// Why an episode ended.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Ended {
+    /// The horizon ([`EpisodeConfig::max_chunks`]) was spent.
+    #[default]
+    Horizon,
+    /// The policy said the task was finished (the expert, at the end of its plan).
+    Done,
+    /// The task's success check held after a chunk ([`EpisodeConfig::stop_on_success`]).
+    Success,
+    /// The policy could not start or answer ([`Episode::error`] says why); such an episode is
+    /// never a success.
+    PolicyError,
 }
 
 /// The expert as a policy.
@@ -44,12 +75,13 @@ impl ExpertPolicy {
 }
 
 impl Policy for ExpertPolicy {
-    fn reset(&mut self, task: &Task, world: &World) {
+    fn reset(&mut self, task: &Task, world: &World) -> Result<(), PolicyError> {
         self.expert = Some(Expert::new(task, world));
+        Ok(())
     }
-    fn act(&mut self, _obs: &Observation, world: &World) -> Option<Decision> {
-        let (chunk, labels) = self.expert.as_mut()?.act(world)?;
-        Some(Decision { chunk, labels: Some(labels) })
+    fn act(&mut self, _obs: &Observation, world: &World) -> Result<Option<Decision>, PolicyError> {
+        let expert = self.expert.as_mut().ok_or_else(|| PolicyError("the expert was not reset for an episode".into()))?;
+        Ok(expert.act(world).map(|(chunk, labels)| Decision { chunk, labels: Some(labels) }))
     }
 }
 
@@ -117,6 +149,12 @@ pub struct Episode {
     pub ik_failures: u32,
     /// Subtask texts of the expert's plan (empty for other policies).
     pub plan: Vec<String>,
+    /// Why the episode ended (absent in records written before it: the horizon).
+    #[serde(default)]
+    pub ended: Ended,
+    /// The policy's error, when it ended the episode ([`Ended::PolicyError`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
 }
 
 /// Runs one episode; `on_chunk` sees the world before every query and once at the end.
@@ -141,16 +179,27 @@ pub fn run_episode_ticks(
 ) -> Result<Episode, TaskError> {
     let task = Task::new(spec)?;
     let mut world = task.build()?;
-    policy.reset(&task, &world);
+    let mut error = policy.reset(&task, &world).err();
     let plan: Vec<String> = task.plan(&world).iter().map(|s| s.prompt.text(&world)).collect();
     let mut monitor = Monitor::new(&world);
     let mut queries = Vec::new();
     let execute = cfg.execute.clamp(1, CHUNK_LEN);
     let budget = cfg.max_chunks * CHUNK_LEN;
     let mut executed = 0;
-    while executed < budget {
+    let mut ended = Ended::Horizon;
+    while executed < budget && error.is_none() {
         let obs = Observation::of(&world);
-        let Some(decision) = policy.act(&obs, &world) else { break };
+        let decision = match policy.act(&obs, &world) {
+            Ok(Some(d)) => d,
+            Ok(None) => {
+                ended = Ended::Done;
+                break;
+            }
+            Err(e) => {
+                error = Some(e);
+                break;
+            }
+        };
         on_chunk(&world, Some(&decision));
         let n = execute.min(budget - executed);
         executed += n;
@@ -163,8 +212,12 @@ pub fn run_episode_ticks(
         }
         queries.push(Query { observation: obs, actions: decision.chunk.actions().to_vec(), labels: decision.labels });
         if cfg.stop_on_success && task.success(&world) {
+            ended = Ended::Success;
             break;
         }
+    }
+    if error.is_some() {
+        ended = Ended::PolicyError;
     }
     let hold = crate::robot::chunk::Setpoint { pose: world.commanded, gripper: world.gripper.command };
     for _ in 0..cfg.settle_ticks {
@@ -175,12 +228,14 @@ pub fn run_episode_ticks(
     Ok(Episode {
         spec: spec.clone(),
         prompt: task.prompt.text(&world),
-        success: task.success(&world),
+        success: error.is_none() && task.success(&world),
         score: monitor.score(&task, &world),
         monitor,
         queries,
         ticks: world.tick,
         ik_failures: world.arm.ik_failures,
         plan,
+        ended,
+        error: error.map(|e| e.0),
     })
 }

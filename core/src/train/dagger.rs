@@ -8,7 +8,7 @@ use crate::data::demos::{Dataset, DemoError, EpisodePrompts};
 use crate::data::vocab::Vocab;
 use crate::prelude::*;
 use crate::robot::chunk::Action;
-use crate::sim::episode::{run_episode, Decision, EpisodeConfig, ExpertPolicy, Policy};
+use crate::sim::episode::{run_episode, Decision, EpisodeConfig, ExpertPolicy, Policy, PolicyError};
 use crate::sim::expert::Relabeller;
 use crate::sim::observation::Observation;
 use crate::sim::tasks::{Subtask, Task, TaskSpec, Variant};
@@ -57,14 +57,15 @@ struct Labelled {
 }
 
 impl Policy for Labelled {
-    fn reset(&mut self, task: &Task, world: &World) {
-        self.policy.reset(task, world);
+    fn reset(&mut self, task: &Task, world: &World) -> Result<(), PolicyError> {
         self.relabeller = Some(Relabeller::new(task, world));
         self.vocabulary = task.vocabulary();
         self.queries.clear();
+        self.policy.reset(task, world)
     }
-    fn act(&mut self, obs: &Observation, world: &World) -> Option<Decision> {
-        let (chunk, subtask) = self.relabeller.as_mut()?.label(world);
+    fn act(&mut self, obs: &Observation, world: &World) -> Result<Option<Decision>, PolicyError> {
+        let relabeller = self.relabeller.as_mut().ok_or_else(|| PolicyError("the labeller was not reset for an episode".into()))?;
+        let (chunk, subtask) = relabeller.label(world);
         let index = self.vocabulary.iter().position(|v| v.prompt == subtask.prompt).unwrap_or(0);
         self.queries.push(LabelledQuery { observation: obs.clone(), actions: chunk.actions().to_vec(), subtask: index });
         self.policy.act(obs, world)
@@ -93,6 +94,11 @@ pub fn rollouts(weights: &[u8], variants: &[Variant], per_variant: usize, round:
             let policy = ModelPolicy::from_bytes(weights, &device).map_err(|e| e.to_string())?;
             let mut labelled = Labelled { policy, relabeller: None, vocabulary: Vec::new(), queries: Vec::new() };
             let ep = run_episode(spec, &mut labelled, &cfg, &mut |_, _| {}).map_err(|e| e.to_string())?;
+            // A policy that cannot answer (a NaN chunk, a prompt it cannot read) is a broken
+            // run, not an unsolved episode: the round stops and says so.
+            if let Some(e) = ep.error {
+                return Err(format!("DAgger episode {} seed {}: the policy failed: {e}", spec.variant, spec.seed));
+            }
             let replans = labelled.relabeller.as_ref().map_or(0, |r| r.replans);
             Ok(Rollout { spec: spec.clone(), queries: labelled.queries, success: ep.success, replans })
         })

@@ -5,7 +5,7 @@ use crate::agent::ModelPolicy;
 use crate::model::weights;
 use crate::model::Method;
 use crate::prelude::*;
-use crate::sim::episode::{run_episode, Decision, EpisodeConfig, ExpertPolicy, Policy};
+use crate::sim::episode::{run_episode, Decision, EpisodeConfig, ExpertPolicy, Policy, PolicyError};
 use crate::sim::observation::Observation;
 use crate::sim::tasks::{Subtask, Task, TaskSpec, Variant};
 use crate::sim::world::World;
@@ -66,6 +66,9 @@ pub struct EpisodeResult {
     /// Queries whose read-back subprompt named the subtask the scene needed next, of all
     /// queries (methods with a projector).
     pub subtask_correct: Option<(u32, u32)>,
+    /// The policy's error, when one ended the episode (it then counts as a failure).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub policy_error: Option<String>,
 }
 
 /// Wraps a model policy and scores its read-back against the subtask the scene needs next.
@@ -81,13 +84,13 @@ struct Scored {
 }
 
 impl Policy for Scored {
-    fn reset(&mut self, task: &Task, world: &World) {
-        self.inner.reset(task, world);
+    fn reset(&mut self, task: &Task, world: &World) -> Result<(), PolicyError> {
         self.plan = task.plan(world);
         self.texts = self.plan.iter().map(|s| s.prompt.text(world)).collect();
         self.task = Some(task.clone());
+        self.inner.reset(task, world)
     }
-    fn act(&mut self, obs: &Observation, world: &World) -> Option<Decision> {
+    fn act(&mut self, obs: &Observation, world: &World) -> Result<Option<Decision>, PolicyError> {
         let truth = self.task.as_ref().and_then(|task| {
             let next = self.plan.iter().position(|s| !task.subtask_done(world, s));
             next.or(self.plan.len().checked_sub(1)).map(|i| self.texts[i].clone())
@@ -103,7 +106,7 @@ impl Policy for Scored {
                 self.correct += (truth.as_ref() == Some(said)) as u32;
             }
         }
-        Some(d)
+        Ok(d)
     }
 }
 
@@ -165,6 +168,7 @@ fn one(policy: &mut Scored, variant: Variant, seed: u64, extra: usize, execute: 
         chunks: ep.queries.len(),
         expert_chunks,
         subtask_correct: (policy.total > 0).then_some((policy.correct, policy.total)),
+        policy_error: ep.error,
     })
 }
 
@@ -292,6 +296,23 @@ pub struct MethodReport {
     pub subtask_accuracy: Option<Rate>,
     /// Redundant opens per episode on the lid-open variants.
     pub redundant_opens: Option<Mean>,
+    /// Episodes that a policy error ended (counted as failures), and the first such error.
+    #[serde(default, skip_serializing_if = "PolicyErrors::none")]
+    pub policy_errors: PolicyErrors,
+}
+
+/// Episodes of a method that ended because its policy failed.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct PolicyErrors {
+    pub episodes: usize,
+    /// The first error, as the policy said it (variant, seed and message).
+    pub first: Option<(Variant, u64, String)>,
+}
+
+impl PolicyErrors {
+    fn none(&self) -> bool {
+        self.episodes == 0
+    }
 }
 
 /// Aggregates the episodes of one method (one vector per training seed).
@@ -346,6 +367,11 @@ pub fn report(method: Method, seeds: &[u64], runs: &[Vec<EpisodeResult>]) -> Met
         .collect();
     let (c, t) = all.iter().filter_map(|r| r.subtask_correct).fold((0usize, 0usize), |(a, b), (c, t)| (a + c as usize, b + t as usize));
     let open: Vec<f64> = all.iter().filter(|r| r.variant.lid_open() == Some(true) && r.variant.staged()).map(|r| r.redundant_opens as f64).collect();
+    let failed: Vec<&&EpisodeResult> = all.iter().filter(|r| r.policy_error.is_some()).collect();
+    let policy_errors = PolicyErrors {
+        episodes: failed.len(),
+        first: failed.first().map(|r| (r.variant, r.seed, r.policy_error.clone().unwrap_or_default())),
+    };
     MethodReport {
         method,
         label: method.name().to_string(),
@@ -360,6 +386,7 @@ pub fn report(method: Method, seeds: &[u64], runs: &[Vec<EpisodeResult>]) -> Met
         stages,
         subtask_accuracy: (t > 0).then(|| Rate::wilson(c, t)),
         redundant_opens: (!open.is_empty()).then(|| Mean::of(&open)),
+        policy_errors,
     }
 }
 
@@ -404,6 +431,13 @@ pub fn markdown(reports: &[MethodReport], cfg: &EvalConfig, command: &str, notes
 ");
     }
     s.push_str(notes);
+    for r in reports.iter().filter(|r| r.policy_errors.episodes > 0) {
+        let first = r.policy_errors.first.as_ref().map(|(v, seed, e)| format!(" The first, {v} seed {seed}: {e}")).unwrap_or_default();
+        s.push_str(&format!(
+            "\n**Policy errors:** {} episodes of {} ended because the policy could not answer; they count as failures.{first}\n",
+            r.policy_errors.episodes, r.label
+        ));
+    }
     s.push_str(&format!(
         "\n## Success rate (%) per variant, {} episodes per variant and training seed, pooled; 95% Wilson intervals (these ignore the seeds' variance)\n\n",
         episodes

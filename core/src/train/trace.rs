@@ -6,7 +6,7 @@
 use crate::agent::ModelPolicy;
 use crate::prelude::*;
 use crate::robot::chunk::Action;
-use crate::sim::episode::{run_episode, Decision, EpisodeConfig, Policy};
+use crate::sim::episode::{run_episode, Decision, Ended, EpisodeConfig, Policy, PolicyError};
 use crate::sim::expert::Relabeller;
 use crate::sim::observation::Observation;
 use crate::sim::score::StagedScore;
@@ -73,6 +73,10 @@ pub struct Trace {
     pub prompt: String,
     pub success: bool,
     pub score: StagedScore,
+    /// Why the episode ended.
+    pub ended: Ended,
+    /// The policy's error that ended it (at the start, or at the last row's query).
+    pub error: Option<String>,
     pub rows: Vec<TraceRow>,
 }
 
@@ -80,28 +84,24 @@ struct Traced<'a> {
     policy: &'a mut ModelPolicy,
     relabeller: Option<Relabeller>,
     rows: Vec<TraceRow>,
-    /// Why the policy could not start the episode.
-    start_error: Option<String>,
 }
 
 impl Policy for Traced<'_> {
-    fn reset(&mut self, task: &Task, world: &World) {
-        self.start_error = self.policy.begin_task(task, world).err().map(|e| e.to_string());
+    fn reset(&mut self, task: &Task, world: &World) -> Result<(), PolicyError> {
         self.relabeller = Some(Relabeller::new(task, world));
         self.rows.clear();
+        self.policy.reset(task, world)
     }
-    fn act(&mut self, obs: &Observation, world: &World) -> Option<Decision> {
-        let (chunk, subtask) = self.relabeller.as_mut()?.label(world);
+    fn act(&mut self, obs: &Observation, world: &World) -> Result<Option<Decision>, PolicyError> {
+        let relabeller = self.relabeller.as_mut().ok_or_else(|| PolicyError("the trace was not reset for an episode".into()))?;
+        let (chunk, subtask) = relabeller.label(world);
         let tcp = world.tcp();
         let axis = tcp.rot * nalgebra::Vector3::z();
         let held = world.grasped().and_then(|id| world.body(id)).map(|b| b.desc.name());
-        let result = match &self.start_error {
-            Some(e) => Err(e.clone()),
-            None => self.policy.next(obs).map_err(|e| e.to_string()),
-        };
-        let (decision, read_back, error) = match result {
-            Ok((d, insight)) => (Some(d), insight.subprompt, None),
-            Err(e) => (None, None, Some(e)),
+        let result = self.policy.next(obs);
+        let (decision, read_back, error) = match &result {
+            Ok((d, insight)) => (Some(d), insight.subprompt.clone(), None),
+            Err(e) => (None, None, Some(e.to_string())),
         };
         self.rows.push(TraceRow {
             query: self.rows.len(),
@@ -110,18 +110,27 @@ impl Policy for Traced<'_> {
             tcp: [tcp.pos.x as f32, tcp.pos.y as f32, tcp.pos.z as f32],
             tool_tilt: libm::acos((-axis.z).clamp(-1.0, 1.0)) as f32,
             held,
-            policy: decision.as_ref().map(|d| Motion::of(d.chunk.actions())),
+            policy: decision.map(|d| Motion::of(d.chunk.actions())),
             expert: Motion::of(chunk.actions()),
             error,
         });
-        decision
+        Ok(Some(result?.0))
     }
 }
 
 /// Plays one episode of `spec` with `policy`, the expert re-planned beside it at every query.
-/// A policy error ends the episode and is the last row's `error`.
+/// A policy error ends the episode: it is the trace's `error`, and the last row's when a
+/// query raised it.
 pub fn trace_episode(policy: &mut ModelPolicy, spec: &TaskSpec, cfg: &EpisodeConfig) -> Result<Trace, String> {
-    let mut traced = Traced { policy, relabeller: None, rows: Vec::new(), start_error: None };
+    let mut traced = Traced { policy, relabeller: None, rows: Vec::new() };
     let ep = run_episode(spec, &mut traced, cfg, &mut |_, _| {}).map_err(|e| e.to_string())?;
-    Ok(Trace { spec: spec.clone(), prompt: ep.prompt, success: ep.success, score: ep.score, rows: traced.rows })
+    Ok(Trace {
+        spec: spec.clone(),
+        prompt: ep.prompt,
+        success: ep.success,
+        score: ep.score,
+        ended: ep.ended,
+        error: ep.error,
+        rows: traced.rows,
+    })
 }

@@ -498,6 +498,10 @@ pub fn trace(a: TraceArgs) -> Result<(), String> {
         println!("      policy {policy}");
         println!("      expert {}", m(&r.expert));
     }
+    match &t.error {
+        Some(e) => println!("ended by a policy error: {e}"),
+        None => println!("ended: {}", serde_json::to_string(&t.ended).map_err(|e| e.to_string())?.trim_matches('"')),
+    }
     println!("success: {}, staged score {:?}", t.success, t.score.stages);
     Ok(())
 }
