@@ -134,6 +134,13 @@ pub struct IstarConfig {
     /// prompt embeddings, the remaining layers are reused for action generation).
     #[config(default = 0)]
     pub shared_layers: usize,
+    /// Above a shared trunk: the action policy's own layers also continue the trunk's states of
+    /// the goal prompt's tokens, beside its object and proprio states and the subprompt, as the
+    /// upper layers of the paper's OpenVLA-OFT integration continue the whole sequence. Off,
+    /// they read the goal only through what the trunk wrote into the scene states (files
+    /// written before the field). Needs `shared_layers` > 0.
+    #[config(default = false)]
+    pub trunk_goal: bool,
     /// Width of the prompt-embedding space: the words and object references of a prompt, the
     /// subprompts that the projector predicts, and the concept graph, whose gated nodes eq. 7
     /// aligns with prompt embeddings. 0: `d_model`. When narrower, a backbone reads prompt tokens
@@ -344,6 +351,9 @@ impl IstarConfig {
         }
         if self.shared_layers > 0 && !self.method.has_pre_action() {
             return bad("shared_layers needs a method with a pre-action module");
+        }
+        if self.trunk_goal && self.shared_layers == 0 {
+            return bad("trunk_goal needs a shared trunk (shared_layers > 0)");
         }
         if self.shared_layers >= self.n_layers {
             return bad("shared_layers must leave the action policy at least one layer of its own (shared_layers < n_layers)");

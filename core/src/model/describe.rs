@@ -107,6 +107,9 @@ pub fn describe(model: &IstarModel) -> ModelDescription {
         _ => parts.push(("projected subprompt", cfg.subprompt_len)),
     }
     if shared {
+        if cfg.trunk_goal {
+            parts.push(("goal prompt token states from the trunk", cfg.max_prompt_len));
+        }
         parts.extend([("object token states from the trunk", cfg.max_objects), ("proprio token state from the trunk", 1)]);
     } else {
         parts.extend(scene);
@@ -120,8 +123,9 @@ pub fn describe(model: &IstarModel) -> ModelDescription {
         ),
         if shared {
             format!(
-                "shared trunk: the pre-action module is the backbone's first {} layers; its residual stream at the object and proprio tokens continues through the action policy's own layers {}..{} (final LayerNorm on each branch)",
+                "shared trunk: the pre-action module is the backbone's first {} layers; its residual stream at the {} tokens continues through the action policy's own layers {}..{} (final LayerNorm on each branch)",
                 cfg.shared_layers,
+                if cfg.trunk_goal { "goal prompt, object and proprio" } else { "object and proprio" },
                 cfg.shared_layers + 1,
                 cfg.n_layers
             )

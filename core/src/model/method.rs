@@ -365,11 +365,17 @@ impl IstarModel {
                 concept_extraction(pre, self.prompt.lift(goal.clone()), goal_pad.clone(), &scene, prev_action); // [B, M', d]
             // The batch's object tokens (a sample's missing ones padded), then one real token: the
             // padding of the graph's nodes (then the action node) and of the trunk's scene states
-            // (then the proprio token).
+            // (then the proprio token; after the goal's tokens with `trunk_goal`).
             let objects_then_one = Tensor::cat(vec![scene.obj_pad.clone(), no_padding(b, 1, &device)], 1); // [B, M' + 1]
             if cfg.shared_layers > 0 {
                 let (l, m_tok) = (goal.dims()[1], v_obj.dims()[1]);
-                trunk_scene = Some((stream.slice([0..b, l..l + m_tok + 1, 0..d]), objects_then_one.clone()));
+                trunk_scene = Some(if cfg.trunk_goal {
+                    // The goal's states too: the upper layers continue the whole sequence.
+                    let pad = Tensor::cat(vec![goal_pad.clone(), objects_then_one.clone()], 1); // [B, L + M' + 1]
+                    (stream.slice([0..b, 0..l + m_tok + 1, 0..d]), pad)
+                } else {
+                    (stream.slice([0..b, l..l + m_tok + 1, 0..d]), objects_then_one.clone())
+                });
             }
             // One node per object token (the batch's most objects, M'; a sample's missing ones
             // masked), then the action node.

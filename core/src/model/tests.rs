@@ -34,12 +34,14 @@ fn sample(cfg: &IstarConfig, rng: &mut Lcg, n_obj: usize, prompt: Vec<PromptToke
 }
 
 /// The tiny configuration of a method in each layout it has: two whole instances and, for the
-/// pre-action methods, a trunk shared with the action policy; each with the prompt space at the
-/// backbone's width and at half of it.
+/// pre-action methods, a trunk shared with the action policy (whose upper layers read the
+/// goal's trunk states or not); each with the prompt space at the backbone's width and at half
+/// of it.
 fn layouts(method: Method) -> Vec<IstarConfig> {
     let mut v = vec![IstarConfig::tiny(method)];
     if method.has_pre_action() {
         v.push(IstarConfig::tiny(method).with_n_layers(2).with_shared_layers(1));
+        v.push(IstarConfig::tiny(method).with_n_layers(2).with_shared_layers(1).with_trunk_goal(true));
     }
     let narrow: Vec<IstarConfig> = v.iter().map(|c| c.clone().with_prompt_dim(c.d_model / 2)).collect();
     v.extend(narrow);
@@ -464,6 +466,32 @@ fn bad_input_gives_clear_errors() {
     assert!(matches!(run(b), ModelError::ProprioLength { .. }));
 
     assert_eq!(run(vec![]), ModelError::EmptyBatch);
+}
+
+/// `trunk_goal` adds no weight: the same parameters, and the upper layers read the goal
+/// prompt's trunk states as well, so the chunk changes, and it follows the goal's words there
+/// where without it only the trunk's scene states carry them.
+#[test]
+fn above_the_trunk_the_policy_can_read_the_goals_states() {
+    let dev = Device::flex();
+    let base = IstarConfig::tiny(Method::Istar).with_n_layers(2).with_shared_layers(1);
+    let without = IstarModel::init(&base, &dev).unwrap();
+    let cfg = base.clone().with_trunk_goal(true);
+    let with = IstarModel { cfg: cfg.clone(), ..without.clone() };
+    assert_eq!(IstarModel::init(&cfg, &dev).unwrap().param_counts(), without.param_counts());
+    let batch = toy_batch(&base);
+    let chunk = |m: &IstarModel| match m.step(&batch, None, StepExtras::default()).unwrap().action {
+        ActionPrediction::Chunk(t) => to_vec(t),
+        ActionPrediction::Bins(_) => unreachable!(),
+    };
+    let (a, b) = (chunk(&without), chunk(&with));
+    assert!(a.iter().zip(&b).any(|(x, y)| (x - y).abs() > 1e-6), "the goal's states change what the policy reads");
+    let e = IstarModel::init(&IstarConfig::tiny(Method::Istar).with_trunk_goal(true), &dev).err().unwrap();
+    assert!(e.to_string().contains("trunk_goal"), "{e}");
+    // A file written before the field reads as a model without it.
+    let mut json: serde_json::Value = serde_json::to_value(&cfg).unwrap();
+    json.as_object_mut().unwrap().remove("trunk_goal");
+    assert!(!IstarConfig::from_json(json.to_string().as_bytes()).unwrap().trunk_goal);
 }
 
 #[test]

@@ -174,6 +174,11 @@ pub struct TrainConfig {
     /// it: on.
     #[serde(default = "yes")]
     pub memory: bool,
+    /// Above the shared trunk, the action policy's layers also continue the trunk's goal-prompt
+    /// states ([`IstarConfig::trunk_goal`]; only where the layout shares a trunk). Absent in
+    /// checkpoints written before it: off.
+    #[serde(default)]
+    pub trunk_goal: bool,
     /// Peak learning rate (Adam), after a linear warm-up, then cosine decay to `min_lr`.
     pub lr: f64,
     pub warmup: usize,
@@ -210,6 +215,7 @@ impl TrainConfig {
             rot_scale: crate::data::features::ROT_SCALE,
             w_rot: 1.0,
             memory: true,
+            trunk_goal: false,
             lr: 1e-3,
             warmup: 100,
             min_lr: 2e-5,
@@ -243,6 +249,7 @@ impl TrainConfig {
             .with_rot_scale(self.rot_scale)
             .with_w_rot(self.w_rot)
             .with_memory(self.memory)
+            .with_trunk_goal(self.trunk_goal && shared > 0)
             .with_lambda_entropy(self.lambda_entropy)
     }
 

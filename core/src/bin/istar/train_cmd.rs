@@ -64,6 +64,11 @@ pub struct TrainArgs {
     /// prompt alone, as `goal` and `subs` do (an ablation of the recurrence).
     #[arg(long)]
     no_memory: bool,
+    /// Above iSTAR's shared trunk, the action policy's own layers also read the trunk's states
+    /// of the goal prompt (not only its object and proprio states and the subprompt), as the
+    /// upper layers of the paper's OpenVLA-OFT integration continue the whole sequence.
+    #[arg(long)]
+    trunk_goal: bool,
     /// Peak learning rate.
     #[arg(long, default_value_t = 1e-3)]
     lr: f64,
@@ -244,6 +249,7 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
             c.rot_scale = a.rot_scale;
             c.w_rot = a.w_rot;
             c.memory = !a.no_memory;
+            c.trunk_goal = a.trunk_goal;
             c.lr = a.lr;
             c.w_structure = a.w_structure;
             c.w_subprompt = a.w_subprompt;
