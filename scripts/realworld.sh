@@ -23,6 +23,11 @@
 #                                               Place and Stack & Place (lid closed and open),
 #                                               2,500 steps, no DAgger, seeds 0 and 1; validation
 #                                               seeds (15 per variant)
+#   bash scripts/realworld.sh layouts [SEED...]  iSTAR's layouts with the whole recipe on the full
+#                                               suite (default seed 0): shared trunk, shared trunk
+#                                               with the goal's states above it (--trunk-goal),
+#                                               two instances; beside every goal and subs run;
+#                                               validation seeds (10 per variant)
 #   bash scripts/realworld.sh memory-full [SEED...]
 #                                               the same on the full suite with the whole recipe
 #                                               (default seed 0): iSTAR with and without memory,
@@ -139,6 +144,30 @@ case "${1:-}" in
     done
     "$ISTAR" eval --weights "${weights[@]}" --seed 500000 --episodes 10 --report docs/results/memory-full \
       --notes docs/results/memory-full-notes.md --command "bash scripts/realworld.sh memory-full"
+    ;;
+  layouts)
+    # Which of iSTAR's layouts acts best with the whole recipe on the full suite: the shared
+    # trunk (the default), the shared trunk whose upper layers also continue the goal prompt's
+    # states (--trunk-goal), and two whole instances (--layout separate). Choices are made
+    # here, on validation seeds (10 per variant); every `goal` and `subs` run of the default
+    # recipe in $RUNS stands beside them, whose seeds show how far one seed moves a method.
+    shift
+    seeds=("${@:-0}")
+    out="$RUNS/layouts"
+    jobs=()
+    for s in ${seeds[*]}; do
+      jobs+=("run '$out/shared' istar $s" "run '$out/trunk-goal' istar $s --trunk-goal" "run '$out/separate' istar $s --layout separate")
+    done
+    two_lanes "${jobs[@]}"
+    weights=()
+    for row in shared trunk-goal separate; do
+      for f in "$out/$row"/istar-small-s*/model.istar; do [ -f "$f" ] && weights+=("istar[$row]=$f"); done
+    done
+    for m in goal subs; do
+      for f in "$RUNS"/$m-small-s*/model.istar; do [ -f "$f" ] && weights+=("$m=$f"); done
+    done
+    "$ISTAR" eval --weights "${weights[@]}" --seed 500000 --episodes 10 --report docs/results/layouts \
+      --notes docs/results/layouts-notes.md --command "bash scripts/realworld.sh layouts ${seeds[*]}"
     ;;
   validate)
     weights=()
