@@ -28,6 +28,10 @@
 #                                               with the goal's states above it (--trunk-goal),
 #                                               two instances; beside every goal and subs run;
 #                                               validation seeds (10 per variant)
+#   bash scripts/realworld.sh steps [SEED...]   does a longer run help? `goal` with the whole recipe
+#                                               at its 7,000 steps and at 14,000 (DAgger at the
+#                                               same thirds of the run), on the full suite (default
+#                                               seed 0); validation seeds (10 per variant)
 #   bash scripts/realworld.sh memory-full [SEED...]
 #                                               the same on the full suite with the whole recipe
 #                                               (default seed 0): iSTAR with and without memory,
@@ -58,6 +62,9 @@ run() {
     > "$out/train-$method-s$seed.json" 2> "$out/train-$method-s$seed.log"
   echo "trained: $dir" >&2
 }
+
+# notes FILE: --notes FILE for istar eval where the notes are written, nothing before.
+notes() { [ -f "$1" ] && printf '%s\n' --notes "$1"; return 0; }
 
 # Two at a time: the jobs of a list run in two lanes.
 two_lanes() {
@@ -167,7 +174,24 @@ case "${1:-}" in
       for f in "$RUNS"/$m-small-s*/model.istar; do [ -f "$f" ] && weights+=("$m=$f"); done
     done
     "$ISTAR" eval --weights "${weights[@]}" --seed 500000 --episodes 10 --report docs/results/layouts \
-      --notes docs/results/layouts-notes.md --command "bash scripts/realworld.sh layouts ${seeds[*]}"
+      $(notes docs/results/layouts-notes.md) --command "bash scripts/realworld.sh layouts ${seeds[*]}"
+    ;;
+  steps)
+    # Is the recipe's budget the limit? The same `goal` run (same demonstrations, same seed) at
+    # the default 7,000 steps and at twice that. Choices are made here, on validation seeds.
+    shift
+    seeds=("${@:-0}")
+    jobs=()
+    for s in ${seeds[*]}; do
+      jobs+=("run '$RUNS' goal $s" "run '$RUNS/steps-14000' goal $s --steps 14000")
+    done
+    two_lanes "${jobs[@]}"
+    weights=()
+    for f in "$RUNS"/goal-small-s*/model.istar; do [ -f "$f" ] && weights+=("goal[7000]=$f"); done
+    for f in "$RUNS"/steps-14000/goal-small-s*/model.istar; do [ -f "$f" ] && weights+=("goal[14000]=$f"); done
+    # shellcheck disable=SC2046
+    "$ISTAR" eval --weights "${weights[@]}" --seed 500000 --episodes 10 --report docs/results/steps \
+      $(notes docs/results/steps-notes.md) --command "bash scripts/realworld.sh steps ${seeds[*]}"
     ;;
   validate)
     weights=()
@@ -190,7 +214,7 @@ case "${1:-}" in
       --notes docs/results/realworld-notes.md --command "bash scripts/realworld.sh report"
     ;;
   *)
-    sed -n '2,20p' "$0" >&2
+    sed -n '2,/^set -euo/p' "$0" | grep '^#' >&2
     exit 2
     ;;
 esac

@@ -13,7 +13,7 @@ use istar_core::data::features::{step_input, suite_config, ModelSize};
 use istar_core::data::vocab::Vocab;
 use istar_core::model::tensors::to_vec;
 use istar_core::model::{weights, ActionPrediction, IstarModel, Method, StepExtras, StepOutput};
-use istar_core::sim::observation::Observation;
+use istar_core::robot::observation::Observation;
 use istar_core::sim::tasks::{Task, TaskSpec, Variant};
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};

@@ -6,7 +6,7 @@ use istar_core::model::ActionTarget;
 use istar_core::robot::chunk::{Action, ActionChunk, CHUNK_LEN};
 use istar_core::sim::episode::{run_episode, Decision, EpisodeConfig, ExpertPolicy, Policy, PolicyError};
 use istar_core::sim::expert::{Expert, Relabeller};
-use istar_core::sim::observation::Observation;
+use istar_core::robot::observation::Observation;
 use istar_core::sim::predicates as pred;
 use istar_core::sim::tasks::{SubtaskKind, Task, TaskSpec, Variant};
 use istar_core::sim::World;

@@ -8,7 +8,8 @@ use istar_core::model::tensors::to_vec;
 use istar_core::model::weights::{self, WeightsError};
 use istar_core::model::{ActionTarget, IstarConfig, IstarModel, Method, PromptToken, StepExtras, StepInput, StepTarget};
 use istar_core::sim::episode::{run_episode, EpisodeConfig, ExpertPolicy};
-use istar_core::sim::observation::Observation;
+use istar_core::sim::object::{Colour, Shape};
+use istar_core::robot::observation::Observation;
 use istar_core::sim::prompt::Prompt;
 use istar_core::sim::tasks::{Task, TaskSpec, Variant};
 
@@ -207,6 +208,48 @@ fn prompts_with_unknown_words_are_reported_not_dropped() {
     let e = vocab.parse("put the block gently into the container", &obs).unwrap_err();
     assert_eq!(e, PromptError::UnknownWord { word: "block".into(), position: 2 });
     assert!(e.to_string().contains("'block'"));
-    assert!(matches!(vocab.parse("put the purple cylinder into the container", &obs), Err(PromptError::UnknownObject { .. }) | Ok(_)));
+    // A colour and shape of the suite that this scene does not hold names nothing: refused,
+    // with the phrase and where it stands.
+    let absent = Colour::ALL
+        .iter()
+        .flat_map(|c| [Shape::Cube, Shape::Brick, Shape::Cylinder].map(|s| (*c, s)))
+        .find(|(c, s)| !obs.overhead.iter().any(|t| t.colour == *c && t.shape == *s))
+        .expect("a scene holds a few objects, not every colour and shape");
+    let phrase = format!("the {} {}", absent.0.adjective(), absent.1.noun());
+    assert_eq!(
+        vocab.parse(&format!("put {phrase} into the container"), &obs).unwrap_err(),
+        PromptError::UnknownObject { phrase: phrase.clone(), position: 1 }
+    );
+    // The same shape in a colour the scene has is found.
+    let present = obs.overhead.iter().find(|t| matches!(t.shape, Shape::Cube | Shape::Brick | Shape::Cylinder)).expect("a block to place");
+    let name = format!("put the {} {} into the container", present.colour.adjective(), present.shape.noun());
+    assert!(vocab.parse(&name, &obs).is_ok(), "{name}");
     assert_eq!(vocab.parse("   ", &obs).unwrap_err(), PromptError::Empty);
+}
+
+/// A variant's own goal prompt typed as free text (as the page and the UR3 client start a
+/// model) gives the policy what the task itself gives it: the same goal tokens, the same
+/// subtask list for `subs`, and the same candidates for iSTAR's read-back.
+#[test]
+fn a_variants_prompt_typed_as_text_starts_the_policy_as_the_task_does() {
+    use istar_core::agent::EpisodePrompt;
+    let vocab = Vocab::suite();
+    for v in Variant::ALL {
+        for seed in [500_000, 500_001, 500_002] {
+            let task = Task::new(&TaskSpec::new(v, seed)).unwrap();
+            let world = task.build().unwrap();
+            let obs = Observation::of(&world);
+            let text = task.prompt.text(&world);
+            let of_task = EpisodePrompt::of_task(&vocab, &task, &world).unwrap();
+            let of_text = EpisodePrompt::of_text(&vocab, &text, &obs).unwrap();
+            assert_eq!(of_text.goal, of_task.goal, "{v} seed {seed}: \"{text}\"");
+            assert_eq!(of_text.subtasks, of_task.subtasks, "{v} seed {seed}: \"{text}\": subtask list");
+            let sorted = |p: &EpisodePrompt| {
+                let mut c: Vec<String> = p.candidates.iter().map(|(_, t)| t.clone()).collect();
+                c.sort();
+                c
+            };
+            assert_eq!(sorted(&of_text), sorted(&of_task), "{v} seed {seed}: \"{text}\": read-back candidates");
+        }
+    }
 }

@@ -1,7 +1,7 @@
 //! The simulator, the task suite and the scripted expert, as a user meets them.
 use istar_core::robot::chunk::{CHUNK_LEN, SUBSTEPS};
 use istar_core::sim::episode::{run_episode, Ended, EpisodeConfig, ExpertPolicy, PolicyError};
-use istar_core::sim::observation::Observation;
+use istar_core::robot::observation::Observation;
 use istar_core::sim::tasks::{ObjectName, Task, TaskError, TaskSpec, Variant};
 use istar_core::sim::Shape;
 use istar_tests::expert_episode;
@@ -155,6 +155,145 @@ fn a_policy_error_ends_the_episode_and_is_never_a_success() {
     assert_eq!(stopped.ended, Ended::Horizon, "a rising tool never closes the lid");
 }
 
+/// The one episode loop, a control tick at a time, as the browser drives it: a query is due
+/// first and nothing runs until it is answered; an answer queues its chunk's 125 setpoints;
+/// each tick runs one; when the horizon is spent the scene settles; then the record is the one
+/// `run_episode` writes for the same episode, bit for bit.
+#[test]
+fn the_runner_queries_executes_settles_and_records_in_order() {
+    use istar_core::sim::episode::{Phase, Policy, Runner, Tick};
+    let spec = TaskSpec::new(Variant::PlaceLidClosed, 5);
+    let cfg = EpisodeConfig { max_chunks: 3, settle_ticks: 10, ..EpisodeConfig::default() };
+    let mut run = Runner::new(&spec, &cfg).unwrap();
+    let mut expert = ExpertPolicy::new();
+    run.start(&mut expert);
+    let mut order = Vec::new();
+    for chunk in 0..3 {
+        assert!(run.query_due() && run.tick().is_none(), "chunk {chunk}: nothing runs before the query");
+        let obs = run.next_query().expect("a query is due");
+        assert!(run.awaiting() && run.next_query().is_none() && run.tick().is_none(), "one query at a time, awaited");
+        run.answer(expert.act(&obs, run.world()));
+        assert_eq!(run.pending_ticks(), CHUNK_LEN * SUBSTEPS);
+        while let Some(t) = run.tick() {
+            order.push(t);
+            if run.pending_ticks() == 0 {
+                break;
+            }
+        }
+        assert_eq!(order.last(), Some(&Tick::Chunk(CHUNK_LEN * SUBSTEPS)));
+    }
+    assert_eq!(run.phase(), Phase::Acting);
+    assert!(run.next_query().is_none(), "the horizon is spent");
+    assert_eq!(run.phase(), Phase::Settling);
+    assert_eq!(run.ticks(usize::MAX), 10, "then it settles for settle_ticks");
+    assert_eq!((run.phase(), run.tick()), (Phase::Done, None));
+    let chunk_ticks: Vec<Tick> = (1..=CHUNK_LEN * SUBSTEPS).map(Tick::Chunk).collect();
+    assert_eq!(order, [chunk_ticks.clone(), chunk_ticks.clone(), chunk_ticks].concat(), "ticks of each chunk in order");
+    let stepped = run.episode().expect("done");
+    assert_eq!((stepped.queries.len(), stepped.ticks, stepped.ended), (3, 3 * 125 + 10, Ended::Horizon));
+    let whole = run_episode(&spec, &mut ExpertPolicy::new(), &cfg, &mut |_, _| {}).unwrap();
+    assert_eq!(serde_json::to_string(&stepped).unwrap(), serde_json::to_string(&whole).unwrap());
+}
+
+/// A failed answer, a shorter execution, and the success check after each chunk, stepped.
+#[test]
+fn the_runner_ends_on_a_policy_error_and_on_success_after_a_chunk() {
+    use istar_core::sim::episode::{Phase, Policy, Runner};
+    let spec = TaskSpec::new(Variant::CloseLid, 3);
+    // An error ends the episode at once: the chunk it never gave does not run, the scene settles.
+    let mut run = Runner::new(&spec, &EpisodeConfig { settle_ticks: 4, ..EpisodeConfig::default() }).unwrap();
+    run.start(&mut ExpertPolicy::new());
+    run.next_query().unwrap();
+    run.answer(Err(PolicyError("NaN in the chunk".into())));
+    assert_eq!((run.phase(), run.pending_ticks(), run.ended(), run.error()), (Phase::Settling, 0, Ended::PolicyError, Some("NaN in the chunk")));
+    assert_eq!(run.ticks(100), 4);
+    let ep = run.episode().unwrap();
+    assert!(!ep.success && ep.queries.is_empty());
+    // execute = 10 of a 1-chunk horizon: 10 + 10 + 5 actions, 50 + 50 + 25 ticks.
+    let mut run = Runner::new(&spec, &EpisodeConfig { max_chunks: 1, execute: 10, ..EpisodeConfig::default() }).unwrap();
+    let mut expert = ExpertPolicy::new();
+    run.start(&mut expert);
+    let mut pending = Vec::new();
+    while let Some(obs) = run.next_query() {
+        run.answer(expert.act(&obs, run.world()));
+        pending.push(run.pending_ticks());
+        run.ticks(run.pending_ticks());
+    }
+    assert_eq!(pending, [50, 50, 25]);
+    // With stop_on_success the episode settles as soon as a chunk ends with the task done.
+    let mut run = Runner::new(&spec, &EpisodeConfig { stop_on_success: true, ..EpisodeConfig::default() }).unwrap();
+    let mut expert = ExpertPolicy::new();
+    run.start(&mut expert);
+    while let Some(obs) = run.next_query() {
+        run.answer(expert.act(&obs, run.world()));
+        run.ticks(run.pending_ticks());
+        let done = run.task().success(run.world());
+        assert_eq!(run.phase() == Phase::Settling, done, "settling exactly when the chunk ended with the lid closed");
+    }
+    assert_eq!((run.ended(), run.success()), (Ended::Success, true));
+}
+
+/// Closes the open lid first (the close-lid expert on this scene), then does the task from
+/// wherever that left it (the expert re-planned from the state: open the lid, then place).
+struct CloseFirst {
+    close: Option<istar_core::sim::expert::Expert>,
+    then: Option<istar_core::sim::expert::Expert>,
+    task: Option<Task>,
+}
+impl istar_core::sim::episode::Policy for CloseFirst {
+    fn reset(&mut self, task: &Task, world: &istar_core::sim::world::World) -> Result<(), PolicyError> {
+        let mut close = task.clone();
+        close.spec.variant = Variant::CloseLid;
+        self.close = Some(istar_core::sim::expert::Expert::new(&close, world));
+        self.task = Some(task.clone());
+        Ok(())
+    }
+    fn act(&mut self, _: &Observation, world: &istar_core::sim::world::World) -> Result<Option<istar_core::sim::episode::Decision>, PolicyError> {
+        let decision = |(chunk, labels)| istar_core::sim::episode::Decision { chunk, labels: Some(labels) };
+        if let Some(step) = self.close.as_mut().and_then(|e| e.act(world)) {
+            return Ok(Some(decision(step)));
+        }
+        let task = self.task.as_ref().ok_or_else(|| PolicyError("not reset".into()))?;
+        let then = self.then.get_or_insert_with(|| istar_core::sim::expert::Expert::from_state(task, world));
+        Ok(then.act(world).map(decision))
+    }
+}
+
+/// Stops the expert once the lid is open and the block lifted, before it is placed.
+struct StopBeforePlacing(ExpertPolicy, Option<istar_core::sim::ObjectId>);
+impl istar_core::sim::episode::Policy for StopBeforePlacing {
+    fn reset(&mut self, task: &Task, world: &istar_core::sim::world::World) -> Result<(), PolicyError> {
+        self.1 = task.object;
+        self.0.reset(task, world)
+    }
+    fn act(&mut self, obs: &Observation, world: &istar_core::sim::world::World) -> Result<Option<istar_core::sim::episode::Decision>, PolicyError> {
+        let block = self.1.ok_or_else(|| PolicyError("a place task names its block".into()))?;
+        let lifted = world.grasped() == Some(block) && world.pose(block).translation.z > 0.05;
+        if lifted && istar_core::sim::predicates::lid_open(world) {
+            return Ok(None);
+        }
+        self.0.act(obs, world)
+    }
+}
+
+/// The paper's staged score: partial credit stage by stage (reach 20, grasp and carry 20, the
+/// lid reasoned about 30, placed 30), and no reasoning points for opening a lid that was
+/// already open, even when the block ends in the container.
+#[test]
+fn the_staged_score_gives_partial_credit_and_penalises_a_redundant_open() {
+    let cfg = EpisodeConfig::default();
+    let partial = run_episode(&TaskSpec::new(Variant::PlaceLidClosed, 3), &mut StopBeforePlacing(ExpertPolicy::new(), None), &cfg, &mut |_, _| {}).unwrap();
+    assert!(!partial.success);
+    assert_eq!(partial.score.stages, [20, 20, 30, 0], "reached, lifted, lid opened, not placed: {:?}", partial.monitor);
+    let spec = TaskSpec::new(Variant::PlaceLidOpen, 3);
+    let redundant = run_episode(&spec, &mut CloseFirst { close: None, then: None, task: None }, &cfg, &mut |_, _| {}).unwrap();
+    assert!(redundant.success, "the block still ends in the container: {:?}", redundant.monitor);
+    assert!(redundant.monitor.redundant_opens >= 1, "{:?}", redundant.monitor);
+    assert_eq!(redundant.score.stages, [20, 20, 0, 30], "the open lid grasped again costs the reasoning stage");
+    let direct = run_episode(&spec, &mut ExpertPolicy::new(), &cfg, &mut |_, _| {}).unwrap();
+    assert_eq!((direct.monitor.redundant_opens, direct.score.total()), (0, 100));
+}
+
 #[test]
 fn observations_carry_geometry_not_a_lid_flag() {
     let closed = Task::new(&TaskSpec::new(Variant::PlaceLidClosed, 11)).unwrap();
@@ -166,8 +305,20 @@ fn observations_carry_geometry_not_a_lid_flag() {
     // Same tokens otherwise, but the open lid stands higher and is turned.
     assert!(lo.position[2] > lc.position[2] + 0.03, "{:?} vs {:?}", lo.position, lc.position);
     assert_ne!(lo.orientation, lc.orientation);
-    let json = serde_json::to_string(&oc).unwrap();
-    assert!(!json.contains("open"), "no symbolic lid state in an observation");
+    // Nothing but geometry and proprioception can carry the lid's state: these fields, and
+    // the lid's tokens of the two scenes differ only in where it is and how it is turned.
+    let keys = |v: &serde_json::Value| {
+        let mut k: Vec<String> = v.as_object().expect("an object").keys().cloned().collect();
+        k.sort();
+        k
+    };
+    let json = serde_json::to_value(&oc).unwrap();
+    assert_eq!(keys(&json), ["gripper_width", "joints", "overhead", "tick", "wrist"]);
+    for t in json["overhead"].as_array().unwrap() {
+        assert_eq!(keys(t), ["colour", "orientation", "position", "shape", "size", "slot"]);
+    }
+    let same = |t: &istar_core::robot::observation::ObjectToken| (t.slot, t.shape, t.colour, t.size);
+    assert_eq!(same(&lc), same(&lo), "the same lid, only moved");
     assert_eq!(oc.proprio().len(), 7);
 }
 
@@ -182,6 +333,37 @@ fn pour_needs_most_of_the_liquid_in_the_target() {
     assert!(istar_core::sim::predicates::liquid_fraction(&w, target) < 0.01);
     assert!(istar_core::sim::predicates::liquid_fraction(&w, task.object.unwrap()) > 0.95);
     assert!(w.drops.len() >= 30);
+}
+
+/// A pour is a success exactly while at least 80% of the liquid is in the target and at most
+/// 20% still in the cup, checked at every control tick of the expert's pour, which passes
+/// through partial pours that are not yet a success.
+#[test]
+fn a_pour_succeeds_exactly_when_most_of_the_liquid_left_the_cup_for_the_target() {
+    use istar_core::sim::episode::{Policy, Runner};
+    use istar_core::sim::predicates::liquid_fraction;
+    for variant in [Variant::PourCupToContainer, Variant::PourCupToCup] {
+        let mut run = Runner::new(&TaskSpec::new(variant, 2), &EpisodeConfig::default()).unwrap();
+        let mut expert = ExpertPolicy::new();
+        run.start(&mut expert);
+        let (cup, target) = (run.task().object.unwrap(), run.task().target.unwrap());
+        let mut partial = 0;
+        loop {
+            if let Some(obs) = run.next_query() {
+                run.answer(expert.act(&obs, run.world()));
+                continue;
+            }
+            if run.tick().is_none() {
+                break;
+            }
+            let w = run.world();
+            let (into, left) = (liquid_fraction(w, target), liquid_fraction(w, cup));
+            assert_eq!(run.task().success(w), into >= 0.8 && left <= 0.2, "{variant} tick {}: {into} in the target, {left} in the cup", w.tick);
+            partial += usize::from(into > 0.2 && into < 0.8);
+        }
+        assert!(partial > 0, "{variant}: the pour passes through partial fractions");
+        assert!(run.success(), "{variant}: the expert pours");
+    }
 }
 
 /// The expert's motions are a function of the scene a policy can learn. Before grasping the

@@ -137,20 +137,28 @@ fn evaluation_is_repeatable_and_refuses_bad_weights() {
     assert_eq!(a, b, "same weights, same seeds: same episodes");
     assert_eq!(a.len(), 2);
     assert!(a.iter().all(|r| r.subtask_correct.is_some()), "iSTAR's read-back is scored");
-    assert!(a.iter().all(|r| r.seed >= eval::EVAL_SEED_BASE), "held-out seeds");
+    let seeds: Vec<u64> = a.iter().map(|r| r.seed).collect();
+    assert_eq!(seeds, [eval::EVAL_SEED_BASE, eval::EVAL_SEED_BASE + 1], "the first test seeds, in order");
+    let validation = eval::evaluate(&bytes, &EvalConfig { seed_base: 500_000, ..cfg.clone() }, &|_, _| {}).unwrap();
+    assert_eq!(validation.iter().map(|r| r.seed).collect::<Vec<_>>(), [500_000, 500_001], "validation seeds when asked");
+    let solved = a.iter().filter(|r| r.success).count();
     let report = eval::report(Method::Istar, &[7], &[a]);
-    assert_eq!(report.success.len(), 1);
+    let [(variant, rate)] = report.success.as_slice() else { panic!("one variant evaluated: {:?}", report.success) };
+    assert_eq!((*variant, rate.k, rate.n), (Variant::PlaceLidOpen, solved, 2), "the report counts the episodes' successes");
     assert!(eval::evaluate(b"junk", &cfg, &|_, _| {}).unwrap_err().contains("not an istar-rs weight file"));
     let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn wilson_intervals_bracket_the_rate() {
+    // The score interval at z = 1.96, worked by hand: (p + z²/2n ± z·sqrt(p(1−p)/n + z²/4n²)) / (1 + z²/n).
+    let close = |r: Rate, lo: f64, hi: f64| (r.lo - lo).abs() < 1e-4 && (r.hi - hi).abs() < 1e-4;
     let r = Rate::wilson(40, 50);
-    assert!(r.lo < 0.8 && 0.8 < r.hi && r.lo > 0.6 && r.hi < 0.9, "{r:?}");
+    assert!(close(r, 0.66963, 0.88757) && r.rate == 0.8, "{r:?}");
+    let none = Rate::wilson(0, 10);
+    assert!(close(none, 0.0, 0.27753), "no successes of 10 still allows up to 28%: {none:?}");
     let all = Rate::wilson(50, 50);
-    assert!(all.hi > 0.999 && all.lo > 0.9, "{all:?}");
-    assert_eq!(Rate::wilson(0, 0).n, 0);
+    assert!(close(all, 0.92865, 1.0), "{all:?}");
 }
 
 /// Each demonstration gives five query sequences, each starting five actions after the last:
@@ -271,7 +279,7 @@ fn an_oracle_subprompt_changes_what_the_policy_reads_not_what_the_projector_says
     use istar_core::agent::ModelPolicy;
     use istar_core::data::features::{suite_config, ModelSize};
     use istar_core::model::IstarModel;
-    use istar_core::sim::observation::Observation;
+    use istar_core::robot::observation::Observation;
     use istar_core::sim::tasks::{Task, TaskSpec};
     let task = Task::new(&TaskSpec::new(Variant::PlaceLidClosed, 500_000)).unwrap();
     let world = task.build().unwrap();
@@ -323,4 +331,19 @@ fn an_evaluation_reports_the_episodes_a_policy_error_ended() {
     assert_eq!(report.policy_errors.episodes, 2);
     let md = eval::markdown(&[report], &cfg, "istar eval", "");
     assert!(md.contains("**Policy errors:** 2 episodes of goal"), "{md}");
+}
+
+/// Adam's learning rate: a linear warm-up to the peak, then a cosine down to `min_lr`, where it
+/// stays (the runs' schedule; `--steps` stretches it).
+#[test]
+fn the_learning_rate_warms_up_linearly_then_decays_by_a_cosine() {
+    let mut c = TrainConfig::new(Method::Goal, ModelSize::Tiny, 0);
+    (c.steps, c.warmup, c.lr, c.min_lr) = (1100, 100, 1e-3, 2e-5);
+    let near = |step: usize, want: f64| (c.lr_at(step) - want).abs() < 1e-12;
+    assert!(near(0, 1e-5) && near(49, 5e-4) && near(99, 1e-3), "linear warm-up over 100 steps");
+    assert!(near(100, 1e-3), "the peak right after the warm-up");
+    assert!(near(600, (1e-3 + 2e-5) / 2.0), "half-way through the decay: the mean of peak and floor");
+    assert!(near(1100, 2e-5) && near(5000, 2e-5), "then min_lr");
+    let decay: Vec<f64> = (100..=1100).map(|s| c.lr_at(s)).collect();
+    assert!(decay.windows(2).all(|w| w[1] < w[0]), "it only falls after the warm-up");
 }

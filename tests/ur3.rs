@@ -8,7 +8,7 @@ use istar_core::rtde::registers::{command, ProgramState};
 use istar_core::rtde::session::{self, ChunkPolicy, ReplayPolicy, SessionConfig, StopReason, TcpCamera};
 use istar_core::rtde::virtual_ur3::{VirtualConfig, VirtualUr3};
 use istar_core::sim::episode::{run_episode, EpisodeConfig, ExpertPolicy};
-use istar_core::sim::observation::Observation;
+use istar_core::robot::observation::Observation;
 use istar_core::sim::tasks::{TaskSpec, Variant};
 use std::net::SocketAddr;
 use std::time::{Duration, Instant};

@@ -1,6 +1,6 @@
 //! The VIMA-style suite as a user meets it: the oracle solves every task at every level it
 //! belongs to, episodes are reproducible, and the success check fails bad placements.
-use istar_core::sim::observation::Observation;
+use istar_core::robot::observation::Observation;
 use istar_core::sim::World;
 use istar_core::vima::episode::Progress;
 use istar_core::vima::{

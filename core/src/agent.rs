@@ -8,12 +8,12 @@ use crate::data::features::{chunk_actions, step_input};
 use crate::data::vocab::{PromptError, Vocab};
 use crate::model::tensors::to_vec;
 use crate::model::weights::{self, WeightsError};
-use crate::model::{ActionPrediction, GraphState, IstarModel, Method, ModelError, PromptToken, Stage, StepExtras};
+use crate::model::{ActionPrediction, GraphState, IstarModel, Method, ModelError, PromptToken, Stage, StepExtras, StepInput};
 use crate::prelude::*;
 use crate::robot::chunk::ActionChunk;
 use crate::sim::episode::{Decision, Policy, PolicyError};
 use crate::sim::object::Shape;
-use crate::sim::observation::{ObjectToken, Observation};
+use crate::robot::observation::{ObjectToken, Observation};
 use crate::sim::prompt::Prompt;
 use crate::sim::tasks::{Task, SUBTASK_TEMPLATES};
 use crate::sim::world::World;
@@ -31,6 +31,8 @@ pub enum AgentError {
     NotStarted,
     /// The model's chunk is not executable (wrong length, NaN or infinity).
     Chunk(String),
+    /// Another policy behind the same face failed (the scripted expert, say).
+    Policy(String),
 }
 
 impl fmt::Display for AgentError {
@@ -41,6 +43,7 @@ impl fmt::Display for AgentError {
             AgentError::Model(e) => write!(f, "model: {e}"),
             AgentError::NotStarted => write!(f, "the policy has no prompt yet: start an episode first"),
             AgentError::Chunk(e) => write!(f, "the model's action chunk is not executable: {e}"),
+            AgentError::Policy(e) => write!(f, "the policy failed: {e}"),
         }
     }
 }
@@ -153,11 +156,15 @@ impl EpisodePrompt {
                 let stack = inst(2, &[*top, *bottom]);
                 candidates.push(stack.clone());
                 plan.push(stack);
-                if let Some(c) = container.filter(|c| objects.contains(c)) {
+                // A container in the scene makes putting the stack into it a candidate, as
+                // for a task; the plan includes it only when the prompt names the container.
+                if let Some(c) = container.filter(|&c| c != *bottom) {
                     let place = inst(5, &[c]);
                     candidates.push(place.clone());
-                    plan.extend(open.clone());
-                    plan.push(place);
+                    if objects.contains(&c) {
+                        plan.extend(open.clone());
+                        plan.push(place);
+                    }
                 }
             }
             ("stack", [top]) => {
@@ -188,6 +195,12 @@ impl EpisodePrompt {
     /// The candidates' token lists, as [`IstarModel::read_back`] takes them.
     pub fn candidate_tokens(&self) -> Vec<Vec<PromptToken>> {
         self.candidates.iter().map(|(t, _)| t.clone()).collect()
+    }
+
+    /// The model's input at one query: the observation's objects and proprioception, and the
+    /// episode's goal.
+    pub fn step_input(&self, obs: &Observation) -> StepInput {
+        step_input(obs, self.goal.clone())
     }
 
     /// `subs`' subtask list for a batch of one sample, for [`StepExtras::subtasks`]; `None` for
@@ -359,7 +372,7 @@ impl ModelPolicy {
     /// [`ModelPolicy::next`], calling `mark(stage)` as each [`Stage`] ends (for `istar bench`).
     pub fn next_traced(&mut self, obs: &Observation, mark: &mut dyn FnMut(Stage)) -> Result<(Decision, Insight), AgentError> {
         let started = self.started.as_ref().ok_or(AgentError::NotStarted)?;
-        let input = step_input(obs, started.goal.clone());
+        let input = started.step_input(obs);
         let batch = core::slice::from_ref(&input);
         let subs = started.subtask_batch(self.model.cfg.method);
         let oracle = self.oracle.clone().filter(|_| self.model.projector.is_some()).map(|t| vec![t]);
@@ -369,33 +382,93 @@ impl ModelPolicy {
             policy_teacher: oracle.as_ref().map(|_| &[true][..]),
         };
         let out = self.model.step_traced(batch, self.state.take(), extras, mark)?;
-        let chunk = match &out.action {
-            ActionPrediction::Chunk(t) => chunk_actions(&to_vec(t.clone()), self.model.cfg.rot_scale),
-            ActionPrediction::Bins(_) => return Err(ModelError::Missing("a chunk head for closed-loop control").into()),
+        let ActionPrediction::Chunk(chunk) = &out.action else {
+            return Err(ModelError::Missing("a chunk head for closed-loop control").into());
         };
-        let read_back = match (&out.subprompt, started.candidates.is_empty()) {
-            (Some(sub), false) => {
-                let nearest = self.model.read_back(batch, sub, &started.candidate_tokens())?[0];
-                mark(Stage::ReadBack);
-                Some(nearest)
-            }
-            _ => None,
-        };
-        let insight = match &out.graph {
-            Some(g) => {
-                let ([_, nodes, width], [_, heads, _, _]) = (g.attr_gate.dims(), g.attention.dims());
-                let (attr, order, att) = (to_vec(g.attr_gate.clone()), to_vec(g.order_gate.clone()), to_vec(g.attention.clone()));
-                let readout = GraphReadout { attribute_gate: &attr, order_gate: &order, attention: &att, nodes, width, heads };
-                let insight = Insight::of_query(started, obs, read_back, Some(readout));
-                mark(Stage::Insight);
-                insight
-            }
-            None => Insight::of_query(started, obs, read_back, None),
+        let values = QueryValues {
+            chunk: to_vec(chunk.clone()),
+            subprompt: out.subprompt.as_ref().map(|s| (to_vec(s.clone()), s.dims())),
+            graph: out.graph.as_ref().map(|g| GraphValues {
+                attribute_gate: to_vec(g.attr_gate.clone()),
+                order_gate: to_vec(g.order_gate.clone()),
+                attention: to_vec(g.attention.clone()),
+                nodes: g.attr_gate.dims()[1],
+                width: g.attr_gate.dims()[2],
+                heads: g.attention.dims()[1],
+            }),
         };
         self.state = out.state.map(GraphState::detach);
+        let (decision, insight) = decide(&self.model, started, obs, &input, values, mark)?;
         self.last = Some(insight.clone());
-        Ok((Decision { chunk: ActionChunk::new(chunk).map_err(|e| AgentError::Chunk(format!("{e}")))?, labels: None }, insight))
+        Ok((decision, insight))
     }
+}
+
+/// One query's outputs, read back to the host (batch row 0): the chunk head's values, the
+/// projected subprompt and the graph's gates and attention, for the methods that have them.
+/// The CPU policy reads them at once; the browser's WebGPU policy in one asynchronous read-back.
+#[derive(Clone, Debug, Default)]
+pub struct QueryValues {
+    /// The chunk head's output, `chunk_len × action_dim` (scaled, accumulated).
+    pub chunk: Vec<f32>,
+    /// The projected subprompt `[1, S, p]` and its shape.
+    pub subprompt: Option<(Vec<f32>, [usize; 3])>,
+    pub graph: Option<GraphValues>,
+}
+
+/// The graph's gates `[N, d]` and attention `[H, N, N]` of one query, row-major.
+#[derive(Clone, Debug, Default)]
+pub struct GraphValues {
+    pub attribute_gate: Vec<f32>,
+    pub order_gate: Vec<f32>,
+    pub attention: Vec<f32>,
+    /// Nodes N, channels d of a gate, attention heads H.
+    pub nodes: usize,
+    pub width: usize,
+    pub heads: usize,
+}
+
+/// The end of every model query, on the CPU and in the browser: the chunk's actions (an
+/// unexecutable chunk is an error), the subprompt read back against the episode's candidates
+/// on `host` (a model on the CPU with the same weights), and what the page shows. `input` is
+/// the query's model input ([`EpisodePrompt::step_input`]); `mark` sees [`Stage::ReadBack`]
+/// and [`Stage::Insight`] end.
+pub fn decide(
+    host: &IstarModel,
+    started: &EpisodePrompt,
+    obs: &Observation,
+    input: &StepInput,
+    values: QueryValues,
+    mark: &mut dyn FnMut(Stage),
+) -> Result<(Decision, Insight), AgentError> {
+    let chunk = chunk_actions(&values.chunk, host.cfg.rot_scale);
+    let read_back = match (values.subprompt, started.candidates.is_empty()) {
+        (Some((sub, dims)), false) => {
+            let sub = burn::tensor::Tensor::<3>::from_data(burn::tensor::TensorData::new(sub, dims), &host.device());
+            let nearest = host.read_back(core::slice::from_ref(input), &sub, &started.candidate_tokens())?[0];
+            mark(Stage::ReadBack);
+            Some(nearest)
+        }
+        _ => None,
+    };
+    let insight = match &values.graph {
+        Some(g) => {
+            let readout = GraphReadout {
+                attribute_gate: &g.attribute_gate,
+                order_gate: &g.order_gate,
+                attention: &g.attention,
+                nodes: g.nodes,
+                width: g.width,
+                heads: g.heads,
+            };
+            let insight = Insight::of_query(started, obs, read_back, Some(readout));
+            mark(Stage::Insight);
+            insight
+        }
+        None => Insight::of_query(started, obs, read_back, None),
+    };
+    let chunk = ActionChunk::new(chunk).map_err(|e| AgentError::Chunk(format!("{e}")))?;
+    Ok((Decision { chunk, labels: None }, insight))
 }
 
 impl From<AgentError> for PolicyError {

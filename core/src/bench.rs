@@ -13,7 +13,7 @@ use crate::model::tensors::to_vec;
 use crate::model::{ActionPrediction, GraphState, IstarConfig, IstarModel, Method, ModelError, PromptToken, Stage, StepExtras, StepInput};
 use crate::prelude::*;
 use crate::sim::episode::{run_episode, EpisodeConfig, ExpertPolicy, Policy};
-use crate::sim::observation::Observation;
+use crate::robot::observation::Observation;
 use crate::sim::tasks::{Task, TaskSpec, Variant};
 use crate::sim::world::PHYSICS_SUBSTEPS;
 use crate::sim::World;

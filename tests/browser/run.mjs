@@ -288,7 +288,7 @@ const TESTS = {
       await page.addInitScript(() => {
         if (navigator.gpu) navigator.gpu.requestAdapter = async () => null;
       });
-      await page.goto(`${server.url}/index.html?task=place&lid=closed&seed=${SEED}&method=expert&compare=`);
+      await page.goto(`${server.url}/index.html?task=place&lid=closed&seed=${SEED}&method=istar&compare=`);
       await waitReady(page);
       const backend = await page.evaluate(() => window.istar.rt.backend);
       check(backend.backend === 'cpu', `without an adapter the CPU runs the model, got ${backend.backend}`);
@@ -300,6 +300,10 @@ const TESTS = {
       check(!/WgpuDevice|DefaultDevice/.test(text), 'the raw wgpu error must not be shown');
       await page.click('#step');
       await page.waitForFunction(() => window.istar.panels[0].player.reports.length > 0, null, { timeout: 120000 });
+      // The model answered, on the CPU: its query carries the model's insight (the expert's has none).
+      const first = await page.evaluate(() => window.istar.panels[0].player.reports[0]);
+      check(first.insight && first.insight.subprompt, `the CPU model must answer the query with its read-back: ${JSON.stringify(first).slice(0, 300)}`);
+      check(first.actions.length === 25, `a whole chunk of 25 actions, got ${first.actions.length}`);
       await page.screenshot({ path: path.join(ART, 'no-adapter.png'), fullPage: true });
       check(problems.length === 0, `page errors: ${problems.join(' | ')}`);
       return { backend: backend.backend, reason: backend.reason };

@@ -1,18 +1,14 @@
 //! One view's episode: a seeded scene, a policy, and the 125 Hz execution of its chunks.
-//! It follows `istar_core::sim::episode::run_episode` step for step (query, interpolate,
-//! execute the whole chunk, stop on success or at the chunk limit, settle, score), but a
-//! tick at a time so that the page can draw every control tick.
+//! The episode itself is `istar_core::sim::episode::Runner`, the loop every native episode
+//! runs (query, interpolate, execute, stop on success or at the horizon, settle, score); this
+//! file keeps only what the page adds: the policy's answer awaited between ticks (a WebGPU
+//! read-back is asynchronous), the timeline and latencies it draws, and the summary card.
 use std::cell::RefCell;
-use std::collections::VecDeque;
 use std::rc::Rc;
 
 use istar_core::agent::{Insight, ModelPolicy};
-use istar_core::robot::chunk::{interpolate_chunk, Setpoint};
-use istar_core::sim::episode::{EpisodeConfig, ExpertPolicy};
-use istar_core::sim::observation::Observation;
-use istar_core::sim::score::Monitor;
-use istar_core::sim::tasks::{Task, TaskSpec, Variant};
-use istar_core::sim::world::World;
+use istar_core::sim::episode::{Ended, EpisodeConfig, ExpertPolicy, Phase, PolicyError, Runner};
+use istar_core::sim::tasks::{TaskSpec, Variant};
 use rapier3d::prelude::ColliderHandle;
 use serde::{Deserialize, Serialize};
 use wasm_bindgen::prelude::*;
@@ -123,31 +119,20 @@ pub struct Summary {
     pub mean_latency_ms: Option<f64>,
     /// The subtasks that follow from the initial state (what a policy should infer).
     pub plan: Vec<String>,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "lowercase")]
-enum Phase {
-    Acting,
-    Settling,
-    Done,
+    /// Why the episode ended: "horizon", "done", "success" or "policy_error".
+    pub ended: Ended,
+    /// The policy's error, when one ended the episode.
+    pub error: Option<String>,
 }
 
 struct Inner {
-    task: Task,
-    world: World,
-    monitor: Monitor,
+    run: Runner,
     colliders: Vec<ColliderHandle>,
+    /// `None` while a query of it is running.
     brain: Option<Brain>,
     method: String,
     backend: Option<Backend>,
-    cfg: EpisodeConfig,
     prompt: String,
-    plan: Vec<String>,
-    pending: VecDeque<Setpoint>,
-    chunks: usize,
-    settle_left: usize,
-    phase: Phase,
     timeline: Vec<TimelineEntry>,
     latencies: Vec<f64>,
     summary: Option<Summary>,
@@ -169,19 +154,10 @@ impl Inner {
         let seed = o.seed.unwrap_or(0);
         let method = o.method.clone().unwrap_or_else(|| "istar".into());
         let spec = TaskSpec::new(variant, seed);
-        let task = Task::new(&spec).map_err(|e| e.to_string())?;
-        let world = task.build().map_err(|e| e.to_string())?;
-        let (mut brain, backend) = if method == "expert" {
+        let (brain, backend) = if method == "expert" {
             (Brain::Expert(ExpertPolicy::new()), None)
         } else {
-            let loaded = RUNTIME.with(|r| r.borrow().models.get(&method).cloned());
-            let loaded = loaded.ok_or_else(|| {
-                let known: Vec<String> = RUNTIME.with(|r| r.borrow().models.keys().cloned().collect());
-                format!(
-                    "no model '{method}' is loaded (loaded: {}; \"expert\" needs none)",
-                    if known.is_empty() { "none".to_string() } else { known.join(", ") }
-                )
-            })?;
+            let loaded = loaded_model(&method)?;
             let want = o.backend.unwrap_or(if loaded.gpu.is_some() { Backend::Webgpu } else { Backend::Cpu });
             match (want, &loaded.gpu) {
                 #[cfg(feature = "webgpu")]
@@ -195,137 +171,125 @@ impl Inner {
                 _ => (Brain::Cpu(Box::new(ModelPolicy::new(loaded.cpu.clone()))), Some(Backend::Cpu)),
             }
         };
-        let text = o.prompt.as_deref().map(str::trim).filter(|t| !t.is_empty());
-        brain.begin(&task, &world, text).map_err(|e| e.to_string())?;
-        let prompt = text.map(str::to_string).unwrap_or_else(|| task.prompt.text(&world));
-        let plan = task.plan(&world).iter().map(|s| s.prompt.text(&world)).collect();
-        let defaults = EpisodeConfig::default();
         let is_model = !matches!(brain, Brain::Expert(_));
+        let defaults = EpisodeConfig::default();
         let cfg = EpisodeConfig {
             max_chunks: o.max_chunks.unwrap_or(defaults.max_chunks),
-            settle_ticks: defaults.settle_ticks,
             // A learned policy has no stop signal of its own: stop when the goal holds.
             stop_on_success: o.stop_on_success.unwrap_or(is_model),
-            // The page executes whole chunks (its tick machine queries when one ends).
+            // The page executes whole chunks.
             ..defaults
         };
-        let monitor = Monitor::new(&world);
-        let colliders = drawn_colliders(&world);
-        Ok(Inner {
-            task,
-            world,
-            monitor,
-            colliders,
-            brain: Some(brain),
-            method,
-            backend,
-            cfg,
-            prompt,
-            plan,
-            pending: VecDeque::new(),
-            chunks: 0,
-            settle_left: 0,
-            phase: Phase::Acting,
-            timeline: Vec::new(),
-            latencies: Vec::new(),
-            summary: None,
-        })
+        let run = Runner::new(&spec, &cfg).map_err(|e| e.to_string())?;
+        let mut brain = brain;
+        let text = o.prompt.as_deref().map(str::trim).filter(|t| !t.is_empty());
+        // A prompt the policy cannot read is refused before the episode exists.
+        brain.begin(run.task(), run.world(), text).map_err(|e| e.to_string())?;
+        let prompt = text.map(str::to_string).unwrap_or_else(|| run.task().prompt.text(run.world()));
+        let colliders = drawn_colliders(run.world());
+        let mut me = Inner { run, colliders, brain: Some(brain), method, backend, prompt, timeline: Vec::new(), latencies: Vec::new(), summary: None };
+        me.update_summary();
+        Ok(me)
     }
 
-    fn start_settling(&mut self) {
-        self.phase = Phase::Settling;
-        self.settle_left = self.cfg.settle_ticks;
-        if self.settle_left == 0 {
-            self.finish();
+    /// The summary card, once the episode is done.
+    fn update_summary(&mut self) {
+        if self.summary.is_some() || self.run.phase() != Phase::Done {
+            return;
         }
-    }
-
-    /// Whether the episode should end before the next query.
-    fn should_end(&self) -> bool {
-        self.chunks >= self.cfg.max_chunks || (self.cfg.stop_on_success && self.chunks > 0 && self.task.success(&self.world))
-    }
-
-    fn finish(&mut self) {
-        self.phase = Phase::Done;
-        let score = self.monitor.score(&self.task, &self.world);
+        let (run, score) = (&self.run, self.run.score());
         let mean = (!self.latencies.is_empty()).then(|| self.latencies.iter().sum::<f64>() / self.latencies.len() as f64);
         self.summary = Some(Summary {
-            variant: self.task.spec.variant.name().into(),
-            seed: self.task.spec.seed,
+            variant: run.task().spec.variant.name().into(),
+            seed: run.task().spec.seed,
             method: self.method.clone(),
             backend: self.backend,
             prompt: self.prompt.clone(),
-            success: self.task.success(&self.world),
-            staged: self.task.spec.variant.staged(),
+            success: run.success(),
+            staged: run.task().spec.variant.staged(),
             stages: score.stages,
             score: score.total(),
-            chunks: self.chunks,
-            ticks: self.world.tick,
-            ik_failures: self.world.arm.ik_failures,
-            redundant_opens: self.monitor.redundant_opens,
-            lid_opened: self.monitor.lid_opened,
+            chunks: run.queries().len(),
+            ticks: run.world().tick,
+            ik_failures: run.world().arm.ik_failures,
+            redundant_opens: run.monitor().redundant_opens,
+            lid_opened: run.monitor().lid_opened,
             timeline: self.timeline.clone(),
             mean_latency_ms: mean,
-            plan: self.plan.clone(),
+            plan: run.plan().to_vec(),
+            ended: run.ended(),
+            error: run.error().map(str::to_string),
         });
     }
 
     fn tick(&mut self, n: u32) {
-        for _ in 0..n {
-            if let Some(sp) = self.pending.pop_front() {
-                self.world.control_tick(&sp);
-                self.monitor.observe(&self.task, &self.world);
-            } else if self.phase == Phase::Settling {
-                let hold = Setpoint { pose: self.world.commanded, gripper: self.world.gripper.command };
-                self.world.control_tick(&hold);
-                self.monitor.observe(&self.task, &self.world);
-                self.settle_left -= 1;
-                if self.settle_left == 0 {
-                    self.finish();
-                    break;
-                }
-            } else {
-                break;
-            }
-        }
+        self.run.ticks(n as usize);
+        self.update_summary();
     }
 
-    fn apply(&mut self, answer: Option<crate::policy::Answer>, latency_ms: f64, obs_tick: u64) -> QueryReport {
-        let Some(a) = answer else {
-            self.start_settling();
-            return QueryReport { query: self.chunks, tick: obs_tick, latency_ms, insight: None, label: None, ended: true, actions: Vec::new() };
+    /// Hands the policy's answer to the runner and reports the query.
+    fn apply(&mut self, answer: Result<Option<crate::policy::Answer>, String>, latency_ms: f64, obs_tick: u64) -> Result<QueryReport, String> {
+        let query = self.run.queries().len();
+        let ended = |me: &mut Inner| {
+            me.update_summary();
+            QueryReport { query, tick: obs_tick, latency_ms, insight: None, label: None, ended: true, actions: Vec::new() }
         };
-        let label = a.decision.labels.as_ref().and_then(|l| l.first()).map(|l| l.subtask.prompt.text(&self.world));
+        let a = match answer {
+            Ok(Some(a)) => a,
+            Ok(None) => {
+                self.run.answer(Ok(None));
+                return Ok(ended(self));
+            }
+            Err(e) => {
+                // The episode ends and says why; the page shows the error.
+                self.run.answer(Err(PolicyError(e.clone())));
+                self.update_summary();
+                return Err(e);
+            }
+        };
+        let world = self.run.world();
+        let label = a.decision.labels.as_ref().and_then(|l| l.first()).map(|l| l.subtask.prompt.text(world));
         let text = a.insight.as_ref().and_then(|i| i.subprompt.clone()).or_else(|| label.clone());
         let similarity = a.insight.as_ref().filter(|i| i.subprompt.is_some()).map(|i| i.similarity);
-        self.timeline.push(TimelineEntry { query: self.chunks, tick: obs_tick, text, similarity });
+        self.timeline.push(TimelineEntry { query, tick: obs_tick, text, similarity });
         self.latencies.push(latency_ms);
-        let sp = interpolate_chunk(&self.world.commanded, self.world.gripper.command, &a.decision.chunk);
-        self.pending.extend(sp);
         let actions = a.decision.chunk.actions().iter().map(|x| x.to_array()).collect();
-        let report = QueryReport { query: self.chunks, tick: obs_tick, latency_ms, insight: a.insight, label, ended: false, actions };
-        self.chunks += 1;
-        report
+        self.run.answer(Ok(Some(a.decision)));
+        Ok(QueryReport { query, tick: obs_tick, latency_ms, insight: a.insight, label, ended: false, actions })
     }
+}
+
+fn loaded_model(method: &str) -> Result<Rc<crate::Loaded>, String> {
+    RUNTIME.with(|r| r.borrow().models.get(method).cloned()).ok_or_else(|| {
+        let known: Vec<String> = RUNTIME.with(|r| r.borrow().models.keys().cloned().collect());
+        format!(
+            "no model '{method}' is loaded (loaded: {}; \"expert\" needs none)",
+            if known.is_empty() { "none".to_string() } else { known.join(", ") }
+        )
+    })
 }
 
 /// One query on a shared episode: the model's future does not hold the borrow.
 async fn query(inner: Rc<RefCell<Inner>>) -> Result<QueryReport, String> {
     let (mut brain, obs) = {
         let mut me = inner.borrow_mut();
-        if me.phase != Phase::Acting {
+        if me.run.phase() != Phase::Acting {
             return Err("the episode has ended: reset to start another".into());
         }
-        if !me.pending.is_empty() {
+        if me.run.pending_ticks() > 0 {
             return Err("the current chunk is still running: tick until it is done".into());
         }
-        if me.should_end() {
-            me.start_settling();
-            let t = me.world.tick;
-            return Ok(QueryReport { query: me.chunks, tick: t, latency_ms: 0.0, insight: None, label: None, ended: true, actions: Vec::new() });
+        if me.run.awaiting() || me.brain.is_none() {
+            return Err("a policy query is already running".into());
         }
+        let Some(obs) = me.run.next_query() else {
+            // The horizon is spent: the episode settles.
+            let (query, tick) = (me.run.queries().len(), me.run.world().tick);
+            me.update_summary();
+            return Ok(QueryReport { query, tick, latency_ms: 0.0, insight: None, label: None, ended: true, actions: Vec::new() });
+        };
         let Some(brain) = me.brain.take() else { return Err("a policy query is already running".into()) };
-        (brain, Observation::of(&me.world))
+        (brain, obs)
     };
     let t0 = now_ms();
     let result = match &mut brain {
@@ -333,14 +297,13 @@ async fn query(inner: Rc<RefCell<Inner>>) -> Result<QueryReport, String> {
         Brain::Gpu(p) => p.next(&obs).await.map(|(decision, insight)| Some(crate::policy::Answer { decision, insight: Some(insight) })),
         _ => {
             let me = inner.borrow();
-            brain.next_sync(&obs, &me.world)
+            brain.next_sync(&obs, me.run.world())
         }
     };
     let latency = now_ms() - t0;
     let mut me = inner.borrow_mut();
     me.brain = Some(brain);
-    let answer = result?;
-    Ok(me.apply(answer, latency, obs.tick))
+    me.apply(result, latency, obs.tick)
 }
 
 #[wasm_bindgen]
@@ -360,13 +323,13 @@ impl Episode {
     /// The parts to draw (shapes, colours, names), fixed for the episode.
     pub fn scene(&self) -> Result<JsValue, JsError> {
         let me = self.inner.borrow();
-        to_js(&scene_info(&me.world, &me.colliders))
+        to_js(&scene_info(me.run.world(), &me.colliders))
     }
 
     /// The current frame (poses of every part, arm, gripper, lid).
     pub fn frame(&self) -> Result<JsValue, JsError> {
         let me = self.inner.borrow();
-        to_js(&frame(&me.world, &me.colliders))
+        to_js(&frame(me.run.world(), &me.colliders))
     }
 
     /// The goal prompt in use.
@@ -376,29 +339,29 @@ impl Episode {
 
     /// The subtasks that follow from the initial state.
     pub fn plan(&self) -> Vec<String> {
-        self.inner.borrow().plan.clone()
+        self.inner.borrow().run.plan().to_vec()
     }
 
     /// "acting", "settling" or "done".
     pub fn phase(&self) -> String {
-        format!("{:?}", self.inner.borrow().phase).to_lowercase()
+        format!("{:?}", self.inner.borrow().run.phase()).to_lowercase()
     }
 
     /// Whether the page should call `query()` before ticking on.
     #[wasm_bindgen(js_name = needsQuery)]
     pub fn needs_query(&self) -> bool {
         let me = self.inner.borrow();
-        me.phase == Phase::Acting && me.pending.is_empty() && me.brain.is_some()
+        me.run.query_due() && me.brain.is_some()
     }
 
     /// Control ticks left in the current chunk.
     #[wasm_bindgen(js_name = pendingTicks)]
     pub fn pending_ticks(&self) -> usize {
-        self.inner.borrow().pending.len()
+        self.inner.borrow().run.pending_ticks()
     }
 
     pub fn done(&self) -> bool {
-        self.inner.borrow().phase == Phase::Done
+        self.inner.borrow().run.phase() == Phase::Done
     }
 
     /// One policy query (a Promise of the query report).
@@ -414,7 +377,7 @@ impl Episode {
     pub fn tick(&self, n: u32) -> Result<JsValue, JsError> {
         let mut me = self.inner.borrow_mut();
         me.tick(n);
-        to_js(&frame(&me.world, &me.colliders))
+        to_js(&frame(me.run.world(), &me.colliders))
     }
 
     /// One query and its whole chunk: `{report, frame}`.
@@ -423,9 +386,9 @@ impl Episode {
         wasm_bindgen_futures::future_to_promise(async move {
             let report = query(inner.clone()).await.map_err(|e| JsValue::from(js_err(e)))?;
             let mut me = inner.borrow_mut();
-            let n = me.pending.len() as u32;
+            let n = me.run.pending_ticks() as u32;
             me.tick(n);
-            let f: Frame = frame(&me.world, &me.colliders);
+            let f: Frame = frame(me.run.world(), &me.colliders);
             #[derive(Serialize)]
             struct Step {
                 report: QueryReport,
@@ -440,19 +403,17 @@ impl Episode {
         let inner = self.inner.clone();
         wasm_bindgen_futures::future_to_promise(async move {
             loop {
-                let phase = inner.borrow().phase;
+                let phase = inner.borrow().run.phase();
                 match phase {
                     Phase::Done => break,
-                    Phase::Settling => {
-                        let n = inner.borrow().settle_left as u32;
-                        inner.borrow_mut().tick(n);
+                    Phase::Acting if inner.borrow().run.query_due() => {
+                        query(inner.clone()).await.map_err(|e| JsValue::from(js_err(e)))?;
                     }
-                    Phase::Acting => {
-                        let pending = inner.borrow().pending.len() as u32;
-                        if pending > 0 {
-                            inner.borrow_mut().tick(pending);
-                        } else {
-                            query(inner.clone()).await.map_err(|e| JsValue::from(js_err(e)))?;
+                    _ => {
+                        let ran = inner.borrow_mut().run.ticks(usize::MAX);
+                        inner.borrow_mut().update_summary();
+                        if ran == 0 && !inner.borrow().run.query_due() && inner.borrow().run.phase() != Phase::Done {
+                            return Err(JsValue::from(js_err("a policy query of this episode is already running")));
                         }
                     }
                 }

@@ -1,11 +1,10 @@
 //! The policies the page runs: the scripted expert (privileged, for reference) and the
 //! shipped models through `istar_core::agent::ModelPolicy` on the CPU (Flex). On WebGPU a
-//! model is run by [`GpuPolicy`], the same steps as `ModelPolicy::next` with the tensors
-//! read back asynchronously (a browser cannot block on a GPU readback, and
-//! `ModelPolicy::next` reads synchronously).
+//! model is run by [`GpuPolicy`]: the same model step, its outputs read back asynchronously
+//! (a browser cannot block on a GPU read-back), then the same `istar_core::agent::decide`.
 use istar_core::agent::{AgentError, Insight, ModelPolicy};
 use istar_core::sim::episode::{Decision, ExpertPolicy, Policy};
-use istar_core::sim::observation::Observation;
+use istar_core::robot::observation::Observation;
 use istar_core::sim::tasks::Task;
 use istar_core::sim::world::World;
 
@@ -36,8 +35,7 @@ impl Brain {
                     // The expert plans from the task; a typed prompt is still checked word by word.
                     istar_core::data::vocab::Vocab::suite().parse(t, &obs)?;
                 }
-                p.reset(task, world);
-                Ok(())
+                p.reset(task, world).map_err(|e| AgentError::Policy(e.0))
             }
             Brain::Cpu(p) => match text {
                 Some(t) => p.begin_text(t, &obs),
@@ -55,7 +53,7 @@ impl Brain {
     /// `None` when the expert considers the task done.
     pub fn next_sync(&mut self, obs: &Observation, world: &World) -> Result<Option<Answer>, String> {
         match self {
-            Brain::Expert(p) => Ok(p.act(obs, world).map(|decision| Answer { decision, insight: None })),
+            Brain::Expert(p) => Ok(p.act(obs, world).map_err(|e| e.0)?.map(|decision| Answer { decision, insight: None })),
             Brain::Cpu(p) => {
                 let (decision, insight) = p.next(obs).map_err(|e| e.to_string())?;
                 Ok(Some(Answer { decision, insight: Some(insight) }))
@@ -69,12 +67,10 @@ impl Brain {
 #[cfg(feature = "webgpu")]
 mod gpu {
     use super::*;
-    use burn::tensor::{Device, Tensor, TensorData, Transaction};
-    use istar_core::agent::{EpisodePrompt, GraphReadout};
-    use istar_core::data::features::{chunk_actions, step_input};
+    use burn::tensor::{TensorData, Transaction};
+    use istar_core::agent::{decide, EpisodePrompt, GraphValues, QueryValues};
     use istar_core::data::vocab::Vocab;
     use istar_core::model::{ActionPrediction, GraphState, IstarModel, ModelError, StepExtras};
-    use istar_core::robot::chunk::ActionChunk;
 
     /// A model on WebGPU; its read-back of the subprompt runs on a CPU twin of the same
     /// weights (it encodes a handful of candidate prompts and compares them on the host).
@@ -114,10 +110,11 @@ mod gpu {
             self.state = None;
         }
 
-        /// As `ModelPolicy::next`, reading the outputs back with one asynchronous transaction.
+        /// As `ModelPolicy::next`, reading the outputs back with one asynchronous transaction
+        /// and ending in the same `istar_core::agent::decide`.
         pub async fn next(&mut self, obs: &Observation) -> Result<(Decision, Insight), String> {
             let started = self.started.as_ref().ok_or(AgentError::NotStarted.to_string())?;
-            let input = step_input(obs, started.goal.clone());
+            let input = started.step_input(obs);
             let batch = core::slice::from_ref(&input);
             let subs = started.subtask_batch(self.gpu.cfg.method);
             let extras = StepExtras { subtasks: subs.as_deref(), teacher_subprompts: None, policy_teacher: None };
@@ -126,11 +123,9 @@ mod gpu {
                 return Err(AgentError::from(ModelError::Missing("a chunk head for closed-loop control")).to_string());
             };
             let mut tx = Transaction::default().register(chunk_t.clone());
-            let sub_dims = out.subprompt.as_ref().map(|s| s.dims());
             if let Some(s) = &out.subprompt {
                 tx = tx.register(s.clone());
             }
-            let graph_dims = out.graph.as_ref().map(|g| (g.attr_gate.dims(), g.attention.dims()));
             if let Some(g) = &out.graph {
                 tx = tx.register(g.attr_gate.clone()).register(g.order_gate.clone()).register(g.attention.clone());
             }
@@ -139,28 +134,17 @@ mod gpu {
                 let d: TensorData = data.next().ok_or_else(|| read_err("missing tensor"))?;
                 d.convert::<f32>().try_into_vec::<f32>().map_err(read_err)
             };
-            let chunk = chunk_actions(&next_vec()?, self.gpu.cfg.rot_scale);
-            let mut read_back = None;
-            if let Some(dims) = sub_dims {
-                let sub = next_vec()?;
-                if !started.candidates.is_empty() {
-                    let cpu_dev: Device = self.cpu.device();
-                    let sub = Tensor::<3>::from_data(TensorData::new(sub, dims), &cpu_dev);
-                    let nearest = self.cpu.read_back(batch, &sub, &started.candidate_tokens());
-                    read_back = Some(nearest.map_err(|e| AgentError::from(e).to_string())?[0]);
-                }
+            let mut values = QueryValues { chunk: next_vec()?, ..QueryValues::default() };
+            if let Some(s) = &out.subprompt {
+                values.subprompt = Some((next_vec()?, s.dims()));
             }
-            let insight = match graph_dims {
-                Some(([_, nodes, width], [_, heads, _, _])) => {
-                    let (attr, order, att) = (next_vec()?, next_vec()?, next_vec()?);
-                    let readout = GraphReadout { attribute_gate: &attr, order_gate: &order, attention: &att, nodes, width, heads };
-                    Insight::of_query(started, obs, read_back, Some(readout))
-                }
-                None => Insight::of_query(started, obs, read_back, None),
-            };
+            if let Some(g) = &out.graph {
+                let (attribute_gate, order_gate, attention) = (next_vec()?, next_vec()?, next_vec()?);
+                let ([_, nodes, width], [_, heads, _, _]) = (g.attr_gate.dims(), g.attention.dims());
+                values.graph = Some(GraphValues { attribute_gate, order_gate, attention, nodes, width, heads });
+            }
             self.state = out.state.map(GraphState::detach);
-            let chunk = ActionChunk::new(chunk).map_err(|e| AgentError::Chunk(format!("{e}")).to_string())?;
-            Ok((Decision { chunk, labels: None }, insight))
+            decide(&self.cpu, started, obs, &input, values, &mut |_| {}).map_err(|e| e.to_string())
         }
     }
 }

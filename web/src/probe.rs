@@ -5,7 +5,7 @@ use burn::tensor::{Tensor, TensorData, Transaction};
 use istar_core::data::features::step_input;
 use istar_core::data::vocab::Vocab;
 use istar_core::model::{ActionPrediction, StepExtras, StepInput, StepOutput};
-use istar_core::sim::observation::Observation;
+use istar_core::robot::observation::Observation;
 use istar_core::sim::tasks::{Task, TaskSpec, Variant};
 use serde::Serialize;
 use wasm_bindgen::prelude::*;

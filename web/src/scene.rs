@@ -64,7 +64,7 @@ pub fn scene_info(w: &World, colliders: &[ColliderHandle]) -> SceneInfo {
             let kind = w.body_kind(c.parent().expect("drawn colliders have a body"));
             let (rgb, role, name) = match kind {
                 BodyKind::Object(id) => {
-                    let d = &w.bodies[id.0 as usize].desc;
+                    let d = w.desc(id);
                     (d.colour.rgb(), "object", d.name())
                 }
                 BodyKind::Drop => (WATER_RGB, "drop", String::new()),

@@ -10,7 +10,7 @@ use crate::model::{ActionTarget, PromptToken, StepTarget};
 use crate::prelude::*;
 use crate::robot::chunk::{Action, ActionChunk, CHUNK_LEN, SUBSTEPS};
 use crate::sim::episode::{run_episode_ticks, Decision, EpisodeConfig, ExpertPolicy, Policy, PolicyError};
-use crate::sim::observation::Observation;
+use crate::robot::observation::Observation;
 use crate::sim::tasks::{Subtask, Task, TaskError, TaskSpec, Variant};
 use crate::sim::world::World;
 use rand::{Rng, SeedableRng};

@@ -5,9 +5,9 @@ use crate::model::{IstarConfig, Method, PromptToken, StepInput};
 use crate::prelude::*;
 use crate::robot::chunk::{Action, ACTION_DIM, CHUNK_LEN};
 use crate::robot::ur3::Ur3;
-use crate::sim::world::tcp_of_flange;
+use crate::robot::tool::tcp_of_flange;
 use crate::sim::object::{Colour, Shape};
-use crate::sim::observation::{Observation, ObjectToken};
+use crate::robot::observation::{ObjectToken, Observation};
 use crate::sim::prompt::Prompt;
 
 /// Features per object: position (3, first: the graph's edges read it), orientation

@@ -5,7 +5,7 @@
 use crate::model::PromptToken;
 use crate::prelude::*;
 use crate::sim::object::{Colour, Shape};
-use crate::sim::observation::Observation;
+use crate::robot::observation::Observation;
 use crate::sim::prompt::{Prompt, PromptPart};
 use crate::sim::tasks::SUBTASK_TEMPLATES;
 use core::fmt;
@@ -134,7 +134,9 @@ impl Vocab {
                 Some(_) => (words.get(i + 2).and_then(|w| Shape::from_noun(w)), 3),
                 None => (words.get(i + 1).and_then(|w| Shape::from_noun(w)), 2),
             };
-            if words[i] == "the" && shape.is_some() {
+            // "the liquid" is the pour templates' own words, never an object reference: a
+            // task's prompt encodes it so, and a typed prompt must give the same tokens.
+            if words[i] == "the" && shape.is_some_and(|s| s != Shape::Liquid) {
                 let phrase = words[i..(i + len).min(words.len())].join(" ");
                 let slot = obs.overhead.iter().position(|t| Some(t.shape) == shape && colour.is_none_or(|c| c == t.colour));
                 match slot {

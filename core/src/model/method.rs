@@ -147,6 +147,24 @@ pub struct StepOutput {
     pub state: Option<GraphState>,
 }
 
+/// The encoded prompts of a step: the goal `[B, L, p]` with its padding, and `subs`'
+/// subtask list.
+struct Prompts {
+    goal: Tensor<3>,
+    goal_pad: Tensor<2, Bool>,
+    subtasks: Option<(Tensor<3>, Tensor<2, Bool>)>,
+}
+
+/// What the pre-action module hands on: the concept nodes in the prompt space with their
+/// padding, the action concept a_t (carried to the next step), and on a shared trunk the
+/// states the policy's upper layers continue.
+struct PreAction {
+    nodes: Tensor<3>,
+    node_pad: Tensor<2, Bool>,
+    action: Tensor<2>,
+    trunk_scene: Option<(Tensor<3>, Tensor<2, Bool>)>,
+}
+
 /// Parameter counts by component.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
 pub struct ParamCounts {
@@ -315,7 +333,9 @@ impl IstarModel {
     }
 
     /// [`IstarModel::step`], calling `mark(stage)` as each [`Stage`] ends (a stage the method
-    /// does not have is not marked).
+    /// does not have is not marked). The steps, in order: the prompts, the pre-action module's
+    /// concepts (eq. 1), the concept graph (eqs. 2–6), the subtask prompt projector, the action
+    /// policy's conditioning, and the action.
     pub fn step_traced(
         &self,
         batch: &[StepInput],
@@ -327,14 +347,51 @@ impl IstarModel {
         validate_batch(cfg, batch)?;
         // Without memory across queries every query starts from h_0 = 0, a_0 = 0.
         let state = if cfg.memory { state } else { None };
-        let device = self.device();
-        let (b, d) = (batch.len(), cfg.d_model);
-        let scene = scene_batch(cfg, batch, &device);
+        let scene = scene_batch(cfg, batch, &self.device());
         mark(Stage::Inputs);
+        let prompts = self.encode_prompts(batch, extras)?;
+        mark(Stage::Prompt);
+        if let Some(st) = &state {
+            let got = st.action.dims()[0];
+            if got != batch.len() {
+                return Err(ModelError::BatchMismatch { what: "graph state", got, expected: batch.len() });
+            }
+        }
+        let pre = self.pre_action_concepts(&prompts, &scene, state.as_ref());
+        if pre.is_some() {
+            mark(Stage::Concepts);
+        }
+        let graph_out = self.reason_over_concepts(pre.as_ref(), state.as_ref(), &scene);
+        if graph_out.is_some() {
+            mark(Stage::Graph);
+        }
+        let subprompt = self.project_subprompt(batch, pre.as_ref(), graph_out.as_ref(), extras)?;
+        if subprompt.is_some() {
+            mark(Stage::Projector);
+        }
+        let trunk_scene = pre.as_ref().and_then(|p| p.trunk_scene.clone());
+        let (cond, cond_pad) = self.policy_conditioning(batch, prompts, pre.as_ref(), subprompt.clone(), extras)?;
+        let readout = match trunk_scene {
+            Some((states, pad)) => self.policy.forward_upper(cond, cond_pad, states, pad),
+            None => self.policy.forward(cond, cond_pad, &scene),
+        }; // [B, d]
+        mark(Stage::Policy);
+        let action = self.act(readout);
+        mark(Stage::Head);
+        let (nodes, node_pad, new_action) = match pre {
+            Some(p) => (Some(p.nodes), Some(p.node_pad), Some(p.action)),
+            None => (None, None, None),
+        };
+        let state = new_action.map(|a| GraphState { hidden: graph_out.as_ref().map(|g| g.hidden.clone()), action: a });
+        Ok(StepOutput { action, subprompt, nodes, node_pad, graph: graph_out, state })
+    }
+
+    /// The goal prompt `[B, L, p]` with its padding, and `subs`' subtask list.
+    fn encode_prompts(&self, batch: &[StepInput], extras: StepExtras<'_>) -> Result<Prompts, ModelError> {
+        let cfg = &self.cfg;
         let goals: Vec<Vec<PromptToken>> = batch.iter().map(|s| s.prompt.clone()).collect();
         let (goal, goal_tb) = self.encode_tokens(batch, &goals, cfg.max_prompt_len, true)?; // [B, L, p]
-        let goal_pad = goal_tb.pad.clone(); // [B, L]
-        let subs = match cfg.method {
+        let subtasks = match cfg.method {
             super::Method::Subs => {
                 let subs = extras.subtasks.ok_or(ModelError::Missing("subtask list for Subs"))?;
                 let (sub, sub_tb) = self.encode_tokens(batch, subs, cfg.max_prompt_len, true)?; // [B, L2, p]
@@ -342,105 +399,107 @@ impl IstarModel {
             }
             _ => None,
         };
-        mark(Stage::Prompt);
-        if let Some(st) = &state {
-            let got = st.action.dims()[0];
-            if got != b {
-                return Err(ModelError::BatchMismatch { what: "graph state", got, expected: b });
-            }
-        }
+        Ok(Prompts { goal, goal_pad: goal_tb.pad, subtasks })
+    }
 
-        // Pre-action module: concept nodes V = v_obj ++ v_act, in the prompt space. [B, N, p]
-        let mut nodes = None;
-        let mut node_pad = None;
-        let mut new_action = None;
-        // The shared trunk's object and proprio states [B, M' + 1, d], with their padding.
-        let mut trunk_scene = None;
-        if let Some(pre) = &self.pre_action {
-            let prev_action = state
-                .as_ref()
-                .map(|s| s.action.clone())
-                .unwrap_or_else(|| Tensor::zeros([b, d], &device)); // a_{t-1}, [B, d]
-            let (v_obj, v_act, stream) =
-                concept_extraction(pre, self.prompt.lift(goal.clone()), goal_pad.clone(), &scene, prev_action); // [B, M', d]
-            // The batch's object tokens (a sample's missing ones padded), then one real token: the
-            // padding of the graph's nodes (then the action node) and of the trunk's scene states
-            // (then the proprio token; after the goal's tokens with `trunk_goal`).
-            let objects_then_one = Tensor::cat(vec![scene.obj_pad.clone(), no_padding(b, 1, &device)], 1); // [B, M' + 1]
-            if cfg.shared_layers > 0 {
-                let (l, m_tok) = (goal.dims()[1], v_obj.dims()[1]);
-                trunk_scene = Some(if cfg.trunk_goal {
-                    // The goal's states too: the upper layers continue the whole sequence.
-                    let pad = Tensor::cat(vec![goal_pad.clone(), objects_then_one.clone()], 1); // [B, L + M' + 1]
-                    (stream.slice([0..b, 0..l + m_tok + 1, 0..d]), pad)
-                } else {
-                    (stream.slice([0..b, l..l + m_tok + 1, 0..d]), objects_then_one.clone())
-                });
+    /// The pre-action module (eq. 1): concept nodes V = v_obj ++ v_act in the prompt space
+    /// `[B, M' + 1, p]`, and on a shared trunk the states its upper layers continue. `None`
+    /// for methods without one.
+    fn pre_action_concepts(&self, prompts: &Prompts, scene: &SceneBatch, state: Option<&GraphState>) -> Option<PreAction> {
+        let cfg = &self.cfg;
+        let pre = self.pre_action.as_ref()?;
+        let (b, d) = (prompts.goal.dims()[0], cfg.d_model);
+        let device = self.device();
+        let prev_action = state.map(|s| s.action.clone()).unwrap_or_else(|| Tensor::zeros([b, d], &device)); // a_{t-1}, [B, d]
+        let (goal, goal_pad) = (prompts.goal.clone(), prompts.goal_pad.clone());
+        let (v_obj, v_act, stream) = concept_extraction(pre, self.prompt.lift(goal.clone()), goal_pad.clone(), scene, prev_action); // [B, M', d]
+        // The batch's object tokens (a sample's missing ones padded), then one real token: the
+        // padding of the graph's nodes (then the action node) and of the trunk's scene states
+        // (then the proprio token; after the goal's tokens with `trunk_goal`).
+        let objects_then_one = Tensor::cat(vec![scene.obj_pad.clone(), no_padding(b, 1, &device)], 1); // [B, M' + 1]
+        let trunk_scene = (cfg.shared_layers > 0).then(|| {
+            let (l, m_tok) = (goal.dims()[1], v_obj.dims()[1]);
+            if cfg.trunk_goal {
+                // The goal's states too: the upper layers continue the whole sequence.
+                let pad = Tensor::cat(vec![goal_pad.clone(), objects_then_one.clone()], 1); // [B, L + M' + 1]
+                (stream.slice([0..b, 0..l + m_tok + 1, 0..d]), pad)
+            } else {
+                (stream.slice([0..b, l..l + m_tok + 1, 0..d]), objects_then_one.clone())
             }
-            // One node per object token (the batch's most objects, M'; a sample's missing ones
-            // masked), then the action node.
-            let v = Tensor::cat(vec![v_obj, v_act.clone().unsqueeze_dim::<3>(1)], 1); // [B, M' + 1, d]
-            let v = match &self.concepts {
-                Some(to_prompt) => to_prompt.forward(v), // [B, M' + 1, p]
-                None => v,
-            };
-            node_pad = Some(objects_then_one); // [B, M' + 1]
-            nodes = Some(v);
-            new_action = Some(v_act);
-            mark(Stage::Concepts);
-        }
+        });
+        // One node per object token (the batch's most objects, M'; a sample's missing ones
+        // masked), then the action node.
+        let v = Tensor::cat(vec![v_obj, v_act.clone().unsqueeze_dim::<3>(1)], 1); // [B, M' + 1, d]
+        let nodes = match &self.concepts {
+            Some(to_prompt) => to_prompt.forward(v), // [B, M' + 1, p]
+            None => v,
+        };
+        Some(PreAction { nodes, node_pad: objects_then_one, action: v_act, trunk_scene })
+    }
 
-        // Concept graph (eqs. 2–6).                                             [B, N, p]
-        let graph_out = match (&self.graph, &nodes, &node_pad) {
-            (Some(graph), Some(v), Some(pad)) => {
-                let [_, n_now, p] = v.dims();
-                let h_prev = state
-                    .as_ref()
-                    .and_then(|s| s.hidden.clone())
-                    .map(|h| fit_nodes(h, n_now))
-                    .unwrap_or_else(|| Tensor::zeros([b, n_now, p], &device)); // h_{t-1}, [B, M' + 1, p]
-                let g = graph.forward(v.clone(), pad.clone(), h_prev, &scene);
-                mark(Stage::Graph);
-                Some(g)
-            }
+    /// The concept graph (eqs. 2–6) over the pre-action module's nodes, from the carried
+    /// hidden state h_{t-1} (zero at t = 1). `None` for methods without it.
+    fn reason_over_concepts(&self, pre: Option<&PreAction>, state: Option<&GraphState>, scene: &SceneBatch) -> Option<GraphOutput> {
+        let (graph, pre) = (self.graph.as_ref()?, pre?);
+        let [b, n_now, p] = pre.nodes.dims();
+        let h_prev = state
+            .and_then(|s| s.hidden.clone())
+            .map(|h| fit_nodes(h, n_now))
+            .unwrap_or_else(|| Tensor::zeros([b, n_now, p], &self.device())); // h_{t-1}, [B, M' + 1, p]
+        Some(graph.forward(pre.nodes.clone(), pre.node_pad.clone(), h_prev, scene))
+    }
+
+    /// The subtask prompt projector: the graph's output (or the raw concepts) → S subprompt
+    /// embeddings `[B, S, p]`. `None` for methods without one.
+    fn project_subprompt(
+        &self,
+        batch: &[StepInput],
+        pre: Option<&PreAction>,
+        graph_out: Option<&GraphOutput>,
+        extras: StepExtras<'_>,
+    ) -> Result<Option<Tensor<3>>, ModelError> {
+        let (Some(proj), Some(pre)) = (&self.projector, pre) else { return Ok(None) };
+        let memory = graph_out.map(|g| g.out.clone()).unwrap_or_else(|| pre.nodes.clone());
+        let teacher = match (self.cfg.projector, extras.teacher_subprompts) {
+            (ProjectorKind::EncDec, Some(t)) => Some(self.subprompt_targets(batch, t)?.0),
             _ => None,
         };
+        Ok(Some(proj.forward(memory, pre.node_pad.clone(), teacher)))
+    }
 
-        // Subtask prompt projector: graph output (or raw concepts) → subprompt.  [B, S, p]
-        let subprompt = match (&self.projector, &nodes, &node_pad) {
-            (Some(proj), Some(v), Some(pad)) => {
-                let memory = graph_out.as_ref().map(|g| g.out.clone()).unwrap_or_else(|| v.clone());
-                let teacher = match (cfg.projector, extras.teacher_subprompts) {
-                    (ProjectorKind::EncDec, Some(t)) => Some(self.subprompt_targets(batch, t)?.0),
-                    _ => None,
-                };
-                let sp = proj.forward(memory, pad.clone(), teacher);
-                mark(Stage::Projector);
-                Some(sp)
-            }
-            _ => None,
-        };
-
-        // Conditioning of the action policy: goal ++ (subtasks | subprompt | bridged nodes);
-        // above a shared trunk, which has read the goal already, the second part alone. In the
-        // prompt space, lifted to the backbone's width below.
-        let (cond, cond_pad) = match cfg.method {
+    /// Conditioning of the action policy: goal ++ (subtasks | subprompt | bridged nodes);
+    /// above a shared trunk, which has read the goal already, the second part alone. Lifted
+    /// from the prompt space to the backbone's width: `[B, L', d]` and its padding.
+    fn policy_conditioning(
+        &self,
+        batch: &[StepInput],
+        prompts: Prompts,
+        pre: Option<&PreAction>,
+        subprompt: Option<Tensor<3>>,
+        extras: StepExtras<'_>,
+    ) -> Result<(Tensor<3>, Tensor<2, Bool>), ModelError> {
+        let (b, device) = (batch.len(), self.device());
+        let Prompts { goal, goal_pad, subtasks } = prompts;
+        let above_trunk = pre.is_some_and(|p| p.trunk_scene.is_some());
+        let (cond, cond_pad) = match self.cfg.method {
             super::Method::Goal => (goal, goal_pad), // [B, L, p]
             super::Method::Subs => {
-                let (sub, sub_pad) = subs.expect("Subs encodes its subtask list");
+                let (sub, sub_pad) = subtasks.expect("Subs encodes its subtask list");
                 (Tensor::cat(vec![goal, sub], 1), Tensor::cat(vec![goal_pad, sub_pad], 1))
             }
             super::Method::Stacked => {
+                let pre = pre.expect("Stacked has nodes");
                 let bridge = self.bridge.as_ref().expect("Stacked has a bridge");
-                let extra = bridge.forward(nodes.clone().expect("Stacked has nodes")); // [B, N, p]
-                let pad = node_pad.clone().expect("Stacked has nodes");
-                match trunk_scene {
-                    Some(_) => (extra, pad),
-                    None => (Tensor::cat(vec![goal, extra], 1), Tensor::cat(vec![goal_pad, pad], 1)),
+                let extra = bridge.forward(pre.nodes.clone()); // [B, N, p]
+                let pad = pre.node_pad.clone();
+                if above_trunk {
+                    (extra, pad)
+                } else {
+                    (Tensor::cat(vec![goal, extra], 1), Tensor::cat(vec![goal_pad, pad], 1))
                 }
             }
             _ => {
-                let sp = subprompt.clone().expect("projector methods have a subprompt"); // [B, S, p]
+                let sp = subprompt.expect("projector methods have a subprompt"); // [B, S, p]
                 let sp = match (extras.policy_teacher, extras.teacher_subprompts) {
                     (Some(mix), Some(t)) if mix.iter().any(|m| *m) => {
                         if mix.len() != b {
@@ -458,22 +517,23 @@ impl IstarModel {
                 // Subprompts are predicted as content; the policy reads them in order.
                 let sp = sp + self.prompt.positions(b, s, &device); // [B, S, p]
                 let pad = no_padding(b, s, &device);
-                match trunk_scene {
-                    Some(_) => (sp, pad),
-                    None => (Tensor::cat(vec![goal, sp], 1), Tensor::cat(vec![goal_pad, pad], 1)),
+                if above_trunk {
+                    (sp, pad)
+                } else {
+                    (Tensor::cat(vec![goal, sp], 1), Tensor::cat(vec![goal_pad, pad], 1))
                 }
             }
         }; // [B, L', p]
-        let cond = self.prompt.lift(cond); // [B, L', d]
+        Ok((self.prompt.lift(cond), cond_pad)) // [B, L', d]
+    }
 
-        // Action policy + head.
-        let readout = match trunk_scene {
-            Some((states, pad)) => self.policy.forward_upper(cond, cond_pad, states, pad),
-            None => self.policy.forward(cond, cond_pad, &scene),
-        }; // [B, d]
-        mark(Stage::Policy);
+    /// The action head on the policy's readout `[B, d]`: a chunk `[B, K, A]`, or the
+    /// primitive's bin logits.
+    fn act(&self, readout: Tensor<2>) -> ActionPrediction {
+        let cfg = &self.cfg;
+        let b = readout.dims()[0];
         let raw = self.head.forward(readout); // [B, head_out]
-        let action = match cfg.head {
+        match cfg.head {
             HeadKind::Chunk => ActionPrediction::Chunk(raw.reshape([b, cfg.chunk_len, cfg.action_dim])),
             HeadKind::Primitive => {
                 let mut parts = Vec::new();
@@ -486,14 +546,7 @@ impl IstarModel {
                 }
                 ActionPrediction::Bins(parts)
             }
-        };
-
-        mark(Stage::Head);
-        let state = new_action.map(|a| GraphState {
-            hidden: graph_out.as_ref().map(|g| g.hidden.clone()),
-            action: a,
-        });
-        Ok(StepOutput { action, subprompt, nodes, node_pad, graph: graph_out, state })
+        }
     }
 
     /// Weighted losses of a step against per-sample targets.

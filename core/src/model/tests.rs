@@ -152,6 +152,33 @@ fn entropy_after_training(lambda: f64) -> f32 {
     order_gate_entropy(out.graph.unwrap().order_gate, valid).into_scalar::<f32>()
 }
 
+/// eq. 7 on one forward pass: w/o Concept Alignment keeps only the entropy regulariser
+/// (−λ·H of the order gate), w/o Entropy only the alignment's negative log-likelihood, and the
+/// full loss is their sum.
+#[test]
+fn no_align_and_no_entropy_each_drop_their_term_of_the_structure_loss() {
+    let lambda = 0.5;
+    let cfg = IstarConfig::tiny(Method::Istar).with_lambda_entropy(lambda).with_w_structure(1.0);
+    let dev = device();
+    let model = IstarModel::init(&cfg, &dev).unwrap();
+    let batch = toy_batch(&cfg);
+    let targets = toy_targets(&cfg, batch.len());
+    let structure = |method: Method| {
+        let mut m = model.clone();
+        m.cfg.method = method;
+        let (_, losses) = m.forward_train(&batch, None, None, &targets).unwrap();
+        losses.structure.expect("a graph method has a structure loss").into_scalar::<f32>()
+    };
+    let (full, no_align, no_entropy) = (structure(Method::Istar), structure(Method::NoAlign), structure(Method::NoEntropy));
+    let out = model.step(&batch, None, StepExtras::default()).unwrap();
+    let valid = out.node_pad.unwrap().bool_not().float();
+    let h = order_gate_entropy(out.graph.unwrap().order_gate, valid).into_scalar::<f32>();
+    assert!(h > 0.01, "the order gate's entropy is measurable: {h}");
+    assert!((no_align + lambda as f32 * h).abs() < 1e-5, "w/o alignment: −λ·H = {}, got {no_align}", -lambda as f32 * h);
+    assert!(no_entropy > 0.0, "w/o entropy: the alignment NLL alone, got {no_entropy}");
+    assert!((full - (no_align + no_entropy)).abs() < 1e-5, "full {full} = {no_align} + {no_entropy}");
+}
+
 #[test]
 fn entropy_term_raises_order_gate_entropy() {
     let with = entropy_after_training(10.0);

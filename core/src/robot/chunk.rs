@@ -232,10 +232,22 @@ mod tests {
         ActionChunk::new((0..CHUNK_LEN).map(action).collect()).unwrap()
     }
 
+    /// A chunk is one second at both rates (25 actions at 25 Hz, 125 setpoints at 125 Hz),
+    /// and its gripper command chains: each action's ramp starts where the previous one ended,
+    /// so the fingers never jump back to the chunk's first value.
     #[test]
-    fn rates_agree() {
-        assert_eq!(SUBSTEPS as f64, CONTROL_HZ / POLICY_HZ);
-        assert_eq!(ACTION_DIM, Action::default().to_array().len());
+    fn a_chunk_lasts_one_second_and_its_gripper_ramps_chain() {
+        let c = chunk();
+        let sp = interpolate_chunk(&pose(), 0.5, &c);
+        assert_eq!(sp.len() as f64 / CONTROL_HZ, c.actions().len() as f64 / POLICY_HZ);
+        assert_eq!(sp.len() as f64 / CONTROL_HZ, 1.0);
+        // From 0.5 to the first action's 0: 0.4, 0.3, ... 0.
+        let first: Vec<f32> = sp[..SUBSTEPS].iter().map(|s| s.gripper).collect();
+        assert!(first.iter().zip([0.4, 0.3, 0.2, 0.1, 0.0]).all(|(a, b)| (a - b).abs() < 1e-6), "{first:?}");
+        // Action 12 closes: its ramp rises from action 11's 0, and the ones after stay closed.
+        let close: Vec<f32> = sp[12 * SUBSTEPS..13 * SUBSTEPS].iter().map(|s| s.gripper).collect();
+        assert!(close.iter().zip([0.2, 0.4, 0.6, 0.8, 1.0]).all(|(a, b)| (a - b).abs() < 1e-6), "{close:?}");
+        assert!(sp[13 * SUBSTEPS..].iter().all(|s| s.gripper == 1.0));
     }
 
     #[test]

@@ -25,9 +25,10 @@ use crate::rtde::codec::{
     PROTOCOL_VERSION,
 };
 use crate::rtde::registers::{self, command, robot_mode, runtime_state, safety_mode, ProgramState};
-use crate::sim::observation::Observation;
+use crate::robot::observation::Observation;
 use crate::sim::tasks::{Task, TaskSpec};
-use crate::sim::world::{World, TOOL_LENGTH};
+use crate::robot::tool::TOOL_LENGTH;
+use crate::sim::world::World;
 use std::collections::HashMap;
 use std::io::{BufRead, BufReader, ErrorKind, Read, Write};
 use std::net::{Shutdown, SocketAddr, TcpListener, TcpStream};

@@ -2,9 +2,10 @@
 //! interpolated to the 125 Hz control loop and executed (whole, or its first
 //! [`EpisodeConfig::execute`] actions), then re-queried.
 use crate::prelude::*;
-use crate::robot::chunk::{interpolate_chunk, Action, ActionChunk, CHUNK_LEN, SUBSTEPS};
+use crate::robot::chunk::{interpolate_chunk, Action, ActionChunk, Setpoint, CHUNK_LEN, SUBSTEPS};
+use alloc::collections::VecDeque;
 use crate::sim::expert::{Expert, StepLabel};
-use crate::sim::observation::Observation;
+use crate::robot::observation::Observation;
 use crate::sim::score::{Monitor, StagedScore};
 use crate::sim::tasks::{Task, TaskError, TaskSpec};
 use crate::sim::world::World;
@@ -157,6 +158,282 @@ pub struct Episode {
     pub error: Option<String>,
 }
 
+/// Where a stepped episode ([`Runner`]) is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Phase {
+    /// Executing chunks: a chunk's control ticks are pending, a query is due, or one is awaited.
+    Acting,
+    /// The last chunk ran (or the episode was ended): the scene settles, the arm held still.
+    Settling,
+    /// Settled and scored: [`Runner::episode`] has the record.
+    Done,
+}
+
+/// What one [`Runner::tick`] ran.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Tick {
+    /// The `i`-th control tick (from 1) of the current chunk's setpoints.
+    Chunk(usize),
+    /// One control tick of the settling hold.
+    Settle,
+}
+
+/// One episode a control tick at a time: the one episode loop that [`run_episode`], the
+/// browser's views and DAgger's rollouts all drive. Its order is fixed: a query is due
+/// ([`Runner::next_query`]) when no chunk is running and actions are left in the horizon;
+/// the answer ([`Runner::answer`]) is interpolated to the 125 Hz setpoints of its first
+/// [`EpisodeConfig::execute`] actions; each [`Runner::tick`] executes one and updates the
+/// staged score; after a chunk's last tick the success check may end the episode
+/// ([`EpisodeConfig::stop_on_success`]); then the scene settles for
+/// [`EpisodeConfig::settle_ticks`] and the episode is scored.
+///
+/// The policy stays outside: a caller asks it between `next_query` and `answer`, at once or,
+/// in the browser, after awaiting a GPU read-back.
+pub struct Runner {
+    spec: TaskSpec,
+    task: Task,
+    world: World,
+    monitor: Monitor,
+    cfg: EpisodeConfig,
+    plan: Vec<String>,
+    queries: Vec<Query>,
+    /// The running chunk's setpoints not yet executed, and how many of its ticks ran.
+    pending: VecDeque<Setpoint>,
+    chunk_ticks: usize,
+    /// Actions executed so far, against the horizon of `max_chunks` chunks.
+    executed: usize,
+    /// The observation of the query asked and not yet answered.
+    awaiting: Option<Observation>,
+    phase: Phase,
+    settle_left: usize,
+    ended: Ended,
+    error: Option<String>,
+}
+
+impl Runner {
+    /// Builds the task's scene; nothing has run yet. `cfg.execute` is clamped to 1..=25.
+    pub fn new(spec: &TaskSpec, cfg: &EpisodeConfig) -> Result<Runner, TaskError> {
+        let task = Task::new(spec)?;
+        let world = task.build()?;
+        let plan = task.plan(&world).iter().map(|s| s.prompt.text(&world)).collect();
+        let monitor = Monitor::new(&world);
+        let cfg = EpisodeConfig { execute: cfg.execute.clamp(1, CHUNK_LEN), ..*cfg };
+        Ok(Runner {
+            spec: spec.clone(),
+            task,
+            world,
+            monitor,
+            cfg,
+            plan,
+            queries: Vec::new(),
+            pending: VecDeque::new(),
+            chunk_ticks: 0,
+            executed: 0,
+            awaiting: None,
+            phase: Phase::Acting,
+            settle_left: 0,
+            ended: Ended::Horizon,
+            error: None,
+        })
+    }
+
+    /// Resets `policy` for this episode; its error ends the episode ([`Runner::fail`]).
+    pub fn start(&mut self, policy: &mut dyn Policy) {
+        if let Err(e) = policy.reset(&self.task, &self.world) {
+            self.fail(e);
+        }
+    }
+
+    pub fn task(&self) -> &Task {
+        &self.task
+    }
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+    pub fn monitor(&self) -> &Monitor {
+        &self.monitor
+    }
+    pub fn config(&self) -> &EpisodeConfig {
+        &self.cfg
+    }
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+    /// The subtask texts that follow from the initial scene (the expert's plan).
+    pub fn plan(&self) -> &[String] {
+        &self.plan
+    }
+    /// The queries answered so far.
+    pub fn queries(&self) -> &[Query] {
+        &self.queries
+    }
+    /// Control ticks left of the running chunk.
+    pub fn pending_ticks(&self) -> usize {
+        self.pending.len()
+    }
+    /// Whether a query was asked ([`Runner::next_query`]) and not yet answered.
+    pub fn awaiting(&self) -> bool {
+        self.awaiting.is_some()
+    }
+    /// Why the episode ended (meaningful once it settles; [`Ended::Horizon`] before).
+    pub fn ended(&self) -> Ended {
+        self.ended
+    }
+    /// The policy's error, when one ended the episode.
+    pub fn error(&self) -> Option<&str> {
+        self.error.as_deref()
+    }
+    /// Whether the next step is a query: acting, no chunk running, none awaited. (When the
+    /// horizon is spent, [`Runner::next_query`] starts the settling instead.)
+    pub fn query_due(&self) -> bool {
+        self.phase == Phase::Acting && self.pending.is_empty() && self.awaiting.is_none()
+    }
+
+    /// The observation to query the policy on, when a query is due; `None` otherwise. When the
+    /// horizon is spent it starts the settling instead and returns `None`.
+    pub fn next_query(&mut self) -> Option<Observation> {
+        if !self.query_due() {
+            return None;
+        }
+        if self.executed >= self.budget() {
+            self.settle(Ended::Horizon);
+            return None;
+        }
+        let obs = Observation::of(&self.world);
+        self.awaiting = Some(obs.clone());
+        Some(obs)
+    }
+
+    /// The policy's answer to the awaited query: a chunk to execute, the policy's "finished"
+    /// (`Ok(None)`: the episode ends, [`Ended::Done`]) or its error (the episode ends,
+    /// [`Ended::PolicyError`], never a success). Without an awaited query it does nothing.
+    pub fn answer(&mut self, answer: Result<Option<Decision>, PolicyError>) {
+        let Some(obs) = self.awaiting.take() else { return };
+        match answer {
+            Ok(Some(d)) => {
+                let n = self.cfg.execute.min(self.budget() - self.executed);
+                self.executed += n;
+                let mut setpoints = interpolate_chunk(&self.world.commanded, self.world.gripper.command, &d.chunk);
+                setpoints.truncate(n * SUBSTEPS);
+                self.pending = setpoints.into();
+                self.chunk_ticks = 0;
+                self.queries.push(Query { observation: obs, actions: d.chunk.actions().to_vec(), labels: d.labels });
+            }
+            Ok(None) => self.settle(Ended::Done),
+            Err(e) => self.fail(e),
+        }
+    }
+
+    /// Ends the episode because the policy failed (it settles, then is scored; never a success).
+    pub fn fail(&mut self, e: PolicyError) {
+        self.awaiting = None;
+        self.pending.clear();
+        self.error = Some(e.0);
+        self.settle(Ended::PolicyError);
+    }
+
+    /// One control tick: the running chunk's next setpoint, or the settling hold. `None` when
+    /// there is nothing to run: a query is due or awaited, or the episode is done.
+    pub fn tick(&mut self) -> Option<Tick> {
+        if let Some(sp) = self.pending.pop_front() {
+            self.world.control_tick(&sp);
+            self.monitor.observe(&self.task, &self.world);
+            self.chunk_ticks += 1;
+            let i = self.chunk_ticks;
+            if self.pending.is_empty() && self.cfg.stop_on_success && self.task.success(&self.world) {
+                self.settle(Ended::Success);
+            }
+            return Some(Tick::Chunk(i));
+        }
+        if self.phase != Phase::Settling {
+            return None;
+        }
+        let hold = Setpoint { pose: self.world.commanded, gripper: self.world.gripper.command };
+        self.world.control_tick(&hold);
+        self.monitor.observe(&self.task, &self.world);
+        self.settle_left -= 1;
+        if self.settle_left == 0 {
+            self.phase = Phase::Done;
+        }
+        Some(Tick::Settle)
+    }
+
+    /// Runs up to `n` control ticks; how many ran.
+    pub fn ticks(&mut self, n: usize) -> usize {
+        (0..n).take_while(|_| self.tick().is_some()).count()
+    }
+
+    /// Whether the task's success check holds now (a policy error is never a success).
+    pub fn success(&self) -> bool {
+        self.error.is_none() && self.task.success(&self.world)
+    }
+
+    /// The staged score so far.
+    pub fn score(&self) -> StagedScore {
+        self.monitor.score(&self.task, &self.world)
+    }
+
+    /// The episode's record, once done.
+    pub fn episode(&self) -> Option<Episode> {
+        (self.phase == Phase::Done).then(|| Episode {
+            spec: self.spec.clone(),
+            prompt: self.task.prompt.text(&self.world),
+            success: self.success(),
+            score: self.score(),
+            monitor: self.monitor.clone(),
+            queries: self.queries.clone(),
+            ticks: self.world.tick,
+            ik_failures: self.world.arm.ik_failures,
+            plan: self.plan.clone(),
+            ended: self.ended,
+            error: self.error.clone(),
+        })
+    }
+
+    /// The episode's record, once done (without copying what it ran); the runner back before.
+    pub fn into_episode(self) -> Result<Episode, Runner> {
+        if self.phase != Phase::Done {
+            return Err(self);
+        }
+        Ok(self.record())
+    }
+
+    fn record(self) -> Episode {
+        let success = self.success();
+        let score = self.score();
+        Episode {
+            spec: self.spec,
+            prompt: self.task.prompt.text(&self.world),
+            success,
+            score,
+            monitor: self.monitor,
+            queries: self.queries,
+            ticks: self.world.tick,
+            ik_failures: self.world.arm.ik_failures,
+            plan: self.plan,
+            ended: self.ended,
+            error: self.error,
+        }
+    }
+
+    fn budget(&self) -> usize {
+        self.cfg.max_chunks * CHUNK_LEN
+    }
+
+    fn settle(&mut self, why: Ended) {
+        if self.phase != Phase::Acting {
+            return;
+        }
+        self.ended = why;
+        self.phase = Phase::Settling;
+        self.settle_left = self.cfg.settle_ticks;
+        if self.settle_left == 0 {
+            self.phase = Phase::Done;
+        }
+    }
+}
+
 /// Runs one episode; `on_chunk` sees the world before every query and once at the end.
 pub fn run_episode(
     spec: &TaskSpec,
@@ -169,7 +446,8 @@ pub fn run_episode(
 
 /// [`run_episode`], with `on_tick(world, i)` called after the `i`-th control tick of every
 /// chunk (`i` from 1 to the chunk's setpoints), so a caller can observe the world between
-/// queries (the demonstrations' phase-shifted observations).
+/// queries (the demonstrations' phase-shifted observations). A [`Runner`] driven to the end
+/// with `policy` answering every query at once.
 pub fn run_episode_ticks(
     spec: &TaskSpec,
     policy: &mut dyn Policy,
@@ -177,65 +455,19 @@ pub fn run_episode_ticks(
     on_chunk: &mut dyn FnMut(&World, Option<&Decision>),
     on_tick: &mut dyn FnMut(&World, usize),
 ) -> Result<Episode, TaskError> {
-    let task = Task::new(spec)?;
-    let mut world = task.build()?;
-    let mut error = policy.reset(&task, &world).err();
-    let plan: Vec<String> = task.plan(&world).iter().map(|s| s.prompt.text(&world)).collect();
-    let mut monitor = Monitor::new(&world);
-    let mut queries = Vec::new();
-    let execute = cfg.execute.clamp(1, CHUNK_LEN);
-    let budget = cfg.max_chunks * CHUNK_LEN;
-    let mut executed = 0;
-    let mut ended = Ended::Horizon;
-    while executed < budget && error.is_none() {
-        let obs = Observation::of(&world);
-        let decision = match policy.act(&obs, &world) {
-            Ok(Some(d)) => d,
-            Ok(None) => {
-                ended = Ended::Done;
-                break;
+    let mut run = Runner::new(spec, cfg)?;
+    run.start(policy);
+    while run.phase() != Phase::Done {
+        if let Some(obs) = run.next_query() {
+            let answer = policy.act(&obs, &run.world);
+            if let Ok(Some(d)) = &answer {
+                on_chunk(&run.world, Some(d));
             }
-            Err(e) => {
-                error = Some(e);
-                break;
-            }
-        };
-        on_chunk(&world, Some(&decision));
-        let n = execute.min(budget - executed);
-        executed += n;
-        let mut setpoints = interpolate_chunk(&world.commanded, world.gripper.command, &decision.chunk);
-        setpoints.truncate(n * SUBSTEPS);
-        for (i, sp) in setpoints.iter().enumerate() {
-            world.control_tick(sp);
-            monitor.observe(&task, &world);
-            on_tick(&world, i + 1);
-        }
-        queries.push(Query { observation: obs, actions: decision.chunk.actions().to_vec(), labels: decision.labels });
-        if cfg.stop_on_success && task.success(&world) {
-            ended = Ended::Success;
-            break;
+            run.answer(answer);
+        } else if let Some(Tick::Chunk(i)) = run.tick() {
+            on_tick(&run.world, i);
         }
     }
-    if error.is_some() {
-        ended = Ended::PolicyError;
-    }
-    let hold = crate::robot::chunk::Setpoint { pose: world.commanded, gripper: world.gripper.command };
-    for _ in 0..cfg.settle_ticks {
-        world.control_tick(&hold);
-        monitor.observe(&task, &world);
-    }
-    on_chunk(&world, None);
-    Ok(Episode {
-        spec: spec.clone(),
-        prompt: task.prompt.text(&world),
-        success: error.is_none() && task.success(&world),
-        score: monitor.score(&task, &world),
-        monitor,
-        queries,
-        ticks: world.tick,
-        ik_failures: world.arm.ik_failures,
-        plan,
-        ended,
-        error: error.map(|e| e.0),
-    })
+    on_chunk(&run.world, None);
+    Ok(run.record())
 }

@@ -178,7 +178,7 @@ impl Expert {
     fn lid_arc(&self, w: &World, q: &mut VecDeque<Waypoint>, open: bool) {
         let Some(parts) = w.container else { return };
         let cpose = w.pose(parts.container);
-        let lid = w.bodies[parts.lid.0 as usize].desc.dims.half;
+        let lid = w.desc(parts.lid).dims.half;
         let hinge = Vec3::from_array(parts.hinge_local);
         let angle = w.lid_angle().unwrap_or(0.0);
         // Grasp point in the lid frame.
@@ -278,9 +278,8 @@ pub(crate) fn nearest_half_turn(a: f64, reference: f64) -> f64 {
 
 /// Gripper heading for grasping an object across its narrow side.
 fn grasp_yaw(w: &World, obj: ObjectId) -> f64 {
-    let b = &w.bodies[obj.0 as usize];
     let yaw = yaw_of(&w.pose(obj)) as f64;
-    match b.desc.shape {
+    match w.desc(obj).shape {
         Shape::Cube => {
             let mut a = wrap_half_turn(yaw);
             let q = core::f64::consts::FRAC_PI_4;
@@ -298,7 +297,7 @@ fn grasp_yaw(w: &World, obj: ObjectId) -> f64 {
 
 /// TCP height above an object's base for grasping it.
 fn grasp_height(w: &World, obj: ObjectId) -> f64 {
-    let d = &w.bodies[obj.0 as usize].desc;
+    let d = w.desc(obj);
     let h = d.dims.height() as f64;
     match d.shape {
         Shape::Cup => h - 0.022,
@@ -314,11 +313,11 @@ fn centre_of(w: &World, obj: ObjectId) -> (na::Vector2<f64>, f64) {
 /// Centre and height of an object's top face (the closed lid's, for the container).
 fn top_of(w: &World, obj: ObjectId) -> (na::Vector2<f64>, f64) {
     let (xy, z) = centre_of(w, obj);
-    let d = &w.bodies[obj.0 as usize].desc;
+    let d = w.desc(obj);
     let mut top = z + d.dims.height() as f64;
     if d.shape == Shape::Container {
         if let Some(parts) = w.container {
-            top += w.bodies[parts.lid.0 as usize].desc.dims.height() as f64;
+            top += w.desc(parts.lid).dims.height() as f64;
         }
     }
     (xy, top)
@@ -333,7 +332,7 @@ fn pick(w: &World, q: &mut VecDeque<Waypoint>, obj: ObjectId) -> f64 {
 
 /// Grasp the bottom object of a stack high enough that the palm clears the top one.
 fn pick_stack(w: &World, q: &mut VecDeque<Waypoint>, bottom: ObjectId) -> f64 {
-    let h = w.bodies[bottom.0 as usize].desc.dims.height() as f64;
+    let h = w.desc(bottom).dims.height() as f64;
     let offset = (h - 0.012).max(0.016);
     pick_at(w, q, bottom, offset, None);
     offset
@@ -459,7 +458,7 @@ fn pour_along(w: &World, q: &mut VecDeque<Waypoint>, from: ObjectId, to: ObjectI
     let (dst, _) = centre_of(w, to);
     let (_, top) = top_of(w, to);
     let rot = q.back().map(|w| w.pose.rot).unwrap_or_else(|| down_rotation(0.0));
-    let desc = &w.bodies[from.0 as usize].desc;
+    let desc = w.desc(from);
     let (r, h) = (desc.dims.half[0] as f64, desc.dims.height() as f64);
     let offset = grasp_height(w, from);
     // Lip relative to the TCP in the upright cup, and where the lip should hang.

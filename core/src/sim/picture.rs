@@ -22,7 +22,7 @@ impl World {
                 BodyKind::Table => continue,
                 BodyKind::Gripper => GRIPPER_RGB,
                 BodyKind::Drop => Colour::Water.rgb(),
-                BodyKind::Object(id) => self.bodies[id.0 as usize].desc.colour.rgb(),
+                BodyKind::Object(id) => self.desc(id).colour.rgb(),
             };
             let pose = iso32(&to_iso(c.position()));
             let shape = c.shape();

@@ -31,7 +31,7 @@ pub fn in_container(w: &World, obj: ObjectId) -> bool {
     if w.grasped() == Some(obj) || obj == parts.container || obj == parts.lid {
         return false;
     }
-    let c = w.bodies[parts.container.0 as usize].desc.dims.half;
+    let c = w.desc(parts.container).dims.half;
     let p = local(w, parts.container, w.pose(obj).translation);
     let inner = [c[0] - 0.005, c[1] - 0.005];
     p.x.abs() < inner[0] && p.y.abs() < inner[1] && p.z > -0.01 && p.z < 2.0 * c[2]
@@ -52,7 +52,7 @@ pub fn on_top(w: &World, top: ObjectId, bottom: ObjectId) -> bool {
         if !lid_closed(w) {
             return false;
         }
-        let lid = w.bodies[parts.lid.0 as usize].desc.dims.half;
+        let lid = w.desc(parts.lid).dims.half;
         h = lid;
         top_z += 2.0 * lid[2];
     }

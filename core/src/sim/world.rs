@@ -13,14 +13,11 @@ use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::robot::chunk::CONTROL_HZ;
+use crate::robot::tool::{flange_of_tcp, tcp_of_flange, GRIPPER_MAX_WIDTH, TOOL_LENGTH};
 /// Contact solver iterations per physics step.
 const SOLVER_ITERATIONS: usize = 2;
 /// Physics steps per control tick.
 pub const PHYSICS_SUBSTEPS: usize = 2;
-/// Distance from the UR3 flange to the tool centre point, metres.
-pub const TOOL_LENGTH: f64 = 0.14;
-/// Widest opening of the gripper, metres (a Robotiq 2F-85-like gripper).
-pub const GRIPPER_MAX_WIDTH: f32 = 0.085;
 /// Finger speed, metres per second of width change.
 pub const GRIPPER_SPEED: f32 = 0.2;
 /// Hinge angle of a fully open lid, radians.
@@ -144,16 +141,6 @@ impl Arm {
     }
 }
 
-/// Flange pose → TCP pose.
-pub fn tcp_of_flange(flange: &na::Isometry3<f64>) -> na::Isometry3<f64> {
-    flange * na::Translation3::new(0.0, 0.0, TOOL_LENGTH)
-}
-
-/// TCP pose → flange pose.
-pub fn flange_of_tcp(tcp: &na::Isometry3<f64>) -> na::Isometry3<f64> {
-    tcp * na::Translation3::new(0.0, 0.0, -TOOL_LENGTH)
-}
-
 /// The parallel gripper.
 #[derive(Clone, Debug)]
 pub struct Gripper {
@@ -207,7 +194,7 @@ pub enum SceneError {
 pub struct World {
     pub phys: PhysicsWorld,
     pub background: Background,
-    pub bodies: Vec<Body>,
+    bodies: Vec<Body>,
     pub container: Option<ContainerParts>,
     pub drops: Vec<RigidBodyHandle>,
     pub arm: Arm,
@@ -354,6 +341,17 @@ impl World {
     /// The object a handle names.
     pub fn body(&self, id: ObjectId) -> Option<&Body> {
         self.bodies.get(id.0 as usize)
+    }
+
+    /// What an object of this world is (shape, colour, size); `id` from [`World::ids`] or
+    /// the world's own fields.
+    pub fn desc(&self, id: ObjectId) -> &ObjectDesc {
+        &self.bodies[id.0 as usize].desc
+    }
+
+    /// How many objects the scene holds (the liquid's drops not counted).
+    pub fn object_count(&self) -> usize {
+        self.bodies.len()
     }
 
     /// World pose of an object.

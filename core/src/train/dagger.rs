@@ -10,7 +10,7 @@ use crate::prelude::*;
 use crate::robot::chunk::Action;
 use crate::sim::episode::{run_episode, Decision, EpisodeConfig, ExpertPolicy, Policy, PolicyError};
 use crate::sim::expert::Relabeller;
-use crate::sim::observation::Observation;
+use crate::robot::observation::Observation;
 use crate::sim::tasks::{Subtask, Task, TaskSpec, Variant};
 use crate::sim::world::World;
 use burn::tensor::Device;

@@ -6,7 +6,7 @@ use crate::model::weights;
 use crate::model::Method;
 use crate::prelude::*;
 use crate::sim::episode::{run_episode, Decision, EpisodeConfig, ExpertPolicy, Policy, PolicyError};
-use crate::sim::observation::Observation;
+use crate::robot::observation::Observation;
 use crate::sim::tasks::{Subtask, Task, TaskSpec, Variant};
 use crate::sim::world::World;
 use burn::tensor::Device;

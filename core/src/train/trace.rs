@@ -8,7 +8,7 @@ use crate::prelude::*;
 use crate::robot::chunk::Action;
 use crate::sim::episode::{run_episode, Decision, Ended, EpisodeConfig, Policy, PolicyError};
 use crate::sim::expert::Relabeller;
-use crate::sim::observation::Observation;
+use crate::robot::observation::Observation;
 use crate::sim::score::StagedScore;
 use crate::sim::tasks::{Task, TaskSpec};
 use crate::sim::world::World;

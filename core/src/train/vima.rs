@@ -6,7 +6,7 @@ use crate::data::features::ModelSize;
 use crate::data::vocab::Vocab;
 use crate::model::{ActionTarget, Method, ProjectorKind};
 use crate::prelude::*;
-use crate::sim::observation::Observation;
+use crate::robot::observation::Observation;
 use crate::sim::world::World;
 use crate::train::eval::Rate;
 use crate::train::{Suite, TrainConfig, Trainer, FINAL_WEIGHTS};

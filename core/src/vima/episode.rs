@@ -2,7 +2,7 @@
 //! horizon; each primitive is executed whole by the arm; the goal stages are checked after
 //! every primitive and the episode ends at success (VIMA-Bench's `done`).
 use crate::prelude::*;
-use crate::sim::observation::Observation;
+use crate::robot::observation::Observation;
 use crate::sim::world::World;
 use crate::vima::objects::{grasp_yaw_offset, symmetry};
 use crate::vima::primitive::{execute, waypoints, PickPlace, TablePose};
@@ -96,7 +96,7 @@ fn wrap(a: f32, period: f32) -> f32 {
 /// The primitive that brings a goal about.
 pub fn oracle_primitive(w: &World, goal: &Goal) -> PickPlace {
     let obj = goal.object();
-    let desc = &w.bodies[obj.0 as usize].desc;
+    let desc = w.desc(obj);
     let pose = w.pose(obj);
     let o = yaw_of(&pose);
     let round = symmetry(desc.shape).is_none();

@@ -12,7 +12,7 @@ use crate::data::vocab::{PromptError, Vocab};
 use crate::model::{HeadKind, IstarConfig, Method, PromptToken, StepInput};
 use crate::prelude::*;
 use crate::sim::object::{Colour, ObjectDesc, ObjectId, Shape};
-use crate::sim::observation::{ObjectToken, Observation};
+use crate::robot::observation::{ObjectToken, Observation};
 use crate::vima::primitive::{PickPlace, TablePose};
 use crate::vima::prompt::{MultiPrompt, Part};
 use crate::vima::tasks::{Goal, VimaInstance, VimaTask, ANGLES, NOVEL_ADJECTIVES, NOVEL_NOUNS, POSE_TOLERANCE, YAW_TOLERANCE};

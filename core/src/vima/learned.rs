@@ -4,7 +4,7 @@ use crate::data::vocab::Vocab;
 use crate::model::weights::{self, WeightsError};
 use crate::model::{ActionPrediction, GraphState, HeadKind, IstarModel, Method, PromptToken, StepExtras};
 use crate::prelude::*;
-use crate::sim::observation::Observation;
+use crate::robot::observation::Observation;
 use crate::sim::world::World;
 use crate::vima::episode::VimaPolicy;
 use crate::vima::input::{encode, goal_subprompt, primitive_of_bins, subtask_list, vima_vocab, VIMA_FEAT_DIM};

@@ -106,7 +106,7 @@ pub fn pregrasp_width(shape: Shape, size: Size) -> f32 {
         Shape::Bracket | Shape::Tee => 0.018,
         _ => 0.06,
     };
-    (across * size.scale() + 0.026).min(crate::sim::world::GRIPPER_MAX_WIDTH)
+    (across * size.scale() + 0.026).min(crate::robot::tool::GRIPPER_MAX_WIDTH)
 }
 
 /// Radius of the circle around an object's origin that it and the fingers grasping it

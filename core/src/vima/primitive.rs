@@ -9,7 +9,8 @@
 use crate::robot::chunk::{interpolate_chunk, ActionChunk, Setpoint};
 use crate::sim::expert::{follow, wp, Waypoint, CARRY_Z, CLOSED, FAST, SLOW};
 use crate::sim::object::ObjectId;
-use crate::sim::world::{down_rotation, World, GRIPPER_MAX_WIDTH};
+use crate::robot::tool::GRIPPER_MAX_WIDTH;
+use crate::sim::world::{down_rotation, BodyKind, World};
 use crate::vima::objects::pregrasp_width;
 use alloc::collections::VecDeque;
 use nalgebra as na;
@@ -63,12 +64,12 @@ fn object_under(w: &World, x: f32, y: f32) -> Option<(ObjectId, f64)> {
     let filter = QueryFilter::only_dynamic().exclude_rigid_body(w.gripper.body);
     let (collider, _) = w.phys.cast_ray(&ray, 1.0, true, filter)?;
     let parent = w.phys.colliders.get(collider)?.parent()?;
-    let i = w.bodies.iter().position(|b| b.handle == parent)?;
-    let desc = &w.bodies[i].desc;
+    let BodyKind::Object(id) = w.body_kind(parent) else { return None };
+    let desc = w.desc(id);
     if !desc.shape.graspable() {
         return None;
     }
-    Some((ObjectId(i as u16), (desc.dims.height() as f64 / 2.0).max(0.016)))
+    Some((id, (desc.dims.height() as f64 / 2.0).max(0.016)))
 }
 
 /// Height of the first surface under a point, ignoring `skip` and the gripper.
@@ -91,7 +92,7 @@ pub(crate) fn waypoints(w: &World, p: &PickPlace) -> (VecDeque<Waypoint>, Option
     let (grasp_z, base_z, open) = match under {
         Some((id, offset)) => {
             let base = w.pose(id).translation.z as f64;
-            let d = &w.bodies[id.0 as usize].desc;
+            let d = w.desc(id);
             (base + offset, base, pregrasp_width(d.shape, d.size))
         }
         None => (0.016, 0.0, GRIPPER_MAX_WIDTH),

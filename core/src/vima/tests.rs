@@ -129,7 +129,7 @@ mod input {
     use crate::data::features::ModelSize;
     use crate::model::{Method, PromptToken};
     use crate::sim::object::ObjectId;
-    use crate::sim::observation::Observation;
+    use crate::robot::observation::Observation;
     use crate::vima::input::*;
     use crate::vima::levels::{episodes, Level, Split};
     use crate::vima::primitive::{PickPlace, TablePose};
