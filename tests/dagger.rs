@@ -4,9 +4,9 @@ use istar_core::data::demos::Dataset;
 use istar_core::data::features::chunk_target;
 use istar_core::model::ActionTarget;
 use istar_core::robot::chunk::{Action, ActionChunk, CHUNK_LEN};
+use istar_core::robot::observation::Observation;
 use istar_core::sim::episode::{run_episode, Decision, EpisodeConfig, ExpertPolicy, Policy, PolicyError};
 use istar_core::sim::expert::{Expert, Relabeller};
-use istar_core::robot::observation::Observation;
 use istar_core::sim::predicates as pred;
 use istar_core::sim::tasks::{SubtaskKind, Task, TaskSpec, Variant};
 use istar_core::sim::World;
@@ -48,7 +48,12 @@ impl<F: Fn(&Task, &World) -> bool> Policy for Handover<F> {
     }
 }
 
-fn hand_over<F: Fn(&Task, &World) -> bool>(variant: Variant, seed: u64, reached: F, perturb: Option<fn(&World) -> ActionChunk>) -> Vec<SubtaskKind> {
+fn hand_over<F: Fn(&Task, &World) -> bool>(
+    variant: Variant,
+    seed: u64,
+    reached: F,
+    perturb: Option<fn(&World) -> ActionChunk>,
+) -> Vec<SubtaskKind> {
     let mut p = Handover {
         expert: ExpertPolicy::new(),
         task: None,
@@ -93,7 +98,8 @@ fn let_go(_: &World) -> ActionChunk {
 #[test]
 fn expert_replans_after_the_block_is_dropped_beside_the_container() {
     // Dropped while carried at full height, before it is above the container.
-    let carried = |t: &Task, w: &World| w.grasped() == Some(object(t)) && pred::lift(w, object(t)) > 0.08 && !pred::in_container(w, object(t));
+    let carried =
+        |t: &Task, w: &World| w.grasped() == Some(object(t)) && pred::lift(w, object(t)) > 0.08 && !pred::in_container(w, object(t));
     let plan = hand_over(Variant::PlaceLidOpen, 4, carried, Some(let_go));
     assert!(matches!(plan.as_slice(), [SubtaskKind::Place { .. }]), "{plan:?}");
 }

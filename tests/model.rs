@@ -7,9 +7,9 @@ use istar_core::data::vocab::{PromptError, Vocab};
 use istar_core::model::tensors::to_vec;
 use istar_core::model::weights::{self, WeightsError};
 use istar_core::model::{ActionTarget, IstarConfig, IstarModel, Method, PromptToken, StepExtras, StepInput, StepTarget};
+use istar_core::robot::observation::Observation;
 use istar_core::sim::episode::{run_episode, EpisodeConfig, ExpertPolicy};
 use istar_core::sim::object::{Colour, Shape};
-use istar_core::robot::observation::Observation;
 use istar_core::sim::prompt::Prompt;
 use istar_core::sim::tasks::{Task, TaskSpec, Variant};
 
@@ -151,9 +151,7 @@ fn weights_round_trip_and_bad_files_are_refused() {
     let a = model.step(std::slice::from_ref(&s.input), None, StepExtras::default()).unwrap();
     let b = loaded.step(std::slice::from_ref(&s.input), None, StepExtras::default()).unwrap();
     let (va, vb) = match (a.action, b.action) {
-        (istar_core::model::ActionPrediction::Chunk(x), istar_core::model::ActionPrediction::Chunk(y)) => {
-            (to_vec(x), to_vec(y))
-        }
+        (istar_core::model::ActionPrediction::Chunk(x), istar_core::model::ActionPrediction::Chunk(y)) => (to_vec(x), to_vec(y)),
         _ => panic!("chunk head expected"),
     };
     assert_eq!(va, vb, "loaded weights give the same actions");

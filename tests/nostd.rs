@@ -12,9 +12,7 @@ fn core_builds_without_std_for_a_bare_target() {
     let installed = installed.map(|o| String::from_utf8_lossy(&o.stdout).contains(TARGET)).unwrap_or(false);
     assert!(installed, "the {TARGET} target is missing: run `bash scripts/setup.sh` (or `rustup target add {TARGET}`)");
     // A target directory of its own, so this build does not wait on the test build's lock.
-    let target_dir = std::env::var("ISTAR_NOSTD_TARGET_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|_| root.join("target").join("nostd"));
+    let target_dir = std::env::var("ISTAR_NOSTD_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|_| root.join("target").join("nostd"));
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let out = Command::new(cargo)
         .current_dir(&root)

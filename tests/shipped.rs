@@ -36,7 +36,13 @@ const EPISODES: usize = 5;
 /// Plays `EPISODES` validation seeds of every variant and checks the solved counts against
 /// `floors` (per variant, in `Variant::ALL` order) and `total` (all variants together).
 fn check(file: &str, what: &str, floors: [usize; 10], total: usize) {
-    let cfg = EvalConfig { variants: Variant::ALL.to_vec(), episodes: EPISODES, seed_base: VALIDATION_SEED_BASE, threads: 2, ..EvalConfig::default() };
+    let cfg = EvalConfig {
+        variants: Variant::ALL.to_vec(),
+        episodes: EPISODES,
+        seed_base: VALIDATION_SEED_BASE,
+        threads: 2,
+        ..EvalConfig::default()
+    };
     let results = eval::evaluate(&shipped(file), &cfg, &|_, _| {}).expect("the shipped weights evaluate");
     let mut short = Vec::new();
     let mut solved = 0;
@@ -49,7 +55,11 @@ fn check(file: &str, what: &str, floors: [usize; 10], total: usize) {
             short.push(format!("{}: {ok} of {EPISODES}, floor {floor} (failed seeds {failed:?})", v.name()));
         }
     }
-    assert!(short.is_empty() && solved >= total, "{what} solved {solved} of {} (floor {total}); below its floors: {short:?}", 10 * EPISODES);
+    assert!(
+        short.is_empty() && solved >= total,
+        "{what} solved {solved} of {} (floor {total}); below its floors: {short:?}",
+        10 * EPISODES
+    );
 }
 
 // Measured with `istar eval --weights weights/istar-small.istar weights/goal-small.istar

@@ -1,7 +1,7 @@
 //! The simulator, the task suite and the scripted expert, as a user meets them.
 use istar_core::robot::chunk::{CHUNK_LEN, SUBSTEPS};
-use istar_core::sim::episode::{run_episode, Ended, EpisodeConfig, ExpertPolicy, PolicyError};
 use istar_core::robot::observation::Observation;
+use istar_core::sim::episode::{run_episode, Ended, EpisodeConfig, ExpertPolicy, PolicyError};
 use istar_core::sim::tasks::{ObjectName, Task, TaskError, TaskSpec, Variant};
 use istar_core::sim::Shape;
 use istar_tests::expert_episode;
@@ -91,9 +91,16 @@ impl istar_core::sim::episode::Policy for Rise {
     fn reset(&mut self, _: &Task, _: &istar_core::sim::world::World) -> Result<(), PolicyError> {
         Ok(())
     }
-    fn act(&mut self, _: &Observation, _: &istar_core::sim::world::World) -> Result<Option<istar_core::sim::episode::Decision>, PolicyError> {
+    fn act(
+        &mut self,
+        _: &Observation,
+        _: &istar_core::sim::world::World,
+    ) -> Result<Option<istar_core::sim::episode::Decision>, PolicyError> {
         let a = istar_core::robot::chunk::Action { dpos: [0.0, 0.0, 0.001], drot: [0.0; 3], gripper: 0.0 };
-        Ok(Some(istar_core::sim::episode::Decision { chunk: istar_core::robot::chunk::ActionChunk::new(vec![a; CHUNK_LEN]).unwrap(), labels: None }))
+        Ok(Some(istar_core::sim::episode::Decision {
+            chunk: istar_core::robot::chunk::ActionChunk::new(vec![a; CHUNK_LEN]).unwrap(),
+            labels: None,
+        }))
     }
 }
 
@@ -122,7 +129,11 @@ impl istar_core::sim::episode::Policy for FailsWhenDone {
     fn reset(&mut self, task: &Task, world: &istar_core::sim::world::World) -> Result<(), PolicyError> {
         self.0.reset(task, world)
     }
-    fn act(&mut self, obs: &Observation, world: &istar_core::sim::world::World) -> Result<Option<istar_core::sim::episode::Decision>, PolicyError> {
+    fn act(
+        &mut self,
+        obs: &Observation,
+        world: &istar_core::sim::world::World,
+    ) -> Result<Option<istar_core::sim::episode::Decision>, PolicyError> {
         match self.0.act(obs, world)? {
             Some(d) => Ok(Some(d)),
             None => Err(PolicyError("the model's action chunk is not executable: NaN".into())),
@@ -205,7 +216,10 @@ fn the_runner_ends_on_a_policy_error_and_on_success_after_a_chunk() {
     run.start(&mut ExpertPolicy::new());
     run.next_query().unwrap();
     run.answer(Err(PolicyError("NaN in the chunk".into())));
-    assert_eq!((run.phase(), run.pending_ticks(), run.ended(), run.error()), (Phase::Settling, 0, Ended::PolicyError, Some("NaN in the chunk")));
+    assert_eq!(
+        (run.phase(), run.pending_ticks(), run.ended(), run.error()),
+        (Phase::Settling, 0, Ended::PolicyError, Some("NaN in the chunk"))
+    );
     assert_eq!(run.ticks(100), 4);
     let ep = run.episode().unwrap();
     assert!(!ep.success && ep.queries.is_empty());
@@ -248,7 +262,11 @@ impl istar_core::sim::episode::Policy for CloseFirst {
         self.task = Some(task.clone());
         Ok(())
     }
-    fn act(&mut self, _: &Observation, world: &istar_core::sim::world::World) -> Result<Option<istar_core::sim::episode::Decision>, PolicyError> {
+    fn act(
+        &mut self,
+        _: &Observation,
+        world: &istar_core::sim::world::World,
+    ) -> Result<Option<istar_core::sim::episode::Decision>, PolicyError> {
         let decision = |(chunk, labels)| istar_core::sim::episode::Decision { chunk, labels: Some(labels) };
         if let Some(step) = self.close.as_mut().and_then(|e| e.act(world)) {
             return Ok(Some(decision(step)));
@@ -266,7 +284,11 @@ impl istar_core::sim::episode::Policy for StopBeforePlacing {
         self.1 = task.object;
         self.0.reset(task, world)
     }
-    fn act(&mut self, obs: &Observation, world: &istar_core::sim::world::World) -> Result<Option<istar_core::sim::episode::Decision>, PolicyError> {
+    fn act(
+        &mut self,
+        obs: &Observation,
+        world: &istar_core::sim::world::World,
+    ) -> Result<Option<istar_core::sim::episode::Decision>, PolicyError> {
         let block = self.1.ok_or_else(|| PolicyError("a place task names its block".into()))?;
         let lifted = world.grasped() == Some(block) && world.pose(block).translation.z > 0.05;
         if lifted && istar_core::sim::predicates::lid_open(world) {
@@ -282,7 +304,9 @@ impl istar_core::sim::episode::Policy for StopBeforePlacing {
 #[test]
 fn the_staged_score_gives_partial_credit_and_penalises_a_redundant_open() {
     let cfg = EpisodeConfig::default();
-    let partial = run_episode(&TaskSpec::new(Variant::PlaceLidClosed, 3), &mut StopBeforePlacing(ExpertPolicy::new(), None), &cfg, &mut |_, _| {}).unwrap();
+    let partial =
+        run_episode(&TaskSpec::new(Variant::PlaceLidClosed, 3), &mut StopBeforePlacing(ExpertPolicy::new(), None), &cfg, &mut |_, _| {})
+            .unwrap();
     assert!(!partial.success);
     assert_eq!(partial.score.stages, [20, 20, 30, 0], "reached, lifted, lid opened, not placed: {:?}", partial.monitor);
     let spec = TaskSpec::new(Variant::PlaceLidOpen, 3);
@@ -358,7 +382,12 @@ fn a_pour_succeeds_exactly_when_most_of_the_liquid_left_the_cup_for_the_target()
             }
             let w = run.world();
             let (into, left) = (liquid_fraction(w, target), liquid_fraction(w, cup));
-            assert_eq!(run.task().success(w), into >= 0.8 && left <= 0.2, "{variant} tick {}: {into} in the target, {left} in the cup", w.tick);
+            assert_eq!(
+                run.task().success(w),
+                into >= 0.8 && left <= 0.2,
+                "{variant} tick {}: {into} in the target, {left} in the cup",
+                w.tick
+            );
             partial += usize::from(into > 0.2 && into < 0.8);
         }
         assert!(partial > 0, "{variant}: the pour passes through partial fractions");

@@ -82,7 +82,8 @@ fn training_resumes_from_a_checkpoint_exactly() {
     };
     assert_eq!(outputs(&a), outputs(&b), "resumed weights differ from an uninterrupted run");
     let log = std::fs::read_to_string(b.join("metrics.jsonl")).unwrap();
-    let steps: Vec<usize> = log.lines().map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["step"].as_u64().unwrap() as usize).collect();
+    let steps: Vec<usize> =
+        log.lines().map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["step"].as_u64().unwrap() as usize).collect();
     assert_eq!(steps, vec![2, 4, 6], "one metrics line per record, none repeated");
     assert!(b.join("loss.svg").exists());
     let _ = std::fs::remove_dir_all(&a);
@@ -302,9 +303,19 @@ fn an_oracle_subprompt_changes_what_the_policy_reads_not_what_the_projector_says
             _ => assert_eq!(own, oracle, "{method:?} has no subprompt to replace"),
         }
     }
-    let cfg = EvalConfig { variants: vec![Variant::PlaceLidOpen], episodes: 1, extra_chunks: 1, threads: 1, oracle_subprompt: true, execute: 10, ..EvalConfig::default() };
+    let cfg = EvalConfig {
+        variants: vec![Variant::PlaceLidOpen],
+        episodes: 1,
+        extra_chunks: 1,
+        threads: 1,
+        oracle_subprompt: true,
+        execute: 10,
+        ..EvalConfig::default()
+    };
     let bad = EvalConfig { execute: 0, ..cfg.clone() };
-    let bytes = istar_core::model::weights::to_bytes(&IstarModel::init(&suite_config(Method::Istar, ModelSize::Tiny), &Device::flex()).unwrap()).unwrap();
+    let bytes =
+        istar_core::model::weights::to_bytes(&IstarModel::init(&suite_config(Method::Istar, ModelSize::Tiny), &Device::flex()).unwrap())
+            .unwrap();
     assert_eq!(eval::evaluate(&bytes, &cfg, &|_, _| {}).unwrap().len(), 1);
     assert!(eval::evaluate(&bytes, &bad, &|_, _| {}).unwrap_err().contains("execute"), "execute 0 is refused");
 }

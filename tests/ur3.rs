@@ -2,13 +2,13 @@
 //! through RTDE (the istar client, and UR's standard client library where installed),
 //! and the faults a user meets on a real robot stop the arm safely.
 use istar_core::robot::chunk::{Action, ActionChunk, CHUNK_LEN, SUBSTEPS};
+use istar_core::robot::observation::Observation;
 use istar_core::rtde::client::RtdeClient;
 use istar_core::rtde::codec::{ClientMessage, Level, ServerMessage, Value};
 use istar_core::rtde::registers::{command, ProgramState};
 use istar_core::rtde::session::{self, ChunkPolicy, ReplayPolicy, SessionConfig, StopReason, TcpCamera};
 use istar_core::rtde::virtual_ur3::{VirtualConfig, VirtualUr3};
 use istar_core::sim::episode::{run_episode, EpisodeConfig, ExpertPolicy};
-use istar_core::robot::observation::Observation;
 use istar_core::sim::tasks::{TaskSpec, Variant};
 use std::net::SocketAddr;
 use std::time::{Duration, Instant};
@@ -66,7 +66,9 @@ fn replayed_expert_episode_solves_place_lid_closed_over_rtde() {
 #[test]
 fn a_killed_or_hung_client_stops_the_arm_within_two_cycles() {
     for hang in [false, true] {
-        let robot = VirtualUr3::start(VirtualConfig { lockstep: true, ..VirtualConfig::ephemeral(TaskSpec::new(Variant::PlaceLidOpen, 1)) }).unwrap();
+        let robot =
+            VirtualUr3::start(VirtualConfig { lockstep: true, ..VirtualConfig::ephemeral(TaskSpec::new(Variant::PlaceLidOpen, 1)) })
+                .unwrap();
         let mut c = RawServo::connect(robot.rtde_addr());
         let start = c.q0;
         // Servo the base joint slowly for 100 cycles.
@@ -151,7 +153,9 @@ fn malformed_and_out_of_order_packets_are_refused_with_a_message() {
 #[test]
 fn unsafe_setpoints_are_never_executed() {
     for bad in [0.5, f64::NAN] {
-        let robot = VirtualUr3::start(VirtualConfig { lockstep: true, ..VirtualConfig::ephemeral(TaskSpec::new(Variant::PlaceLidOpen, 3)) }).unwrap();
+        let robot =
+            VirtualUr3::start(VirtualConfig { lockstep: true, ..VirtualConfig::ephemeral(TaskSpec::new(Variant::PlaceLidOpen, 3)) })
+                .unwrap();
         let mut c = RawServo::connect(robot.rtde_addr());
         let start = c.q0;
         for _ in 0..5 {
@@ -220,7 +224,13 @@ fn a_server_restart_leaves_the_client_stopped_and_a_new_run_works() {
     assert!(took < Duration::from_secs(3), "client stopped {took:?} after the server went away");
     assert!(report.chunks >= 1);
 
-    let cfg = VirtualConfig { rtde_addr: rtde, camera_addr: camera, lockstep: true, watchdog_cycles: 25, ..VirtualConfig::ephemeral(spec.clone()) };
+    let cfg = VirtualConfig {
+        rtde_addr: rtde,
+        camera_addr: camera,
+        lockstep: true,
+        watchdog_cycles: 25,
+        ..VirtualConfig::ephemeral(spec.clone())
+    };
     let robot = VirtualUr3::start(cfg).unwrap();
     let chunks = expert_chunks(&spec);
     let report = run_policy(&robot, &mut ReplayPolicy::new(chunks), &SessionConfig::default());
@@ -274,7 +284,6 @@ fn the_standard_ur_rtde_client_interoperates() {
     assert_eq!(c.receive_outputs(Duration::from_secs(2)).unwrap(), vec![Value::Double(0.25)]);
 }
 
-
 /// The shipped iSTAR policy solves the lid-closed Place variant on the virtual UR3, end to
 /// end over TCP: RTDE for the joints, the camera port for the object tokens, the task's
 /// prompt as free text. The seed (`ISTAR_E2E_SEED`) is a validation scene the shipped policy
@@ -315,5 +324,9 @@ fn a_client_that_fell_behind_reads_the_newest_state_and_skips_the_queued_ones() 
     assert!(skipped >= 10, "only {skipped} queued states skipped after 200 ms at 125 Hz");
     let next = stamp(&c.receive_outputs(Duration::from_secs(2)).unwrap());
     assert!(stamp(&latest) - first >= 0.15, "the state read is not the newest: {} s after the first", stamp(&latest) - first);
-    assert!((next - stamp(&latest) - 1.0 / 125.0).abs() < 1e-9, "the next state follows the newest directly: {} then {next}", stamp(&latest));
+    assert!(
+        (next - stamp(&latest) - 1.0 / 125.0).abs() < 1e-9,
+        "the next state follows the newest directly: {} then {next}",
+        stamp(&latest)
+    );
 }

@@ -4,8 +4,7 @@ use istar_core::robot::observation::Observation;
 use istar_core::sim::World;
 use istar_core::vima::episode::Progress;
 use istar_core::vima::{
-    episodes, oracle_episode, run_vima_episode, Level, OraclePolicy, PickPlace, Split, VimaInstance, VimaPolicy,
-    VimaSpec, VimaTask,
+    episodes, oracle_episode, run_vima_episode, Level, OraclePolicy, PickPlace, Split, VimaInstance, VimaPolicy, VimaSpec, VimaTask,
 };
 
 /// A sample of the 100-episode measurement (`istar vima expert`): two seeded episodes of
@@ -205,7 +204,18 @@ mod learned {
             assert_eq!(r.level(Level::L2).n, 0);
         }
         let md = markdown(&rep, "istar vima table ...");
-        for needle in ["| VIMA-Small (goal) |", "| iSTAR (Enc-Dec) |", "## L1 per task", "## L4 per task", "Enc vs Enc-Dec", "ours / paper", "## Failure modes", "paper: VIMA-Small / iSTAR", "| novel_adj_and_noun |", "| pick_in_order_then_restore |"] {
+        for needle in [
+            "| VIMA-Small (goal) |",
+            "| iSTAR (Enc-Dec) |",
+            "## L1 per task",
+            "## L4 per task",
+            "Enc vs Enc-Dec",
+            "ours / paper",
+            "## Failure modes",
+            "paper: VIMA-Small / iSTAR",
+            "| novel_adj_and_noun |",
+            "| pick_in_order_then_restore |",
+        ] {
             assert!(md.contains(needle), "the report lacks {needle:?}:\n{md}");
         }
         let json = rep.summary();

@@ -15,9 +15,9 @@ use istar_core::bench;
 use istar_core::data::features::ModelSize;
 use istar_core::model::tensors::scene_batch;
 use istar_core::model::Method;
-use istar_core::train::Layout;
 use istar_core::robot::chunk::Setpoint;
 use istar_core::sim::tasks::{Task, TaskSpec, Variant};
+use istar_core::train::Layout;
 use std::hint::black_box;
 
 const METHODS: [Method; 3] = [Method::Goal, Method::Subs, Method::Istar];

@@ -12,8 +12,8 @@ use crate::data::vocab::Vocab;
 use crate::model::tensors::to_vec;
 use crate::model::{ActionPrediction, GraphState, IstarConfig, IstarModel, Method, ModelError, PromptToken, Stage, StepExtras, StepInput};
 use crate::prelude::*;
-use crate::sim::episode::{run_episode, EpisodeConfig, ExpertPolicy, Policy};
 use crate::robot::observation::Observation;
+use crate::sim::episode::{run_episode, EpisodeConfig, ExpertPolicy, Policy};
 use crate::sim::tasks::{Task, TaskSpec, Variant};
 use crate::sim::world::PHYSICS_SUBSTEPS;
 use crate::sim::World;
@@ -47,14 +47,7 @@ impl Stats {
         let mut v = samples.to_vec();
         v.sort_by(|a, b| a.total_cmp(b));
         let rank = |p: f64| v[((p * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
-        Stats {
-            n: v.len(),
-            mean: v.iter().sum::<f64>() / v.len() as f64,
-            p50: rank(0.50),
-            p99: rank(0.99),
-            min: v[0],
-            max: v[v.len() - 1],
-        }
+        Stats { n: v.len(), mean: v.iter().sum::<f64>() / v.len() as f64, p50: rank(0.50), p99: rank(0.99), min: v[0], max: v[v.len() - 1] }
     }
 }
 
@@ -199,12 +192,8 @@ pub fn batch_inputs(traj: &Trajectory, batch: usize) -> Result<BatchInputs, Stri
     for s in traj.task.full_plan() {
         subtasks.extend(vocab.encode(&s.prompt, first).map_err(|e| e.to_string())?);
     }
-    let candidates = traj
-        .task
-        .vocabulary()
-        .iter()
-        .map(|s| vocab.encode(&s.prompt, first).map_err(|e| e.to_string()))
-        .collect::<Result<Vec<_>, _>>()?;
+    let candidates =
+        traj.task.vocabulary().iter().map(|s| vocab.encode(&s.prompt, first).map_err(|e| e.to_string())).collect::<Result<Vec<_>, _>>()?;
     let inputs = (0..batch)
         .map(|i| encode(&vocab, &traj.task.prompt, &traj.observations[i % traj.observations.len()]).map_err(|e| e.to_string()))
         .collect::<Result<Vec<_>, _>>()?;
@@ -309,7 +298,15 @@ impl TrainStep {
     /// A freshly initialised model and Adam, and a window of `lanes` × `bptt` samples: lane
     /// `i` walks `bptt` consecutive queries of an episode spread over the dataset (and on into
     /// the next episode where one ends).
-    pub fn new(method: Method, size: ModelSize, seed: u64, layout: Layout, data: &Dataset, lanes: usize, bptt: usize) -> Result<Self, String> {
+    pub fn new(
+        method: Method,
+        size: ModelSize,
+        seed: u64,
+        layout: Layout,
+        data: &Dataset,
+        lanes: usize,
+        bptt: usize,
+    ) -> Result<Self, String> {
         if data.samples.is_empty() || data.episodes.is_empty() || lanes == 0 || bptt == 0 {
             return Err("a training step needs samples and a window of at least 1 lane and 1 query".into());
         }
@@ -360,8 +357,9 @@ impl TrainStep {
         let mut acc = Accumulator::default();
         let mut rng = ChaCha8Rng::seed_from_u64(0);
         let t = Instant::now();
-        let (loss, next) = window_loss(&model, self.stateful, self.slices.clone(), self.state.take(), 0.0, &mut rng, &mut acc, &self.device)
-            .map_err(|e| e.to_string())?;
+        let (loss, next) =
+            window_loss(&model, self.stateful, self.slices.clone(), self.state.take(), 0.0, &mut rng, &mut acc, &self.device)
+                .map_err(|e| e.to_string())?;
         let total = f64::from(loss.clone().into_scalar::<f32>());
         let forward_ms = ms(t);
         let t = Instant::now();
@@ -418,9 +416,15 @@ pub fn matmul_gflops(m: usize, k: usize, n: usize, form: MatmulForm, reps: usize
     use burn::tensor::{Distribution, Tensor};
     let dev = Device::flex();
     let (a, b) = match form {
-        MatmulForm::Nn => (Tensor::<2>::random([m, k], Distribution::Default, &dev), Tensor::<2>::random([k, n], Distribution::Default, &dev)),
-        MatmulForm::Tn => (Tensor::<2>::random([k, m], Distribution::Default, &dev).transpose(), Tensor::<2>::random([k, n], Distribution::Default, &dev)),
-        MatmulForm::Nt => (Tensor::<2>::random([m, k], Distribution::Default, &dev), Tensor::<2>::random([n, k], Distribution::Default, &dev).transpose()),
+        MatmulForm::Nn => {
+            (Tensor::<2>::random([m, k], Distribution::Default, &dev), Tensor::<2>::random([k, n], Distribution::Default, &dev))
+        }
+        MatmulForm::Tn => {
+            (Tensor::<2>::random([k, m], Distribution::Default, &dev).transpose(), Tensor::<2>::random([k, n], Distribution::Default, &dev))
+        }
+        MatmulForm::Nt => {
+            (Tensor::<2>::random([m, k], Distribution::Default, &dev), Tensor::<2>::random([n, k], Distribution::Default, &dev).transpose())
+        }
     };
     let mut times = Vec::with_capacity(reps);
     for i in 0..=reps {
@@ -470,7 +474,8 @@ fn fullest(seed: u64) -> TaskSpec {
 /// Measures [`SimSpeed`] over `pour_episodes` episodes on the fullest scene and `episodes`
 /// expert episodes.
 pub fn sim_speed(pour_episodes: u64, episodes: u64) -> Result<SimSpeed, String> {
-    let run = |spec: &TaskSpec| run_episode(spec, &mut ExpertPolicy::new(), &EpisodeConfig::default(), &mut |_, _| {}).map_err(|e| e.to_string());
+    let run =
+        |spec: &TaskSpec| run_episode(spec, &mut ExpertPolicy::new(), &EpisodeConfig::default(), &mut |_, _| {}).map_err(|e| e.to_string());
     let (mut ticks, mut secs) = (0u64, 0.0f64);
     for i in 0..pour_episodes {
         let t = Instant::now();
@@ -485,7 +490,11 @@ pub fn sim_speed(pour_episodes: u64, episodes: u64) -> Result<SimSpeed, String> 
     let eps = episodes as f64 / t.elapsed().as_secs_f64();
     let task = Task::new(&fullest(0)).map_err(|e| e.to_string())?;
     let rigid_bodies = task.build().map_err(|e| e.to_string())?.phys.bodies.len();
-    Ok(SimSpeed { physics_steps_per_s: (ticks as usize * PHYSICS_SUBSTEPS) as f64 / secs.max(1e-9), expert_episodes_per_s: eps, rigid_bodies })
+    Ok(SimSpeed {
+        physics_steps_per_s: (ticks as usize * PHYSICS_SUBSTEPS) as f64 / secs.max(1e-9),
+        expert_episodes_per_s: eps,
+        rigid_bodies,
+    })
 }
 
 /// Closed-loop episodes per second of `policy` on the lid-closed Place variant (`episodes`

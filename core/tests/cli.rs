@@ -54,8 +54,27 @@ fn bad_input_is_refused_with_a_message_not_a_panic() {
 #[test]
 fn bench_json_times_every_component_of_the_policy_query() {
     let out = istar(&[
-        "bench", "--methods", "goal,istar", "--sizes", "tiny", "--queries", "4", "--warmup", "1", "--runs", "1",
-        "--batch", "3", "--batch-reps", "1", "--train-batch", "2", "--train-steps", "1", "--no-sim", "--json",
+        "bench",
+        "--methods",
+        "goal,istar",
+        "--sizes",
+        "tiny",
+        "--queries",
+        "4",
+        "--warmup",
+        "1",
+        "--runs",
+        "1",
+        "--batch",
+        "3",
+        "--batch-reps",
+        "1",
+        "--train-batch",
+        "2",
+        "--train-steps",
+        "1",
+        "--no-sim",
+        "--json",
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("stdout is exactly one JSON document");
@@ -116,13 +135,22 @@ fn bench_describe_lists_every_parameter_tensor() {
     assert_eq!(models.len(), 4, "iSTAR as shipped, on the shared trunk at full width and as two instances, and goal");
     for m in models {
         let tensors = m["tensors"].as_array().unwrap();
-        let elements: u64 = tensors.iter().map(|t| t["shape"].as_array().unwrap().iter().map(|d| d.as_u64().unwrap()).product::<u64>()).sum();
+        let elements: u64 =
+            tensors.iter().map(|t| t["shape"].as_array().unwrap().iter().map(|d| d.as_u64().unwrap()).product::<u64>()).sum();
         assert_eq!(elements, m["params"]["total"].as_u64().unwrap(), "{}: the tensors are the whole model", m["method"]);
         assert!(tensors.iter().all(|t| !t["path"].as_str().unwrap().is_empty() && !t["module"].as_str().unwrap().is_empty()));
     }
     let (istar, wide, two, goal) = (&models[0], &models[1], &models[2], &models[3]);
     let layouts: Vec<(&str, Option<&str>)> = models.iter().map(|m| (m["layout"].as_str().unwrap(), m["build"].as_str())).collect();
-    assert_eq!(layouts, [("shared-trunk", Some("shared")), ("shared-trunk", Some("shared-wide")), ("two-instances", Some("separate")), ("one-instance", None)]);
+    assert_eq!(
+        layouts,
+        [
+            ("shared-trunk", Some("shared")),
+            ("shared-trunk", Some("shared-wide")),
+            ("two-instances", Some("separate")),
+            ("one-instance", None)
+        ]
+    );
     let c = &istar["config"];
     assert_eq!(c["prompt_dim"].as_u64().unwrap() * 2, c["d_model"].as_u64().unwrap(), "the shipped prompt space is half the width");
     assert_eq!((wide["config"]["prompt_dim"].as_u64(), goal["config"]["prompt_dim"].as_u64()), (Some(0), Some(0)));
@@ -138,7 +166,9 @@ fn bench_describe_lists_every_parameter_tensor() {
     // The shared trunk saves the second instance's layers but not the graph and projector.
     let params = |v: &serde_json::Value| v["params"]["total"].as_u64().unwrap();
     assert!(params(goal) < params(istar) && params(istar) < params(wide) && params(wide) < params(two));
-    let paths = |m: &serde_json::Value| -> Vec<String> { m["tensors"].as_array().unwrap().iter().map(|t| t["path"].as_str().unwrap().to_string()).collect() };
+    let paths = |m: &serde_json::Value| -> Vec<String> {
+        m["tensors"].as_array().unwrap().iter().map(|t| t["path"].as_str().unwrap().to_string()).collect()
+    };
     let (narrow, full) = (paths(istar), paths(wide));
     for part in ["graph.gru.", "prompt.lift.", "concepts."] {
         assert!(narrow.iter().any(|p| p.starts_with(part)), "{part}: {narrow:?}");
@@ -163,7 +193,11 @@ fn model_info_counts_parameters_in_every_layout() {
     };
     for size in ["small", "large"] {
         let goal = row("goal", size, "one-instance", false);
-        let (shipped, wide, two) = (row("istar", size, "shared-trunk", true), row("istar", size, "shared-trunk", false), row("istar", size, "two-instances", false));
+        let (shipped, wide, two) = (
+            row("istar", size, "shared-trunk", true),
+            row("istar", size, "shared-trunk", false),
+            row("istar", size, "two-instances", false),
+        );
         let p = |r: &serde_json::Value, k: &str| r["params"][k].as_u64().unwrap();
         // The two at full width have the same graph and projector; the shared trunk has no
         // second backbone, so beside them it is about the goal-only policy's size.
@@ -244,7 +278,12 @@ fn output_into_a_closed_pipe_ends_quietly() {
 
 #[test]
 fn bench_refuses_unknown_methods_and_empty_runs() {
-    for args in [vec!["bench", "--methods", "vima"], vec!["bench", "--sizes", "huge"], vec!["bench", "--layouts", "wide"], vec!["bench", "--runs", "0"]] {
+    for args in [
+        vec!["bench", "--methods", "vima"],
+        vec!["bench", "--sizes", "huge"],
+        vec!["bench", "--layouts", "wide"],
+        vec!["bench", "--runs", "0"],
+    ] {
         let out = istar(&args);
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success(), "{args:?}");

@@ -45,7 +45,18 @@ fn serve_then_run_drives_the_virtual_ur3_over_rtde() {
 fn run_without_a_robot_fails_with_a_message() {
     let (rtde, camera) = ports();
     let out = istar()
-        .args(["ur3", "run", "--port", &rtde.to_string(), "--camera-port", &camera.to_string(), "--policy", "expert-replay", "--timeout", "0.5"])
+        .args([
+            "ur3",
+            "run",
+            "--port",
+            &rtde.to_string(),
+            "--camera-port",
+            &camera.to_string(),
+            "--policy",
+            "expert-replay",
+            "--timeout",
+            "0.5",
+        ])
         .output()
         .unwrap();
     assert_eq!(out.status.code(), Some(2));

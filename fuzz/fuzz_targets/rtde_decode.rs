@@ -1,7 +1,7 @@
 //! Arbitrary bytes into the RTDE decoder: it must never panic, and it never allocates more
 //! than the bytes it was given (every length it reads is bounded by the packet).
 #![no_main]
-use istar_core::rtde::codec::{ClientMessage, Framer, Recipe, FieldType, ServerMessage, DataPackage};
+use istar_core::rtde::codec::{ClientMessage, DataPackage, FieldType, Framer, Recipe, ServerMessage};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use wasm_bindgen::prelude::*;
 
 use crate::policy::Brain;
-use crate::scene::{frame, scene_info, drawn_colliders, Frame};
+use crate::scene::{drawn_colliders, frame, scene_info, Frame};
 use crate::{now_ms, to_js, Backend, RUNTIME};
 
 /// What `new Episode(options)` takes.
@@ -52,14 +52,34 @@ pub fn resolve_variant(o: &EpisodeOptions) -> Result<Variant, String> {
         (None, Some(t)) => {
             let closed = lid_open == Some(false) || lid_open.is_none();
             let name = match t {
-                "place" => if closed { "place-lid-closed" } else { "place-lid-open" },
-                "stack-place" | "stack-and-place" => if closed { "stack-place-lid-closed" } else { "stack-place-lid-open" },
-                "lid" => if closed { "open-lid" } else { "close-lid" },
+                "place" => {
+                    if closed {
+                        "place-lid-closed"
+                    } else {
+                        "place-lid-open"
+                    }
+                }
+                "stack-place" | "stack-and-place" => {
+                    if closed {
+                        "stack-place-lid-closed"
+                    } else {
+                        "stack-place-lid-open"
+                    }
+                }
+                "lid" => {
+                    if closed {
+                        "open-lid"
+                    } else {
+                        "close-lid"
+                    }
+                }
                 other => other,
             };
             name.parse::<Variant>().map_err(|_| {
-                format!("unknown task '{t}': expected place, stack-place, lid or a variant name ({})",
-                    Variant::ALL.iter().map(|v| v.name()).collect::<Vec<_>>().join(", "))
+                format!(
+                    "unknown task '{t}': expected place, stack-place, lid or a variant name ({})",
+                    Variant::ALL.iter().map(|v| v.name()).collect::<Vec<_>>().join(", ")
+                )
             })?
         }
         (None, None) => Variant::PlaceLidClosed,
@@ -161,10 +181,9 @@ impl Inner {
             let want = o.backend.unwrap_or(if loaded.gpu.is_some() { Backend::Webgpu } else { Backend::Cpu });
             match (want, &loaded.gpu) {
                 #[cfg(feature = "webgpu")]
-                (Backend::Webgpu, Some(g)) => (
-                    Brain::Gpu(Box::new(crate::policy::GpuPolicy::new(g.clone(), loaded.cpu.clone()))),
-                    Some(Backend::Webgpu),
-                ),
+                (Backend::Webgpu, Some(g)) => {
+                    (Brain::Gpu(Box::new(crate::policy::GpuPolicy::new(g.clone(), loaded.cpu.clone()))), Some(Backend::Webgpu))
+                }
                 (Backend::Webgpu, _) if cfg!(feature = "webgpu") && loaded.gpu.is_none() => {
                     return Err("WebGPU is not in use on this page: run on the CPU".into())
                 }
@@ -187,7 +206,17 @@ impl Inner {
         brain.begin(run.task(), run.world(), text).map_err(|e| e.to_string())?;
         let prompt = text.map(str::to_string).unwrap_or_else(|| run.task().prompt.text(run.world()));
         let colliders = drawn_colliders(run.world());
-        let mut me = Inner { run, colliders, brain: Some(brain), method, backend, prompt, timeline: Vec::new(), latencies: Vec::new(), summary: None };
+        let mut me = Inner {
+            run,
+            colliders,
+            brain: Some(brain),
+            method,
+            backend,
+            prompt,
+            timeline: Vec::new(),
+            latencies: Vec::new(),
+            summary: None,
+        };
         me.update_summary();
         Ok(me)
     }
@@ -228,7 +257,12 @@ impl Inner {
     }
 
     /// Hands the policy's answer to the runner and reports the query.
-    fn apply(&mut self, answer: Result<Option<crate::policy::Answer>, String>, latency_ms: f64, obs_tick: u64) -> Result<QueryReport, String> {
+    fn apply(
+        &mut self,
+        answer: Result<Option<crate::policy::Answer>, String>,
+        latency_ms: f64,
+        obs_tick: u64,
+    ) -> Result<QueryReport, String> {
         let query = self.run.queries().len();
         let ended = |me: &mut Inner| {
             me.update_summary();

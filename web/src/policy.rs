@@ -3,8 +3,8 @@
 //! model is run by [`GpuPolicy`]: the same model step, its outputs read back asynchronously
 //! (a browser cannot block on a GPU read-back), then the same `istar_core::agent::decide`.
 use istar_core::agent::{AgentError, Insight, ModelPolicy};
-use istar_core::sim::episode::{Decision, ExpertPolicy, Policy};
 use istar_core::robot::observation::Observation;
+use istar_core::sim::episode::{Decision, ExpertPolicy, Policy};
 use istar_core::sim::tasks::Task;
 use istar_core::sim::world::World;
 

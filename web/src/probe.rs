@@ -73,9 +73,7 @@ async fn values(out: &StepOutput) -> Result<StepValues, String> {
 }
 
 async fn run(name: String, variant: String, seed: u64, backend: Backend) -> Result<ProbeOutput, String> {
-    let loaded = RUNTIME
-        .with(|r| r.borrow().models.get(&name).cloned())
-        .ok_or_else(|| format!("no model '{name}' is loaded"))?;
+    let loaded = RUNTIME.with(|r| r.borrow().models.get(&name).cloned()).ok_or_else(|| format!("no model '{name}' is loaded"))?;
     let model = match backend {
         Backend::Cpu => loaded.cpu.clone(),
         Backend::Webgpu => loaded.gpu.clone().ok_or("WebGPU is not in use on this page")?,

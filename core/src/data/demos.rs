@@ -9,8 +9,8 @@ use crate::data::vocab::{PromptError, Vocab};
 use crate::model::{ActionTarget, PromptToken, StepTarget};
 use crate::prelude::*;
 use crate::robot::chunk::{Action, ActionChunk, CHUNK_LEN, SUBSTEPS};
-use crate::sim::episode::{run_episode_ticks, Decision, EpisodeConfig, ExpertPolicy, Policy, PolicyError};
 use crate::robot::observation::Observation;
+use crate::sim::episode::{run_episode_ticks, Decision, EpisodeConfig, ExpertPolicy, Policy, PolicyError};
 use crate::sim::tasks::{Subtask, Task, TaskError, TaskSpec, Variant};
 use crate::sim::world::World;
 use rand::{Rng, SeedableRng};
@@ -215,7 +215,11 @@ impl<L: Labeller> Labeller for NoisyLabeller<L> {
         let n = demo.vocabulary.len();
         if n > 1 && self.rng.random_bool(self.rate.clamp(0.0, 1.0)) {
             let other = self.rng.random_range(0..n - 1);
-            if other >= truth { other + 1 } else { other }
+            if other >= truth {
+                other + 1
+            } else {
+                other
+            }
         } else {
             truth
         }
@@ -328,11 +332,7 @@ pub fn record_with(spec: &TaskSpec, noise: f32, drift_share: f64) -> Result<(Dem
     let vocabulary = task.vocabulary();
     let world0 = task.build()?;
     let texts: Vec<String> = vocabulary.iter().map(|s| s.prompt.text(&world0)).collect();
-    let full_plan: Vec<usize> = task
-        .full_plan()
-        .iter()
-        .filter_map(|s| vocabulary.iter().position(|v| v.prompt == s.prompt))
-        .collect();
+    let full_plan: Vec<usize> = task.full_plan().iter().filter_map(|s| vocabulary.iter().position(|v| v.prompt == s.prompt)).collect();
     let mut policy = DriftingExpert {
         inner: ExpertPolicy::new(),
         rng: ChaCha8Rng::seed_from_u64(spec.seed ^ 0x5eed_d1f7),
@@ -387,7 +387,17 @@ pub fn record_with(spec: &TaskSpec, noise: f32, drift_share: f64) -> Result<(Dem
         }
         observations.push(obs);
     }
-    let demo = Demo { spec: spec.clone(), observations, substeps: substeps.into_inner(), actions, facts: fact_log, vocabulary, full_plan, expert_labels, texts };
+    let demo = Demo {
+        spec: spec.clone(),
+        observations,
+        substeps: substeps.into_inner(),
+        actions,
+        facts: fact_log,
+        vocabulary,
+        full_plan,
+        expert_labels,
+        texts,
+    };
     Ok((demo, ep.success))
 }
 
@@ -404,7 +414,13 @@ pub(crate) struct EpisodePrompts<'a> {
 }
 
 impl<'a> EpisodePrompts<'a> {
-    pub(crate) fn encode(vocab: &Vocab, task: &Task, full_plan: &[&Subtask], vocabulary: &'a [Subtask], obs0: &Observation) -> Result<Self, DemoError> {
+    pub(crate) fn encode(
+        vocab: &Vocab,
+        task: &Task,
+        full_plan: &[&Subtask],
+        vocabulary: &'a [Subtask],
+        obs0: &Observation,
+    ) -> Result<Self, DemoError> {
         let goal = vocab.encode(&task.prompt, obs0)?;
         let mut subtasks = Vec::new();
         for s in full_plan {

@@ -4,10 +4,10 @@ use crate::data::vocab::{PromptError, Vocab};
 use crate::model::{IstarConfig, Method, PromptToken, StepInput};
 use crate::prelude::*;
 use crate::robot::chunk::{Action, ACTION_DIM, CHUNK_LEN};
-use crate::robot::ur3::Ur3;
-use crate::robot::tool::tcp_of_flange;
-use crate::sim::object::{Colour, Shape};
 use crate::robot::observation::{ObjectToken, Observation};
+use crate::robot::tool::tcp_of_flange;
+use crate::robot::ur3::Ur3;
+use crate::sim::object::{Colour, Shape};
 use crate::sim::prompt::Prompt;
 
 /// Features per object: position (3, first: the graph's edges read it), orientation
@@ -95,11 +95,7 @@ pub fn suite_config(method: Method, size: ModelSize) -> IstarConfig {
     let base = match size {
         ModelSize::Small => IstarConfig::small(method),
         ModelSize::Large => IstarConfig::large(method),
-        ModelSize::Tiny => IstarConfig::tiny(method)
-            .with_d_model(48)
-            .with_n_layers(2)
-            .with_max_prompt_len(32)
-            .with_head_hidden(64),
+        ModelSize::Tiny => IstarConfig::tiny(method).with_d_model(48).with_n_layers(2).with_max_prompt_len(32).with_head_hidden(64),
     };
     base.with_vocab_size(Vocab::suite().len())
         .with_obj_feat_dim(OBJ_FEAT_DIM)
@@ -192,11 +188,7 @@ pub fn object_features(t: &ObjectToken, wrist: Option<&ObjectToken>, tcp: [f32; 
 pub fn step_input(obs: &Observation, prompt: Vec<PromptToken>) -> StepInput {
     let proprio = proprio(obs);
     let tcp = [proprio[7], proprio[8], proprio[9]];
-    let objects = obs
-        .overhead
-        .iter()
-        .map(|t| object_features(t, obs.wrist.iter().find(|w| w.slot == t.slot), tcp))
-        .collect();
+    let objects = obs.overhead.iter().map(|t| object_features(t, obs.wrist.iter().find(|w| w.slot == t.slot), tcp)).collect();
     StepInput { prompt, objects, proprio }
 }
 

@@ -4,8 +4,8 @@
 //! word outside the vocabulary is reported (which word, where), never dropped.
 use crate::model::PromptToken;
 use crate::prelude::*;
-use crate::sim::object::{Colour, Shape};
 use crate::robot::observation::Observation;
+use crate::sim::object::{Colour, Shape};
 use crate::sim::prompt::{Prompt, PromptPart};
 use crate::sim::tasks::SUBTASK_TEMPLATES;
 use core::fmt;
@@ -105,9 +105,7 @@ impl Vocab {
             .iter()
             .enumerate()
             .map(|(i, p)| match p {
-                PromptPart::Word(w) => {
-                    self.id(w).map(PromptToken::Word).ok_or(PromptError::UnknownWord { word: w.clone(), position: i })
-                }
+                PromptPart::Word(w) => self.id(w).map(PromptToken::Word).ok_or(PromptError::UnknownWord { word: w.clone(), position: i }),
                 PromptPart::Object(id) => obs
                     .overhead
                     .iter()
@@ -122,7 +120,8 @@ impl Vocab {
     /// name objects of the scene; every other word must be in the vocabulary.
     pub fn parse(&self, text: &str, obs: &Observation) -> Result<Vec<PromptToken>, PromptError> {
         let lower = text.to_lowercase();
-        let words: Vec<&str> = lower.split_whitespace().map(|w| w.trim_matches(|c: char| !c.is_alphanumeric())).filter(|w| !w.is_empty()).collect();
+        let words: Vec<&str> =
+            lower.split_whitespace().map(|w| w.trim_matches(|c: char| !c.is_alphanumeric())).filter(|w| !w.is_empty()).collect();
         if words.is_empty() {
             return Err(PromptError::Empty);
         }

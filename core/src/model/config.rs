@@ -29,15 +29,8 @@ pub enum Method {
 
 impl Method {
     /// All methods, in the paper's table order.
-    pub const ALL: [Method; 7] = [
-        Method::Goal,
-        Method::Subs,
-        Method::Stacked,
-        Method::Istar,
-        Method::NoGraph,
-        Method::NoAlign,
-        Method::NoEntropy,
-    ];
+    pub const ALL: [Method; 7] =
+        [Method::Goal, Method::Subs, Method::Stacked, Method::Istar, Method::NoGraph, Method::NoAlign, Method::NoEntropy];
     /// Uses the pre-action backbone (eq. 1).
     pub fn has_pre_action(self) -> bool {
         !matches!(self, Method::Goal | Method::Subs)
@@ -235,11 +228,7 @@ impl IstarConfig {
 
     /// VIMA-Large-like size: ≈ 4.5M parameters for `Goal`, ≈ iSTAR on the small backbone (4.6M).
     pub fn large(method: Method) -> Self {
-        Self::new(method)
-            .with_d_model(256)
-            .with_n_heads(8)
-            .with_n_layers(5)
-            .with_d_ff(1152)
+        Self::new(method).with_d_model(256).with_n_heads(8).with_n_layers(5).with_d_ff(1152)
     }
 
     /// A tiny model for tests.
@@ -295,7 +284,11 @@ impl IstarConfig {
     /// Width of the prompt-embedding space, of the concept graph and of the projector
     /// (`prompt_dim`, or `d_model` when it is 0).
     pub fn prompt_width(&self) -> usize {
-        if self.prompt_dim == 0 { self.d_model } else { self.prompt_dim }
+        if self.prompt_dim == 0 {
+            self.d_model
+        } else {
+            self.prompt_dim
+        }
     }
 
     /// Prompt tokens need a lift to `d_model` before a backbone reads them.
@@ -305,7 +298,11 @@ impl IstarConfig {
 
     /// Layers of the pre-action backbone: the shared trunk, or a whole instance.
     pub fn pre_action_layers(&self) -> usize {
-        if self.shared_layers > 0 { self.shared_layers } else { self.n_layers }
+        if self.shared_layers > 0 {
+            self.shared_layers
+        } else {
+            self.n_layers
+        }
     }
 
     /// Layers the action policy runs on its own (above the trunk when one is shared).

@@ -5,7 +5,7 @@
 use crate::prelude::*;
 use burn::module::Module;
 use burn::nn::transformer::{TransformerEncoder, TransformerEncoderConfig, TransformerEncoderInput};
-use burn::nn::{Initializer, Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
+use burn::nn::{Embedding, EmbeddingConfig, Initializer, LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::tensor::{Bool, Device, Int, Tensor};
 
 use super::tensors::{no_padding, SceneBatch, TokenBatch};
@@ -34,9 +34,7 @@ impl PromptEncoder {
         Self {
             word: EmbeddingConfig::new(cfg.vocab_size, p).with_initializer(EMBED_INIT).init(device),
             object: LinearConfig::new(cfg.obj_feat_dim, p).init(device),
-            position: EmbeddingConfig::new(cfg.max_prompt_len.max(cfg.subprompt_len), p)
-                .with_initializer(EMBED_INIT)
-                .init(device),
+            position: EmbeddingConfig::new(cfg.max_prompt_len.max(cfg.subprompt_len), p).with_initializer(EMBED_INIT).init(device),
             lift: cfg.lifts_prompt().then(|| LinearConfig::new(p, cfg.d_model).init(device)),
         }
     }
@@ -65,8 +63,7 @@ impl PromptEncoder {
         let words = self.word.forward(tokens.word_ids.clone()); // [B, L, p]
         let p = words.dims()[2];
         let objects = self.object.forward(tokens.ref_feats.clone()); // [B, L, p]
-        let x = words * tokens.is_word.clone().repeat_dim(2, p)
-            + objects * tokens.is_object.clone().repeat_dim(2, p); // [B, L, p]
+        let x = words * tokens.is_word.clone().repeat_dim(2, p) + objects * tokens.is_object.clone().repeat_dim(2, p); // [B, L, p]
         let valid = tokens.valid.clone().reshape([b, l, 1]).repeat_dim(2, p);
         x * valid
     }
@@ -126,25 +123,13 @@ impl Backbone {
 
     /// Runs the backbone. `prompt [B, L, d]` with `prompt_pad [B, L]` (true = padding), the scene,
     /// and `extra [B, E, d]` tokens appended last (always valid). Output `[B, L + M + 1 + E, d]`.
-    pub fn forward(
-        &self,
-        prompt: Tensor<3>,
-        prompt_pad: Tensor<2, Bool>,
-        scene: &SceneBatch,
-        extra: Option<Tensor<3>>,
-    ) -> Tensor<3> {
+    pub fn forward(&self, prompt: Tensor<3>, prompt_pad: Tensor<2, Bool>, scene: &SceneBatch, extra: Option<Tensor<3>>) -> Tensor<3> {
         self.norm.forward(self.stream(prompt, prompt_pad, scene, extra)) // [B, T, d]
     }
 
     /// [`Backbone::forward`] without the final LayerNorm: the residual stream after the last
     /// layer, which the layers above a shared trunk continue. `[B, L + M + 1 + E, d]`.
-    pub fn stream(
-        &self,
-        prompt: Tensor<3>,
-        prompt_pad: Tensor<2, Bool>,
-        scene: &SceneBatch,
-        extra: Option<Tensor<3>>,
-    ) -> Tensor<3> {
+    pub fn stream(&self, prompt: Tensor<3>, prompt_pad: Tensor<2, Bool>, scene: &SceneBatch, extra: Option<Tensor<3>>) -> Tensor<3> {
         let [b, l, _d] = prompt.dims();
         let [_, m, _f] = scene.obj_feats.dims();
         let device = prompt.device();
@@ -153,14 +138,9 @@ impl Backbone {
         let objects = self.object_in.forward(scene.obj_feats.clone())
             + self.slot.forward(slot_ids).repeat_dim(0, b)
             + segment_rows(&self.segment, 1, b, m); // [B, M, d]
-        let proprio = self.proprio_in.forward(scene.proprio.clone()).unsqueeze_dim::<3>(1)
-            + segment_rows(&self.segment, 2, b, 1); // [B, 1, d]
+        let proprio = self.proprio_in.forward(scene.proprio.clone()).unsqueeze_dim::<3>(1) + segment_rows(&self.segment, 2, b, 1); // [B, 1, d]
         let mut parts = vec![prompt, objects, proprio];
-        let mut pads = vec![
-            prompt_pad,
-            scene.obj_pad.clone(),
-            no_padding(b, 1, &device),
-        ];
+        let mut pads = vec![prompt_pad, scene.obj_pad.clone(), no_padding(b, 1, &device)];
         if let Some(extra) = extra {
             let e = extra.dims()[1];
             parts.push(extra + segment_rows(&self.segment, 3, b, e)); // [B, E, d]
@@ -181,8 +161,5 @@ pub fn segment_rows(table: &Embedding, i: usize, b: usize, n: usize) -> Tensor<3
 
 /// `layers` pre-LN transformer encoder layers of the configured width.
 pub fn encoder_layers(cfg: &IstarConfig, layers: usize, device: &Device) -> TransformerEncoder {
-    TransformerEncoderConfig::new(cfg.d_model, cfg.d_ff, cfg.n_heads, layers)
-        .with_dropout(0.0)
-        .with_norm_first(true)
-        .init(device)
+    TransformerEncoderConfig::new(cfg.d_model, cfg.d_ff, cfg.n_heads, layers).with_dropout(0.0).with_norm_first(true).init(device)
 }

@@ -87,7 +87,7 @@ impl MultiHeadAttention {
         let k = self.heads(self.key.forward(keys_values.clone())); // [B, H, Nk, dh]
         let v = self.heads(self.value.forward(keys_values)); // [B, H, Nk, dh]
         let mut scores = q.clone().matmul(k.swap_dims(2, 3)); // [B, H, Nq, Nk]
-        // W2 per head, [1, H, k, dh], and the mask as [B, 1, N, N].
+                                                              // W2 per head, [1, H, k, dh], and the mask as [B, 1, N, N].
         let edge_heads = edges.map(|e| {
             let kk = e.weight.dims()[0];
             let w2 = e.weight.clone().reshape([1, kk, h, dh]).swap_dims(1, 2); // [1, H, k, dh]
@@ -139,10 +139,7 @@ pub struct GruCell {
 
 impl GruCell {
     pub fn init(d_in: usize, d_hidden: usize, device: &Device) -> Self {
-        Self {
-            input: LinearConfig::new(d_in, 3 * d_hidden).init(device),
-            hidden: LinearConfig::new(d_hidden, 3 * d_hidden).init(device),
-        }
+        Self { input: LinearConfig::new(d_in, 3 * d_hidden).init(device), hidden: LinearConfig::new(d_hidden, 3 * d_hidden).init(device) }
     }
 
     /// One step: `x [B, N, d_in]`, `h [B, N, d]` → new `h [B, N, d]`.
@@ -169,10 +166,7 @@ pub struct EdgeMlp {
 
 impl EdgeMlp {
     pub fn init(hidden: usize, d: usize, device: &Device) -> Self {
-        Self {
-            fc1: LinearConfig::new(4, hidden).init(device),
-            fc2: LinearConfig::new(hidden, d).init(device),
-        }
+        Self { fc1: LinearConfig::new(4, hidden).init(device), fc2: LinearConfig::new(hidden, d).init(device) }
     }
 
     /// The edge terms for the graph's N = M + 1 nodes: no edge between the action node or an
@@ -276,26 +270,15 @@ impl ConceptGraph {
 
     /// Relational reasoning (eq. 6): Attn(Q = V_fused, K = V_fused + E, V = V_fused + E), masked
     /// slots excluded. Returns (attention output `[B, N, d]`, weights `[B, H, N, N]`).
-    pub fn relational_reasoning(
-        &self,
-        fused: Tensor<3>,
-        edges: Option<&EdgeTerms>,
-        node_pad: Tensor<2, Bool>,
-    ) -> (Tensor<3>, Tensor<4>) {
+    pub fn relational_reasoning(&self, fused: Tensor<3>, edges: Option<&EdgeTerms>, node_pad: Tensor<2, Bool>) -> (Tensor<3>, Tensor<4>) {
         self.attention.forward(fused.clone(), fused, Some(node_pad), None, edges)
     }
 
     /// One graph step over `nodes [B, N, d]` with the previous GRU hidden `h_prev [B, N, d]`.
-    pub fn forward(
-        &self,
-        nodes: Tensor<3>,
-        node_pad: Tensor<2, Bool>,
-        h_prev: Tensor<3>,
-        scene: &SceneBatch,
-    ) -> GraphOutput {
+    pub fn forward(&self, nodes: Tensor<3>, node_pad: Tensor<2, Bool>, h_prev: Tensor<3>, scene: &SceneBatch) -> GraphOutput {
         let n = nodes.dims()[1];
         let (gated, attr_gate) = self.attribute_gate(nodes); // [B, N, d]
-        // A missing object has no state: zero, as a node new to the batch starts.
+                                                             // A missing object has no state: zero, as a node new to the batch starts.
         let valid = node_pad.clone().bool_not().float().unsqueeze_dim::<3>(2); // [B, N, 1]
         let hidden = self.dynamic_positional_encoding(h_prev, gated.clone()) * valid; // [B, N, d]
         let (pe_gated, order_gate) = self.order_gate(hidden.clone()); // [B, N, d]

@@ -8,16 +8,11 @@ use burn::tensor::{Bool, Device, Tensor};
 
 use super::encoder::{masked_mean, Backbone, PromptEncoder};
 use super::graph::{ConceptGraph, GraphOutput};
-use super::loss::{
-    bins_cross_entropy, chunk_l1_loss, pad_target_loss, structure_loss, subprompt_loss, ActionTarget, Losses,
-    StepTarget,
-};
+use super::loss::{bins_cross_entropy, chunk_l1_loss, pad_target_loss, structure_loss, subprompt_loss, ActionTarget, Losses, StepTarget};
 use super::policy::{ActionHead, ActionPolicy};
 use super::projector::SubpromptProjector;
-use super::tensors::{
-    float3, int2, no_padding, scene_batch, to_vec, token_batch, validate_batch, validate_tokens, SceneBatch,
-};
-use super::{HeadKind, IstarConfig, ModelError, PromptToken, ProjectorKind, StepInput};
+use super::tensors::{float3, int2, no_padding, scene_batch, to_vec, token_batch, validate_batch, validate_tokens, SceneBatch};
+use super::{HeadKind, IstarConfig, ModelError, ProjectorKind, PromptToken, StepInput};
 
 /// State carried across control steps by the caller.
 #[derive(Clone, Debug)]
@@ -233,14 +228,9 @@ impl IstarModel {
         let m = cfg.method;
         Ok(Self {
             prompt: PromptEncoder::init(cfg, device),
-            pre_action: m
-                .has_pre_action()
-                .then(|| Backbone::init_layers(cfg, cfg.pre_action_layers(), device)),
-            concepts: (m.has_pre_action() && cfg.lifts_prompt())
-                .then(|| LinearConfig::new(cfg.d_model, cfg.prompt_width()).init(device)),
-            bridge: m
-                .has_stack_bridge()
-                .then(|| LinearConfig::new(cfg.prompt_width(), cfg.prompt_width()).init(device)),
+            pre_action: m.has_pre_action().then(|| Backbone::init_layers(cfg, cfg.pre_action_layers(), device)),
+            concepts: (m.has_pre_action() && cfg.lifts_prompt()).then(|| LinearConfig::new(cfg.d_model, cfg.prompt_width()).init(device)),
+            bridge: m.has_stack_bridge().then(|| LinearConfig::new(cfg.prompt_width(), cfg.prompt_width()).init(device)),
             graph: m.has_graph().then(|| ConceptGraph::init(cfg, device)),
             projector: m.has_projector().then(|| SubpromptProjector::init(cfg, device)),
             policy: ActionPolicy::init(cfg, device),
@@ -268,10 +258,7 @@ impl IstarModel {
             head: self.head.num_params(),
             total: 0,
         };
-        ParamCounts {
-            total: c.prompt_encoder + c.pre_action + c.graph + c.projector + c.action_backbone + c.head,
-            ..c
-        }
+        ParamCounts { total: c.prompt_encoder + c.pre_action + c.graph + c.projector + c.action_backbone + c.head, ..c }
     }
 
     /// Encodes per-sample token lists (validated against each sample's objects, at most
@@ -285,11 +272,7 @@ impl IstarModel {
         with_position: bool,
     ) -> Result<(Tensor<3>, super::tensors::TokenBatch), ModelError> {
         if tokens.len() != batch.len() {
-            return Err(ModelError::BatchMismatch {
-                what: "token lists",
-                got: tokens.len(),
-                expected: batch.len(),
-            });
+            return Err(ModelError::BatchMismatch { what: "token lists", got: tokens.len(), expected: batch.len() });
         }
         for (i, (t, s)) in tokens.iter().zip(batch).enumerate() {
             validate_tokens(&self.cfg, t, s.objects.len(), i, max_len)?;
@@ -303,11 +286,7 @@ impl IstarModel {
 
     /// Subprompt targets: the prompt encoder applied to the true subprompts (detached), padded to
     /// S. Returns embeddings `[B, S, p]` and the token mask `[B, S]` (1 = real token).
-    pub fn subprompt_targets(
-        &self,
-        batch: &[StepInput],
-        subprompts: &[Vec<PromptToken>],
-    ) -> Result<(Tensor<3>, Tensor<2>), ModelError> {
+    pub fn subprompt_targets(&self, batch: &[StepInput], subprompts: &[Vec<PromptToken>]) -> Result<(Tensor<3>, Tensor<2>), ModelError> {
         let s = self.cfg.subprompt_len;
         let (emb, tb) = self.encode_tokens(batch, subprompts, s, false)?;
         let [b, l, d] = emb.dims();
@@ -323,12 +302,7 @@ impl IstarModel {
 
     /// One control step for a batch. `state` is the previous step's [`GraphState`] (`None` at
     /// t = 1: a_0 = 0, h_0 = 0).
-    pub fn step(
-        &self,
-        batch: &[StepInput],
-        state: Option<GraphState>,
-        extras: StepExtras<'_>,
-    ) -> Result<StepOutput, ModelError> {
+    pub fn step(&self, batch: &[StepInput], state: Option<GraphState>, extras: StepExtras<'_>) -> Result<StepOutput, ModelError> {
         self.step_traced(batch, state, extras, &mut |_| {})
     }
 
@@ -413,9 +387,9 @@ impl IstarModel {
         let prev_action = state.map(|s| s.action.clone()).unwrap_or_else(|| Tensor::zeros([b, d], &device)); // a_{t-1}, [B, d]
         let (goal, goal_pad) = (prompts.goal.clone(), prompts.goal_pad.clone());
         let (v_obj, v_act, stream) = concept_extraction(pre, self.prompt.lift(goal.clone()), goal_pad.clone(), scene, prev_action); // [B, M', d]
-        // The batch's object tokens (a sample's missing ones padded), then one real token: the
-        // padding of the graph's nodes (then the action node) and of the trunk's scene states
-        // (then the proprio token; after the goal's tokens with `trunk_goal`).
+                                                                                                                                    // The batch's object tokens (a sample's missing ones padded), then one real token: the
+                                                                                                                                    // padding of the graph's nodes (then the action node) and of the trunk's scene states
+                                                                                                                                    // (then the proprio token; after the goal's tokens with `trunk_goal`).
         let objects_then_one = Tensor::cat(vec![scene.obj_pad.clone(), no_padding(b, 1, &device)], 1); // [B, M' + 1]
         let trunk_scene = (cfg.shared_layers > 0).then(|| {
             let (l, m_tok) = (goal.dims()[1], v_obj.dims()[1]);
@@ -550,12 +524,7 @@ impl IstarModel {
     }
 
     /// Weighted losses of a step against per-sample targets.
-    pub fn losses(
-        &self,
-        batch: &[StepInput],
-        out: &StepOutput,
-        targets: &[StepTarget],
-    ) -> Result<Losses, ModelError> {
+    pub fn losses(&self, batch: &[StepInput], out: &StepOutput, targets: &[StepTarget]) -> Result<Losses, ModelError> {
         let cfg = &self.cfg;
         let device = self.device();
         let b = batch.len();
@@ -571,9 +540,7 @@ impl IstarModel {
                 for (i, t) in targets.iter().enumerate() {
                     match &t.action {
                         ActionTarget::Chunk(v) if v.len() == k => flat.extend_from_slice(v),
-                        ActionTarget::Chunk(_) => {
-                            return Err(ModelError::BadTarget { sample: i, what: "chunk length" })
-                        }
+                        ActionTarget::Chunk(_) => return Err(ModelError::BadTarget { sample: i, what: "chunk length" }),
                         _ => return Err(ModelError::Missing("chunk target for the chunk head")),
                     }
                 }
@@ -601,9 +568,7 @@ impl IstarModel {
                                 flat.push(bin as i64);
                             }
                         }
-                        ActionTarget::Bins(_) => {
-                            return Err(ModelError::BadTarget { sample: i, what: "number of bins" })
-                        }
+                        ActionTarget::Bins(_) => return Err(ModelError::BadTarget { sample: i, what: "number of bins" }),
                         _ => return Err(ModelError::Missing("bin targets for the primitive head")),
                     }
                 }
@@ -615,10 +580,8 @@ impl IstarModel {
         // Subprompt targets (projector and graph methods).
         let needs_sub = out.subprompt.is_some() || out.graph.is_some();
         let sub_targets = if needs_sub {
-            let subs: Vec<Vec<PromptToken>> = targets
-                .iter()
-                .map(|t| t.subprompt.clone().ok_or(ModelError::Missing("target subprompt")))
-                .collect::<Result<_, _>>()?;
+            let subs: Vec<Vec<PromptToken>> =
+                targets.iter().map(|t| t.subprompt.clone().ok_or(ModelError::Missing("target subprompt"))).collect::<Result<_, _>>()?;
             Some(self.subprompt_targets(batch, &subs)?)
         } else {
             None
@@ -699,15 +662,10 @@ impl IstarModel {
         policy_teacher: Option<&[bool]>,
     ) -> Result<(StepOutput, Losses), ModelError> {
         let mixing = self.projector.is_some() && policy_teacher.is_some_and(|m| m.iter().any(|x| *x));
-        let teacher: Option<Vec<Vec<PromptToken>>> = ((self.cfg.projector == ProjectorKind::EncDec
-            && self.projector.is_some())
-            || mixing)
-        .then(|| targets.iter().map(|t| t.subprompt.clone().unwrap_or_default()).collect());
-        let extras = StepExtras {
-            subtasks,
-            teacher_subprompts: teacher.as_deref(),
-            policy_teacher: if mixing { policy_teacher } else { None },
-        };
+        let teacher: Option<Vec<Vec<PromptToken>>> = ((self.cfg.projector == ProjectorKind::EncDec && self.projector.is_some()) || mixing)
+            .then(|| targets.iter().map(|t| t.subprompt.clone().unwrap_or_default()).collect());
+        let extras =
+            StepExtras { subtasks, teacher_subprompts: teacher.as_deref(), policy_teacher: if mixing { policy_teacher } else { None } };
         let out = self.step(batch, state, extras)?;
         let losses = self.losses(batch, &out, targets)?;
         Ok((out, losses))
@@ -730,7 +688,7 @@ impl IstarModel {
             return Err(ModelError::Missing("candidate subprompts"));
         }
         let pred = to_vec(subprompt.clone().detach()); // [B, S, d]
-        // Every sample's candidates in one batch (object references resolve per sample).
+                                                       // Every sample's candidates in one batch (object references resolve per sample).
         let c = candidates.len();
         let reps: Vec<StepInput> = batch.iter().flat_map(|sample| (0..c).map(move |_| sample.clone())).collect();
         let toks: Vec<Vec<PromptToken>> = (0..b).flat_map(|_| candidates.iter().cloned()).collect();
@@ -760,4 +718,3 @@ impl IstarModel {
         Ok(result)
     }
 }
-

@@ -22,12 +22,12 @@ pub mod weights;
 #[cfg(test)]
 mod tests;
 
+pub use config::Method;
 pub use config::{HeadKind, IstarConfig, ProjectorKind};
 pub use encoder::{Backbone, PromptEncoder};
 pub use graph::{ConceptGraph, GraphOutput, GruCell, MultiHeadAttention};
-pub use loss::{Losses, StepTarget, ActionTarget};
-pub use method::{GraphState, IstarModel, ParamCounts, Stage, StepExtras, StepOutput, ActionPrediction};
-pub use config::Method;
+pub use loss::{ActionTarget, Losses, StepTarget};
+pub use method::{ActionPrediction, GraphState, IstarModel, ParamCounts, Stage, StepExtras, StepOutput};
 pub use policy::{ActionHead, ChunkHead, PrimitiveHead};
 pub use projector::SubpromptProjector;
 
@@ -95,20 +95,18 @@ impl fmt::Display for ModelError {
             TooManyObjects { sample, count, max } => {
                 write!(f, "sample {sample}: {count} objects, at most {max} allowed")
             }
-            ObjectFeatureLength { sample, object, len, expected } => write!(
-                f,
-                "sample {sample}: object {object} has {len} features, expected {expected}"
-            ),
+            ObjectFeatureLength { sample, object, len, expected } => {
+                write!(f, "sample {sample}: object {object} has {len} features, expected {expected}")
+            }
             ProprioLength { sample, len, expected } => {
                 write!(f, "sample {sample}: proprio has {len} values, expected {expected}")
             }
             WordOutOfVocab { sample, word, vocab } => {
                 write!(f, "sample {sample}: word id {word} is outside the vocabulary of {vocab}")
             }
-            MissingObject { sample, slot, objects } => write!(
-                f,
-                "sample {sample}: prompt refers to object slot {slot}, but the sample has {objects} objects"
-            ),
+            MissingObject { sample, slot, objects } => {
+                write!(f, "sample {sample}: prompt refers to object slot {slot}, but the sample has {objects} objects")
+            }
             BatchMismatch { what, got, expected } => {
                 write!(f, "{what}: got {got} entries for a batch of {expected}")
             }

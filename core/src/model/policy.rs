@@ -43,10 +43,7 @@ impl ChunkHead {
             norm_in: LayerNormConfig::new(cfg.d_model).init(device),
             fc_in: LinearConfig::new(cfg.d_model, h).init(device),
             blocks: (0..2)
-                .map(|_| ResBlock {
-                    norm: LayerNormConfig::new(h).init(device),
-                    fc: LinearConfig::new(h, h).init(device),
-                })
+                .map(|_| ResBlock { norm: LayerNormConfig::new(h).init(device), fc: LinearConfig::new(h, h).init(device) })
                 .collect(),
             norm_out: LayerNormConfig::new(h).init(device),
             fc_out: LinearConfig::new(h, cfg.head_out()).init(device),
@@ -97,9 +94,7 @@ impl ActionHead {
     pub fn init(cfg: &IstarConfig, device: &Device) -> Self {
         match cfg.head {
             HeadKind::Chunk => Self { chunk: Some(ChunkHead::init(cfg, device)), primitive: None },
-            HeadKind::Primitive => {
-                Self { chunk: None, primitive: Some(PrimitiveHead::init(cfg, device)) }
-            }
+            HeadKind::Primitive => Self { chunk: None, primitive: Some(PrimitiveHead::init(cfg, device)) },
         }
     }
 
@@ -155,12 +150,7 @@ impl ActionPolicy {
 
     /// `conditioning [B, L, d]` (goal ++ extra prompt tokens, `pad [B, L]`) + scene → readout
     /// `[B, d]`, through the whole backbone.
-    pub fn forward(
-        &self,
-        conditioning: Tensor<3>,
-        pad: Tensor<2, Bool>,
-        scene: &SceneBatch,
-    ) -> Tensor<2> {
+    pub fn forward(&self, conditioning: Tensor<3>, pad: Tensor<2, Bool>, scene: &SceneBatch) -> Tensor<2> {
         let backbone = self.backbone.as_ref().expect("a policy without a shared trunk has a whole backbone");
         let [b, _l, d] = conditioning.dims();
         let y = backbone.forward(conditioning, pad, scene, Some(self.readout_token(b))); // [B, T, d]
@@ -170,13 +160,7 @@ impl ActionPolicy {
 
     /// Above a shared trunk: `conditioning [B, L, d]` (`pad [B, L]`) and the trunk's scene token
     /// states `scene [B, M + 1, d]` (objects and proprio, `scene_pad [B, M + 1]`) → readout `[B, d]`.
-    pub fn forward_upper(
-        &self,
-        conditioning: Tensor<3>,
-        pad: Tensor<2, Bool>,
-        scene: Tensor<3>,
-        scene_pad: Tensor<2, Bool>,
-    ) -> Tensor<2> {
+    pub fn forward_upper(&self, conditioning: Tensor<3>, pad: Tensor<2, Bool>, scene: Tensor<3>, scene_pad: Tensor<2, Bool>) -> Tensor<2> {
         let upper = self.upper.as_ref().expect("a policy above a shared trunk has its upper layers");
         let [b, l, d] = conditioning.dims();
         let m = scene.dims()[1];

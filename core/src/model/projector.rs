@@ -61,12 +61,7 @@ impl SubpromptProjector {
     /// Projects `memory [B, N, d]` (graph output or raw concepts; `memory_pad [B, N]`) to
     /// subprompt embeddings `[B, S, d]`. For `EncDec`, `teacher [B, S, d]` (target embeddings)
     /// enables teacher forcing; without it the S tokens are generated one by one.
-    pub fn forward(
-        &self,
-        memory: Tensor<3>,
-        memory_pad: Tensor<2, Bool>,
-        teacher: Option<Tensor<3>>,
-    ) -> Tensor<3> {
+    pub fn forward(&self, memory: Tensor<3>, memory_pad: Tensor<2, Bool>, teacher: Option<Tensor<3>>) -> Tensor<3> {
         let [b, _n, d] = memory.dims();
         let s = self.len();
         match (&self.bos, teacher) {
@@ -91,20 +86,12 @@ impl SubpromptProjector {
     }
 
     /// One pass over the first `len` positions; `prev [B, ≥len, d]` are the tokens fed back (EncDec).
-    fn block(
-        &self,
-        memory: Tensor<3>,
-        memory_pad: Tensor<2, Bool>,
-        prev: Option<Tensor<3>>,
-        len: usize,
-    ) -> Tensor<3> {
+    fn block(&self, memory: Tensor<3>, memory_pad: Tensor<2, Bool>, prev: Option<Tensor<3>>, len: usize) -> Tensor<3> {
         let [b, _n, d] = memory.dims();
         let device = memory.device();
         let q = self.queries.val().slice([0..len, 0..d]).reshape([1, len, d]).repeat_dim(0, b);
         let mut x = q; // [B, len, d]
-        if let (Some(prev), Some(token_in), Some(norm), Some(attn)) =
-            (prev, &self.token_in, &self.norm_self, &self.self_attn)
-        {
+        if let (Some(prev), Some(token_in), Some(norm), Some(attn)) = (prev, &self.token_in, &self.norm_self, &self.self_attn) {
             x = x + token_in.forward(prev.slice([0..b, 0..len, 0..d])); // [B, len, d]
             let mut causal = vec![false; b * len * len];
             for bi in 0..b {
@@ -114,8 +101,7 @@ impl SubpromptProjector {
                     }
                 }
             }
-            let causal: Tensor<3, Bool> =
-                Tensor::from_data(TensorData::new(causal, [b, len, len]), &device);
+            let causal: Tensor<3, Bool> = Tensor::from_data(TensorData::new(causal, [b, len, len]), &device);
             let h = norm.forward(x.clone());
             x = x + attn.forward(h.clone(), h, None, Some(causal), None).0; // [B, len, d]
         }

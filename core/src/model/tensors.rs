@@ -55,9 +55,7 @@ pub fn validate_tokens(
             PromptToken::Word(w) if w as usize >= cfg.vocab_size => {
                 return Err(ModelError::WordOutOfVocab { sample, word: w, vocab: cfg.vocab_size })
             }
-            PromptToken::Object(slot) if slot >= n_objects => {
-                return Err(ModelError::MissingObject { sample, slot, objects: n_objects })
-            }
+            PromptToken::Object(slot) if slot >= n_objects => return Err(ModelError::MissingObject { sample, slot, objects: n_objects }),
             _ => {}
         }
     }
@@ -71,28 +69,15 @@ pub fn validate_batch(cfg: &IstarConfig, batch: &[StepInput]) -> Result<(), Mode
     }
     for (sample, s) in batch.iter().enumerate() {
         if s.objects.len() > cfg.max_objects {
-            return Err(ModelError::TooManyObjects {
-                sample,
-                count: s.objects.len(),
-                max: cfg.max_objects,
-            });
+            return Err(ModelError::TooManyObjects { sample, count: s.objects.len(), max: cfg.max_objects });
         }
         for (object, f) in s.objects.iter().enumerate() {
             if f.len() != cfg.obj_feat_dim {
-                return Err(ModelError::ObjectFeatureLength {
-                    sample,
-                    object,
-                    len: f.len(),
-                    expected: cfg.obj_feat_dim,
-                });
+                return Err(ModelError::ObjectFeatureLength { sample, object, len: f.len(), expected: cfg.obj_feat_dim });
             }
         }
         if s.proprio.len() != cfg.proprio_dim {
-            return Err(ModelError::ProprioLength {
-                sample,
-                len: s.proprio.len(),
-                expected: cfg.proprio_dim,
-            });
+            return Err(ModelError::ProprioLength { sample, len: s.proprio.len(), expected: cfg.proprio_dim });
         }
         validate_tokens(cfg, &s.prompt, s.objects.len(), sample, cfg.max_prompt_len)?;
     }
@@ -119,12 +104,7 @@ pub struct TokenBatch {
 }
 
 /// Pads token lists (already validated) into tensors; `objects[b]` resolves object references.
-pub fn token_batch(
-    cfg: &IstarConfig,
-    tokens: &[&[PromptToken]],
-    objects: &[&[Vec<f32>]],
-    device: &Device,
-) -> TokenBatch {
+pub fn token_batch(cfg: &IstarConfig, tokens: &[&[PromptToken]], objects: &[&[Vec<f32>]], device: &Device) -> TokenBatch {
     let b = tokens.len();
     let l = tokens.iter().map(|t| t.len()).max().unwrap_or(1).max(1);
     let f = cfg.obj_feat_dim;

@@ -1,8 +1,8 @@
 //! Fast tests on a tiny config with the Flex backend.
 
-use std::eprintln;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Tensor};
+use std::eprintln;
 
 use super::graph::{ConceptGraph, MultiHeadAttention};
 use super::loss::order_gate_entropy;
@@ -26,11 +26,7 @@ impl Lcg {
 }
 
 fn sample(cfg: &IstarConfig, rng: &mut Lcg, n_obj: usize, prompt: Vec<PromptToken>) -> StepInput {
-    StepInput {
-        prompt,
-        objects: (0..n_obj).map(|_| rng.vec(cfg.obj_feat_dim)).collect(),
-        proprio: rng.vec(cfg.proprio_dim),
-    }
+    StepInput { prompt, objects: (0..n_obj).map(|_| rng.vec(cfg.obj_feat_dim)).collect(), proprio: rng.vec(cfg.proprio_dim) }
 }
 
 /// The tiny configuration of a method in each layout it has: two whole instances and, for the
@@ -302,9 +298,7 @@ fn each_ablation_removes_exactly_its_component() {
     assert_eq!(count(Method::NoAlign), istar);
     assert_eq!(count(Method::NoEntropy), istar);
     // Edge MLP is optional.
-    let no_edges = IstarModel::init(&IstarConfig::tiny(Method::Istar).with_use_edges(false), &dev)
-        .unwrap()
-        .param_counts();
+    let no_edges = IstarModel::init(&IstarConfig::tiny(Method::Istar).with_use_edges(false), &dev).unwrap().param_counts();
     assert!(no_edges.graph < istar.graph);
 }
 
@@ -327,7 +321,10 @@ fn a_shared_trunk_is_the_lower_layers_of_the_policy_backbone() {
     let out = model.step(&batch, None, StepExtras::default()).unwrap();
     assert_eq!(out.subprompt.as_ref().unwrap().dims(), [2, shared.subprompt_len, shared.d_model]);
     // Refused: a trunk as deep as the whole backbone, and a trunk without a pre-action module.
-    for bad in [IstarConfig::tiny(Method::Istar).with_n_layers(2).with_shared_layers(2), IstarConfig::tiny(Method::Goal).with_n_layers(2).with_shared_layers(1)] {
+    for bad in [
+        IstarConfig::tiny(Method::Istar).with_n_layers(2).with_shared_layers(2),
+        IstarConfig::tiny(Method::Goal).with_n_layers(2).with_shared_layers(1),
+    ] {
         let e = IstarModel::init(&bad, &dev).err().unwrap();
         assert!(matches!(e, ModelError::BadConfig(_)) && e.to_string().contains("shared_layers"), "{e}");
     }
@@ -383,9 +380,8 @@ fn overfit_and_read_back(cfg: IstarConfig) {
     let mut model = IstarModel::init(&cfg, &dev).unwrap();
     let mut rng = Lcg(42);
     let n = 4;
-    let batch: Vec<StepInput> = (0..n)
-        .map(|i| sample(&cfg, &mut rng, 3, vec![PromptToken::Word(1 + i as u32), PromptToken::Object(i % 3)]))
-        .collect();
+    let batch: Vec<StepInput> =
+        (0..n).map(|i| sample(&cfg, &mut rng, 3, vec![PromptToken::Word(1 + i as u32), PromptToken::Object(i % 3)])).collect();
     let subs: Vec<Vec<PromptToken>> = (0..n)
         .map(|i| vec![PromptToken::Word(10 + i as u32), PromptToken::Word(20 + (i as u32 % 2)), PromptToken::Object(i % 3)])
         .collect();
@@ -421,10 +417,8 @@ fn enc_dec_projector_runs_teacher_forced_and_free() {
     let cfg = IstarConfig::tiny(Method::Istar).with_projector(ProjectorKind::EncDec).with_head(HeadKind::Primitive);
     let model = IstarModel::init(&cfg, &device()).unwrap();
     let batch = toy_batch(&cfg);
-    let targets: Vec<StepTarget> = toy_targets(&cfg, 2)
-        .into_iter()
-        .map(|t| StepTarget { action: ActionTarget::Bins(vec![1, 2, 3, 0, 5, 1]), ..t })
-        .collect();
+    let targets: Vec<StepTarget> =
+        toy_targets(&cfg, 2).into_iter().map(|t| StepTarget { action: ActionTarget::Bins(vec![1, 2, 3, 0, 5, 1]), ..t }).collect();
     let (out, losses) = model.forward_train(&batch, None, None, &targets).unwrap();
     assert_eq!(out.subprompt.unwrap().dims(), [2, cfg.subprompt_len, cfg.d_model]);
     let (total, _, s, p) = losses.values();

@@ -18,9 +18,7 @@
 
 use crate::prelude::*;
 use nalgebra::{Isometry3, Point3, Vector3};
-use tiny_skia::{
-    Color, FillRule, Paint, PathBuilder, Pixmap, PixmapPaint, Rect, Stroke, Transform,
-};
+use tiny_skia::{Color, FillRule, Paint, PathBuilder, Pixmap, PixmapPaint, Rect, Stroke, Transform};
 
 /// A primitive solid to draw, posed in the world.
 #[derive(Clone, Debug)]
@@ -157,26 +155,13 @@ impl Projector {
         let du = hr[1] - hr[0] + 2.0 * MARGIN_M;
         let dv = vr[1] - vr[0] + 2.0 * MARGIN_M;
         let scale = (w / du).min(h / dv);
-        Projector {
-            view,
-            r,
-            u,
-            d,
-            scale,
-            uc: 0.5 * (hr[0] + hr[1]),
-            vc: 0.5 * (vr[0] + vr[1]),
-            cx: 0.5 * w,
-            cy: 0.5 * h,
-        }
+        Projector { view, r, u, d, scale, uc: 0.5 * (hr[0] + hr[1]), vc: 0.5 * (vr[0] + vr[1]), cx: 0.5 * w, cy: 0.5 * h }
     }
 
     fn px(&self, p: &Point3<f32>) -> (f32, f32) {
         let pu = p.coords.dot(&self.r);
         let pv = p.coords.dot(&self.u);
-        (
-            self.cx + (pu - self.uc) * self.scale,
-            self.cy - (pv - self.vc) * self.scale,
-        )
+        (self.cx + (pu - self.uc) * self.scale, self.cy - (pv - self.vc) * self.scale)
     }
 
     fn depth(&self, p: &Point3<f32>) -> f32 {
@@ -220,11 +205,7 @@ fn scale_rgb(rgb: [u8; 3], f: f32) -> [u8; 3] {
 
 /// Mix `rgb` toward white by `t` ∈ [0, 1].
 fn lighten(rgb: [u8; 3], t: f32) -> [u8; 3] {
-    let c = |v: u8| {
-        ((v as f32) + (255.0 - v as f32) * t)
-            .round()
-            .clamp(0.0, 255.0) as u8
-    };
+    let c = |v: u8| ((v as f32) + (255.0 - v as f32) * t).round().clamp(0.0, 255.0) as u8;
     [c(rgb[0]), c(rgb[1]), c(rgb[2])]
 }
 
@@ -247,9 +228,7 @@ fn convex_hull(mut pts: Vec<(f32, f32)>) -> Vec<(f32, f32)> {
     if pts.len() < 3 {
         return pts;
     }
-    let cross = |o: (f32, f32), a: (f32, f32), b: (f32, f32)| {
-        (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0)
-    };
+    let cross = |o: (f32, f32), a: (f32, f32), b: (f32, f32)| (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0);
     let mut hull: Vec<(f32, f32)> = Vec::with_capacity(pts.len() * 2);
     for &p in pts.iter() {
         while hull.len() >= 2 && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0 {
@@ -270,13 +249,7 @@ fn convex_hull(mut pts: Vec<(f32, f32)>) -> Vec<(f32, f32)> {
 
 /// `n` points of a circle of `radius` around `c` in the plane spanned by
 /// `e1`, `e2`.
-fn ring(
-    c: &Point3<f32>,
-    e1: &Vector3<f32>,
-    e2: &Vector3<f32>,
-    radius: f32,
-    n: usize,
-) -> Vec<Point3<f32>> {
+fn ring(c: &Point3<f32>, e1: &Vector3<f32>, e2: &Vector3<f32>, radius: f32, n: usize) -> Vec<Point3<f32>> {
     (0..n)
         .map(|i| {
             let t = (i as f32) * std::f32::consts::TAU / (n as f32);
@@ -311,10 +284,7 @@ fn is_valid(item: &Drawable) -> bool {
     }
     match item.shape {
         Primitive::Cuboid { half } => finite3(&half),
-        Primitive::Cylinder {
-            radius,
-            half_height,
-        } => radius.is_finite() && half_height.is_finite(),
+        Primitive::Cylinder { radius, half_height } => radius.is_finite() && half_height.is_finite(),
         Primitive::Ball { radius } => radius.is_finite(),
         Primitive::Capsule { a, b, radius } => finite3(&a) && finite3(&b) && radius.is_finite(),
     }
@@ -345,20 +315,13 @@ fn item_polys(item: &Drawable, pr: &Projector, out: &mut Vec<Poly>) -> Vec<Point
         let pts = convex_hull(pts3.iter().map(|p| pr.px(p)).collect());
         if pts.len() >= 3 {
             let f = lambert(n) * pr.depth_cue(depth);
-            out.push(Poly {
-                pts,
-                rgb: scale_rgb(item.rgb, f),
-                depth,
-                highlight: None,
-            });
+            out.push(Poly { pts, rgb: scale_rgb(item.rgb, f), depth, highlight: None });
         }
     };
     match item.shape {
         Primitive::Cuboid { half } => {
             let h = Vector3::new(half[0].abs(), half[1].abs(), half[2].abs());
-            let corner = |sx: f32, sy: f32, sz: f32| {
-                pose.transform_point(&Point3::new(sx * h.x, sy * h.y, sz * h.z))
-            };
+            let corner = |sx: f32, sy: f32, sz: f32| pose.transform_point(&Point3::new(sx * h.x, sy * h.y, sz * h.z));
             let mut all = Vec::with_capacity(8);
             for &sx in &[-1.0, 1.0] {
                 for &sy in &[-1.0, 1.0] {
@@ -385,19 +348,14 @@ fn item_polys(item: &Drawable, pr: &Projector, out: &mut Vec<Poly>) -> Vec<Point
                         c[a2] = s2;
                         face.push(corner(c[0], c[1], c[2]));
                     }
-                    let centroid = Point3::from(
-                        face.iter().fold(Vector3::zeros(), |acc, p| acc + p.coords) / 4.0,
-                    );
+                    let centroid = Point3::from(face.iter().fold(Vector3::zeros(), |acc, p| acc + p.coords) / 4.0);
                     push(&face, &n, pr.depth(&centroid), out);
                 }
             }
             // Degenerate (flat) boxes seen edge-on produce no face; that is fine.
             all
         }
-        Primitive::Cylinder {
-            radius,
-            half_height,
-        } => {
+        Primitive::Cylinder { radius, half_height } => {
             let r = radius.abs();
             let hh = half_height.abs();
             let axis = pose.rotation * Vector3::z();
@@ -412,23 +370,14 @@ fn item_polys(item: &Drawable, pr: &Projector, out: &mut Vec<Poly>) -> Vec<Point
             let centre = Point3::from(pose.translation.vector);
             push(&all, &body_normal(&d, &axis), pr.depth(&centre), out);
             // Visible cap (if not edge-on), drawn lighter.
-            let (cap, cap_c, n) = if axis.dot(&d) < 0.0 {
-                (&top, top_c, axis)
-            } else {
-                (&bot, bot_c, -axis)
-            };
+            let (cap, cap_c, n) = if axis.dot(&d) < 0.0 { (&top, top_c, axis) } else { (&bot, bot_c, -axis) };
             if n.dot(&d) < -0.05 {
                 let pts = convex_hull(cap.iter().map(|p| pr.px(p)).collect());
                 if pts.len() >= 3 {
                     let depth = pr.depth(&cap_c);
                     let f = lambert(&n) * pr.depth_cue(depth);
                     let rgb = lighten(scale_rgb(item.rgb, f), 0.12);
-                    out.push(Poly {
-                        pts,
-                        rgb,
-                        depth,
-                        highlight: None,
-                    });
+                    out.push(Poly { pts, rgb, depth, highlight: None });
                 }
             }
             all
@@ -446,19 +395,9 @@ fn item_polys(item: &Drawable, pr: &Projector, out: &mut Vec<Poly>) -> Vec<Point
                 let l = light_dir();
                 let shift = (pr.r * l.dot(&pr.r) + pr.u * l.dot(&pr.u)) * (0.35 * r);
                 let hc = c + shift;
-                let hl = convex_hull(
-                    ring(&hc, &pr.r, &pr.u, 0.45 * r, RING_N)
-                        .iter()
-                        .map(|p| pr.px(p))
-                        .collect(),
-                );
+                let hl = convex_hull(ring(&hc, &pr.r, &pr.u, 0.45 * r, RING_N).iter().map(|p| pr.px(p)).collect());
                 let highlight = if hl.len() >= 3 { Some(hl) } else { None };
-                out.push(Poly {
-                    pts,
-                    rgb,
-                    depth,
-                    highlight,
-                });
+                out.push(Poly { pts, rgb, depth, highlight });
             }
             pts3
         }
@@ -516,17 +455,8 @@ fn line(pm: &mut Pixmap, a: (f32, f32), b: (f32, f32), rgb: [u8; 3], alpha: u8, 
     pb.move_to(a.0, a.1);
     pb.line_to(b.0, b.1);
     if let Some(path) = pb.finish() {
-        let stroke = Stroke {
-            width,
-            ..Stroke::default()
-        };
-        pm.stroke_path(
-            &path,
-            &paint_rgba(rgb, alpha),
-            &stroke,
-            Transform::identity(),
-            None,
-        );
+        let stroke = Stroke { width, ..Stroke::default() };
+        pm.stroke_path(&path, &paint_rgba(rgb, alpha), &stroke, Transform::identity(), None);
     }
 }
 
@@ -549,12 +479,7 @@ fn draw_background(pm: &mut Pixmap, pr: &Projector, table_rgb: [u8; 3]) {
     };
     match pr.view {
         View::Top => {
-            pm.fill(Color::from_rgba8(
-                table_rgb[0],
-                table_rgb[1],
-                table_rgb[2],
-                255,
-            ));
+            pm.fill(Color::from_rgba8(table_rgb[0], table_rgb[1], table_rgb[2], 255));
             let (xr, yr) = (WORKSPACE_X, WORKSPACE_Y);
             let p = |x: f32, y: f32| pr.px(&Point3::new(x, y, 0.0));
             for x in steps(xr) {
@@ -584,14 +509,7 @@ fn draw_background(pm: &mut Pixmap, pr: &Projector, table_rgb: [u8; 3]) {
             // Table: everything below z = 0.
             let (_, ty) = p(0.0, 0.0);
             fill_rect_px(pm, 0.0, ty, w, (h - ty).max(0.0), table_rgb);
-            line(
-                pm,
-                (0.0, ty),
-                (w, ty),
-                scale_rgb(table_rgb, 0.55),
-                255,
-                (lw * 1.5).max(1.0),
-            );
+            line(pm, (0.0, ty), (w, ty), scale_rgb(table_rgb, 0.55), 255, (lw * 1.5).max(1.0));
         }
     }
 }
@@ -627,19 +545,13 @@ fn draw_items(pm: &mut Pixmap, items: &[Drawable], pr: &Projector) {
             for s in &shadows {
                 let _ = fill_poly(&mut layer, s, &shadow_paint);
             }
-            let pp = PixmapPaint {
-                opacity: 0.16,
-                ..PixmapPaint::default()
-            };
+            let pp = PixmapPaint { opacity: 0.16, ..PixmapPaint::default() };
             pm.draw_pixmap(0, 0, layer.as_ref(), &pp, Transform::identity(), None);
         }
     }
     // Far first; stable sort keeps input order for ties.
     polys.sort_by(|a, b| b.depth.total_cmp(&a.depth));
-    let stroke = Stroke {
-        width: (pr.scale * 0.0022).clamp(0.6, 2.5),
-        ..Stroke::default()
-    };
+    let stroke = Stroke { width: (pr.scale * 0.0022).clamp(0.6, 2.5), ..Stroke::default() };
     for p in &polys {
         if let Some(path) = fill_poly(pm, &p.pts, &paint_rgba(p.rgb, 255)) {
             if let Some(hl) = &p.highlight {
@@ -676,14 +588,7 @@ pub fn render_scene(items: &[Drawable], table_rgb: [u8; 3], size: (u32, u32)) ->
     let side = render_view(items, View::Side, (wr, h), table_rgb);
     let pp = PixmapPaint::default();
     pm.draw_pixmap(0, 0, top.as_ref(), &pp, Transform::identity(), None);
-    pm.draw_pixmap(
-        wl as i32,
-        0,
-        side.as_ref(),
-        &pp,
-        Transform::identity(),
-        None,
-    );
+    pm.draw_pixmap(wl as i32, 0, side.as_ref(), &pp, Transform::identity(), None);
     fill_rect_px(&mut pm, wl as f32 - 1.0, 0.0, 2.0, h as f32, [60, 60, 60]);
     pm
 }
@@ -714,14 +619,7 @@ pub fn strip_size(n: usize, cell: (u32, u32), cols: usize) -> (u32, u32) {
 /// under each cell coloured `bands[i]` (grey where `bands` is short), e.g. to
 /// show which subtask was active. See [`strip_size`] for the image size;
 /// an image too large to allocate, no frames or a zero-size cell give 1×1.
-pub fn render_strip(
-    frames: &[Vec<Drawable>],
-    bands: &[[u8; 3]],
-    view: View,
-    cell: (u32, u32),
-    cols: usize,
-    table_rgb: [u8; 3],
-) -> Pixmap {
+pub fn render_strip(frames: &[Vec<Drawable>], bands: &[[u8; 3]], view: View, cell: (u32, u32), cols: usize, table_rgb: [u8; 3]) -> Pixmap {
     let (w, h) = strip_size(frames.len(), cell, cols);
     if (w, h) == (1, 1) || w > MAX_SIDE || h > MAX_SIDE {
         return one_by_one();
@@ -737,32 +635,11 @@ pub fn render_strip(
     for (i, frame) in frames.iter().enumerate() {
         let (cx, cy) = ((i % cols) as u32 * cell.0, (i / cols) as u32 * row_h);
         let img = render_view(frame, view, cell, table_rgb);
-        pm.draw_pixmap(
-            cx as i32,
-            cy as i32,
-            img.as_ref(),
-            &pp,
-            Transform::identity(),
-            None,
-        );
+        pm.draw_pixmap(cx as i32, cy as i32, img.as_ref(), &pp, Transform::identity(), None);
         let band = bands.get(i).copied().unwrap_or(DEFAULT_BAND_RGB);
-        fill_rect_px(
-            &mut pm,
-            cx as f32,
-            (cy + cell.1) as f32,
-            cell.0 as f32,
-            band_h as f32,
-            band,
-        );
+        fill_rect_px(&mut pm, cx as f32, (cy + cell.1) as f32, cell.0 as f32, band_h as f32, band);
         if i % cols != 0 {
-            fill_rect_px(
-                &mut pm,
-                cx as f32,
-                cy as f32,
-                1.0,
-                row_h as f32,
-                [40, 40, 40],
-            );
+            fill_rect_px(&mut pm, cx as f32, cy as f32, 1.0, row_h as f32, [40, 40, 40]);
         }
     }
     pm
@@ -776,9 +653,7 @@ pub fn encode_png(p: &Pixmap) -> std::io::Result<Vec<u8>> {
 /// Encode a pixmap as PNG and write it to `path`.
 pub fn save_png(p: &Pixmap, path: &std::path::Path) -> std::io::Result<()> {
     let bytes = encode_png(p)?;
-    std::fs::write(path, bytes).map_err(|e| {
-        std::io::Error::new(e.kind(), format!("writing PNG to {}: {e}", path.display()))
-    })
+    std::fs::write(path, bytes).map_err(|e| std::io::Error::new(e.kind(), format!("writing PNG to {}: {e}", path.display())))
 }
 
 /// Straight (non-premultiplied) RGBA of pixel (x, y); `[0, 0, 0, 0]` when

@@ -8,10 +8,7 @@ const TABLE: [u8; 3] = [200, 180, 150];
 fn cube(at: [f32; 3], half: f32, rgb: [u8; 3]) -> Drawable {
     Drawable {
         shape: Primitive::Cuboid { half: [half; 3] },
-        pose: Isometry3::from_parts(
-            Translation3::new(at[0], at[1], at[2]),
-            UnitQuaternion::identity(),
-        ),
+        pose: Isometry3::from_parts(Translation3::new(at[0], at[1], at[2]), UnitQuaternion::identity()),
         rgb,
     }
 }
@@ -56,11 +53,7 @@ fn red_cube_side_and_front_views() {
     for view in [View::Side, View::Front] {
         let img = render_view(&items, view, size, TABLE);
         let (x, y) = px_at(view, size, [0.3, 0.0, 0.02]);
-        assert!(
-            is_reddish(rgba_of(&img, x, y)),
-            "{view:?}: {:?}",
-            rgba_of(&img, x, y)
-        );
+        assert!(is_reddish(rgba_of(&img, x, y)), "{view:?}: {:?}", rgba_of(&img, x, y));
         // Well above the cube is sky, not red.
         let (x, y) = px_at(view, size, [0.3, 0.0, 0.2]);
         assert!(!is_reddish(rgba_of(&img, x, y)));
@@ -83,10 +76,7 @@ fn projection_axes() {
     for v in [View::Top, View::Side, View::Front] {
         for p in [[-0.1, -0.4, 0.0], [0.6, 0.4, 0.5]] {
             let (x, y) = world_to_pixel(v, s, p);
-            assert!(
-                x >= 0.0 && x <= s.0 as f32 && y >= 0.0 && y <= s.1 as f32,
-                "{v:?} {p:?}"
-            );
+            assert!(x >= 0.0 && x <= s.0 as f32 && y >= 0.0 && y <= s.1 as f32, "{v:?} {p:?}");
         }
     }
 }
@@ -97,10 +87,7 @@ fn blue_on_red_shows_blue_from_above() {
     // Given in both orders: depth sorting must not depend on input order.
     let red = cube([0.3, 0.1, 0.02], 0.02, [255, 0, 0]);
     let blue = cube([0.3, 0.1, 0.06], 0.02, [0, 0, 255]);
-    for items in [
-        vec![red.clone(), blue.clone()],
-        vec![blue.clone(), red.clone()],
-    ] {
+    for items in [vec![red.clone(), blue.clone()], vec![blue.clone(), red.clone()]] {
         let img = render_view(&items, View::Top, size, TABLE);
         let (x, y) = px_at(View::Top, size, [0.305, 0.105, 0.08]);
         assert!(is_bluish(rgba_of(&img, x, y)), "{:?}", rgba_of(&img, x, y));
@@ -118,10 +105,7 @@ fn near_item_hides_far_item_in_side_view() {
     let size = (400, 300);
     let far = cube([0.3, 0.1, 0.03], 0.03, [255, 0, 0]);
     let near = cube([0.3, -0.1, 0.03], 0.03, [0, 0, 255]);
-    for items in [
-        vec![far.clone(), near.clone()],
-        vec![near.clone(), far.clone()],
-    ] {
+    for items in [vec![far.clone(), near.clone()], vec![near.clone(), far.clone()]] {
         let img = render_view(&items, View::Side, size, TABLE);
         let (x, y) = px_at(View::Side, size, [0.3, 0.0, 0.03]);
         assert!(is_bluish(rgba_of(&img, x, y)));
@@ -134,25 +118,10 @@ fn other_primitives_draw_their_colour() {
     let id = UnitQuaternion::identity();
     let at = |x: f32, y: f32, z: f32| Isometry3::from_parts(Translation3::new(x, y, z), id);
     let items = vec![
+        Drawable { shape: Primitive::Ball { radius: 0.03 }, pose: at(0.1, 0.2, 0.03), rgb: [255, 0, 0] },
+        Drawable { shape: Primitive::Cylinder { radius: 0.03, half_height: 0.04 }, pose: at(0.3, 0.2, 0.04), rgb: [255, 0, 0] },
         Drawable {
-            shape: Primitive::Ball { radius: 0.03 },
-            pose: at(0.1, 0.2, 0.03),
-            rgb: [255, 0, 0],
-        },
-        Drawable {
-            shape: Primitive::Cylinder {
-                radius: 0.03,
-                half_height: 0.04,
-            },
-            pose: at(0.3, 0.2, 0.04),
-            rgb: [255, 0, 0],
-        },
-        Drawable {
-            shape: Primitive::Capsule {
-                a: [-0.05, 0.0, 0.0],
-                b: [0.05, 0.0, 0.0],
-                radius: 0.02,
-            },
+            shape: Primitive::Capsule { a: [-0.05, 0.0, 0.0], b: [0.05, 0.0, 0.0], radius: 0.02 },
             pose: at(0.4, -0.2, 0.1),
             rgb: [255, 0, 0],
         },
@@ -161,11 +130,7 @@ fn other_primitives_draw_their_colour() {
         let img = render_view(&items, view, size, TABLE);
         for p in [[0.1, 0.2, 0.03], [0.3, 0.2, 0.04], [0.4, -0.2, 0.1]] {
             let (x, y) = px_at(view, size, p);
-            assert!(
-                is_reddish(rgba_of(&img, x, y)),
-                "{view:?} {p:?} {:?}",
-                rgba_of(&img, x, y)
-            );
+            assert!(is_reddish(rgba_of(&img, x, y)), "{view:?} {p:?} {:?}", rgba_of(&img, x, y));
         }
     }
 }
@@ -174,9 +139,7 @@ fn other_primitives_draw_their_colour() {
 fn strip_size_matches_frames_and_cols() {
     let cell = (120, 100);
     let band = strip_band_height(cell.1);
-    let frames: Vec<Vec<Drawable>> = (0..7)
-        .map(|i| vec![cube([0.1 + 0.05 * i as f32, 0.0, 0.02], 0.02, [255, 0, 0])])
-        .collect();
+    let frames: Vec<Vec<Drawable>> = (0..7).map(|i| vec![cube([0.1 + 0.05 * i as f32, 0.0, 0.02], 0.02, [255, 0, 0])]).collect();
     let bands = vec![[0, 200, 0]; 7];
     let img = render_strip(&frames, &bands, View::Top, cell, 3, TABLE);
     assert_eq!((img.width(), img.height()), (3 * 120, 3 * (100 + band)));
@@ -207,34 +170,18 @@ fn scene_is_requested_size() {
 fn degenerate_inputs_do_not_panic() {
     let nan_pose = Drawable {
         shape: Primitive::Cuboid { half: [0.02; 3] },
-        pose: Isometry3::from_parts(
-            Translation3::new(f32::NAN, 0.0, 0.0),
-            UnitQuaternion::identity(),
-        ),
+        pose: Isometry3::from_parts(Translation3::new(f32::NAN, 0.0, 0.0), UnitQuaternion::identity()),
         rgb: [255, 0, 0],
     };
-    let nan_shape = Drawable {
-        shape: Primitive::Ball { radius: f32::NAN },
-        ..cube([0.3, 0.0, 0.0], 0.0, [0, 0, 0])
-    };
+    let nan_shape = Drawable { shape: Primitive::Ball { radius: f32::NAN }, ..cube([0.3, 0.0, 0.0], 0.0, [0, 0, 0]) };
     let inf_capsule = Drawable {
-        shape: Primitive::Capsule {
-            a: [0.0; 3],
-            b: [f32::INFINITY, 0.0, 0.0],
-            radius: 0.01,
-        },
+        shape: Primitive::Capsule { a: [0.0; 3], b: [f32::INFINITY, 0.0, 0.0], radius: 0.01 },
         ..cube([0.3, 0.0, 0.0], 0.0, [0, 0, 0])
     };
     let zero = cube([0.3, 0.0, 0.0], 0.0, [0, 255, 0]);
     let negative = cube([0.3, 0.0, 0.0], -0.02, [0, 255, 0]);
-    let coincident = Drawable {
-        shape: Primitive::Capsule {
-            a: [0.0; 3],
-            b: [0.0; 3],
-            radius: 0.02,
-        },
-        ..cube([0.2, 0.0, 0.1], 0.0, [0, 0, 0])
-    };
+    let coincident =
+        Drawable { shape: Primitive::Capsule { a: [0.0; 3], b: [0.0; 3], radius: 0.02 }, ..cube([0.2, 0.0, 0.1], 0.0, [0, 0, 0]) };
     let items = vec![nan_pose, nan_shape, inf_capsule, zero, negative, coincident];
     for view in [View::Top, View::Side, View::Front] {
         for size in [(0, 0), (0, 50), (50, 0), (1, 1), (3, 2), (64, 64)] {
@@ -254,15 +201,9 @@ fn degenerate_inputs_do_not_panic() {
         let img = render_scene(&items, TABLE, size);
         assert!(img.width() >= 1 && img.height() >= 1);
     }
-    assert_eq!(
-        render_strip(&[], &[], View::Top, (10, 10), 3, TABLE).width(),
-        1
-    );
+    assert_eq!(render_strip(&[], &[], View::Top, (10, 10), 3, TABLE).width(), 1);
     let one = vec![items.clone()];
-    assert_eq!(
-        render_strip(&one, &[], View::Top, (0, 10), 3, TABLE).width(),
-        1
-    );
+    assert_eq!(render_strip(&one, &[], View::Top, (0, 10), 3, TABLE).width(), 1);
     // Absurd strip sizes fall back to 1×1 instead of allocating.
     let img = render_strip(&one, &[], View::Top, (u32::MAX, u32::MAX), 3, TABLE);
     assert_eq!((img.width(), img.height()), (1, 1));
@@ -271,26 +212,16 @@ fn degenerate_inputs_do_not_panic() {
 
 #[test]
 fn png_roundtrip_and_error() {
-    let img = render_view(
-        &[cube([0.3, 0.0, 0.02], 0.02, [255, 0, 0])],
-        View::Top,
-        (32, 32),
-        TABLE,
-    );
+    let img = render_view(&[cube([0.3, 0.0, 0.02], 0.02, [255, 0, 0])], View::Top, (32, 32), TABLE);
     let bytes = encode_png(&img).expect("encode");
     assert_eq!(&bytes[1..4], b"PNG");
     let dir = std::env::temp_dir().join(format!("istar_render_test_{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("mkdir");
     let path = dir.join("t.png");
     save_png(&img, &path).expect("save");
-    assert!(std::fs::metadata(&path)
-        .map(|m| m.len() > 8)
-        .unwrap_or(false));
+    assert!(std::fs::metadata(&path).map(|m| m.len() > 8).unwrap_or(false));
     let _ = std::fs::remove_dir_all(&dir);
     // Writing into a missing directory is an error, not a panic.
-    let bad = std::env::temp_dir()
-        .join("istar_render_no_such_dir_x9")
-        .join("a")
-        .join("b.png");
+    let bad = std::env::temp_dir().join("istar_render_no_such_dir_x9").join("a").join("b.png");
     assert!(save_png(&img, &bad).is_err());
 }

@@ -42,11 +42,7 @@ impl Action {
 
     /// The action from `[dx, dy, dz, rx, ry, rz, gripper]`.
     pub fn from_array(a: [f32; ACTION_DIM]) -> Self {
-        Self {
-            dpos: [a[0], a[1], a[2]],
-            drot: [a[3], a[4], a[5]],
-            gripper: a[6],
-        }
+        Self { dpos: [a[0], a[1], a[2]], drot: [a[3], a[4], a[5]], gripper: a[6] }
     }
 
     /// Whether every component is finite (no NaN or infinity).
@@ -80,10 +76,7 @@ impl EePose {
 
     /// The pose after fraction `t` of action `a`.
     fn apply_fraction(&self, a: &Action, t: f64) -> EePose {
-        EePose {
-            pos: self.pos + a.dpos_f64() * t,
-            rot: UnitQuaternion::from_scaled_axis(a.drot_f64() * t) * self.rot,
-        }
+        EePose { pos: self.pos + a.dpos_f64() * t, rot: UnitQuaternion::from_scaled_axis(a.drot_f64() * t) * self.rot }
     }
 
     /// The pose as a rigid transform (tool frame in the base frame).
@@ -93,10 +86,7 @@ impl EePose {
 
     /// The pose of a rigid transform (tool frame in the base frame).
     pub fn from_isometry(iso: &Isometry3<f64>) -> Self {
-        Self {
-            pos: iso.translation.vector,
-            rot: iso.rotation,
-        }
+        Self { pos: iso.translation.vector, rot: iso.rotation }
     }
 
     /// Position as a plain array `[x, y, z]`, in metres.
@@ -130,10 +120,7 @@ impl ActionChunk {
     /// A chunk from exactly [`CHUNK_LEN`] actions, all finite.
     pub fn new(actions: Vec<Action>) -> Result<Self, ChunkError> {
         if actions.len() != CHUNK_LEN {
-            return Err(ChunkError::WrongLength {
-                expected: CHUNK_LEN,
-                got: actions.len(),
-            });
+            return Err(ChunkError::WrongLength { expected: CHUNK_LEN, got: actions.len() });
         }
         if let Some(index) = actions.iter().position(|a| !a.is_finite()) {
             return Err(ChunkError::NonFinite { index });
@@ -174,10 +161,7 @@ impl fmt::Display for ChunkError {
 pub fn interpolate(start: &EePose, prev_gripper: f32, action: &Action) -> [Setpoint; SUBSTEPS] {
     core::array::from_fn(|i| {
         let t = (i + 1) as f64 / SUBSTEPS as f64;
-        Setpoint {
-            pose: start.apply_fraction(action, t),
-            gripper: prev_gripper + (action.gripper - prev_gripper) * t as f32,
-        }
+        Setpoint { pose: start.apply_fraction(action, t), gripper: prev_gripper + (action.gripper - prev_gripper) * t as f32 }
     })
 }
 
@@ -200,11 +184,7 @@ pub fn interpolate_chunk(start: &EePose, prev_gripper: f32, chunk: &ActionChunk)
 pub fn action_between(from: &EePose, to: &EePose, gripper: f32) -> Action {
     let dpos = to.pos - from.pos;
     let drot = (to.rot * from.rot.inverse()).scaled_axis();
-    Action {
-        dpos: [dpos.x as f32, dpos.y as f32, dpos.z as f32],
-        drot: [drot.x as f32, drot.y as f32, drot.z as f32],
-        gripper,
-    }
+    Action { dpos: [dpos.x as f32, dpos.y as f32, dpos.z as f32], drot: [drot.x as f32, drot.y as f32, drot.z as f32], gripper }
 }
 
 #[cfg(test)]
@@ -213,10 +193,7 @@ mod tests {
     use proptest::prelude::*;
 
     fn pose() -> EePose {
-        EePose {
-            pos: Vector3::new(-0.3, -0.2, 0.25),
-            rot: UnitQuaternion::from_euler_angles(3.0, 0.1, -0.4),
-        }
+        EePose { pos: Vector3::new(-0.3, -0.2, 0.25), rot: UnitQuaternion::from_euler_angles(3.0, 0.1, -0.4) }
     }
 
     fn action(i: usize) -> Action {
@@ -278,10 +255,7 @@ mod tests {
             assert!((s.pose.rot.angle_to(&prev.rot) - angle).abs() < 1e-9);
             prev = s.pose;
         }
-        let g: Vec<f32> = interpolate(&start, 0.0, &Action { gripper: 1.0, ..a })
-            .iter()
-            .map(|s| s.gripper)
-            .collect();
+        let g: Vec<f32> = interpolate(&start, 0.0, &Action { gripper: 1.0, ..a }).iter().map(|s| s.gripper).collect();
         assert_eq!(g, [0.2, 0.4, 0.6, 0.8, 1.0]);
     }
 
@@ -290,38 +264,22 @@ mod tests {
         let a = action(3);
         assert_eq!(Action::from_array(a.to_array()), a);
         assert!(a.is_finite());
-        assert!(!Action {
-            gripper: f32::NAN,
-            ..a
-        }
-        .is_finite());
+        assert!(!Action { gripper: f32::NAN, ..a }.is_finite());
         let p = pose();
         assert_eq!(EePose::from_isometry(&p.to_isometry()), p);
         let [x, y, z, w] = p.quat_xyzw();
-        assert_eq!(
-            p.rot.quaternion().coords,
-            nalgebra::Vector4::new(x, y, z, w)
-        );
+        assert_eq!(p.rot.quaternion().coords, nalgebra::Vector4::new(x, y, z, w));
         assert_eq!(p.pos_array(), [-0.3, -0.2, 0.25]);
     }
 
     #[test]
     fn bad_chunks_refused() {
         let short: Vec<Action> = (0..CHUNK_LEN - 1).map(action).collect();
-        assert_eq!(
-            ActionChunk::new(short),
-            Err(ChunkError::WrongLength {
-                expected: CHUNK_LEN,
-                got: CHUNK_LEN - 1
-            })
-        );
+        assert_eq!(ActionChunk::new(short), Err(ChunkError::WrongLength { expected: CHUNK_LEN, got: CHUNK_LEN - 1 }));
         let mut bad: Vec<Action> = (0..CHUNK_LEN).map(action).collect();
         bad[9].drot[1] = f32::NAN;
         bad[17].dpos[0] = f32::INFINITY;
-        assert_eq!(
-            ActionChunk::new(bad),
-            Err(ChunkError::NonFinite { index: 9 })
-        );
+        assert_eq!(ActionChunk::new(bad), Err(ChunkError::NonFinite { index: 9 }));
     }
 
     proptest! {

@@ -49,13 +49,7 @@ impl SafetyLimits {
     /// safety system's default tool speed limit is 1.5 m/s; the tabletop work needs
     /// less than half of 1 m/s) for a tool of `tool_length` at `control_hz`.
     pub fn ur3(tool_length: f64, control_hz: f64) -> Self {
-        Self {
-            joints: JointLimits::UR3,
-            workspace: Workspace::TABLETOP,
-            max_tool_speed: 1.0,
-            tool_length,
-            dt: 1.0 / control_hz,
-        }
+        Self { joints: JointLimits::UR3, workspace: Workspace::TABLETOP, max_tool_speed: 1.0, tool_length, dt: 1.0 / control_hz }
     }
 }
 
@@ -94,11 +88,9 @@ impl fmt::Display for Violation {
             Self::JointSpeed { joint, speed, max } => {
                 write!(f, "joint {joint} would move at {speed:.3} rad/s, above its limit {max:.3} rad/s")
             }
-            Self::Workspace { tcp } => write!(
-                f,
-                "tool centre point ({:.3}, {:.3}, {:.3}) m would leave the workspace box",
-                tcp[0], tcp[1], tcp[2]
-            ),
+            Self::Workspace { tcp } => {
+                write!(f, "tool centre point ({:.3}, {:.3}, {:.3}) m would leave the workspace box", tcp[0], tcp[1], tcp[2])
+            }
             Self::ToolSpeed { speed, max } => {
                 write!(f, "tool would move at {speed:.3} m/s, above the limit {max:.3} m/s")
             }
@@ -244,7 +236,10 @@ mod tests {
         q[2] = 7.0;
         assert!(matches!(layer().check(&JointCommand { q, gripper: 0.0 }), Err(Violation::JointPosition { joint: 2, .. })));
         assert!(matches!(layer().check(&JointCommand { q: Q, gripper: 1.5 }), Err(Violation::Gripper { .. })));
-        assert!(matches!(layer().check(&JointCommand { q: Q, gripper: f64::INFINITY }), Err(Violation::NonFinite { field: "gripper", .. })));
+        assert!(matches!(
+            layer().check(&JointCommand { q: Q, gripper: f64::INFINITY }),
+            Err(Violation::NonFinite { field: "gripper", .. })
+        ));
         // Shoulder lowered until the tool goes under the table.
         let mut s = SafetyLayer::new(Ur3::new(), SafetyLimits::ur3(0.14, 125.0), None);
         let under = (0..200)

@@ -39,27 +39,18 @@ const UR_ALPHA: [f64; 6] = [FRAC_PI_2, 0.0, 0.0, FRAC_PI_2, -FRAC_PI_2, 0.0];
 
 impl DhParams {
     /// The CB-series UR3.
-    pub const UR3: DhParams = DhParams {
-        d: [0.1519, 0.0, 0.0, 0.11235, 0.08535, 0.0819],
-        a: [0.0, -0.24365, -0.21325, 0.0, 0.0, 0.0],
-        alpha: UR_ALPHA,
-    };
+    pub const UR3: DhParams =
+        DhParams { d: [0.1519, 0.0, 0.0, 0.11235, 0.08535, 0.0819], a: [0.0, -0.24365, -0.21325, 0.0, 0.0, 0.0], alpha: UR_ALPHA };
     /// The e-Series UR3e.
-    pub const UR3E: DhParams = DhParams {
-        d: [0.15185, 0.0, 0.0, 0.13105, 0.08535, 0.0921],
-        a: [0.0, -0.24355, -0.2132, 0.0, 0.0, 0.0],
-        alpha: UR_ALPHA,
-    };
+    pub const UR3E: DhParams =
+        DhParams { d: [0.15185, 0.0, 0.0, 0.13105, 0.08535, 0.0921], a: [0.0, -0.24355, -0.2132, 0.0, 0.0, 0.0], alpha: UR_ALPHA };
 
     /// The transform contributed by joint `i` (0-based) at angle `q`.
     fn joint_transform(&self, i: usize, q: f64) -> Isometry3<f64> {
         let (s, c) = (libm::sin(q), libm::cos(q));
-        let rot = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), q)
-            * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), self.alpha[i]);
-        Isometry3::from_parts(
-            Translation3::new(self.a[i] * c, self.a[i] * s, self.d[i]),
-            rot,
-        )
+        let rot =
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), q) * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), self.alpha[i]);
+        Isometry3::from_parts(Translation3::new(self.a[i] * c, self.a[i] * s, self.d[i]), rot)
     }
 }
 
@@ -76,11 +67,7 @@ pub struct JointLimits {
 
 impl JointLimits {
     /// UR3 / UR3e limits: ±360° on every joint; 180°/s for base, shoulder and elbow, 360°/s for the wrists.
-    pub const UR3: JointLimits = JointLimits {
-        min: [-TAU; 6],
-        max: [TAU; 6],
-        max_speed: [PI, PI, PI, TAU, TAU, TAU],
-    };
+    pub const UR3: JointLimits = JointLimits { min: [-TAU; 6], max: [TAU; 6], max_speed: [PI, PI, PI, TAU, TAU, TAU] };
 
     /// Checks that every joint angle is finite and within `[min, max]`.
     pub fn check_position(&self, q: &Joints) -> Result<(), KinematicsError> {
@@ -159,25 +146,17 @@ impl Default for Ur3 {
 impl Ur3 {
     /// A CB-series UR3.
     pub fn new() -> Self {
-        Self {
-            dh: DhParams::UR3,
-            limits: JointLimits::UR3,
-        }
+        Self { dh: DhParams::UR3, limits: JointLimits::UR3 }
     }
 
     /// An e-Series UR3e.
     pub fn ur3e() -> Self {
-        Self {
-            dh: DhParams::UR3E,
-            limits: JointLimits::UR3,
-        }
+        Self { dh: DhParams::UR3E, limits: JointLimits::UR3 }
     }
 
     /// Flange pose in the base frame (standard DH product).
     pub fn fk(&self, q: &Joints) -> Isometry3<f64> {
-        (0..6).fold(Isometry3::identity(), |t, i| {
-            t * self.dh.joint_transform(i, q[i])
-        })
+        (0..6).fold(Isometry3::identity(), |t, i| t * self.dh.joint_transform(i, q[i]))
     }
 
     /// Frames of base and each joint 1..6 (7 isometries) for drawing the links.
@@ -204,20 +183,14 @@ impl Ur3 {
     /// successive targets.
     ///
     /// At a wrist singularity wrist 3 keeps its current angle.
-    pub fn ik_nearest(
-        &self,
-        flange: &Isometry3<f64>,
-        current: &Joints,
-    ) -> Result<Joints, KinematicsError> {
+    pub fn ik_nearest(&self, flange: &Isometry3<f64>, current: &Joints) -> Result<Joints, KinematicsError> {
         check_finite(current)?;
         let mut best: Option<(f64, Joints)> = None;
         for sol in self.ik_with_hint(flange, current[5])? {
             let Some(q) = self.unwrap_near(&sol, current) else {
                 continue;
             };
-            let dist: f64 = (0..6)
-                .map(|j| (q[j] - current[j]) * (q[j] - current[j]))
-                .sum();
+            let dist: f64 = (0..6).map(|j| (q[j] - current[j]) * (q[j] - current[j])).sum();
             if best.is_none_or(|(d, _)| dist < d) {
                 best = Some((dist, q));
             }
@@ -240,11 +213,7 @@ impl Ur3 {
     }
 
     /// Closed-form IK; `q6_hint` is used for wrist 3 at a wrist singularity.
-    fn ik_with_hint(
-        &self,
-        flange: &Isometry3<f64>,
-        q6_hint: f64,
-    ) -> Result<Vec<Joints>, KinematicsError> {
+    fn ik_with_hint(&self, flange: &Isometry3<f64>, q6_hint: f64) -> Result<Vec<Joints>, KinematicsError> {
         let (t, r) = (&flange.translation.vector, &flange.rotation);
         if !(t.iter().all(|v| v.is_finite()) && r.coords.iter().all(|v| v.is_finite())) {
             return Err(KinematicsError::NonFinite);
@@ -266,22 +235,16 @@ impl Ur3 {
             let s5_abs = libm::hypot(m16[(2, 0)], m16[(2, 1)]);
             let q5_abs = libm::atan2(s5_abs, m16[(2, 2)]);
             for (q5, sign) in [(q5_abs, 1.0), (-q5_abs, -1.0)] {
-                let q6 = if s5_abs < WRIST_SINGULAR_EPS {
-                    q6_hint
-                } else {
-                    libm::atan2(-sign * m16[(2, 1)], sign * m16[(2, 0)])
-                };
+                let q6 = if s5_abs < WRIST_SINGULAR_EPS { q6_hint } else { libm::atan2(-sign * m16[(2, 1)], sign * m16[(2, 0)]) };
                 // Frame 4 in frame 1: a planar two-link problem for shoulder and elbow.
-                let t14 = t16
-                    * (self.dh.joint_transform(4, q5) * self.dh.joint_transform(5, q6)).inverse();
+                let t14 = t16 * (self.dh.joint_transform(4, q5) * self.dh.joint_transform(5, q6)).inverse();
                 let p = t14.translation.vector;
                 let c3 = (p.x * p.x + p.y * p.y - a[1] * a[1] - a[2] * a[2]) / (2.0 * a[1] * a[2]);
                 let Some(acos3) = safe_acos(c3) else { continue };
                 let m14 = t14.rotation.to_rotation_matrix().into_inner();
                 let q234 = libm::atan2(m14[(1, 0)], m14[(0, 0)]);
                 for q3 in [acos3, -acos3] {
-                    let q2 = libm::atan2(p.y, p.x)
-                        - libm::atan2(a[2] * libm::sin(q3), a[1] + a[2] * libm::cos(q3));
+                    let q2 = libm::atan2(p.y, p.x) - libm::atan2(a[2] * libm::sin(q3), a[1] + a[2] * libm::cos(q3));
                     let q4 = q234 - q2 - q3;
                     out.push([q1, q2, q3, q4, q5, q6].map(wrap_angle));
                 }
@@ -362,21 +325,12 @@ mod tests {
         let arm = Ur3::new();
         let far = Isometry3::translation(2.0, 0.0, 0.3);
         assert_eq!(arm.ik(&far), Ok(Vec::new()));
-        assert_eq!(
-            arm.ik_nearest(&far, &[0.0; 6]),
-            Err(KinematicsError::Unreachable)
-        );
+        assert_eq!(arm.ik_nearest(&far, &[0.0; 6]), Err(KinematicsError::Unreachable));
         let nan = Isometry3::translation(f64::NAN, 0.0, 0.3);
         assert_eq!(arm.ik(&nan), Err(KinematicsError::NonFinite));
-        assert_eq!(
-            arm.ik_nearest(&nan, &[0.0; 6]),
-            Err(KinematicsError::NonFinite)
-        );
+        assert_eq!(arm.ik_nearest(&nan, &[0.0; 6]), Err(KinematicsError::NonFinite));
         let ok = arm.fk(&[0.1, -1.0, 1.0, -1.5, -1.5, 0.0]);
-        assert_eq!(
-            arm.ik_nearest(&ok, &[f64::NAN; 6]),
-            Err(KinematicsError::NonFinite)
-        );
+        assert_eq!(arm.ik_nearest(&ok, &[f64::NAN; 6]), Err(KinematicsError::NonFinite));
     }
 
     #[test]
@@ -395,61 +349,38 @@ mod tests {
         let arm = Ur3::new();
         let q = [3.5, -1.0, 1.2, -1.0, 1.0, -4.0];
         let sol = arm.ik_nearest(&arm.fk(&q), &q).unwrap();
-        assert!(
-            q.iter().zip(&sol).all(|(a, b)| (a - b).abs() < 1e-6),
-            "{sol:?}"
-        );
+        assert!(q.iter().zip(&sol).all(|(a, b)| (a - b).abs() < 1e-6), "{sol:?}");
     }
 
     #[test]
     fn limits() {
         let l = JointLimits::UR3;
         assert!(l.check_position(&[0.0; 6]).is_ok());
-        assert_eq!(
-            l.check_position(&[0.0, 0.0, 7.0, 0.0, 0.0, 0.0]),
-            Err(KinematicsError::JointLimit {
-                joint: 2,
-                value: 7.0
-            })
-        );
-        assert_eq!(
-            l.check_position(&[f64::NAN; 6]),
-            Err(KinematicsError::NonFinite)
-        );
+        assert_eq!(l.check_position(&[0.0, 0.0, 7.0, 0.0, 0.0, 0.0]), Err(KinematicsError::JointLimit { joint: 2, value: 7.0 }));
+        assert_eq!(l.check_position(&[f64::NAN; 6]), Err(KinematicsError::NonFinite));
         let dt = 1.0 / 125.0;
         let from = [0.0; 6];
         // Base at 180°/s is allowed; slightly faster is not.
-        assert!(l
-            .check_step(&from, &[PI * dt * 0.999, 0.0, 0.0, 0.0, 0.0, 0.0], dt)
-            .is_ok());
+        assert!(l.check_step(&from, &[PI * dt * 0.999, 0.0, 0.0, 0.0, 0.0, 0.0], dt).is_ok());
         assert!(matches!(
             l.check_step(&from, &[0.0, PI * dt * 1.5, 0.0, 0.0, 0.0, 0.0], dt),
             Err(KinematicsError::SpeedLimit { joint: 1, .. })
         ));
         // Wrists may go twice as fast.
-        assert!(l
-            .check_step(&from, &[0.0, 0.0, 0.0, 0.0, 0.0, PI * dt * 1.5], dt)
-            .is_ok());
-        assert_eq!(
-            l.check_step(&from, &from, 0.0),
-            Err(KinematicsError::NonFinite)
-        );
+        assert!(l.check_step(&from, &[0.0, 0.0, 0.0, 0.0, 0.0, PI * dt * 1.5], dt).is_ok());
+        assert_eq!(l.check_step(&from, &from, 0.0), Err(KinematicsError::NonFinite));
     }
 
     /// Joints in (−π, π], with elbow and wrist 2 away from their singularities (|sin q| > 0.1).
     fn joints() -> impl Strategy<Value = Joints> {
         let angle = || -PI..=PI;
-        let regular =
-            || (0.11..PI - 0.11, any::<bool>()).prop_map(|(q, neg)| if neg { -q } else { q });
-        (angle(), angle(), regular(), angle(), regular(), angle())
-            .prop_map(|(q1, q2, q3, q4, q5, q6)| [q1, q2, q3, q4, q5, q6])
+        let regular = || (0.11..PI - 0.11, any::<bool>()).prop_map(|(q, neg)| if neg { -q } else { q });
+        (angle(), angle(), regular(), angle(), regular(), angle()).prop_map(|(q1, q2, q3, q4, q5, q6)| [q1, q2, q3, q4, q5, q6])
     }
 
     /// Away from the shoulder singularity (wrist centre near the base axis cylinder of radius d4).
     fn regular(arm: &Ur3, q: &Joints) -> bool {
-        let p05 = arm
-            .fk(q)
-            .transform_point(&Point3::new(0.0, 0.0, -arm.dh.d[5]));
+        let p05 = arm.fk(q).transform_point(&Point3::new(0.0, 0.0, -arm.dh.d[5]));
         libm::hypot(p05.x, p05.y) > arm.dh.d[3] + 0.01
     }
 

@@ -2,8 +2,7 @@
 //! version, output and input recipes, start/pause, data packages, text messages.
 //! Every wait has a timeout; every error is a [`ClientError`] that says what went wrong.
 use crate::rtde::codec::{
-    ClientMessage, DataPackage, DecodeError, Framer, Level, Recipe, RecipeEntry, ServerMessage, TextMessage, Value,
-    PROTOCOL_VERSION,
+    ClientMessage, DataPackage, DecodeError, Framer, Level, Recipe, RecipeEntry, ServerMessage, TextMessage, Value, PROTOCOL_VERSION,
 };
 use std::io::{ErrorKind, Read, Write};
 use std::net::{SocketAddr, TcpStream, ToSocketAddrs};
@@ -100,9 +99,7 @@ impl RtdeClient {
             _ => return Err(ClientError::Version(PROTOCOL_VERSION)),
         }
         self.send(&ClientMessage::GetControllerVersion)?;
-        if let ServerMessage::ControllerVersion { major, minor, bugfix, build } =
-            self.reply(b'v', "the controller version")?
-        {
+        if let ServerMessage::ControllerVersion { major, minor, bugfix, build } = self.reply(b'v', "the controller version")? {
             self.version = Some(ControllerVersion { major, minor, bugfix, build });
         }
         Ok(())
@@ -318,10 +315,7 @@ impl RtdeClient {
 
     /// Sends the input values (in input recipe order).
     pub fn send_inputs(&mut self, values: &[Value]) -> Result<(), ClientError> {
-        let r = self.inputs.as_ref().ok_or(ClientError::Refused {
-            what: "inputs".into(),
-            message: "no input recipe set up".into(),
-        })?;
+        let r = self.inputs.as_ref().ok_or(ClientError::Refused { what: "inputs".into(), message: "no input recipe set up".into() })?;
         let d: DataPackage = r.pack(values).map_err(ClientError::Protocol)?;
         self.send(&ClientMessage::Data(d))
     }

@@ -404,13 +404,18 @@ pub enum ServerMessage {
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum DecodeError {
     /// More bytes are needed (`needed` in all, header included, when known).
-    Incomplete { needed: usize },
+    Incomplete {
+        needed: usize,
+    },
     /// The size field is below the header size: the stream cannot be re-synchronised.
     BadSize(u16),
     /// A packet type byte this protocol does not have.
     UnknownType(u8),
     /// The payload of a packet type has the wrong length.
-    BadLength { kind: u8, len: usize },
+    BadLength {
+        kind: u8,
+        len: usize,
+    },
     /// A string is not UTF-8.
     NotUtf8,
     /// A variable name list is empty or holds an empty or non-printable name.
@@ -426,10 +431,20 @@ pub enum DecodeError {
     /// A data package for a recipe id that was not set up.
     UnknownRecipe(u8),
     /// A data package whose payload does not fit its recipe.
-    PayloadLength { expected: usize, got: usize },
+    PayloadLength {
+        expected: usize,
+        got: usize,
+    },
     /// Values given to [`Recipe::pack`] do not match the recipe.
-    RecipeMismatch { expected: usize, got: usize },
-    WrongFieldType { index: usize, expected: &'static str, got: &'static str },
+    RecipeMismatch {
+        expected: usize,
+        got: usize,
+    },
+    WrongFieldType {
+        index: usize,
+        expected: &'static str,
+        got: &'static str,
+    },
     /// The packet would exceed 65,535 bytes.
     TooLong(usize),
 }
@@ -881,7 +896,7 @@ mod tests {
         nan.extend_from_slice(&f64::NAN.to_be_bytes());
         nan.push(b'x');
         assert_eq!(ClientMessage::decode(&nan), Err(DecodeError::BadFrequency));
-        assert!(ServerMessage::decode(&[0, 4, b'O', 1, ]).is_ok());
+        assert!(ServerMessage::decode(&[0, 4, b'O', 1,]).is_ok());
         assert!(matches!(ServerMessage::decode(&[0, 7, b'O', 1, b'F', b'O', b'O']), Err(DecodeError::UnknownFieldType(_))));
         let long = "é".repeat(200);
         let t = TextMessage::new(Level::Info, "x", &long);
@@ -906,9 +921,7 @@ mod tests {
     }
 
     fn text() -> impl Strategy<Value = TextMessage> {
-        ("\\PC{0,60}", "\\PC{0,20}", 0u8..4).prop_map(|(m, s, l)| {
-            TextMessage::new(Level::from_u8(l).unwrap(), &s, &m)
-        })
+        ("\\PC{0,60}", "\\PC{0,20}", 0u8..4).prop_map(|(m, s, l)| TextMessage::new(Level::from_u8(l).unwrap(), &s, &m))
     }
 
     fn data_pkg() -> impl Strategy<Value = DataPackage> {
@@ -930,19 +943,17 @@ mod tests {
     }
 
     fn entry() -> impl Strategy<Value = RecipeEntry> {
-        prop_oneof![
-            (0usize..10).prop_map(|i| RecipeEntry::Field(FieldType::ALL[i])),
-            Just(RecipeEntry::NotFound),
-            Just(RecipeEntry::InUse),
-        ]
+        prop_oneof![(0usize..10).prop_map(|i| RecipeEntry::Field(FieldType::ALL[i])), Just(RecipeEntry::NotFound), Just(RecipeEntry::InUse),]
     }
 
     fn server() -> impl Strategy<Value = ServerMessage> {
         prop_oneof![
             any::<bool>().prop_map(|accepted| ServerMessage::ProtocolVersion { accepted }),
             any::<[u32; 4]>().prop_map(|[major, minor, bugfix, build]| ServerMessage::ControllerVersion { major, minor, bugfix, build }),
-            (any::<u8>(), proptest::collection::vec(entry(), 0..20)).prop_map(|(recipe_id, entries)| ServerMessage::OutputSetup { recipe_id, entries }),
-            (any::<u8>(), proptest::collection::vec(entry(), 0..20)).prop_map(|(recipe_id, entries)| ServerMessage::InputSetup { recipe_id, entries }),
+            (any::<u8>(), proptest::collection::vec(entry(), 0..20))
+                .prop_map(|(recipe_id, entries)| ServerMessage::OutputSetup { recipe_id, entries }),
+            (any::<u8>(), proptest::collection::vec(entry(), 0..20))
+                .prop_map(|(recipe_id, entries)| ServerMessage::InputSetup { recipe_id, entries }),
             any::<bool>().prop_map(|accepted| ServerMessage::Start { accepted }),
             any::<bool>().prop_map(|accepted| ServerMessage::Pause { accepted }),
             data_pkg().prop_map(ServerMessage::Data),

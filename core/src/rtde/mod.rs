@@ -8,7 +8,6 @@
 pub mod codec;
 pub mod registers;
 
-
 #[cfg(feature = "std")]
 pub mod client;
 #[cfg(feature = "std")]

@@ -115,18 +115,8 @@ pub fn input_variables() -> Vec<String> {
 
 /// The output variables the istar client reads, in recipe order.
 pub fn output_variables() -> Vec<String> {
-    [
-        "timestamp",
-        "actual_q",
-        "target_q",
-        "actual_TCP_pose",
-        "robot_mode",
-        "safety_mode",
-        "runtime_state",
-        PROGRAM_STATE,
-        GRIPPER_WIDTH,
-    ]
-    .iter()
-    .map(|s| String::from(*s))
-    .collect()
+    ["timestamp", "actual_q", "target_q", "actual_TCP_pose", "robot_mode", "safety_mode", "runtime_state", PROGRAM_STATE, GRIPPER_WIDTH]
+        .iter()
+        .map(|s| String::from(*s))
+        .collect()
 }

@@ -14,13 +14,13 @@
 use crate::prelude::*;
 use crate::robot::chunk::{ActionChunk, CONTROL_HZ};
 use crate::robot::exec::{upsample, ChunkExecutor};
+use crate::robot::observation::Observation;
 use crate::robot::safety::{JointCommand, SafetyLayer, SafetyLimits, Violation};
+use crate::robot::tool::{GRIPPER_MAX_WIDTH, TOOL_LENGTH};
 use crate::robot::ur3::{Joints, Ur3};
 use crate::rtde::client::{ClientError, ControllerVersion, RtdeClient};
 use crate::rtde::codec::{Recipe, Value};
 use crate::rtde::registers::{self, command, ProgramState};
-use crate::robot::observation::Observation;
-use crate::robot::tool::{GRIPPER_MAX_WIDTH, TOOL_LENGTH};
 use std::collections::VecDeque;
 use std::io::{BufRead, BufReader, Write};
 use std::net::{SocketAddr, TcpStream, ToSocketAddrs};
@@ -94,11 +94,8 @@ pub struct TcpCamera {
 
 impl TcpCamera {
     pub fn connect(addr: impl ToSocketAddrs, timeout: Duration) -> Result<Self, String> {
-        let addr: SocketAddr = addr
-            .to_socket_addrs()
-            .map_err(|e| format!("camera address: {e}"))?
-            .next()
-            .ok_or("camera address resolves to nothing")?;
+        let addr: SocketAddr =
+            addr.to_socket_addrs().map_err(|e| format!("camera address: {e}"))?.next().ok_or("camera address resolves to nothing")?;
         let s = TcpStream::connect_timeout(&addr, timeout).map_err(|e| format!("camera {addr}: {e}"))?;
         s.set_read_timeout(Some(timeout)).map_err(|e| e.to_string())?;
         s.set_nodelay(true).map_err(|e| e.to_string())?;

@@ -3,12 +3,12 @@
 //! [`EpisodeConfig::execute`] actions), then re-queried.
 use crate::prelude::*;
 use crate::robot::chunk::{interpolate_chunk, Action, ActionChunk, Setpoint, CHUNK_LEN, SUBSTEPS};
-use alloc::collections::VecDeque;
-use crate::sim::expert::{Expert, StepLabel};
 use crate::robot::observation::Observation;
+use crate::sim::expert::{Expert, StepLabel};
 use crate::sim::score::{Monitor, StagedScore};
 use crate::sim::tasks::{Task, TaskError, TaskSpec};
 use crate::sim::world::World;
+use alloc::collections::VecDeque;
 use serde::{Deserialize, Serialize};
 
 /// What a policy returns for one query.

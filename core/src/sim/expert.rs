@@ -182,11 +182,8 @@ impl Expert {
         let hinge = Vec3::from_array(parts.hinge_local);
         let angle = w.lid_angle().unwrap_or(0.0);
         // Grasp point in the lid frame.
-        let grasp_local = if open {
-            Vec3::new(-lid[0] + HANDLE_INSET, 0.0, lid[2] + HANDLE_RISE)
-        } else {
-            Vec3::new(-lid[0] + 0.008, 0.0, 0.0)
-        };
+        let grasp_local =
+            if open { Vec3::new(-lid[0] + HANDLE_INSET, 0.0, lid[2] + HANDLE_RISE) } else { Vec3::new(-lid[0] + 0.008, 0.0, 0.0) };
         let rel = grasp_local - Vec3::new(lid[0], 0.0, -lid[2]);
         let at = |phi: f32| -> na::Vector3<f64> {
             let p = cpose * (hinge + Rotation::from_rotation_y(phi) * rel);
@@ -472,7 +469,13 @@ fn pour_along(w: &World, q: &mut VecDeque<Waypoint>, from: ObjectId, to: ObjectI
     // Upright, the whole cup clears the target's rim; from PRE_TILT on only the lip is low.
     let (high, low) = (top + h + 0.015, top + POUR_CLEARANCE);
     let upright = tilted(0.0, high);
-    q.push_back(Waypoint { pose: EePose { pos: upright.pos + na::Vector3::z() * 0.03, ..upright }, gripper: CLOSED, hold: 0, speed: FAST, turn: TURN });
+    q.push_back(Waypoint {
+        pose: EePose { pos: upright.pos + na::Vector3::z() * 0.03, ..upright },
+        gripper: CLOSED,
+        hold: 0,
+        speed: FAST,
+        turn: TURN,
+    });
     q.push_back(Waypoint { pose: upright, gripper: CLOSED, hold: 2, speed: SLOW, turn: TURN });
     q.push_back(Waypoint { pose: tilted(PRE_TILT, high), gripper: CLOSED, hold: 0, speed: SLOW, turn: POUR_TURN });
     let steps = 6;

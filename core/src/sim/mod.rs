@@ -4,13 +4,13 @@ pub mod episode;
 pub mod expert;
 pub mod object;
 pub mod observation;
+#[cfg(feature = "cli")]
+pub mod picture;
 pub mod predicates;
 pub mod prompt;
 pub mod score;
 pub mod tasks;
 pub mod world;
-#[cfg(feature = "cli")]
-pub mod picture;
 
 pub use object::{Colour, ObjectDesc, ObjectId, Shape, Size};
 pub use tasks::{TaskSpec, Variant};

@@ -43,15 +43,7 @@ pub enum Shape {
 impl Shape {
     /// The real-world suite's shapes, in token order (the model's object features one-hot
     /// over these; the VIMA-style shapes are in [`Shape::EVERY`] only).
-    pub const ALL: [Shape; 7] = [
-        Shape::Cube,
-        Shape::Brick,
-        Shape::Cylinder,
-        Shape::Cup,
-        Shape::Container,
-        Shape::Lid,
-        Shape::Liquid,
-    ];
+    pub const ALL: [Shape; 7] = [Shape::Cube, Shape::Brick, Shape::Cylinder, Shape::Cup, Shape::Container, Shape::Lid, Shape::Liquid];
     /// The VIMA-style suite's shapes (`crate::vima`).
     pub const VIMA: [Shape; 7] = [Shape::Cone, Shape::Cross, Shape::Bracket, Shape::Tee, Shape::Tile, Shape::Plate, Shape::Frame];
     /// Every shape: [`Shape::ALL`] then [`Shape::VIMA`].
@@ -85,10 +77,7 @@ impl Shape {
     }
     /// Whether the gripper may pick this shape up and carry it.
     pub fn graspable(self) -> bool {
-        matches!(
-            self,
-            Shape::Cube | Shape::Brick | Shape::Cylinder | Shape::Cup | Shape::Cone | Shape::Cross | Shape::Bracket | Shape::Tee
-        )
+        matches!(self, Shape::Cube | Shape::Brick | Shape::Cylinder | Shape::Cup | Shape::Cone | Shape::Cross | Shape::Bracket | Shape::Tee)
     }
     /// Whether the shape is a fixed base that objects are put on or into (VIMA's "base objects").
     pub fn is_base(self) -> bool {
@@ -126,16 +115,8 @@ pub enum Colour {
 
 impl Colour {
     /// Colours an object to be manipulated may have.
-    pub const OBJECT: [Colour; 8] = [
-        Colour::Red,
-        Colour::Green,
-        Colour::Blue,
-        Colour::Yellow,
-        Colour::Purple,
-        Colour::Orange,
-        Colour::Cyan,
-        Colour::White,
-    ];
+    pub const OBJECT: [Colour; 8] =
+        [Colour::Red, Colour::Green, Colour::Blue, Colour::Yellow, Colour::Purple, Colour::Orange, Colour::Cyan, Colour::White];
     /// The real-world suite's colours, in token order (the model's object features one-hot
     /// over these; the VIMA-style suite's extra colours are in [`Colour::EVERY`] only).
     pub const ALL: [Colour; 10] = [

@@ -40,11 +40,7 @@ impl Observation {
                     Rotation::from_xyzw(t.orientation[0], t.orientation[1], t.orientation[2], t.orientation[3]),
                 );
                 let local = tcp.inv_mul(&p);
-                ObjectToken {
-                    position: local.translation.to_array(),
-                    orientation: local.rotation.to_array(),
-                    ..t.clone()
-                }
+                ObjectToken { position: local.translation.to_array(), orientation: local.rotation.to_array(), ..t.clone() }
             })
             .collect();
         let q = w.arm.joints;

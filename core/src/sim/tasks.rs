@@ -78,13 +78,9 @@ impl Variant {
     /// Initial lid state, where the variant fixes it (`Some(true)` = open).
     pub fn lid_open(self) -> Option<bool> {
         match self {
-            Variant::OpenLid | Variant::PlaceAndClose | Variant::PlaceLidClosed | Variant::StackPlaceLidClosed => {
-                Some(false)
-            }
+            Variant::OpenLid | Variant::PlaceAndClose | Variant::PlaceLidClosed | Variant::StackPlaceLidClosed => Some(false),
             Variant::Stack => Some(false),
-            Variant::CloseLid | Variant::PourCupToContainer | Variant::PlaceLidOpen | Variant::StackPlaceLidOpen => {
-                Some(true)
-            }
+            Variant::CloseLid | Variant::PourCupToContainer | Variant::PlaceLidOpen | Variant::StackPlaceLidOpen => Some(true),
             Variant::PourCupToCup => None,
         }
     }
@@ -185,11 +181,22 @@ impl TaskSpec {
 pub enum SubtaskKind {
     OpenLid,
     CloseLid,
-    Stack { top: ObjectId, bottom: ObjectId },
-    Pour { from: ObjectId, to: ObjectId },
-    Place { object: ObjectId },
+    Stack {
+        top: ObjectId,
+        bottom: ObjectId,
+    },
+    Pour {
+        from: ObjectId,
+        to: ObjectId,
+    },
+    Place {
+        object: ObjectId,
+    },
     /// Carry a stack (grasped by its bottom object) into the container.
-    PlaceStack { top: ObjectId, bottom: ObjectId },
+    PlaceStack {
+        top: ObjectId,
+        bottom: ObjectId,
+    },
 }
 
 /// One step of a task's structure: what to do, its subprompt, and the object it is about.
@@ -247,7 +254,13 @@ impl Task {
         if (spec.object.is_some() && (!needs_x || pours)) || (spec.target.is_some() && !stacks) {
             return Err(TaskError::Unsatisfiable(format!(
                 "variant {v} takes {}",
-                if stacks { "--object and --target" } else if needs_x && !pours { "--object only" } else { "no object names" }
+                if stacks {
+                    "--object and --target"
+                } else if needs_x && !pours {
+                    "--object only"
+                } else {
+                    "no object names"
+                }
             )));
         }
         if let (Some(a), Some(b)) = (spec.object, spec.target) {
@@ -370,7 +383,8 @@ impl Task {
             drops: spec.drops,
             home: [0.22, 0.0, 0.22],
         };
-        let (xo, yo, co, lo) = (x_id.unwrap_or(ObjectId(0)), y_id.unwrap_or(ObjectId(0)), container_id.unwrap_or(ObjectId(0)), lid_id.unwrap_or(ObjectId(0)));
+        let (xo, yo, co, lo) =
+            (x_id.unwrap_or(ObjectId(0)), y_id.unwrap_or(ObjectId(0)), container_id.unwrap_or(ObjectId(0)), lid_id.unwrap_or(ObjectId(0)));
         let prompt = match v {
             Variant::OpenLid => Prompt::from_template("open {0}", &[lo]),
             Variant::CloseLid => Prompt::from_template("close {0}", &[lo]),
@@ -470,11 +484,9 @@ impl Task {
             Variant::PlaceLidClosed | Variant::PlaceLidOpen => {
                 vec![SubtaskKind::OpenLid, SubtaskKind::Place { object: x }]
             }
-            Variant::StackPlaceLidClosed | Variant::StackPlaceLidOpen => vec![
-                SubtaskKind::Stack { top: x, bottom: y },
-                SubtaskKind::OpenLid,
-                SubtaskKind::PlaceStack { top: x, bottom: y },
-            ],
+            Variant::StackPlaceLidClosed | Variant::StackPlaceLidOpen => {
+                vec![SubtaskKind::Stack { top: x, bottom: y }, SubtaskKind::OpenLid, SubtaskKind::PlaceStack { top: x, bottom: y }]
+            }
         };
         kinds.into_iter().map(|k| self.subtask(k)).collect()
     }

@@ -227,9 +227,7 @@ pub fn to_iso(p: &Pose) -> na::Isometry3<f64> {
     let q = p.rotation;
     na::Isometry3::from_parts(
         na::Translation3::new(t.x as f64, t.y as f64, t.z as f64),
-        na::UnitQuaternion::from_quaternion(na::Quaternion::new(
-            q.w as f64, q.x as f64, q.y as f64, q.z as f64,
-        )),
+        na::UnitQuaternion::from_quaternion(na::Quaternion::new(q.w as f64, q.x as f64, q.y as f64, q.z as f64)),
     )
 }
 
@@ -288,19 +286,12 @@ impl World {
         let kin = Ur3::new();
         // Elbow up, wrist down, facing +x: the configuration the tabletop work stays in.
         let seed: Joints = [2.6, -2.0, 1.7, -1.3, -core::f64::consts::FRAC_PI_2, -2.1];
-        let joints = kin
-            .ik_nearest(&flange_of_tcp(&home), &seed)
-            .map_err(|_| SceneError::HomeUnreachable(spec.home))?;
+        let joints = kin.ik_nearest(&flange_of_tcp(&home), &seed).map_err(|_| SceneError::HomeUnreachable(spec.home))?;
         let arm = Arm { kin, joints, ik_failures: 0 };
         let tcp = arm.tcp();
-        let gbody = phys.insert_body(
-            RigidBodyBuilder::kinematic_position_based()
-                .pose(to_pose(&tcp.to_isometry()))
-                .user_data(TAG_GRIPPER),
-        );
+        let gbody = phys.insert_body(RigidBodyBuilder::kinematic_position_based().pose(to_pose(&tcp.to_isometry())).user_data(TAG_GRIPPER));
         let palm = phys.insert_collider(
-            ColliderBuilder::cuboid(PALM_HALF[0], PALM_HALF[1], PALM_HALF[2])
-                .translation(Vec3::new(0.0, 0.0, PALM_Z)),
+            ColliderBuilder::cuboid(PALM_HALF[0], PALM_HALF[1], PALM_HALF[2]).translation(Vec3::new(0.0, 0.0, PALM_Z)),
             Some(gbody),
         );
         let mut fingers = [palm; 2];
@@ -312,25 +303,8 @@ impl World {
                 Some(gbody),
             );
         }
-        let gripper = Gripper {
-            body: gbody,
-            palm,
-            fingers,
-            width: GRIPPER_MAX_WIDTH,
-            command: 0.0,
-            grasp: None,
-        };
-        let mut world = World {
-            phys,
-            background: spec.background,
-            bodies,
-            container,
-            drops,
-            arm,
-            gripper,
-            commanded: tcp,
-            tick: 0,
-        };
+        let gripper = Gripper { body: gbody, palm, fingers, width: GRIPPER_MAX_WIDTH, command: 0.0, grasp: None };
+        let mut world = World { phys, background: spec.background, bodies, container, drops, arm, gripper, commanded: tcp, tick: 0 };
         // Let the scene settle (drops fall into their cup) before the episode starts.
         for _ in 0..40 {
             world.phys.step();
@@ -546,10 +520,7 @@ impl World {
 
     /// World positions of the liquid drops.
     pub fn drop_positions(&self) -> Vec<Vec3> {
-        self.drops
-            .iter()
-            .filter_map(|h| self.phys.bodies.get(*h).map(|b| b.translation()))
-            .collect()
+        self.drops.iter().filter_map(|h| self.phys.bodies.get(*h).map(|b| b.translation())).collect()
     }
 
     /// The tag a body carries, to tell objects, drops and the gripper apart.
@@ -643,10 +614,7 @@ fn insert_object(phys: &mut PhysicsWorld, desc: &ObjectDesc, p: &Placement, tag:
                 .collect();
             (RigidBodyBuilder::dynamic(), colliders)
         }
-        Shape::Tile => (
-            RigidBodyBuilder::fixed(),
-            vec![ColliderBuilder::cuboid(h[0], h[1], h[2]).translation(Vec3::new(0.0, 0.0, h[2]))],
-        ),
+        Shape::Tile => (RigidBodyBuilder::fixed(), vec![ColliderBuilder::cuboid(h[0], h[1], h[2]).translation(Vec3::new(0.0, 0.0, h[2]))]),
         Shape::Plate => (
             RigidBodyBuilder::fixed(),
             vec![ColliderBuilder::cylinder(h[2], h[0])
@@ -667,10 +635,7 @@ fn insert_object(phys: &mut PhysicsWorld, desc: &ObjectDesc, p: &Placement, tag:
                 .collect();
             (RigidBodyBuilder::fixed(), colliders)
         }
-        _ => (
-            RigidBodyBuilder::dynamic(),
-            vec![ColliderBuilder::cuboid(h[0], h[1], h[2]).translation(Vec3::new(0.0, 0.0, h[2]))],
-        ),
+        _ => (RigidBodyBuilder::dynamic(), vec![ColliderBuilder::cuboid(h[0], h[1], h[2]).translation(Vec3::new(0.0, 0.0, h[2]))]),
     };
     let handle = phys.insert_body(body.pose(base).user_data(tag).angular_damping(0.5).linear_damping(0.1));
     for c in colliders {
@@ -709,9 +674,7 @@ fn insert_container(phys: &mut PhysicsWorld, bodies: &mut Vec<Body>, p: &Placeme
     let hinge = Vec3::new(h[0], 0.0, height);
     let angle = if open { LID_MAX_ANGLE } else { 0.0 };
     let lpose = lid_pose(&pose, hinge, &ldesc.dims, angle);
-    let lbody = phys.insert_body(
-        RigidBodyBuilder::dynamic().pose(lpose).user_data(lid_id.0 as u128).angular_damping(2.0),
-    );
+    let lbody = phys.insert_body(RigidBodyBuilder::dynamic().pose(lpose).user_data(lid_id.0 as u128).angular_damping(2.0));
     phys.insert_collider(ColliderBuilder::cuboid(lh[0], lh[1], lh[2]).density(300.0).friction(0.7), Some(lbody));
     // Handle: a bar along y on two posts, near the front (−x) edge.
     let hx = -lh[0] + HANDLE_INSET;
@@ -721,7 +684,9 @@ fn insert_container(phys: &mut PhysicsWorld, bodies: &mut Vec<Body>, p: &Placeme
     );
     for y in [-0.026f32, 0.026] {
         phys.insert_collider(
-            ColliderBuilder::cuboid(0.004, 0.004, HANDLE_RISE / 2.0).translation(Vec3::new(hx, y, lh[2] + HANDLE_RISE / 2.0)).density(300.0),
+            ColliderBuilder::cuboid(0.004, 0.004, HANDLE_RISE / 2.0)
+                .translation(Vec3::new(hx, y, lh[2] + HANDLE_RISE / 2.0))
+                .density(300.0),
             Some(lbody),
         );
     }
@@ -750,10 +715,7 @@ fn insert_drops(phys: &mut PhysicsWorld, cup: &ObjectDesc, p: &Placement, n: usi
         };
         let z = 0.009 + DROP_RADIUS + layer as f32 * (2.0 * DROP_RADIUS + 0.0015);
         let (h, _) = phys.insert(
-            RigidBodyBuilder::dynamic()
-                .translation(Vec3::new(p.x + dx, p.y + dy, z))
-                .user_data(TAG_DROP)
-                .linear_damping(0.05),
+            RigidBodyBuilder::dynamic().translation(Vec3::new(p.x + dx, p.y + dy, z)).user_data(TAG_DROP).linear_damping(0.05),
             ColliderBuilder::ball(DROP_RADIUS).density(1000.0).friction(0.05).restitution(0.0),
         );
         out.push(h);

@@ -8,9 +8,9 @@ use crate::data::demos::{Dataset, DemoError, EpisodePrompts};
 use crate::data::vocab::Vocab;
 use crate::prelude::*;
 use crate::robot::chunk::Action;
+use crate::robot::observation::Observation;
 use crate::sim::episode::{run_episode, Decision, EpisodeConfig, ExpertPolicy, Policy, PolicyError};
 use crate::sim::expert::Relabeller;
-use crate::robot::observation::Observation;
 use crate::sim::tasks::{Subtask, Task, TaskSpec, Variant};
 use crate::sim::world::World;
 use burn::tensor::Device;
@@ -76,7 +76,13 @@ impl Policy for Labelled {
 /// `round`, labelling every query; episodes run in parallel on rayon's pool, results in
 /// (variant, seed) order. The horizon is the expert's on the same seed plus `extra_chunks`;
 /// an episode stops on success.
-pub fn rollouts(weights: &[u8], variants: &[Variant], per_variant: usize, round: usize, extra_chunks: usize) -> Result<Vec<Rollout>, String> {
+pub fn rollouts(
+    weights: &[u8],
+    variants: &[Variant],
+    per_variant: usize,
+    round: usize,
+    extra_chunks: usize,
+) -> Result<Vec<Rollout>, String> {
     use rayon::prelude::*;
     let device = Device::flex();
     // Refuse a bad file once, before the episodes.
@@ -89,7 +95,8 @@ pub fn rollouts(weights: &[u8], variants: &[Variant], per_variant: usize, round:
         // only as far as it sees idle threads.
         .with_max_len(1)
         .map(|spec| {
-            let expert = run_episode(spec, &mut ExpertPolicy::new(), &EpisodeConfig::default(), &mut |_, _| {}).map_err(|e| e.to_string())?;
+            let expert =
+                run_episode(spec, &mut ExpertPolicy::new(), &EpisodeConfig::default(), &mut |_, _| {}).map_err(|e| e.to_string())?;
             let cfg = EpisodeConfig { max_chunks: expert.queries.len() + extra_chunks, stop_on_success: true, ..EpisodeConfig::default() };
             let policy = ModelPolicy::from_bytes(weights, &device).map_err(|e| e.to_string())?;
             let mut labelled = Labelled { policy, relabeller: None, vocabulary: Vec::new(), queries: Vec::new() };

@@ -5,8 +5,8 @@ use crate::agent::ModelPolicy;
 use crate::model::weights;
 use crate::model::Method;
 use crate::prelude::*;
-use crate::sim::episode::{run_episode, Decision, EpisodeConfig, ExpertPolicy, Policy, PolicyError};
 use crate::robot::observation::Observation;
+use crate::sim::episode::{run_episode, Decision, EpisodeConfig, ExpertPolicy, Policy, PolicyError};
 use crate::sim::tasks::{Subtask, Task, TaskSpec, Variant};
 use crate::sim::world::World;
 use burn::tensor::Device;
@@ -96,7 +96,10 @@ impl Policy for Scored {
             next.or(self.plan.len().checked_sub(1)).map(|i| self.texts[i].clone())
         });
         if self.oracle {
-            let tokens = self.inner.episode_prompt().and_then(|p| p.candidates.iter().find(|(_, t)| Some(t) == truth.as_ref()).map(|(k, _)| k.clone()));
+            let tokens = self
+                .inner
+                .episode_prompt()
+                .and_then(|p| p.candidates.iter().find(|(_, t)| Some(t) == truth.as_ref()).map(|(k, _)| k.clone()));
             self.inner.set_oracle_subprompt(tokens);
         }
         let d = self.inner.act(obs, world)?;
@@ -115,11 +118,8 @@ pub fn evaluate(weights_bytes: &[u8], cfg: &EvalConfig, progress: &(dyn Fn(usize
     let device = Device::flex();
     // Refuse a bad file before starting threads.
     weights::from_bytes(weights_bytes, &device, None).map_err(|e| e.to_string())?;
-    let jobs: Vec<(Variant, u64)> = cfg
-        .variants
-        .iter()
-        .flat_map(|v| (0..cfg.episodes).map(move |i| (*v, cfg.seed_base + i as u64)))
-        .collect();
+    let jobs: Vec<(Variant, u64)> =
+        cfg.variants.iter().flat_map(|v| (0..cfg.episodes).map(move |i| (*v, cfg.seed_base + i as u64))).collect();
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
     let results: Mutex<Vec<Option<Result<EpisodeResult, String>>>> = Mutex::new(vec![None; jobs.len()]);
@@ -127,7 +127,9 @@ pub fn evaluate(weights_bytes: &[u8], cfg: &EvalConfig, progress: &(dyn Fn(usize
         for _ in 0..cfg.threads.max(1) {
             s.spawn(|| {
                 let mut policy = match ModelPolicy::from_bytes(weights_bytes, &device) {
-                    Ok(p) => Scored { inner: p, task: None, plan: vec![], texts: vec![], correct: 0, total: 0, oracle: cfg.oracle_subprompt },
+                    Ok(p) => {
+                        Scored { inner: p, task: None, plan: vec![], texts: vec![], correct: 0, total: 0, oracle: cfg.oracle_subprompt }
+                    }
                     Err(_) => return,
                 };
                 loop {
@@ -146,8 +148,7 @@ pub fn evaluate(weights_bytes: &[u8], cfg: &EvalConfig, progress: &(dyn Fn(usize
 /// The limits of an evaluated episode: a horizon of the expert's chunks on the same seed plus
 /// `extra`, stopping on success, `execute` actions per query. Also returns the expert's chunks.
 pub fn episode_config(spec: &TaskSpec, extra: usize, execute: usize) -> Result<(EpisodeConfig, usize), String> {
-    let expert = run_episode(spec, &mut ExpertPolicy::new(), &EpisodeConfig::default(), &mut |_, _| {})
-        .map_err(|e| e.to_string())?;
+    let expert = run_episode(spec, &mut ExpertPolicy::new(), &EpisodeConfig::default(), &mut |_, _| {}).map_err(|e| e.to_string())?;
     let cfg = EpisodeConfig { max_chunks: expert.queries.len() + extra, stop_on_success: true, execute, ..EpisodeConfig::default() };
     cfg.check()?;
     Ok((cfg, expert.queries.len()))
@@ -366,7 +367,8 @@ pub fn report(method: Method, seeds: &[u64], runs: &[Vec<EpisodeResult>]) -> Met
         })
         .collect();
     let (c, t) = all.iter().filter_map(|r| r.subtask_correct).fold((0usize, 0usize), |(a, b), (c, t)| (a + c as usize, b + t as usize));
-    let open: Vec<f64> = all.iter().filter(|r| r.variant.lid_open() == Some(true) && r.variant.staged()).map(|r| r.redundant_opens as f64).collect();
+    let open: Vec<f64> =
+        all.iter().filter(|r| r.variant.lid_open() == Some(true) && r.variant.staged()).map(|r| r.redundant_opens as f64).collect();
     let failed: Vec<&&EpisodeResult> = all.iter().filter(|r| r.policy_error.is_some()).collect();
     let policy_errors = PolicyErrors {
         episodes: failed.len(),
@@ -421,9 +423,12 @@ pub fn markdown(reports: &[MethodReport], cfg: &EvalConfig, command: &str, notes
         episodes
     ));
     if cfg.execute != crate::robot::chunk::CHUNK_LEN {
-        s.push_str(&format!("Execution: the first {} of each chunk's 25 actions, then the next query.
+        s.push_str(&format!(
+            "Execution: the first {} of each chunk's 25 actions, then the next query.
 
-", cfg.execute));
+",
+            cfg.execute
+        ));
     }
     if cfg.oracle_subprompt {
         s.push_str("**Diagnostic, oracle subprompts:** the action policies of the methods with a projector read the true subprompt of the subtask the scene needs next, not their projected one.

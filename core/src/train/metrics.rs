@@ -162,10 +162,7 @@ impl MetricsLog {
     /// Writes the loss curves to `dir/loss.svg`.
     pub fn plot(&self, dir: &Path) -> Result<(), TrainError> {
         let path = dir.join(PLOT_FILE);
-        plot_losses(&path, &self.records).map_err(|e| TrainError::Io {
-            path: path.display().to_string(),
-            err: std::io::Error::other(e),
-        })
+        plot_losses(&path, &self.records).map_err(|e| TrainError::Io { path: path.display().to_string(), err: std::io::Error::other(e) })
     }
 }
 

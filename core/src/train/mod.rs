@@ -18,6 +18,7 @@ use crate::data::features::{suite_config, ModelSize};
 use crate::model::tensors::to_vec;
 use crate::model::weights::{self, WeightsError};
 use crate::model::{GraphState, IstarConfig, IstarModel, Method, ModelError, ProjectorKind, PromptToken, StepInput, StepTarget};
+use crate::prelude::*;
 use burn::grad_clipping::GradientClippingConfig;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
@@ -28,7 +29,6 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 use std::vec::Vec;
-use crate::prelude::*;
 
 pub use metrics::{MetricsLog, Record};
 
@@ -316,7 +316,12 @@ impl TrainConfig {
         if !(self.lr > 0.0 && self.lr.is_finite()) || self.min_lr < 0.0 || self.min_lr > self.lr {
             return bad("need 0 <= min_lr <= lr and lr > 0");
         }
-        for (n, w) in [("w_action", self.w_action), ("w_structure", self.w_structure), ("w_subprompt", self.w_subprompt), ("lambda_entropy", self.lambda_entropy)] {
+        for (n, w) in [
+            ("w_action", self.w_action),
+            ("w_structure", self.w_structure),
+            ("w_subprompt", self.w_subprompt),
+            ("lambda_entropy", self.lambda_entropy),
+        ] {
             if !(w >= 0.0 && w.is_finite()) {
                 return Err(TrainError::Config(format!("{n} must be a finite number >= 0, got {w}")));
             }
@@ -564,10 +569,9 @@ impl<'a> Trainer<'a> {
                     ),
                 });
             }
-            optim = optim.from_bytes(o).map_err(|e| TrainError::Checkpoint {
-                path: ckpt.display().to_string(),
-                what: format!("optimizer state: {e:?}"),
-            })?;
+            optim = optim
+                .from_bytes(o)
+                .map_err(|e| TrainError::Checkpoint { path: ckpt.display().to_string(), what: format!("optimizer state: {e:?}") })?;
             let mut p = p;
             p.data_episodes = n_eps;
             p.data_samples = self.data.samples.len();
@@ -649,10 +653,9 @@ impl<'a> Trainer<'a> {
             }
             let at_checkpoint = cfg.checkpoint_every > 0 && progress.step % cfg.checkpoint_every == 0;
             if at_checkpoint || progress.step == last {
-                let o = optim.into_bytes().map_err(|e| TrainError::Checkpoint {
-                    path: ckpt.display().to_string(),
-                    what: format!("optimizer state: {e:?}"),
-                })?;
+                let o = optim
+                    .into_bytes()
+                    .map_err(|e| TrainError::Checkpoint { path: ckpt.display().to_string(), what: format!("optimizer state: {e:?}") })?;
                 save_checkpoint(&ckpt, &model, &o, &progress, states.as_ref())?;
             }
         }
@@ -744,7 +747,13 @@ fn read_state(bytes: &[u8], dev: &Device) -> Option<Option<GraphState>> {
 
 /// A checkpoint is a folder: weights, optimizer state, lane states and `progress.json`. It is
 /// written as `<folder>.partial` and renamed into place, so it is whole or absent.
-fn save_checkpoint(dir: &Path, model: &IstarModel, optim: &[u8], progress: &Progress, states: Option<&GraphState>) -> Result<(), TrainError> {
+fn save_checkpoint(
+    dir: &Path,
+    model: &IstarModel,
+    optim: &[u8],
+    progress: &Progress,
+    states: Option<&GraphState>,
+) -> Result<(), TrainError> {
     let mut tmp = dir.as_os_str().to_owned();
     tmp.push(".partial");
     let tmp = PathBuf::from(tmp);
@@ -779,8 +788,7 @@ fn load_checkpoint(dir: &Path, dev: &Device, cfg: &TrainConfig, mcfg: &IstarConf
         return Err(bad("no checkpoint here (progress.json missing); train without --resume first".into()));
     }
     let read = |name: &str| std::fs::read(dir.join(name)).map_err(|e| bad(format!("{name}: {e}")));
-    let progress: Progress =
-        serde_json::from_slice(&read("progress.json")?).map_err(|e| bad(format!("progress.json: {e}")))?;
+    let progress: Progress = serde_json::from_slice(&read("progress.json")?).map_err(|e| bad(format!("progress.json: {e}")))?;
     let mut want = progress.config.clone();
     want.steps = cfg.steps;
     if want != *cfg {

@@ -6,9 +6,9 @@
 use crate::agent::ModelPolicy;
 use crate::prelude::*;
 use crate::robot::chunk::Action;
+use crate::robot::observation::Observation;
 use crate::sim::episode::{run_episode, Decision, Ended, EpisodeConfig, Policy, PolicyError};
 use crate::sim::expert::Relabeller;
-use crate::robot::observation::Observation;
 use crate::sim::score::StagedScore;
 use crate::sim::tasks::{Task, TaskSpec};
 use crate::sim::world::World;

@@ -43,7 +43,12 @@ impl VimaPolicy for Recorder {
 
 /// Runs `f` over `jobs` on `threads` workers, each with its own state from `init` (made once
 /// per worker, not per job); results in job order.
-fn parallel<J: Sync, S, R: Send>(jobs: &[J], threads: usize, init: &(dyn Fn() -> S + Sync), f: &(dyn Fn(&mut S, &J) -> R + Sync)) -> Vec<R> {
+fn parallel<J: Sync, S, R: Send>(
+    jobs: &[J],
+    threads: usize,
+    init: &(dyn Fn() -> S + Sync),
+    f: &(dyn Fn(&mut S, &J) -> R + Sync),
+) -> Vec<R> {
     let next = AtomicUsize::new(0);
     let out: Mutex<Vec<Option<R>>> = Mutex::new((0..jobs.len()).map(|_| None).collect());
     std::thread::scope(|s| {
@@ -296,9 +301,10 @@ impl TableConfig {
             .rows
             .iter()
             .map(|r| {
-                ROWS.iter().copied().find(|x| x.id == r).ok_or_else(|| {
-                    format!("unknown row '{r}' (known: {})", ROWS.iter().map(|x| x.id).collect::<Vec<_>>().join(", "))
-                })
+                ROWS.iter()
+                    .copied()
+                    .find(|x| x.id == r)
+                    .ok_or_else(|| format!("unknown row '{r}' (known: {})", ROWS.iter().map(|x| x.id).collect::<Vec<_>>().join(", ")))
             })
             .collect::<Result<_, _>>()?;
         if rows.is_empty() || self.levels.is_empty() || self.demos_per_task == 0 || self.eval_per_task == 0 {
@@ -580,7 +586,9 @@ pub fn markdown(rep: &TableReport, command: &str) -> String {
         }
         s.push_str(&format!(" {:.0} | {:.0} |\n", r.train_seconds, r.eval_seconds));
     }
-    s.push_str("\n## Side by side with the paper's Table 1 (success %, ours / paper)\n\n| Method | L1 | L2 | L3 | L4 |\n|---|---|---|---|---|\n");
+    s.push_str(
+        "\n## Side by side with the paper's Table 1 (success %, ours / paper)\n\n| Method | L1 | L2 | L3 | L4 |\n|---|---|---|---|---|\n",
+    );
     for r in &rep.rows {
         let Some((_, paper)) = PAPER_TABLE1.iter().find(|(id, _)| *id == r.id) else { continue };
         s.push_str(&format!("| {} |", r.label));
@@ -622,8 +630,13 @@ pub fn markdown(rep: &TableReport, command: &str) -> String {
         let read = r.read_back().map(|x| pct(&x)).unwrap_or_else(|| "n/a (no projector)".into());
         s.push_str(&format!(
             "| {} | {} | {:.2} ({:.2}) | {:.1}% | {:.1}% | {read} | {} |\n",
-            r.label, r.episodes.len(), prims as f64 / n, horizon as f64 / n,
-            100.0 * r.empty_grasps() as f64 / prims.max(1) as f64, 100.0 * some_stage as f64 / n, r.refused()
+            r.label,
+            r.episodes.len(),
+            prims as f64 / n,
+            horizon as f64 / n,
+            100.0 * r.empty_grasps() as f64 / prims.max(1) as f64,
+            100.0 * some_stage as f64 / n,
+            r.refused()
         ));
     }
     let enc = rep.rows.iter().find(|r| r.id == "istar");

@@ -187,11 +187,7 @@ pub struct VimaEpisode {
 }
 
 /// Runs one episode; `on_chunk` sees the world before every chunk of motion.
-pub fn run_vima_episode(
-    spec: &VimaSpec,
-    policy: &mut dyn VimaPolicy,
-    on_chunk: &mut dyn FnMut(&World),
-) -> Result<VimaEpisode, VimaError> {
+pub fn run_vima_episode(spec: &VimaSpec, policy: &mut dyn VimaPolicy, on_chunk: &mut dyn FnMut(&World)) -> Result<VimaEpisode, VimaError> {
     let task = VimaInstance::new(spec)?;
     let mut world = task.build()?;
     policy.reset(&task, &world);

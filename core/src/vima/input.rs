@@ -11,8 +11,8 @@ use crate::data::features::{proprio, ModelSize, PROPRIO_DIM};
 use crate::data::vocab::{PromptError, Vocab};
 use crate::model::{HeadKind, IstarConfig, Method, PromptToken, StepInput};
 use crate::prelude::*;
-use crate::sim::object::{Colour, ObjectDesc, ObjectId, Shape};
 use crate::robot::observation::{ObjectToken, Observation};
+use crate::sim::object::{Colour, ObjectDesc, ObjectId, Shape};
 use crate::vima::primitive::{PickPlace, TablePose};
 use crate::vima::prompt::{MultiPrompt, Part};
 use crate::vima::tasks::{Goal, VimaInstance, VimaTask, ANGLES, NOVEL_ADJECTIVES, NOVEL_NOUNS, POSE_TOLERANCE, YAW_TOLERANCE};
@@ -140,9 +140,7 @@ pub fn encode(vocab: &Vocab, prompt: &MultiPrompt, obs: &Observation) -> Result<
     let mut tokens = Vec::with_capacity(prompt.parts.len());
     for (i, part) in prompt.parts.iter().enumerate() {
         match part {
-            Part::Word(w) => {
-                tokens.push(PromptToken::Word(vocab.id(w).ok_or(PromptError::UnknownWord { word: w.clone(), position: i })?))
-            }
+            Part::Word(w) => tokens.push(PromptToken::Word(vocab.id(w).ok_or(PromptError::UnknownWord { word: w.clone(), position: i })?)),
             Part::Object(id) => tokens.push(PromptToken::Object(
                 slot_of(obs, *id).ok_or(PromptError::UnknownObject { phrase: format!("object {}", id.0), position: i })?,
             )),
@@ -209,7 +207,8 @@ pub fn primitive_bins(cfg: &IstarConfig, p: &PickPlace) -> Vec<u32> {
 /// The primitive at the centres of its bins (the inverse of [`primitive_bins`], up to a bin).
 pub fn primitive_of_bins(cfg: &IstarConfig, bins: &[u32]) -> Option<PickPlace> {
     let [px, py, pr, lx, ly, lr] = <[u32; 6]>::try_from(bins).ok()?;
-    let pick = TablePose { x: of_bin(px, X_BOUNDS, cfg.x_bins), y: of_bin(py, Y_BOUNDS, cfg.y_bins), yaw: of_bin(pr, (-PI, PI), cfg.rot_bins) };
+    let pick =
+        TablePose { x: of_bin(px, X_BOUNDS, cfg.x_bins), y: of_bin(py, Y_BOUNDS, cfg.y_bins), yaw: of_bin(pr, (-PI, PI), cfg.rot_bins) };
     let turn = of_bin(lr, (-PI, PI), cfg.rot_bins);
     let place = TablePose { x: of_bin(lx, X_BOUNDS, cfg.x_bins), y: of_bin(ly, Y_BOUNDS, cfg.y_bins), yaw: pick.yaw + turn };
     Some(PickPlace { pick, place })

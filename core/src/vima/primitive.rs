@@ -7,9 +7,9 @@
 //! contact), fingers closed, up, over the place pose while turning to its heading, down until
 //! the object is just above the surface under the place point, fingers open, up.
 use crate::robot::chunk::{interpolate_chunk, ActionChunk, Setpoint};
+use crate::robot::tool::GRIPPER_MAX_WIDTH;
 use crate::sim::expert::{follow, wp, Waypoint, CARRY_Z, CLOSED, FAST, SLOW};
 use crate::sim::object::ObjectId;
-use crate::robot::tool::GRIPPER_MAX_WIDTH;
 use crate::sim::world::{down_rotation, BodyKind, World};
 use crate::vima::objects::pregrasp_width;
 use alloc::collections::VecDeque;

@@ -705,7 +705,11 @@ fn sample(spec: &VimaSpec, rng: &mut ChaCha8Rng) -> Result<VimaInstance, Retry> 
             b.distractors(n, &|s, c| if shape_task { s != s0 } else { c != c0 })?;
             let (rs, rc) = b.draw(Role::Dragged, true, &|s, c| if shape_task { s == s0 } else { c == c0 })?;
             let look = ObjectDesc::new(rs, rc, Size::Medium);
-            let t = if shape_task { "put all objects with the same shape as {0} into {1}" } else { "put all objects with the same colour as {0} into {1}" };
+            let t = if shape_task {
+                "put all objects with the same shape as {0} into {1}"
+            } else {
+                "put all objects with the same colour as {0} into {1}"
+            };
             let p = MultiPrompt::from_template(t, &[Slot::Look(look), Slot::Object(base)]);
             (p, vec![stage(vec![into(first, base, 0, 2), into(second, base, 1, 2)])], 2)
         }
@@ -782,14 +786,8 @@ fn sample(spec: &VimaSpec, rng: &mut ChaCha8Rng) -> Result<VimaInstance, Retry> 
             (p, stages, k)
         }
     };
-    let scene = SceneSpec {
-        background: Background::Wood,
-        objects: b.objects,
-        container: None,
-        liquid_in: None,
-        drops: 0,
-        home: [0.22, 0.0, 0.22],
-    };
+    let scene =
+        SceneSpec { background: Background::Wood, objects: b.objects, container: None, liquid_in: None, drops: 0, home: [0.22, 0.0, 0.22] };
     // The first watched goal of each stage must not hold before that stage is due.
     let stages = stages
         .into_iter()

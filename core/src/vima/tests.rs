@@ -125,11 +125,11 @@ fn prompts_interleave_words_with_images() {
 
 mod input {
     use super::instance;
-    use crate::data::vocab::PromptError;
     use crate::data::features::ModelSize;
+    use crate::data::vocab::PromptError;
     use crate::model::{Method, PromptToken};
-    use crate::sim::object::ObjectId;
     use crate::robot::observation::Observation;
+    use crate::sim::object::ObjectId;
     use crate::vima::input::*;
     use crate::vima::levels::{episodes, Level, Split};
     use crate::vima::primitive::{PickPlace, TablePose};
@@ -177,7 +177,8 @@ mod input {
         let turn_of = |p: &PickPlace| p.place.yaw - p.pick.yaw;
         let wrapped = |a: f32| libm::remainderf(a, 2.0 * core::f32::consts::PI).abs();
         for _ in 0..500 {
-            let mut pose = || TablePose { x: rng.random_range(0.1..0.42), y: rng.random_range(-0.26..0.26), yaw: rng.random_range(-3.0..3.0) };
+            let mut pose =
+                || TablePose { x: rng.random_range(0.1..0.42), y: rng.random_range(-0.26..0.26), yaw: rng.random_range(-3.0..3.0) };
             let p = PickPlace { pick: pose(), place: pose() };
             let bins = primitive_bins(&cfg, &p);
             let q = primitive_of_bins(&cfg, &bins).unwrap();

@@ -98,10 +98,7 @@ fn parse_layouts(v: &[String]) -> Result<Vec<Layout>, String> {
 /// The models of `method` and `size` in the asked layouts, one per model that differs (`goal`
 /// has one whatever the layout).
 fn models_of(method: Method, size: ModelSize, seed: u64, layouts: &[Layout]) -> Result<Vec<IstarModel>, String> {
-    TrainConfig::layout_configs(method, size, layouts)
-        .iter()
-        .map(|cfg| bench::init(cfg, seed).map_err(|e| e.to_string()))
-        .collect()
+    TrainConfig::layout_configs(method, size, layouts).iter().map(|cfg| bench::init(cfg, seed).map_err(|e| e.to_string())).collect()
 }
 
 /// The layout of a model as the rows name it: `None` for the methods built one way.
@@ -199,7 +196,8 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
             // tokens (now) and over every slot with the empty ones masked (before), in turns.
             // (A policy above a shared trunk has no whole backbone to time alone.)
             if policy.model().policy.backbone.is_some() {
-                let (in_trim, in_pad) = (bench::backbone_input(policy.model(), &traj, 0)?, bench::backbone_input(policy.model(), &traj, usize::MAX)?);
+                let (in_trim, in_pad) =
+                    (bench::backbone_input(policy.model(), &traj, 0)?, bench::backbone_input(policy.model(), &traj, usize::MAX)?);
                 let (t, p) = bench::time_policy_backbone(policy.model(), &in_trim, &in_pad, a.warmup, a.queries);
                 trimmed[i].push(median(&t));
                 padded[i].push(median(&p));
@@ -278,7 +276,10 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
     let matmul = if a.no_train {
         None
     } else {
-        let (d, ff) = { let c = TrainConfig::new(Method::Goal, sizes[0], 0).model_config(); (c.d_model, c.d_ff) };
+        let (d, ff) = {
+            let c = TrainConfig::new(Method::Goal, sizes[0], 0).model_config();
+            (c.d_model, c.d_ff)
+        };
         let rows = a.train_batch * (goal_tokens + traj.observations[0].overhead.len() + 2);
         let mut out = Vec::new();
         for (k, n, what) in [(d, d, "attention projection"), (d, ff, "feed-forward up"), (ff, d, "feed-forward down")] {
@@ -396,12 +397,7 @@ fn print_table(doc: &Value) {
     println!("policy backbone at batch 1 (ms): over the scene's object tokens (now) vs every slot padded (before)");
     for r in rows.iter().filter(|r| !r["policy_backbone_object_tokens"].is_null()) {
         let p = &r["policy_backbone_object_tokens"];
-        println!(
-            "{:<17} {:>9.3} vs {:>9.3}",
-            row_label(r),
-            f(&p["scene_objects_ms"]),
-            f(&p["all_slots_padded_ms"])
-        );
+        println!("{:<17} {:>9.3} vs {:>9.3}", row_label(r), f(&p["scene_objects_ms"]), f(&p["all_slots_padded_ms"]));
     }
     if rows.iter().any(|r| !r["train_recipe_step"].is_null()) {
         println!();
@@ -422,9 +418,19 @@ fn print_table(doc: &Value) {
     }
     if let Some(mm) = doc["matmul"].as_array() {
         println!();
-        println!("matrix products of a training step (GFLOP/s): nn = X.W (forward), tn = Xt.G (weight gradient), nt = G.Wt (input gradient)");
+        println!(
+            "matrix products of a training step (GFLOP/s): nn = X.W (forward), tn = Xt.G (weight gradient), nt = G.Wt (input gradient)"
+        );
         for m in mm {
-            println!("{:<21} {:>5} x {:>4} x {:>4} {:>3} {:>8.1}", m["layer"].as_str().unwrap_or(""), m["m"], m["k"], m["n"], m["form"].as_str().unwrap_or(""), f(&m["gflops"]));
+            println!(
+                "{:<21} {:>5} x {:>4} x {:>4} {:>3} {:>8.1}",
+                m["layer"].as_str().unwrap_or(""),
+                m["m"],
+                m["k"],
+                m["n"],
+                m["form"].as_str().unwrap_or(""),
+                f(&m["gflops"])
+            );
         }
     }
     for t in doc["targets"].as_array().cloned().unwrap_or_default() {

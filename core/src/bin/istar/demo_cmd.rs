@@ -186,7 +186,10 @@ pub fn precompressed(file: &Path, accept_encoding: &str) -> Option<(PathBuf, &'s
 }
 
 fn respond(s: &mut TcpStream, status: &str, ctype: &str, extra: &[(&str, &str)], body: &[u8], head: bool) -> std::io::Result<()> {
-    let mut h = format!("HTTP/1.1 {status}\r\nContent-Type: {ctype}\r\nContent-Length: {}\r\nCache-Control: no-cache\r\nConnection: close\r\n", body.len());
+    let mut h = format!(
+        "HTTP/1.1 {status}\r\nContent-Type: {ctype}\r\nContent-Length: {}\r\nCache-Control: no-cache\r\nConnection: close\r\n",
+        body.len()
+    );
     for (k, v) in extra {
         h.push_str(&format!("{k}: {v}\r\n"));
     }
@@ -270,9 +273,13 @@ mod tests {
     fn oversized_request_heads_are_refused_and_silent_clients_dropped() {
         let long = format!("GET / HTTP/1.1\r\nX-Long: {}\r\n\r\n", "a".repeat(20_000));
         assert!(exchange(long.as_bytes(), Duration::from_secs(5)).starts_with("HTTP/1.1 431"));
-        let many: String = std::iter::once("GET / HTTP/1.1\r\n".to_string()).chain((0..200).map(|i| format!("X-{i}: 1\r\n"))).collect::<String>() + "\r\n";
+        let many: String =
+            std::iter::once("GET / HTTP/1.1\r\n".to_string()).chain((0..200).map(|i| format!("X-{i}: 1\r\n"))).collect::<String>() + "\r\n";
         assert!(exchange(many.as_bytes(), Duration::from_secs(5)).starts_with("HTTP/1.1 431"));
-        let hundred: String = std::iter::once("GET /no-such-file HTTP/1.1\r\n".to_string()).chain((0..100).map(|i| format!("X-{i}: 1\r\n"))).collect::<String>() + "\r\n";
+        let hundred: String = std::iter::once("GET /no-such-file HTTP/1.1\r\n".to_string())
+            .chain((0..100).map(|i| format!("X-{i}: 1\r\n")))
+            .collect::<String>()
+            + "\r\n";
         assert!(exchange(hundred.as_bytes(), Duration::from_secs(5)).starts_with("HTTP/1.1 404"), "100 header lines are allowed");
         // A request that never ends is dropped after the read timeout, without an answer.
         let t = Instant::now();

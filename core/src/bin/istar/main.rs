@@ -199,4 +199,3 @@ fn expert_episode(spec: &TaskSpec, on_chunk: &mut dyn FnMut(&World, Option<&Deci
     let mut policy = ExpertPolicy::new();
     run_episode(spec, &mut policy, &EpisodeConfig::default(), on_chunk).map_err(|e| e.to_string())
 }
-

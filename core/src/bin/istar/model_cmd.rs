@@ -26,7 +26,17 @@ pub fn info(json_out: bool) -> Result<(), String> {
                 if !json_out {
                     println!(
                         "{:<11} {:<6} {:<13} {:>6} {:>10} {:>10} {:>10} {:>10} {:>10} {:>10} {:>11}",
-                        method.name(), size.name(), layout, cfg.prompt_width(), c.prompt_encoder, c.pre_action, c.graph, c.projector, c.action_backbone, c.head, c.total
+                        method.name(),
+                        size.name(),
+                        layout,
+                        cfg.prompt_width(),
+                        c.prompt_encoder,
+                        c.pre_action,
+                        c.graph,
+                        c.projector,
+                        c.action_backbone,
+                        c.head,
+                        c.total
                     );
                 }
                 rows.push(json!({

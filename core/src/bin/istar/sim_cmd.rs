@@ -1,9 +1,9 @@
 //! `istar sim ...`: expert success table, pictures, simulator speed.
 use super::{expert_episode, BenchArgs, ExpertArgs, RenderArgs};
-use istar_core::render::{self, View};
 use istar_core::bench::{self as istar_bench, median};
-use istar_core::sim::world::PHYSICS_SUBSTEPS;
+use istar_core::render::{self, View};
 use istar_core::sim::tasks::Variant;
+use istar_core::sim::world::PHYSICS_SUBSTEPS;
 use istar_core::sim::World;
 use serde_json::json;
 use std::time::Instant;
@@ -40,7 +40,11 @@ pub fn expert(a: ExpertArgs) -> Result<(), String> {
                 a.episodes,
                 100.0 * rate,
                 if v.staged() { format!("   staged score {:>5.1}", score_sum as f64 / a.episodes as f64) } else { String::new() },
-                if failed_seeds.is_empty() { String::new() } else { format!("   failed seeds {:?}", &failed_seeds[..failed_seeds.len().min(10)]) }
+                if failed_seeds.is_empty() {
+                    String::new()
+                } else {
+                    format!("   failed seeds {:?}", &failed_seeds[..failed_seeds.len().min(10)])
+                }
             );
         }
         rows.push(json!({
@@ -77,11 +81,8 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
         if first.is_none() {
             first = Some(items.clone());
         }
-        let band = d
-            .and_then(|d| d.labels.as_ref())
-            .and_then(|l| l.first())
-            .map(|l| palette[l.index % palette.len()])
-            .unwrap_or([40, 40, 40]);
+        let band =
+            d.and_then(|d| d.labels.as_ref()).and_then(|l| l.first()).map(|l| palette[l.index % palette.len()]).unwrap_or([40, 40, 40]);
         frames.push(items);
         bands.push(band);
     })?;
@@ -150,9 +151,11 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
     } else {
         println!("machine: {machine}");
         println!("scene: pour-cup-to-container, {bodies} rigid bodies, expert pouring; 1 thread; median of {} runs", a.repeats);
-        println!("physics steps/s   {s:>10.0}   (dt = 4 ms, 2 per 125 Hz tick; closed loop incl. IK and expert: {:.0}x real time)", s / 250.0);
+        println!(
+            "physics steps/s   {s:>10.0}   (dt = 4 ms, 2 per 125 Hz tick; closed loop incl. IK and expert: {:.0}x real time)",
+            s / 250.0
+        );
         println!("expert episodes/s {e:>10.2}   (over all ten variants)");
     }
     Ok(())
 }
-

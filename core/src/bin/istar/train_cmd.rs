@@ -6,8 +6,8 @@ use istar_core::data::demos::{self, DemoConfig, Labeller, NoisyLabeller, Predica
 use istar_core::data::features::ModelSize;
 use istar_core::model::{weights, Method};
 use istar_core::sim::tasks::Variant;
-use istar_core::train::eval::{self, EvalConfig, EpisodeResult};
-use istar_core::train::{dagger, Layout, Trainer, TrainConfig, TrainSummary};
+use istar_core::train::eval::{self, EpisodeResult, EvalConfig};
+use istar_core::train::{dagger, Layout, TrainConfig, TrainSummary, Trainer};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -221,7 +221,9 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
     if a.demo_seed.saturating_add(most) > dagger::DAGGER_SEED_BASE {
         return Err(format!(
             "demonstration seeds {}..{} would reach DAgger's (from {}); training seeds stay below the validation seeds (from 500,000)",
-            a.demo_seed, a.demo_seed.saturating_add(most), dagger::DAGGER_SEED_BASE
+            a.demo_seed,
+            a.demo_seed.saturating_add(most),
+            dagger::DAGGER_SEED_BASE
         ));
     }
     if a.dagger > 30 || a.dagger_episodes as u64 > dagger::ROUND_SEEDS {
@@ -280,7 +282,10 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
     let cached: Option<CachedDemos> = if a.fresh_demos {
         None
     } else {
-        std::fs::read(&cache).ok().and_then(|b| serde_json::from_slice::<CachedDemos>(&b).ok()).filter(|c| c.format == DEMO_FORMAT && c.config == serde_json::to_value(&dcfg).expect("serialises"))
+        std::fs::read(&cache)
+            .ok()
+            .and_then(|b| serde_json::from_slice::<CachedDemos>(&b).ok())
+            .filter(|c| c.format == DEMO_FORMAT && c.config == serde_json::to_value(&dcfg).expect("serialises"))
     };
     let from_cache = cached.is_some();
     let (demos, failed) = match cached {
@@ -337,12 +342,12 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
             let trainer = Trainer::new(c.clone(), &run_data, &dir).map_err(|e| e.to_string())?;
             if !past {
                 summary = Some(
-                trainer
-                    .run_until(resume, Some(until), &mut |rec| {
-                        pb.set_position(rec.step as u64);
-                        pb.set_message(format!("L1 {:.3}", rec.action));
-                    })
-                    .map_err(|e| e.to_string())?,
+                    trainer
+                        .run_until(resume, Some(until), &mut |rec| {
+                            pb.set_position(rec.step as u64);
+                            pb.set_message(format!("L1 {:.3}", rec.action));
+                        })
+                        .map_err(|e| e.to_string())?,
                 );
             }
             if r == stops.len() {
@@ -379,18 +384,30 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
     let total_s = t0.elapsed().as_secs_f64();
     if a.json {
         let runs: Vec<_> = summaries.iter().map(|(s, wall, rounds)| json!({ "summary": s, "wall_s": wall, "dagger": rounds })).collect();
-        println!("{}", json!({
-            "command": "train", "demos": data.report, "demo_seconds": demo_s, "demos_from_cache": from_cache, "no_motion_l1": baseline, "runs": runs, "total_seconds": total_s
-        }));
+        println!(
+            "{}",
+            json!({
+                "command": "train", "demos": data.report, "demo_seconds": demo_s, "demos_from_cache": from_cache, "no_motion_l1": baseline, "runs": runs, "total_seconds": total_s
+            })
+        );
     } else {
-        println!("{:<11} {:>7} {:>10} {:>10} {:>10} {:>9} {:>9}  weights", "method", "steps", "L1", "structure", "subprompt", "params", "time (s)");
+        println!(
+            "{:<11} {:>7} {:>10} {:>10} {:>10} {:>9} {:>9}  weights",
+            "method", "steps", "L1", "structure", "subprompt", "params", "time (s)"
+        );
         for (s, wall, _) in &summaries {
             let r = s.final_record.as_ref();
             let f = |v: Option<f64>| v.map(|x| format!("{x:.4}")).unwrap_or_else(|| "-".into());
             println!(
                 "{:<11} {:>7} {:>10} {:>10} {:>10} {:>9} {:>9.0}  {}",
-                s.config.method.name(), s.steps, f(r.map(|r| r.action)), f(r.and_then(|r| r.structure)),
-                f(r.and_then(|r| r.subprompt)), s.params, wall, s.weights
+                s.config.method.name(),
+                s.steps,
+                f(r.map(|r| r.action)),
+                f(r.and_then(|r| r.structure)),
+                f(r.and_then(|r| r.subprompt)),
+                s.params,
+                wall,
+                s.weights
             );
         }
         println!("total {total_s:.0} s (demonstrations {demo_s:.0} s)");
@@ -513,7 +530,13 @@ pub fn trace(a: TraceArgs) -> Result<(), String> {
 }
 
 pub fn evaluate(a: EvalArgs) -> Result<(), String> {
-    let mut cfg = EvalConfig { episodes: a.episodes, seed_base: a.seed, execute: a.execute, oracle_subprompt: a.oracle_subprompt, ..EvalConfig::default() };
+    let mut cfg = EvalConfig {
+        episodes: a.episodes,
+        seed_base: a.seed,
+        execute: a.execute,
+        oracle_subprompt: a.oracle_subprompt,
+        ..EvalConfig::default()
+    };
     if a.episodes == 0 {
         return Err("--episodes must be at least 1".into());
     }
@@ -566,7 +589,10 @@ pub fn evaluate(a: EvalArgs) -> Result<(), String> {
     let seconds = t0.elapsed().as_secs_f64();
     let reports: Vec<_> = rows
         .iter()
-        .map(|(name, m, _, runs)| eval::MethodReport { label: name.clone(), ..eval::report(*m, &(0..runs.len() as u64).collect::<Vec<_>>(), runs) })
+        .map(|(name, m, _, runs)| eval::MethodReport {
+            label: name.clone(),
+            ..eval::report(*m, &(0..runs.len() as u64).collect::<Vec<_>>(), runs)
+        })
         .collect();
     let command = a.command.clone().unwrap_or_else(|| std::env::args().collect::<Vec<_>>().join(" "));
     let md = eval::markdown(&reports, &cfg, &command, &notes);

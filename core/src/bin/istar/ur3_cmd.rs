@@ -1,7 +1,7 @@
 //! `istar ur3 ...`: serve a virtual UR3, run a policy on an RTDE host, time the control loop.
 use super::TaskArgs;
-use clap::{Args, Subcommand};
 use burn::tensor::Device;
+use clap::{Args, Subcommand};
 use istar_core::agent::ModelPolicy;
 use istar_core::robot::chunk::ActionChunk;
 use istar_core::rtde::session::{self, ChunkPolicy, PromptedModel, ReplayPolicy, RunReport, SessionConfig, TcpCamera};
@@ -159,7 +159,12 @@ fn serve(a: ServeArgs) -> Result<(), String> {
         let s = robot.status();
         if s.program != last {
             if !a.json {
-                println!("cycle {}: program {:?}{}", s.cycle, s.program, s.stop_reason.as_deref().map(|r| format!(" ({r})")).unwrap_or_default());
+                println!(
+                    "cycle {}: program {:?}{}",
+                    s.cycle,
+                    s.program,
+                    s.stop_reason.as_deref().map(|r| format!(" ({r})")).unwrap_or_default()
+                );
             }
             last = s.program;
         }
@@ -183,7 +188,8 @@ fn expert_chunks(spec: &TaskSpec) -> Result<Vec<ActionChunk>, String> {
 
 fn task_of_camera(cam: &mut TcpCamera) -> Result<TaskSpec, String> {
     let v: serde_json::Value = serde_json::from_str(&cam.request("task")?).map_err(|e| format!("camera task: {e}"))?;
-    serde_json::from_value(v["spec"].clone()).map_err(|e| format!("camera task has no task spec ({e}): a real robot's camera cannot give the expert's task"))
+    serde_json::from_value(v["spec"].clone())
+        .map_err(|e| format!("camera task has no task spec ({e}): a real robot's camera cannot give the expert's task"))
 }
 
 fn policy_for(a: &RunArgs, cam: &mut TcpCamera) -> Result<Box<dyn ChunkPolicy>, String> {
@@ -255,7 +261,13 @@ fn bench(a: BenchArgs) -> Result<(), String> {
     let mut rows = Vec::new();
     for hz in [125.0, 500.0] {
         let any = SocketAddr::from(([127, 0, 0, 1], 0));
-        let cfg = VirtualConfig { rtde_addr: any, camera_addr: any, control_hz: hz, watchdog_cycles: a.watchdog_cycles, ..VirtualConfig::new(spec.clone()) };
+        let cfg = VirtualConfig {
+            rtde_addr: any,
+            camera_addr: any,
+            control_hz: hz,
+            watchdog_cycles: a.watchdog_cycles,
+            ..VirtualConfig::new(spec.clone())
+        };
         let robot = VirtualUr3::start(cfg).map_err(|e| e.to_string())?;
         let mut cam = TcpCamera::connect(robot.camera_addr(), Duration::from_secs(2))?;
         let take: Vec<ActionChunk> = chunks.iter().take(a.chunks).cloned().collect();
@@ -292,20 +304,38 @@ fn bench(a: BenchArgs) -> Result<(), String> {
     let policy_name = if a.weights.is_some() { "model" } else { "expert-replay" };
     let machine = istar_core::bench::machine();
     if a.json {
-        println!("{}", json!({ "command": "ur3 bench", "machine": machine, "watchdog_cycles": a.watchdog_cycles, "policy": policy_name, "weights": a.weights.as_ref().map(|w| w.display().to_string()), "variant": variant.name(), "seed": a.seed, "rates": rows }));
+        println!(
+            "{}",
+            json!({ "command": "ur3 bench", "machine": machine, "watchdog_cycles": a.watchdog_cycles, "policy": policy_name, "weights": a.weights.as_ref().map(|w| w.display().to_string()), "variant": variant.name(), "seed": a.seed, "rates": rows })
+        );
         return Ok(());
     }
     println!("machine: {machine}; virtual UR3 in real time on loopback, policy {policy_name} ({} seed {})", variant.name(), a.seed);
-    println!("{:>6} {:>7} | {:>22} | {:>22} | {:>22} | {:>6} {:>6}", "rate", "cycles", "cycle time ms p50/p99/max", "loop work ms p50/p99/max", "policy ms p50/p99/max", "holds", "missed");
-    let ms = |v: &serde_json::Value| format!("{:.3}/{:.3}/{:.3}", v["p50"].as_f64().unwrap_or(0.0) * 1e3, v["p99"].as_f64().unwrap_or(0.0) * 1e3, v["max"].as_f64().unwrap_or(0.0) * 1e3);
+    println!(
+        "{:>6} {:>7} | {:>22} | {:>22} | {:>22} | {:>6} {:>6}",
+        "rate", "cycles", "cycle time ms p50/p99/max", "loop work ms p50/p99/max", "policy ms p50/p99/max", "holds", "missed"
+    );
+    let ms = |v: &serde_json::Value| {
+        format!(
+            "{:.3}/{:.3}/{:.3}",
+            v["p50"].as_f64().unwrap_or(0.0) * 1e3,
+            v["p99"].as_f64().unwrap_or(0.0) * 1e3,
+            v["max"].as_f64().unwrap_or(0.0) * 1e3
+        )
+    };
     for r in &rows {
         if let Some(s) = r["stop"].as_str() {
             println!("{:>4}Hz run stopped early: {s}", r["control_hz"]);
         }
         println!(
             "{:>4}Hz {:>7} | {:>22} | {:>22} | {:>22} | {:>6.1} {:>6}",
-            r["control_hz"], r["cycles"], ms(&r["cycle_time_s"]), ms(&r["loop_work_s"]), ms(&r["policy_latency_s"]),
-            r["hold_cycles_per_query"].as_f64().unwrap_or(0.0), r["controller_missed_cycles"]
+            r["control_hz"],
+            r["cycles"],
+            ms(&r["cycle_time_s"]),
+            ms(&r["loop_work_s"]),
+            ms(&r["policy_latency_s"]),
+            r["hold_cycles_per_query"].as_f64().unwrap_or(0.0),
+            r["controller_missed_cycles"]
         );
     }
     Ok(())

@@ -165,7 +165,11 @@ fn threads(t: Option<usize>) -> usize {
 
 fn table(a: VimaTableArgs) -> Result<(), String> {
     let cfg = TableConfig {
-        rows: if a.rows.is_empty() { ROWS.iter().map(|r| r.id.to_string()).collect() } else { a.rows.iter().map(|r| r.trim().to_string()).collect() },
+        rows: if a.rows.is_empty() {
+            ROWS.iter().map(|r| r.id.to_string()).collect()
+        } else {
+            a.rows.iter().map(|r| r.trim().to_string()).collect()
+        },
         tasks: if a.tasks.is_empty() { VimaTask::SEEN.to_vec() } else { parse_tasks(&a.tasks)? },
         demos_per_task: a.demos,
         eval_per_task: a.eval_episodes,
@@ -199,7 +203,8 @@ fn table(a: VimaTableArgs) -> Result<(), String> {
     if let Some(p) = &a.report {
         std::fs::write(p, &md).map_err(|e| format!("cannot write {}: {e}", p.display()))?;
         let j = p.with_extension("json");
-        std::fs::write(&j, serde_json::to_vec_pretty(&report.summary()).expect("serialises")).map_err(|e| format!("cannot write {}: {e}", j.display()))?;
+        std::fs::write(&j, serde_json::to_vec_pretty(&report.summary()).expect("serialises"))
+            .map_err(|e| format!("cannot write {}: {e}", j.display()))?;
     }
     if a.json {
         println!("{}", report.summary());
@@ -244,7 +249,10 @@ fn eval(a: VimaEvalArgs) -> Result<(), String> {
             .iter()
             .map(|(t, l, k, n)| json!({ "task": t.name(), "level": l.name(), "successes": k, "episodes": n, "success_rate": *k as f64 / *n as f64 }))
             .collect();
-        println!("{}", json!({ "command": "vima eval", "weights": a.weights.display().to_string(), "rows": rows, "episodes": results, "seconds": secs }));
+        println!(
+            "{}",
+            json!({ "command": "vima eval", "weights": a.weights.display().to_string(), "rows": rows, "episodes": results, "seconds": secs })
+        );
         return Ok(());
     }
     println!("{:<28} {:>5} {:>10}", "task", "level", "success");
@@ -276,7 +284,16 @@ fn episode(a: VimaEpisodeArgs) -> Result<(), String> {
         let f = ep.final_poses[i];
         println!(
             "  object {i}: {} {} {:?}  start ({:.3}, {:.3}, {:.0}°)  end ({:.3}, {:.3}, z {:.3}, {:.0}°)",
-            d.colour, d.shape, d.size, p.x, p.y, p.yaw.to_degrees(), f[0], f[1], f[2], f[3].to_degrees()
+            d.colour,
+            d.shape,
+            d.size,
+            p.x,
+            p.y,
+            p.yaw.to_degrees(),
+            f[0],
+            f[1],
+            f[2],
+            f[3].to_degrees()
         );
     }
     for (k, s) in inst.stages.iter().enumerate() {
@@ -286,10 +303,24 @@ fn episode(a: VimaEpisodeArgs) -> Result<(), String> {
         let (p, q) = (s.primitive.pick, s.primitive.place);
         println!(
             "  step {k}: pick ({:.3}, {:.3}, {:.0}°) place ({:.3}, {:.3}, {:.0}°) picked {:?} stages reached {}",
-            p.x, p.y, p.yaw.to_degrees(), q.x, q.y, q.yaw.to_degrees(), s.picked, s.reached
+            p.x,
+            p.y,
+            p.yaw.to_degrees(),
+            q.x,
+            q.y,
+            q.yaw.to_degrees(),
+            s.picked,
+            s.reached
         );
     }
-    println!("success: {}  primitives {}/{}  ik failures {}  violated {}", ep.success, ep.steps.len(), ep.horizon, ep.ik_failures, ep.progress.violated);
+    println!(
+        "success: {}  primitives {}/{}  ik failures {}  violated {}",
+        ep.success,
+        ep.steps.len(),
+        ep.horizon,
+        ep.ik_failures,
+        ep.progress.violated
+    );
     Ok(())
 }
 
