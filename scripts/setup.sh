@@ -19,6 +19,11 @@ command -v cc >/dev/null || apt_install build-essential
 pkg-config --exists fontconfig 2>/dev/null || apt_install pkg-config libfontconfig1-dev
 [ -n "$(fc-list 2>/dev/null | head -1)" ] || apt_install fontconfig fonts-dejavu-core
 
+# rustfmt and clippy: the test command checks formatting and lints before the tests.
+for c in rustfmt clippy; do
+  rustup component list --installed | grep -q "^$c" || rustup component add "$c"
+done
+
 # The bare no_std target the test suite builds `istar-core` for.
 if ! rustup target list --installed | grep -qx thumbv7em-none-eabihf; then
   rustup target add thumbv7em-none-eabihf

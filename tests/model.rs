@@ -1,5 +1,7 @@
 //! The model on the simulator's own data: demonstrations from the scripted expert,
 //! encoded with the suite's vocabulary and features; weight files.
+// burn slices take one range per dimension: `[i..i + 1]` slices the batch dimension.
+#![allow(clippy::single_range_in_vec_init)]
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::Device;
 use istar_core::data::features::{chunk_target, encode, suite_config, ModelSize, MAX_OBJECTS, OBJ_FEAT_DIM, PROPRIO_DIM};

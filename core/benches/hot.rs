@@ -37,7 +37,7 @@ fn policy_query(c: &mut Criterion) {
         let mut i = 0usize;
         g.bench_function(method.name(), |b| {
             b.iter(|| {
-                if i > 0 && i % n == 0 {
+                if i > 0 && i.is_multiple_of(n) {
                     policy.begin_task(&traj.task, &traj.start).expect("prompt");
                 }
                 let out = policy.next(black_box(&traj.observations[i % n])).expect("query");

@@ -290,8 +290,8 @@ impl Policy for DriftingExpert {
             .iter()
             .map(|a| {
                 let mut a = *a;
-                for i in 0..3 {
-                    a.dpos[i] += drift[i] / n;
+                for (p, d) in a.dpos.iter_mut().zip(drift) {
+                    *p += d / n;
                 }
                 a
             })
@@ -575,8 +575,8 @@ pub fn label_phases(demos: &[Demo], labeller: &mut dyn Labeller, votes: usize, p
                 }
             }
             seg_label.push(v.label);
-            for q in seg.start..seg.end.min(n) {
-                seg_of[q] = si;
+            for s in seg_of.iter_mut().take(seg.end.min(n)).skip(seg.start) {
+                *s = si;
             }
         }
         let events = gripper_events(demo);

@@ -118,6 +118,7 @@ impl Stage {
 
 /// The action head's prediction.
 #[derive(Clone, Debug)]
+#[allow(clippy::large_enum_variant)] // one per query; a tensor handle, not its data
 pub enum ActionPrediction {
     /// `[B, K, A]` continuous action chunk.
     Chunk(Tensor<3>),

@@ -58,6 +58,11 @@ impl SubpromptProjector {
         self.queries.dims()[0]
     }
 
+    /// Whether the subprompt has no tokens (never, for a configuration that validates).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
     /// Projects `memory [B, N, d]` (graph output or raw concepts; `memory_pad [B, N]`) to
     /// subprompt embeddings `[B, S, d]`. For `EncDec`, `teacher [B, S, d]` (target embeddings)
     /// enables teacher forcing; without it the S tokens are generated one by one.

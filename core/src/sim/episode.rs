@@ -392,9 +392,9 @@ impl Runner {
     }
 
     /// The episode's record, once done (without copying what it ran); the runner back before.
-    pub fn into_episode(self) -> Result<Episode, Runner> {
+    pub fn into_episode(self) -> Result<Episode, Box<Runner>> {
         if self.phase != Phase::Done {
-            return Err(self);
+            return Err(Box::new(self));
         }
         Ok(self.record())
     }

@@ -121,7 +121,7 @@ impl MetricsLog {
     /// The last record of the log in `dir`, read without touching the file.
     pub fn read_last(dir: &Path) -> Option<Record> {
         let text = std::fs::read_to_string(dir.join(METRICS_FILE)).ok()?;
-        text.lines().filter_map(|l| serde_json::from_str(l).ok()).last()
+        text.lines().filter_map(|l| serde_json::from_str(l).ok()).next_back()
     }
 
     fn rewrite(&mut self) -> Result<(), TrainError> {
@@ -166,11 +166,14 @@ impl MetricsLog {
     }
 }
 
+/// One curve of [`plot_losses`]: its name, colour and the value it reads from a record.
+type Series = (&'static str, RGBColor, fn(&Record) -> Option<f64>);
+
 /// Loss curves (log scale) of a run.
 pub fn plot_losses(path: &Path, records: &[Record]) -> Result<(), String> {
     let root = SVGBackend::new(path, (800, 480)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| e.to_string())?;
-    let series: [(&str, RGBColor, fn(&Record) -> Option<f64>); 4] = [
+    let series: [Series; 4] = [
         ("total", BLACK, |r| Some(r.total)),
         ("action (L1)", RGBColor(45, 98, 214), |r| Some(r.action)),
         ("structure (eq. 7)", RGBColor(214, 48, 49), |r| r.structure),

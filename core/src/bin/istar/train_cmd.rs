@@ -565,7 +565,9 @@ pub fn evaluate(a: EvalArgs) -> Result<(), String> {
         }
     }
     // Rows: one per label (the method's name where none is given), its files as seeds.
-    let mut rows: Vec<(String, Method, Vec<String>, Vec<Vec<EpisodeResult>>)> = Vec::new();
+    // A report row: its label, method, weight files and their episodes per variant.
+    type Row = (String, Method, Vec<String>, Vec<Vec<EpisodeResult>>);
+    let mut rows: Vec<Row> = Vec::new();
     let t0 = Instant::now();
     for (path, bytes, method, label) in &files {
         let name = label.clone().unwrap_or_else(|| method.name().to_string());

@@ -340,7 +340,9 @@ fn expert(a: VimaExpertArgs) -> Result<(), String> {
     };
     let start = Instant::now();
     let mut rows = Vec::new();
-    let mut table: Vec<(VimaTask, Vec<Option<(usize, usize)>>)> = Vec::new();
+    // Per task, the (successes, episodes) of each level it is played at.
+    type Counts = Vec<Option<(usize, usize)>>;
+    let mut table: Vec<(VimaTask, Counts)> = Vec::new();
     for &task in &tasks {
         let mut cells = Vec::new();
         for &split in &splits {
