@@ -356,7 +356,7 @@ fn pour_needs_most_of_the_liquid_in_the_target() {
     let target = task.target.unwrap();
     assert!(istar_core::sim::predicates::liquid_fraction(&w, target) < 0.01);
     assert!(istar_core::sim::predicates::liquid_fraction(&w, task.object.unwrap()) > 0.95);
-    assert!(w.drops.len() >= 30);
+    assert!(w.drops().len() >= 30);
 }
 
 /// A pour is a success exactly while at least 80% of the liquid is in the target and at most
@@ -386,7 +386,7 @@ fn a_pour_succeeds_exactly_when_most_of_the_liquid_left_the_cup_for_the_target()
                 run.task().success(w),
                 into >= 0.8 && left <= 0.2,
                 "{variant} tick {}: {into} in the target, {left} in the cup",
-                w.tick
+                w.tick()
             );
             partial += usize::from(into > 0.2 && into < 0.8);
         }
@@ -427,7 +427,7 @@ fn putting_the_full_cup_into_the_container_is_not_pouring() {
     let mut expert = Expert::new(&place, &world);
     for _ in 0..40 {
         let Some((chunk, _)) = expert.act(&world) else { break };
-        for sp in interpolate_chunk(&world.commanded, world.gripper.command, &chunk) {
+        for sp in interpolate_chunk(&world.commanded(), world.gripper().command, &chunk) {
             world.control_tick(&sp);
         }
     }

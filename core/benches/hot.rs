@@ -121,7 +121,7 @@ fn physics_tick(c: &mut Criterion) {
     let mut spec = TaskSpec::new(Variant::PourCupToContainer, 0);
     spec.distractors = Some(2);
     let mut world = Task::new(&spec).and_then(|t| t.build()).expect("scene");
-    let hold = Setpoint { pose: world.commanded, gripper: world.gripper.command };
+    let hold = Setpoint { pose: world.commanded(), gripper: world.gripper().command };
     c.bench_function("control_tick_fullest_scene", |b| b.iter(|| world.control_tick(black_box(&hold))));
 }
 

@@ -489,7 +489,7 @@ pub fn sim_speed(pour_episodes: u64, episodes: u64) -> Result<SimSpeed, String> 
     }
     let eps = episodes as f64 / t.elapsed().as_secs_f64();
     let task = Task::new(&fullest(0)).map_err(|e| e.to_string())?;
-    let rigid_bodies = task.build().map_err(|e| e.to_string())?.phys.bodies.len();
+    let rigid_bodies = task.build().map_err(|e| e.to_string())?.phys().bodies.len();
     Ok(SimSpeed {
         physics_steps_per_s: (ticks as usize * PHYSICS_SUBSTEPS) as f64 / secs.max(1e-9),
         expert_episodes_per_s: eps,

@@ -239,8 +239,8 @@ impl Inner {
             stages: score.stages,
             score: score.total(),
             chunks: run.queries().len(),
-            ticks: run.world().tick,
-            ik_failures: run.world().arm.ik_failures,
+            ticks: run.world().tick(),
+            ik_failures: run.world().arm().ik_failures,
             redundant_opens: run.monitor().redundant_opens,
             lid_opened: run.monitor().lid_opened,
             timeline: self.timeline.clone(),
@@ -318,7 +318,7 @@ async fn query(inner: Rc<RefCell<Inner>>) -> Result<QueryReport, String> {
         }
         let Some(obs) = me.run.next_query() else {
             // The horizon is spent: the episode settles.
-            let (query, tick) = (me.run.queries().len(), me.run.world().tick);
+            let (query, tick) = (me.run.queries().len(), me.run.world().tick());
             me.update_summary();
             return Ok(QueryReport { query, tick, latency_ms: 0.0, insight: None, label: None, ended: true, actions: Vec::new() });
         };

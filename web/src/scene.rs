@@ -42,7 +42,7 @@ pub struct SceneInfo {
 /// The colliders the page draws, in a fixed order for the whole episode.
 pub fn drawn_colliders(w: &World) -> Vec<ColliderHandle> {
     let mut out: Vec<ColliderHandle> = w
-        .phys
+        .phys()
         .colliders
         .iter()
         .filter(|(_, c)| c.parent().is_some_and(|p| w.body_kind(p) != BodyKind::Table))
@@ -60,7 +60,7 @@ pub fn scene_info(w: &World, colliders: &[ColliderHandle]) -> SceneInfo {
     let parts = colliders
         .iter()
         .map(|h| {
-            let c = &w.phys.colliders[*h];
+            let c = &w.phys().colliders[*h];
             let kind = w.body_kind(c.parent().expect("drawn colliders have a body"));
             let (rgb, role, name) = match kind {
                 BodyKind::Object(id) => {
@@ -82,7 +82,7 @@ pub fn scene_info(w: &World, colliders: &[ColliderHandle]) -> SceneInfo {
             Part { shape, rgb, role, name }
         })
         .collect();
-    SceneInfo { parts, table_rgb: w.background.table_rgb(), arm_rgb: ARM_RGB, arm_radius: 0.022 }
+    SceneInfo { parts, table_rgb: w.background().table_rgb(), arm_rgb: ARM_RGB, arm_radius: 0.022 }
 }
 
 /// The moving state of the scene at one control tick.
@@ -106,33 +106,33 @@ pub struct Frame {
 pub fn frame(w: &World, colliders: &[ColliderHandle]) -> Frame {
     let mut poses = Vec::with_capacity(colliders.len() * 7);
     for h in colliders {
-        let iso = to_iso(w.phys.colliders[*h].position()).cast::<f32>();
+        let iso = to_iso(w.phys().colliders[*h].position()).cast::<f32>();
         let t = iso.translation.vector;
         let q = iso.rotation.coords;
         poses.extend_from_slice(&[t.x, t.y, t.z, q.x, q.y, q.z, q.w]);
     }
-    let frames = w.arm.kin.link_frames(&w.arm.joints);
+    let frames = w.arm().kin.link_frames(&w.arm().joints);
     let mut arm: Vec<f32> = Vec::with_capacity(24);
     for f in frames.iter() {
         let p = f.translation.vector.cast::<f32>();
         arm.extend_from_slice(&[p.x, p.y, p.z]);
     }
     // The arm ends on top of the gripper's palm.
-    if let Some(palm) = w.phys.colliders.get(w.gripper.palm) {
+    if let Some(palm) = w.phys().colliders.get(w.gripper().palm) {
         let iso = to_iso(palm.position()).cast::<f32>();
         let half = palm.shape().as_cuboid().map(|c| c.half_extents.z).unwrap_or(0.0);
         // The palm frame is the tool frame (z along the tool, pointing away from the flange).
         let top = iso * na::Point3::new(0.0, 0.0, -half);
         arm.extend_from_slice(&[top.x, top.y, top.z]);
     }
-    let q = w.arm.joints;
+    let q = w.arm().joints;
     Frame {
-        tick: w.tick,
+        tick: w.tick(),
         poses,
         arm,
         joints: [q[0] as f32, q[1] as f32, q[2] as f32, q[3] as f32, q[4] as f32, q[5] as f32],
-        gripper_width: w.gripper.width,
-        gripper_command: w.gripper.command,
+        gripper_width: w.gripper().width,
+        gripper_command: w.gripper().command,
         lid_angle: w.lid_angle(),
     }
 }

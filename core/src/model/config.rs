@@ -367,3 +367,61 @@ impl IstarConfig {
         Ok(())
     }
 }
+
+/// How the methods with a subprompt projector are built: the backbone layout and the width of
+/// the prompt space. `goal`, `subs` and `stacked` are built one way whatever the layout.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Layout {
+    /// What `istar train` builds and `weights/` ships: a shared trunk and a prompt space of half
+    /// the backbone's width, in which the concept graph and the projector run.
+    Shared,
+    /// A shared trunk with the prompt space at the backbone's width (the layout shipped before).
+    SharedWide,
+    /// Two whole backbone instances, the prompt space at the backbone's width (the first
+    /// layout, and the VIMA-style table's).
+    Separate,
+}
+
+impl Layout {
+    pub const ALL: [Layout; 3] = [Layout::Shared, Layout::SharedWide, Layout::Separate];
+
+    /// The name that `istar train --layout` and `istar bench --layouts` take.
+    pub fn name(self) -> &'static str {
+        match self {
+            Layout::Shared => "shared",
+            Layout::SharedWide => "shared-wide",
+            Layout::Separate => "separate",
+        }
+    }
+
+    /// The training switches of this layout: whether the projector's methods share the
+    /// policy's trunk (`TrainConfig::shared_trunk`) and embed prompts in the narrow space
+    /// (`TrainConfig::narrow_prompt`).
+    pub fn switches(self) -> (bool, bool) {
+        match self {
+            Layout::Shared => (true, true),
+            Layout::SharedWide => (true, false),
+            Layout::Separate => (false, false),
+        }
+    }
+
+    /// The layout of a built model's configuration (two instances read as `Separate` at any
+    /// prompt width).
+    pub fn of(cfg: &IstarConfig) -> Layout {
+        match (cfg.shared_layers > 0, cfg.lifts_prompt()) {
+            (true, true) => Layout::Shared,
+            (true, false) => Layout::SharedWide,
+            (false, _) => Layout::Separate,
+        }
+    }
+}
+
+impl core::str::FromStr for Layout {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Layout::ALL.into_iter().find(|l| l.name() == s.trim()).ok_or_else(|| {
+            let known: Vec<&str> = Layout::ALL.iter().map(|l| l.name()).collect();
+            format!("unknown layout '{}' (known: {})", s.trim(), known.join(", "))
+        })
+    }
+}

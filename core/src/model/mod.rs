@@ -23,7 +23,7 @@ pub mod weights;
 mod tests;
 
 pub use config::Method;
-pub use config::{HeadKind, IstarConfig, ProjectorKind};
+pub use config::{HeadKind, IstarConfig, Layout, ProjectorKind};
 pub use encoder::{Backbone, PromptEncoder};
 pub use graph::{ConceptGraph, GraphOutput, GruCell, MultiHeadAttention};
 pub use loss::{ActionTarget, Losses, StepTarget};

@@ -225,7 +225,7 @@ impl VirtualUr3 {
         let task = Task::new(&cfg.task).map_err(|e| StartError::Task(e.to_string()))?;
         let world = task.build().map_err(|e| StartError::Task(e.to_string()))?;
         let prompt = task.prompt.text(&world);
-        let q = world.arm.joints;
+        let q = world.arm().joints;
         let limits = SafetyLimits::ur3(TOOL_LENGTH, cfg.control_hz);
         let program = Program {
             state: ProgramState::Idle,
@@ -235,8 +235,8 @@ impl VirtualUr3 {
             stale: 0,
             last_kick_cycle: None,
             target: q,
-            gripper: world.gripper.command,
-            safety: SafetyLayer::new(world.arm.kin.clone(), limits, Some(q)),
+            gripper: world.gripper().command,
+            safety: SafetyLayer::new(world.arm().kin.clone(), limits, Some(q)),
             accepted_cycle: 0,
         };
         let rtde = TcpListener::bind(cfg.rtde_addr).map_err(|e| StartError::Bind(format!("{}: {e}", cfg.rtde_addr)))?;
@@ -335,12 +335,12 @@ fn status(sim: &Sim) -> RobotStatus {
     p.sort_by(|a, b| a.total_cmp(b));
     RobotStatus {
         cycle: sim.cycle,
-        tick: sim.world.tick,
+        tick: sim.world.tick(),
         program: sim.program.state,
         stop_reason: sim.program.reason.clone(),
         stop_cycle: sim.program.stop_cycle,
         last_kick_cycle: sim.program.last_kick_cycle,
-        joints: sim.world.arm.joints,
+        joints: sim.world.arm().joints,
         targets_executed: sim.targets_executed,
         missed_cycles: sim.missed_cycles,
         refused_packets: sim.refused_packets,
@@ -373,9 +373,9 @@ fn control_loop(shared: &Shared) {
             if sim.cycle.is_multiple_of(ticks_per_world_step) {
                 let (target, gripper) = match sim.program.state {
                     ProgramState::Servo => (sim.program.target, sim.program.gripper),
-                    _ => (sim.world.arm.joints, sim.program.gripper),
+                    _ => (sim.world.arm().joints, sim.program.gripper),
                 };
-                sim.prev_q = sim.world.arm.joints;
+                sim.prev_q = sim.world.arm().joints;
                 sim.world.servo_tick(&target, gripper);
             }
             sim.cycle += 1;
@@ -441,8 +441,8 @@ fn step_program(sim: &mut Sim, watchdog_cycles: u32, control_hz: f64) {
             if cmd == command::SERVO && kicked {
                 p.state = ProgramState::Servo;
                 p.stale = 0;
-                p.safety.reset(sim.world.arm.joints);
-                p.target = sim.world.arm.joints;
+                p.safety.reset(sim.world.arm().joints);
+                p.target = sim.world.arm().joints;
                 p.accepted_cycle = cycle;
             }
         }
@@ -459,7 +459,7 @@ fn step_program(sim: &mut Sim, watchdog_cycles: u32, control_hz: f64) {
                 command::STOP => stop(sim, ProgramState::ClientStop, "stopped by the client".into()),
                 command::HOLD => {
                     p.state = ProgramState::Hold;
-                    p.target = sim.world.arm.joints;
+                    p.target = sim.world.arm().joints;
                 }
                 command::SERVO => {
                     p.state = ProgramState::Servo;
@@ -497,7 +497,7 @@ fn step_program(sim: &mut Sim, watchdog_cycles: u32, control_hz: f64) {
 fn stop(sim: &mut Sim, state: ProgramState, reason: String) {
     let p = &mut sim.program;
     p.state = state;
-    p.target = sim.world.arm.joints;
+    p.target = sim.world.arm().joints;
     p.stop_cycle = Some(sim.cycle);
     p.reason = Some(reason);
 }
@@ -621,11 +621,11 @@ fn rotation_vector(rot: &nalgebra::UnitQuaternion<f64>) -> [f64; 3] {
 
 fn output_value(sim: &Sim, name: &str, t: FieldType, control_hz: f64) -> Value {
     let w = &sim.world;
-    let q = w.arm.joints;
+    let q = w.arm().joints;
     let dt = 1.0 / CONTROL_HZ;
     let six = |v: [f64; 6]| Value::Vector6d(v);
     let pose6 = |q: &Joints| {
-        let p = tcp_pose(&w.arm.kin, TOOL_LENGTH, q);
+        let p = tcp_pose(&w.arm().kin, TOOL_LENGTH, q);
         let r = rotation_vector(&p.rot);
         [p.pos.x, p.pos.y, p.pos.z, r[0], r[1], r[2]]
     };
@@ -647,7 +647,7 @@ fn output_value(sim: &Sim, name: &str, t: FieldType, control_hz: f64) -> Value {
         "robot_status_bits" => Value::Uint32(0b11),    // power on, program running
         "safety_status_bits" => Value::Uint32(if sim.program.state == ProgramState::ProtectiveStop { 0b101 } else { 0b1 }),
         registers::PROGRAM_STATE => Value::Int32(sim.program.state as i32),
-        registers::GRIPPER_WIDTH => Value::Double(w.gripper.width as f64),
+        registers::GRIPPER_WIDTH => Value::Double(w.gripper().width as f64),
         _ => {
             if let Some(n) = register_index(name, "input_int_register_") {
                 return Value::Int32(sim.regs.ints[n]);

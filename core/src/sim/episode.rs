@@ -314,7 +314,7 @@ impl Runner {
             Ok(Some(d)) => {
                 let n = self.cfg.execute.min(self.budget() - self.executed);
                 self.executed += n;
-                let mut setpoints = interpolate_chunk(&self.world.commanded, self.world.gripper.command, &d.chunk);
+                let mut setpoints = interpolate_chunk(&self.world.commanded(), self.world.gripper().command, &d.chunk);
                 setpoints.truncate(n * SUBSTEPS);
                 self.pending = setpoints.into();
                 self.chunk_ticks = 0;
@@ -349,7 +349,7 @@ impl Runner {
         if self.phase != Phase::Settling {
             return None;
         }
-        let hold = Setpoint { pose: self.world.commanded, gripper: self.world.gripper.command };
+        let hold = Setpoint { pose: self.world.commanded(), gripper: self.world.gripper().command };
         self.world.control_tick(&hold);
         self.monitor.observe(&self.task, &self.world);
         self.settle_left -= 1;
@@ -383,8 +383,8 @@ impl Runner {
             score: self.score(),
             monitor: self.monitor.clone(),
             queries: self.queries.clone(),
-            ticks: self.world.tick,
-            ik_failures: self.world.arm.ik_failures,
+            ticks: self.world.tick(),
+            ik_failures: self.world.arm().ik_failures,
             plan: self.plan.clone(),
             ended: self.ended,
             error: self.error.clone(),
@@ -409,8 +409,8 @@ impl Runner {
             score,
             monitor: self.monitor,
             queries: self.queries,
-            ticks: self.world.tick,
-            ik_failures: self.world.arm.ik_failures,
+            ticks: self.world.tick(),
+            ik_failures: self.world.arm().ik_failures,
             plan: self.plan,
             ended: self.ended,
             error: self.error,

@@ -125,7 +125,7 @@ impl Expert {
             self.held = 0;
         }
         let label = StepLabel { index: self.current, subtask: self.plan[self.current].clone() };
-        let actions = follow(&mut self.queue, &mut self.held, world.commanded, world.gripper.command);
+        let actions = follow(&mut self.queue, &mut self.held, world.commanded(), world.gripper().command);
         if self.queue.is_empty() {
             self.pending_check = true;
         }
@@ -176,7 +176,7 @@ impl Expert {
     /// close from the front edge (open lid); let go past the balance point so that
     /// gravity finishes the swing.
     fn lid_arc(&self, w: &World, q: &mut VecDeque<Waypoint>, open: bool) {
-        let Some(parts) = w.container else { return };
+        let Some(parts) = w.container() else { return };
         let cpose = w.pose(parts.container);
         let lid = w.desc(parts.lid).dims.half;
         let hinge = Vec3::from_array(parts.hinge_local);
@@ -313,7 +313,7 @@ fn top_of(w: &World, obj: ObjectId) -> (na::Vector2<f64>, f64) {
     let d = w.desc(obj);
     let mut top = z + d.dims.height() as f64;
     if d.shape == Shape::Container {
-        if let Some(parts) = w.container {
+        if let Some(parts) = w.container() {
             top += w.desc(parts.lid).dims.height() as f64;
         }
     }
@@ -342,13 +342,13 @@ fn pick_at(w: &World, q: &mut VecDeque<Waypoint>, obj: ObjectId, offset: f64, ya
     let rot = down_rotation(yaw.unwrap_or_else(|| grasp_yaw(w, obj)));
     if w.grasped() == Some(obj) {
         // Retrying with the object still in hand: just lift it.
-        let p = w.commanded.pos;
-        q.push_back(wp(na::Vector3::new(p.x, p.y, CARRY_Z), w.commanded.rot, CLOSED, 0, SLOW));
+        let p = w.commanded().pos;
+        q.push_back(wp(na::Vector3::new(p.x, p.y, CARRY_Z), w.commanded().rot, CLOSED, 0, SLOW));
         return;
     }
     if w.grasped().is_some() {
         // Holding something else: put it down where it is first.
-        q.push_back(wp(w.commanded.pos, w.commanded.rot, OPEN, 6, SLOW));
+        q.push_back(wp(w.commanded().pos, w.commanded().rot, OPEN, 6, SLOW));
     }
     let grasp = na::Vector3::new(xy.x, xy.y, z + offset);
     let above = na::Vector3::new(xy.x, xy.y, (z + offset + 0.09).max(CARRY_Z - 0.04));
@@ -395,17 +395,17 @@ fn pour(w: &World, q: &mut VecDeque<Waypoint>, from: ObjectId, to: ObjectId) {
         // Already in hand (a state a policy reached, maybe tipped): no lift and no re-grasp;
         // the pour goes on from the waypoint of its path (in any direction) nearest the tool,
         // the gripper keeping the heading it holds the cup at (up to the half turn).
-        let x = w.commanded.rot * na::Vector3::x();
+        let x = w.commanded().rot * na::Vector3::x();
         let now = libm::atan2(x.y, x.x);
         let mut best: Option<(f64, VecDeque<Waypoint>)> = None;
         for d in dirs {
             let yaw = nearest_half_turn(libm::atan2(d.y, d.x), now);
             let mut path = VecDeque::new();
-            path.push_back(wp(w.commanded.pos, down_rotation(yaw), CLOSED, 0, SLOW));
+            path.push_back(wp(w.commanded().pos, down_rotation(yaw), CLOSED, 0, SLOW));
             pour_along(w, &mut path, from, to, d);
             path.pop_front();
             for (k, p) in path.iter().enumerate() {
-                let cost = (p.pose.pos - w.commanded.pos).norm() + 0.05 * (p.pose.rot * w.commanded.rot.inverse()).angle();
+                let cost = (p.pose.pos - w.commanded().pos).norm() + 0.05 * (p.pose.rot * w.commanded().rot.inverse()).angle();
                 if best.as_ref().is_none_or(|(c, _)| cost < *c) {
                     best = Some((cost, path.iter().skip(k).copied().collect()));
                 }
@@ -433,12 +433,12 @@ fn pour(w: &World, q: &mut VecDeque<Waypoint>, from: ObjectId, to: ObjectId) {
 /// Whether the arm can follow the waypoints from its current joints without leaving
 /// its IK branch (checked every 2 cm / 0.1 rad).
 pub(crate) fn reachable(w: &World, q: &VecDeque<Waypoint>) -> bool {
-    let mut joints = w.arm.joints;
-    let mut pose = w.commanded;
+    let mut joints = w.arm().joints;
+    let mut pose = w.commanded();
     for wp in q {
         loop {
             let (next, reached) = step_towards(&pose, &wp.pose, 0.02, 0.1);
-            match w.arm.same_branch_ik(&next, &joints) {
+            match w.arm().same_branch_ik(&next, &joints) {
                 Some(j) => joints = j,
                 None => return false,
             }
@@ -546,15 +546,15 @@ impl Relabeller {
     /// finished, holding still (the gripper as it is) under the plan's last subtask.
     pub fn label(&mut self, world: &World) -> (ActionChunk, Subtask) {
         if let Some((pose, held)) = self.expected {
-            let dp = (world.commanded.pos - pose.pos).norm();
-            let dr = (world.commanded.rot * pose.rot.inverse()).angle();
+            let dp = (world.commanded().pos - pose.pos).norm();
+            let dr = (world.commanded().rot * pose.rot.inverse()).angle();
             if dp > REPLAN_POS || dr > REPLAN_ROT || held.is_some_and(|h| h != world.grasped()) {
                 self.expert = Expert::from_state(&self.task, world);
                 self.replans += 1;
             }
         }
         let fallback = || {
-            let hold = vec![Action { dpos: [0.0; 3], drot: [0.0; 3], gripper: world.gripper.command }; CHUNK_LEN];
+            let hold = vec![Action { dpos: [0.0; 3], drot: [0.0; 3], gripper: world.gripper().command }; CHUNK_LEN];
             ActionChunk::new(hold).expect("a chunk of CHUNK_LEN actions")
         };
         let (chunk, subtask) = match self.expert.act(world) {
@@ -564,8 +564,8 @@ impl Relabeller {
                 (fallback(), last.expect("every task has a subtask"))
             }
         };
-        let end = chunk.actions().iter().fold(world.commanded, |p, a| p.apply(a));
-        let closes = chunk.actions().iter().any(|a| (a.gripper - world.gripper.command).abs() > 1e-3);
+        let end = chunk.actions().iter().fold(world.commanded(), |p, a| p.apply(a));
+        let closes = chunk.actions().iter().any(|a| (a.gripper - world.gripper().command).abs() > 1e-3);
         // A chunk that opens or closes the gripper may change what is held.
         self.expected = Some((end, (!closes).then_some(world.grasped())));
         (chunk, subtask)

@@ -43,13 +43,13 @@ impl Observation {
                 ObjectToken { position: local.translation.to_array(), orientation: local.rotation.to_array(), ..t.clone() }
             })
             .collect();
-        let q = w.arm.joints;
+        let q = w.arm().joints;
         Observation {
-            tick: w.tick,
+            tick: w.tick(),
             overhead,
             wrist,
             joints: [q[0] as f32, q[1] as f32, q[2] as f32, q[3] as f32, q[4] as f32, q[5] as f32],
-            gripper_width: w.gripper.width,
+            gripper_width: w.gripper().width,
         }
     }
 }

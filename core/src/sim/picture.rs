@@ -16,7 +16,7 @@ impl World {
     /// Everything visible, as posed primitives: objects, drops, gripper and arm links.
     pub fn drawables(&self) -> Vec<Drawable> {
         let mut out = Vec::new();
-        for (_, c) in self.phys.colliders.iter() {
+        for (_, c) in self.phys().colliders.iter() {
             let Some(parent) = c.parent() else { continue };
             let rgb = match self.body_kind(parent) {
                 BodyKind::Table => continue,
@@ -45,7 +45,7 @@ impl World {
             out.push(Drawable { shape: prim, pose, rgb });
         }
         // Arm links as capsules between successive joint frames, up to the gripper palm.
-        let frames = self.arm.kin.link_frames(&self.arm.joints);
+        let frames = self.arm().kin.link_frames(&self.arm().joints);
         let mut points: Vec<na::Point3<f32>> = frames.iter().map(|f| iso32(f) * na::Point3::origin()).collect();
         let tcp = iso32(&self.tcp().to_isometry());
         let palm_top = tcp * na::Point3::new(0.0, 0.0, crate::sim::world::PALM_Z - PALM_HALF[2]);

@@ -27,7 +27,7 @@ fn local(w: &World, frame: ObjectId, p: Vec3) -> Vec3 {
 /// The object rests inside the container: its base is within the container's inner
 /// walls and below its rim, and the gripper does not hold it.
 pub fn in_container(w: &World, obj: ObjectId) -> bool {
-    let Some(parts) = w.container else { return false };
+    let Some(parts) = w.container() else { return false };
     if w.grasped() == Some(obj) || obj == parts.container || obj == parts.lid {
         return false;
     }
@@ -48,7 +48,7 @@ pub fn on_top(w: &World, top: ObjectId, bottom: ObjectId) -> bool {
     let mut h = b.desc.dims.half;
     let mut top_z = 2.0 * h[2];
     if b.desc.shape == Shape::Container {
-        let Some(parts) = w.container else { return false };
+        let Some(parts) = w.container() else { return false };
         if !lid_closed(w) {
             return false;
         }

@@ -191,18 +191,21 @@ pub enum SceneError {
 }
 
 /// The simulated tabletop world.
+///
+/// Its parts are read through accessors; only the world's own methods (building the scene,
+/// the control tick) change them.
 pub struct World {
-    pub phys: PhysicsWorld,
-    pub background: Background,
+    phys: PhysicsWorld,
+    background: Background,
     bodies: Vec<Body>,
-    pub container: Option<ContainerParts>,
-    pub drops: Vec<RigidBodyHandle>,
-    pub arm: Arm,
-    pub gripper: Gripper,
+    container: Option<ContainerParts>,
+    drops: Vec<RigidBodyHandle>,
+    arm: Arm,
+    gripper: Gripper,
     /// The TCP pose the controller is commanding (actions are deltas from it).
-    pub commanded: EePose,
+    commanded: EePose,
     /// Control ticks since the start.
-    pub tick: u64,
+    tick: u64,
 }
 
 /// Gripper pointing straight down with heading `yaw` about world z.
@@ -315,6 +318,46 @@ impl World {
     /// The object a handle names.
     pub fn body(&self, id: ObjectId) -> Option<&Body> {
         self.bodies.get(id.0 as usize)
+    }
+
+    /// The rapier world: bodies, colliders, joints and the queries over them.
+    pub fn phys(&self) -> &PhysicsWorld {
+        &self.phys
+    }
+
+    /// The table's look.
+    pub fn background(&self) -> Background {
+        self.background
+    }
+
+    /// The container, its lid and their hinge, where the scene has one.
+    pub fn container(&self) -> Option<ContainerParts> {
+        self.container
+    }
+
+    /// The liquid's drops.
+    pub fn drops(&self) -> &[RigidBodyHandle] {
+        &self.drops
+    }
+
+    /// The arm: its kinematics, joints and IK record.
+    pub fn arm(&self) -> &Arm {
+        &self.arm
+    }
+
+    /// The parallel gripper: its bodies, opening and command.
+    pub fn gripper(&self) -> &Gripper {
+        &self.gripper
+    }
+
+    /// The TCP pose the controller is commanding (actions are deltas from it).
+    pub fn commanded(&self) -> EePose {
+        self.commanded
+    }
+
+    /// Control ticks since the start.
+    pub fn tick(&self) -> u64 {
+        self.tick
     }
 
     /// What an object of this world is (shape, colour, size); `id` from [`World::ids`] or

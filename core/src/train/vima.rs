@@ -12,8 +12,9 @@ use crate::train::eval::Rate;
 use crate::train::{Suite, TrainConfig, Trainer, FINAL_WEIGHTS};
 use crate::vima::episode::{run_vima_episode, OraclePolicy, VimaPolicy};
 use crate::vima::input::{encode, goal_subprompt, primitive_bins, slot_of, subtask_list, vima_config, vima_vocab};
-use crate::vima::levels::{episodes, Level, Split};
+use crate::vima::levels::{Level, Split};
 use crate::vima::primitive::PickPlace;
+use crate::vima::tasks::episodes;
 use crate::vima::tasks::{Goal, VimaInstance, VimaSpec, VimaTask};
 use crate::vima::ModelVimaPolicy;
 use burn::tensor::Device;
@@ -574,7 +575,7 @@ pub fn markdown(rep: &TableReport, command: &str) -> String {
     s.push_str("# VIMA-style suite: the paper's Table 1 re-run\n\n");
     s.push_str(&format!("Produced by:\n\n```\n{command}\n```\n\n"));
     s.push_str(&format!(
-        "Training: {} oracle demonstrations ({} per task of the {} training tasks, {} primitives; {} left out: the oracle failed or an input exceeded the model's limits), {} optimizer steps at batch {} per row{}. Evaluation: {} episodes per task and level, seeds from `vima::levels::episodes(level, task, {}, n)`. Time: the rows' training and evaluation add up to {:.0} s ({:.1} h); collecting the demonstrations took {:.0} s with {} threads.\n\n",
+        "Training: {} oracle demonstrations ({} per task of the {} training tasks, {} primitives; {} left out: the oracle failed or an input exceeded the model's limits), {} optimizer steps at batch {} per row{}. Evaluation: {} episodes per task and level, seeds from `vima::tasks::episodes(level, task, {}, n)`. Time: the rows' training and evaluation add up to {:.0} s ({:.1} h); collecting the demonstrations took {:.0} s with {} threads.\n\n",
         rep.demos, c.demos_per_task, c.tasks.len(), rep.demo_queries, rep.left_out, c.steps, c.lanes,
         if c.tiny { ", tiny models" } else { "" }, c.eval_per_task, c.data_seed, row_seconds, row_seconds / 3600.0, rep.demo_seconds, c.threads
     ));

@@ -72,7 +72,7 @@ impl VimaPolicy for OraclePolicy {
 
     fn act(&mut self, _obs: &Observation, w: &World) -> Option<PickPlace> {
         let task = self.task.as_ref()?;
-        if w.tick > 0 {
+        if w.tick() > 0 {
             self.progress.update(task, w);
         }
         let stage = task.stages.get(self.progress.reached)?;
@@ -212,8 +212,8 @@ pub fn run_vima_episode(spec: &VimaSpec, policy: &mut dyn VimaPolicy, on_chunk: 
         steps,
         horizon: task.horizon(),
         oracle_steps: task.oracle_steps,
-        ticks: world.tick,
-        ik_failures: world.arm.ik_failures,
+        ticks: world.tick(),
+        ik_failures: world.arm().ik_failures,
         final_poses: world
             .ids()
             .map(|id| {

@@ -1,4 +1,5 @@
-//! VIMA-Bench's four levels of generalization, as explicit data fixed by a seed.
+//! VIMA-Bench's four levels of generalization, as explicit lists of tasks; the episodes of a
+//! split come from one master seed ([`crate::vima::tasks::episodes`]).
 //!
 //! - **L1, placement**: the training tasks and objects, new poses (new seeds).
 //! - **L2, combinatorial**: the training tasks; the task's objects are combinations of seen
@@ -16,10 +17,8 @@
 //! [`NOVEL_BASES`]: crate::vima::objects::NOVEL_BASES
 //! [`NOVEL_COLOURS`]: crate::vima::objects::NOVEL_COLOURS
 use crate::prelude::*;
-use crate::vima::tasks::{VimaError, VimaSpec, VimaTask};
+use crate::vima::task::{VimaError, VimaTask};
 use core::fmt;
-use rand::{RngCore, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 /// An evaluation level.
@@ -74,7 +73,8 @@ impl Split {
             Split::Eval(l) => l.tasks(),
         }
     }
-    fn stream(self) -> u64 {
+    /// The random stream of the split's episodes ([`crate::vima::tasks::episodes`]).
+    pub(crate) fn stream(self) -> u64 {
         match self {
             Split::Train => 0,
             Split::Eval(l) => 1 + l as u64,
@@ -93,22 +93,4 @@ impl core::str::FromStr for Split {
     fn from_str(s: &str) -> Result<Self, VimaError> {
         Split::ALL.iter().copied().find(|x| x.name().eq_ignore_ascii_case(s)).ok_or_else(|| VimaError::UnknownLevel(s.to_string()))
     }
-}
-
-/// The `n` episodes of one task in a split, from the master seed. The same seed gives the
-/// same list; different splits and tasks draw from different streams.
-pub fn episodes(split: Split, task: VimaTask, seed: u64, n: usize) -> Result<Vec<VimaSpec>, VimaError> {
-    if !split.tasks().contains(&task) {
-        let why = if task.held_out() { "it is one of L4's held-out templates" } else { "L4 has only the held-out templates" };
-        return Err(VimaError::NotInSplit { task, split, why });
-    }
-    let t = VimaTask::ALL.iter().position(|x| *x == task).unwrap_or(0) as u64;
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    rng.set_stream(split.stream() * 64 + t);
-    Ok((0..n).map(|_| VimaSpec::new(task, split, rng.next_u64())).collect())
-}
-
-/// Every task's `n` episodes of a split, task by task.
-pub fn split_episodes(split: Split, seed: u64, n: usize) -> Vec<VimaSpec> {
-    split.tasks().iter().flat_map(|t| episodes(split, *t, seed, n).unwrap_or_default()).collect()
 }

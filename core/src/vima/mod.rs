@@ -6,12 +6,13 @@
 //! module rebuilds that protocol on the simulator of [`crate::sim`] (rapier, the UR3 and its
 //! parallel gripper) so that the paper's Table 1 has a counterpart here:
 //!
-//! - [`tasks`]: the tasks ([`VimaTask`], named as VIMA-Bench's), scene sampling from a seed,
-//!   goal stages and success, the horizon (oracle steps + 2).
+//! - [`task`]: the tasks by name ([`VimaTask`], named as VIMA-Bench's) and [`VimaError`].
+//! - [`tasks`]: scene sampling from a seed (one builder per task), goal stages and success,
+//!   the horizon (oracle steps + 2), and the seeded episodes of a split.
 //! - [`prompt`]: multimodal prompts (words, object crops, scene images as arrangements).
 //! - [`objects`]: the suite's shapes and colours, their symmetries and grasps, and the
 //!   held-out objects of L2 and L3.
-//! - [`levels`]: the training split and L1–L4 as explicit data fixed by a seed.
+//! - [`levels`]: the training split and L1–L4 as explicit lists of tasks.
 //! - [`primitive`]: the pick-and-place primitive, executed by the arm through its IK and the
 //!   chunk interface.
 //! - [`episode`]: the policy face, the oracle and the episode loop.
@@ -28,14 +29,16 @@ pub mod levels;
 pub mod objects;
 pub mod primitive;
 pub mod prompt;
+pub mod task;
 pub mod tasks;
 
 pub use episode::{oracle_episode, run_vima_episode, OraclePolicy, VimaEpisode, VimaPolicy};
 pub use learned::ModelVimaPolicy;
-pub use levels::{episodes, split_episodes, Level, Split};
+pub use levels::{Level, Split};
 pub use primitive::{PickPlace, TablePose};
 pub use prompt::{Arrangement, MultiPrompt, Part};
-pub use tasks::{VimaError, VimaInstance, VimaSpec, VimaTask};
+pub use task::{VimaError, VimaTask};
+pub use tasks::{episodes, split_episodes, VimaInstance, VimaSpec};
 
 #[cfg(test)]
 mod tests;

@@ -61,9 +61,9 @@ const DROP_GAP: f64 = 0.004;
 /// The graspable object under a point, and the TCP height above its base to grasp it at.
 fn object_under(w: &World, x: f32, y: f32) -> Option<(ObjectId, f64)> {
     let ray = Ray::new(Vec3::new(x, y, 0.5), Vec3::new(0.0, 0.0, -1.0));
-    let filter = QueryFilter::only_dynamic().exclude_rigid_body(w.gripper.body);
-    let (collider, _) = w.phys.cast_ray(&ray, 1.0, true, filter)?;
-    let parent = w.phys.colliders.get(collider)?.parent()?;
+    let filter = QueryFilter::only_dynamic().exclude_rigid_body(w.gripper().body);
+    let (collider, _) = w.phys().cast_ray(&ray, 1.0, true, filter)?;
+    let parent = w.phys().colliders.get(collider)?.parent()?;
     let BodyKind::Object(id) = w.body_kind(parent) else { return None };
     let desc = w.desc(id);
     if !desc.shape.graspable() {
@@ -75,11 +75,11 @@ fn object_under(w: &World, x: f32, y: f32) -> Option<(ObjectId, f64)> {
 /// Height of the first surface under a point, ignoring `skip` and the gripper.
 fn surface_under(w: &World, x: f32, y: f32, skip: Option<ObjectId>) -> f64 {
     let ray = Ray::new(Vec3::new(x, y, 0.5), Vec3::new(0.0, 0.0, -1.0));
-    let mut filter = QueryFilter::default().exclude_rigid_body(w.gripper.body);
+    let mut filter = QueryFilter::default().exclude_rigid_body(w.gripper().body);
     if let Some(h) = skip.and_then(|id| w.body(id)).map(|b| b.handle) {
         filter = filter.exclude_rigid_body(h);
     }
-    match w.phys.cast_ray(&ray, 1.0, true, filter) {
+    match w.phys().cast_ray(&ray, 1.0, true, filter) {
         Some((_, toi)) => (0.5 - toi as f64).max(0.0),
         None => 0.0,
     }
@@ -119,7 +119,7 @@ pub(crate) fn waypoints(w: &World, p: &PickPlace) -> (VecDeque<Waypoint>, Option
 /// Runs a primitive to its end: the motion chunk by chunk (each interpolated to the 125 Hz
 /// loop and executed whole), then a short settle. `on_chunk` sees the world before each chunk.
 pub fn execute(w: &mut World, p: &PickPlace, on_chunk: &mut dyn FnMut(&World)) -> Execution {
-    let start = w.tick;
+    let start = w.tick();
     if !p.is_finite() {
         return Execution { picked: None, chunks: 0, ticks: 0 };
     }
@@ -129,9 +129,9 @@ pub fn execute(w: &mut World, p: &PickPlace, on_chunk: &mut dyn FnMut(&World)) -
     let mut chunks = 0;
     while !queue.is_empty() && chunks < MAX_CHUNKS {
         on_chunk(w);
-        let actions = follow(&mut queue, &mut held, w.commanded, w.gripper.command);
+        let actions = follow(&mut queue, &mut held, w.commanded(), w.gripper().command);
         let Ok(chunk) = ActionChunk::new(actions) else { break };
-        for sp in interpolate_chunk(&w.commanded, w.gripper.command, &chunk) {
+        for sp in interpolate_chunk(&w.commanded(), w.gripper().command, &chunk) {
             w.control_tick(&sp);
             if picked.is_none() {
                 picked = w.grasped();
@@ -139,9 +139,9 @@ pub fn execute(w: &mut World, p: &PickPlace, on_chunk: &mut dyn FnMut(&World)) -
         }
         chunks += 1;
     }
-    let hold = Setpoint { pose: w.commanded, gripper: w.gripper.command };
+    let hold = Setpoint { pose: w.commanded(), gripper: w.gripper().command };
     for _ in 0..SETTLE_TICKS {
         w.control_tick(&hold);
     }
-    Execution { picked, chunks, ticks: w.tick - start }
+    Execution { picked, chunks, ticks: w.tick() - start }
 }

@@ -6,184 +6,31 @@
 //! after a primitive. The two sweeping tasks of VIMA-Bench are left out: see [`VimaTask`].
 use crate::prelude::*;
 use crate::sim::object::{Colour, ObjectDesc, ObjectId, Shape, Size};
-use crate::sim::world::{Background, Placement, SceneError, SceneSpec, World};
+use crate::sim::world::{Background, Placement, SceneSpec, World};
 use crate::vima::levels::{Level, Split};
 use crate::vima::objects::{self as objs, clearance_radius, symmetry, yaw_error};
 use crate::vima::prompt::{Arrangement, MultiPrompt, Shown, Slot};
-use core::fmt;
-use rand::{Rng, SeedableRng};
+pub use crate::vima::task::{VimaError, VimaTask};
+use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-/// The tasks, named as VIMA-Bench names them.
-///
-/// VIMA-Bench's `sweep_without_exceeding` (L1–L2) and `sweep_without_touching` (L4) are not
-/// here: they push a heap of small particles with a spatula into a region, which needs a
-/// push primitive, a spatula tool and many small bodies; the UR3's parallel gripper and the
-/// pick-and-place primitive do not fit them cleanly. L1–L2 therefore have 12 tasks, L3 the
-/// same 12 (VIMA-Bench's L3 is L2 without `sweep_without_exceeding`), and L4 three.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum VimaTask {
-    /// "put {dragged} into {base}": both named by object crops. VIMA-Bench: the same
-    /// (`visual_manipulation`), with one to two distractors; success when the dragged object
-    /// lies within the base.
-    VisualManipulation,
-    /// "put the {colour} object in {scene} into the {colour} object": the objects are named by
-    /// colour words and a scene image. VIMA-Bench names them by texture; here colours stand in.
-    SceneUnderstanding,
-    /// "rotate {dragged} {θ} degrees" (anticlockwise seen from above, θ ∈ {30, 60, 120, 150}).
-    /// VIMA-Bench draws θ from 30–150° the same way; success is the heading within 15° of the
-    /// target modulo the shape's symmetry and the position within 3 cm of where it was. Round
-    /// objects are never the one rotated.
-    Rotate,
-    /// "rearrange to this {scene}": two or three objects to new poses, one distractor to leave
-    /// where it is. Success: every object of the scene image within 3 cm and 15° of its pose
-    /// there (VIMA-Bench checks the same with its own thresholds).
-    Rearrange,
-    /// "rearrange objects to this setup {scene} and then restore": the rearrangement must be
-    /// reached first, then the original poses. VIMA-Bench: the same; it tracks the first phase
-    /// the same way, after each primitive.
-    RearrangeThenRestore,
-    /// "{a} is daxer than {b} put the daxer {object} into {base}": a made-up comparative defined
-    /// by two example crops that differ in size (bigger or smaller); the scene has the object in
-    /// a small and a large version. VIMA-Bench also defines adjectives by size (and height);
-    /// here only by size.
-    NovelAdj,
-    /// "this is a dax {crop} this is a blicket {crop} put the dax into the blicket": made-up
-    /// nouns bound to a dragged and a base object by crops, as in VIMA-Bench.
-    NovelNoun,
-    /// "twist is rotating an object by a fixed angle from {scene} to {scene} now twist all
-    /// {colour} objects": the angle is shown only by an example object in two scene images;
-    /// one or two objects have the colour. VIMA-Bench: the same with textures.
-    Twist,
-    /// "put objects in this order {scene} {scene} [{scene}]": each scene image shows one more
-    /// object moved; the moves must happen in that order (a later image reached before an
-    /// earlier one fails). VIMA-Bench's `follow_order` stacks objects in the shown order; here
-    /// objects go to table poses, since the gripper's primitive is not a stacking one.
-    FollowOrder,
-    /// "put all objects with the same shape as {crop} into {base}": two objects share the
-    /// shape, in different colours. VIMA-Bench calls it `same_shape` ("same profile").
-    SameShape,
-    /// "first put {object} into {base} then put the object that was previously at its {north,
-    /// south, east, west} into the same {base}": north is away from the robot (+x), west its
-    /// left (+y). VIMA-Bench: the same.
-    ManipulateOldNeighbor,
-    /// "put {object} into {base} then {base} finally restore it into its original position":
-    /// the bases in order, then back within 3 cm and 15°. VIMA-Bench: the same with up to three
-    /// bases; here two.
-    PickInOrderThenRestore,
-    /// L4. `novel_adj` and `novel_noun` in one prompt: "this is a dax {crop} {a} is blicker
-    /// than {b} put the blicker dax into {base}".
-    NovelAdjAndNoun,
-    /// L4. "follow this motion for {object} {scene} {scene} [{scene}]": one object through two or
-    /// three poses in order. VIMA-Bench: the same.
-    FollowMotion,
-    /// L4. "put all objects with the same colour as {crop} into {base}". VIMA-Bench's
-    /// `same_texture`, with colours for textures.
-    SameTexture,
+/// The `n` episodes of one task in a split, from the master seed. The same seed gives the
+/// same list; different splits and tasks draw from different streams.
+pub fn episodes(split: Split, task: VimaTask, seed: u64, n: usize) -> Result<Vec<VimaSpec>, VimaError> {
+    if !split.tasks().contains(&task) {
+        let why = if task.held_out() { "it is one of L4's held-out templates" } else { "L4 has only the held-out templates" };
+        return Err(VimaError::NotInSplit { task, split: split.name(), why });
+    }
+    let t = VimaTask::ALL.iter().position(|x| *x == task).unwrap_or(0) as u64;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(split.stream() * 64 + t);
+    Ok((0..n).map(|_| VimaSpec::new(task, split, rng.next_u64())).collect())
 }
 
-impl VimaTask {
-    /// The tasks of training and of L1–L3.
-    pub const SEEN: [VimaTask; 12] = [
-        VimaTask::VisualManipulation,
-        VimaTask::SceneUnderstanding,
-        VimaTask::Rotate,
-        VimaTask::Rearrange,
-        VimaTask::RearrangeThenRestore,
-        VimaTask::NovelAdj,
-        VimaTask::NovelNoun,
-        VimaTask::Twist,
-        VimaTask::FollowOrder,
-        VimaTask::SameShape,
-        VimaTask::ManipulateOldNeighbor,
-        VimaTask::PickInOrderThenRestore,
-    ];
-    /// L4's held-out templates: no training episode has them.
-    pub const HELD_OUT: [VimaTask; 3] = [VimaTask::NovelAdjAndNoun, VimaTask::FollowMotion, VimaTask::SameTexture];
-    /// Every task, L1–L3's twelve first, then L4's three.
-    pub const ALL: [VimaTask; 15] = concat(VimaTask::SEEN, VimaTask::HELD_OUT);
-
-    /// VIMA-Bench's name.
-    pub fn name(self) -> &'static str {
-        match self {
-            VimaTask::VisualManipulation => "visual_manipulation",
-            VimaTask::SceneUnderstanding => "scene_understanding",
-            VimaTask::Rotate => "rotate",
-            VimaTask::Rearrange => "rearrange",
-            VimaTask::RearrangeThenRestore => "rearrange_then_restore",
-            VimaTask::NovelAdj => "novel_adj",
-            VimaTask::NovelNoun => "novel_noun",
-            VimaTask::Twist => "twist",
-            VimaTask::FollowOrder => "follow_order",
-            VimaTask::SameShape => "same_shape",
-            VimaTask::ManipulateOldNeighbor => "manipulate_old_neighbor",
-            VimaTask::PickInOrderThenRestore => "pick_in_order_then_restore",
-            VimaTask::NovelAdjAndNoun => "novel_adj_and_noun",
-            VimaTask::FollowMotion => "follow_motion",
-            VimaTask::SameTexture => "same_texture",
-        }
-    }
-
-    /// Whether the task is one of L4's held-out templates.
-    pub fn held_out(self) -> bool {
-        VimaTask::HELD_OUT.contains(&self)
-    }
-
-    /// The words of the task's template (without its slots and the words drawn per episode:
-    /// made-up words, colours, angles, directions).
-    pub fn template(self) -> &'static str {
-        match self {
-            VimaTask::VisualManipulation => "put {0} into {1}",
-            VimaTask::SceneUnderstanding => "put the {c} object in {0} into the {c} object",
-            VimaTask::Rotate => "rotate {0} {θ} degrees",
-            VimaTask::Rearrange => "rearrange to this {0}",
-            VimaTask::RearrangeThenRestore => "rearrange objects to this setup {0} and then restore",
-            VimaTask::NovelAdj => "{0} is {adj} than {1} put the {adj} {2} into {3}",
-            VimaTask::NovelNoun => "this is a {n} {0} this is a {n} {1} put the {n} into the {n}",
-            VimaTask::Twist => "twist is rotating an object by a fixed angle from {0} to {1} now twist all {c} objects",
-            VimaTask::FollowOrder => "put objects in this order {0} {1} {2}",
-            VimaTask::SameShape => "put all objects with the same shape as {0} into {1}",
-            VimaTask::ManipulateOldNeighbor => {
-                "first put {0} into {1} then put the object that was previously at its {d} into the same {1}"
-            }
-            VimaTask::PickInOrderThenRestore => "put {0} into {1} then {2} finally restore it into its original position",
-            VimaTask::NovelAdjAndNoun => "this is a {n} {0} {1} is {adj} than {2} put the {adj} {n} into {3}",
-            VimaTask::FollowMotion => "follow this motion for {0} {1} {2} {3}",
-            VimaTask::SameTexture => "put all objects with the same colour as {0} into {1}",
-        }
-    }
-}
-
-impl fmt::Display for VimaTask {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl core::str::FromStr for VimaTask {
-    type Err = VimaError;
-    fn from_str(s: &str) -> Result<Self, VimaError> {
-        VimaTask::ALL.iter().copied().find(|t| t.name() == s).ok_or_else(|| VimaError::UnknownTask(s.to_string()))
-    }
-}
-
-/// Why a VIMA-style spec was refused.
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
-pub enum VimaError {
-    #[error("unknown VIMA task '{0}' (known: visual_manipulation, scene_understanding, rotate, rearrange, rearrange_then_restore, novel_adj, novel_noun, twist, follow_order, same_shape, manipulate_old_neighbor, pick_in_order_then_restore, novel_adj_and_noun, follow_motion, same_texture; the sweeping tasks are not implemented)")]
-    UnknownTask(String),
-    #[error("unknown level '{0}' (known: train, L1, L2, L3, L4)")]
-    UnknownLevel(String),
-    #[error("{task} is not part of {split}: {why}")]
-    NotInSplit { task: VimaTask, split: Split, why: &'static str },
-    #[error("parameter out of range: {0}")]
-    OutOfRange(String),
-    #[error("{0}")]
-    Unsatisfiable(String),
-    #[error("could not lay out the scene: {0}")]
-    Scene(#[from] SceneError),
+/// Every task's `n` episodes of a split, task by task.
+pub fn split_episodes(split: Split, seed: u64, n: usize) -> Vec<VimaSpec> {
+    split.tasks().iter().flat_map(|t| episodes(split, *t, seed, n).unwrap_or_default()).collect()
 }
 
 /// One episode to run: a task, the split whose objects it draws, and the seed of every
@@ -306,12 +153,12 @@ impl VimaInstance {
         if spec.task.held_out() && spec.split != Split::Eval(Level::L4) {
             return Err(VimaError::NotInSplit {
                 task: spec.task,
-                split: spec.split,
+                split: spec.split.name(),
                 why: "it is one of L4's held-out templates (novel_adj_and_noun, follow_motion, same_texture)",
             });
         }
         if !spec.task.held_out() && spec.split == Split::Eval(Level::L4) {
-            return Err(VimaError::NotInSplit { task: spec.task, split: spec.split, why: "L4 has only the held-out templates" });
+            return Err(VimaError::NotInSplit { task: spec.task, split: spec.split.name(), why: "L4 has only the held-out templates" });
         }
         if let Some(d) = spec.distractors {
             if d > 3 {
@@ -373,6 +220,8 @@ enum Role {
 struct Builder<'a> {
     rng: &'a mut ChaCha8Rng,
     split: Split,
+    /// Distractors per scene, where the spec fixes them (else each task draws its own count).
+    distractors: Option<usize>,
     objects: Vec<(ObjectDesc, Placement)>,
     /// Circles (x, y, r) kept clear: the objects and the targets chosen so far.
     clear: Vec<(f32, f32, f32)>,
@@ -497,6 +346,14 @@ impl<'a> Builder<'a> {
         Arrangement { objects }
     }
 
+    /// How many distractors: the spec's count, else one drawn from `lo..=hi`.
+    fn n_distract(&mut self, lo: usize, hi: usize) -> usize {
+        match self.distractors {
+            Some(n) => n,
+            None => self.rng.random_range(lo..=hi),
+        }
+    }
+
     fn pick<T: Copy>(&mut self, xs: &[T]) -> T {
         xs[self.rng.random_range(0..xs.len())]
     }
@@ -528,263 +385,20 @@ fn not_round(s: Shape, _: Colour) -> bool {
 }
 
 fn sample(spec: &VimaSpec, rng: &mut ChaCha8Rng) -> Result<VimaInstance, Retry> {
-    let mut b = Builder { rng, split: spec.split, objects: Vec::new(), clear: Vec::new() };
-    let small = Size::Small;
-    let n_distract = |b: &mut Builder, lo: usize, hi: usize| spec.distractors.unwrap_or_else(|| b.rng.random_range(lo..=hi));
-    let any = |_: Shape, _: Colour| true;
+    let mut b = Builder { rng, split: spec.split, distractors: spec.distractors, objects: Vec::new(), clear: Vec::new() };
     let (prompt, stages, steps) = match spec.task {
-        VimaTask::VisualManipulation => {
-            let (bs, bc) = b.draw(Role::Base, true, &any)?;
-            let base = b.put(ObjectDesc::new(bs, bc, Size::Medium))?;
-            let (ds, dc) = b.draw(Role::Dragged, true, &any)?;
-            let d = b.put(ObjectDesc::new(ds, dc, small))?;
-            let n = n_distract(&mut b, 1, 2);
-            b.distractors(n, &|s, c| (s, c) != (ds, dc))?;
-            let p = MultiPrompt::from_template("put {0} into {1}", &[Slot::Object(d), Slot::Object(base)]);
-            (p, vec![stage(vec![into(d, base, 0, 1)])], 1)
-        }
-        VimaTask::SceneUnderstanding => {
-            let (bs, bc) = b.draw(Role::Base, true, &any)?;
-            let base = b.put(ObjectDesc::new(bs, bc, Size::Medium))?;
-            let (ds, dc) = b.draw(Role::Dragged, true, &|_, c| c != bc)?;
-            let d = b.put(ObjectDesc::new(ds, dc, small))?;
-            let n = n_distract(&mut b, 1, 2);
-            b.distractors(n, &|_, c| c != bc && c != dc)?;
-            let scene = b.arrangement(&[]);
-            let t = format!("put the {dc} object in {{0}} into the {bc} object");
-            let p = MultiPrompt::from_template(&t, &[Slot::Scene(scene)]);
-            (p, vec![stage(vec![into(d, base, 0, 1)])], 1)
-        }
-        VimaTask::Rotate => {
-            let (ds, dc) = b.draw(Role::Dragged, true, &not_round)?;
-            let d = b.put(ObjectDesc::new(ds, dc, small))?;
-            let n = n_distract(&mut b, 1, 2);
-            b.distractors(n, &|s, c| (s, c) != (ds, dc))?;
-            let deg = b.pick(&ANGLES);
-            let mut target = b.placement(d);
-            target.yaw += rad(deg);
-            let p = MultiPrompt::from_template(&format!("rotate {{0}} {deg} degrees"), &[Slot::Object(d)]);
-            (p, vec![stage(vec![at(d, target)])], 1)
-        }
-        VimaTask::Rearrange | VimaTask::RearrangeThenRestore => {
-            let movers = if spec.task == VimaTask::Rearrange { b.rng.random_range(2..=3) } else { 2 };
-            let mut ids = Vec::new();
-            for _ in 0..movers {
-                let taken: Vec<(Shape, Colour)> = ids.iter().map(|i| (b.desc(*i).shape, b.desc(*i).colour)).collect();
-                let (s, c) = b.draw(Role::Dragged, true, &|s, c| !taken.contains(&(s, c)))?;
-                ids.push(b.put(ObjectDesc::new(s, c, small))?);
-            }
-            let mut still = Vec::new();
-            for _ in 0..n_distract(&mut b, 1, 1) {
-                let (s, c) = b.draw(Role::Dragged, false, &any)?;
-                still.push(b.put(ObjectDesc::new(s, c, small))?);
-            }
-            let mut moved = Vec::new();
-            for id in &ids {
-                moved.push((*id, b.target(*id)?));
-            }
-            let scene = b.arrangement(&moved);
-            let all: Vec<Goal> = (0..b.objects.len())
-                .map(|i| {
-                    let id = ObjectId(i as u16);
-                    at(id, moved.iter().find(|(m, _)| *m == id).map(|(_, p)| *p).unwrap_or(b.placement(id)))
-                })
-                .collect();
-            if spec.task == VimaTask::Rearrange {
-                let p = MultiPrompt::from_template("rearrange to this {0}", &[Slot::Scene(scene)]);
-                (p, vec![stage(all)], movers)
-            } else {
-                let back: Vec<Goal> = (0..b.objects.len()).map(|i| at(ObjectId(i as u16), b.placement(ObjectId(i as u16)))).collect();
-                let p = MultiPrompt::from_template("rearrange objects to this setup {0} and then restore", &[Slot::Scene(scene)]);
-                (p, vec![stage(all), stage(back)], 2 * movers)
-            }
-        }
-        VimaTask::NovelAdj | VimaTask::NovelAdjAndNoun => {
-            let (bs, bc) = b.draw(Role::Base, true, &any)?;
-            let base = b.put(ObjectDesc::new(bs, bc, Size::Medium))?;
-            // The object in two sizes; the cross is too wide for the gripper when large.
-            let (ds, dc) = b.draw(Role::Dragged, true, &|s, _| s != Shape::Cross)?;
-            let big = b.rng.random_bool(0.5);
-            let small_one = b.put(ObjectDesc::new(ds, dc, Size::Small))?;
-            let large_one = b.put(ObjectDesc::new(ds, dc, Size::Large))?;
-            let target = if big { large_one } else { small_one };
-            let (es, ec) = b.draw(Role::Dragged, true, &|s, _| s != ds)?;
-            let (more, less) = (ObjectDesc::new(es, ec, Size::Large), ObjectDesc::new(es, ec, Size::Small));
-            let (a, c) = if big { (more, less) } else { (less, more) };
-            let n = n_distract(&mut b, 1, 1);
-            b.distractors(n, &|s, _| s != ds)?;
-            let adj = b.pick(&NOVEL_ADJECTIVES);
-            let look = ObjectDesc::new(ds, dc, Size::Medium);
-            let p = if spec.task == VimaTask::NovelAdj {
-                let t = format!("{{0}} is {adj} than {{1}} put the {adj} {{2}} into {{3}}");
-                MultiPrompt::from_template(&t, &[Slot::Look(a), Slot::Look(c), Slot::Look(look), Slot::Object(base)])
-            } else {
-                let noun = b.pick(&NOVEL_NOUNS);
-                let t = format!("this is a {noun} {{0}} {{1}} is {adj} than {{2}} put the {adj} {noun} into {{3}}");
-                MultiPrompt::from_template(&t, &[Slot::Look(look), Slot::Look(a), Slot::Look(c), Slot::Object(base)])
-            };
-            (p, vec![stage(vec![into(target, base, 0, 1)])], 1)
-        }
-        VimaTask::NovelNoun => {
-            let (bs, bc) = b.draw(Role::Base, true, &any)?;
-            let base = b.put(ObjectDesc::new(bs, bc, Size::Medium))?;
-            let (ds, dc) = b.draw(Role::Dragged, true, &any)?;
-            let d = b.put(ObjectDesc::new(ds, dc, small))?;
-            let n = n_distract(&mut b, 1, 2);
-            b.distractors(n, &|s, c| (s, c) != (ds, dc))?;
-            let i = b.rng.random_range(0..NOVEL_NOUNS.len());
-            let j = (i + b.rng.random_range(1..NOVEL_NOUNS.len())) % NOVEL_NOUNS.len();
-            let (n1, n2) = (NOVEL_NOUNS[i], NOVEL_NOUNS[j]);
-            let t = format!("this is a {n1} {{0}} this is a {n2} {{1}} put the {n1} into the {n2}");
-            let p = MultiPrompt::from_template(&t, &[Slot::Look(b.desc(d).clone()), Slot::Look(b.desc(base).clone())]);
-            (p, vec![stage(vec![into(d, base, 0, 1)])], 1)
-        }
-        VimaTask::Twist => {
-            let (s0, colour) = b.draw(Role::Dragged, true, &not_round)?;
-            let mut twisted = vec![b.put(ObjectDesc::new(s0, colour, small))?];
-            if b.rng.random_bool(0.5) {
-                if let Ok((s, c)) = b.draw(Role::Dragged, true, &|s, c| c == colour && s != s0 && symmetry(s).is_some()) {
-                    twisted.push(b.put(ObjectDesc::new(s, c, small))?);
-                }
-            }
-            let n = n_distract(&mut b, 1, 2);
-            b.distractors(n, &|_, c| c != colour)?;
-            let deg = b.pick(&ANGLES);
-            let (es, ec) = b.draw(Role::Dragged, true, &not_round)?;
-            let example = ObjectDesc::new(es, ec, small);
-            let from = Placement { x: 0.26, y: 0.0, yaw: b.rng.random_range(-1.0..1.0) };
-            let to = Placement { yaw: from.yaw + rad(deg), ..from };
-            let before = Arrangement { objects: vec![Shown { desc: example.clone(), placement: from }] };
-            let after = Arrangement { objects: vec![Shown { desc: example, placement: to }] };
-            let goals = twisted
-                .iter()
-                .map(|id| {
-                    let p = b.placement(*id);
-                    at(*id, Placement { yaw: p.yaw + rad(deg), ..p })
-                })
-                .collect();
-            let t = format!("twist is rotating an object by a fixed angle from {{0}} to {{1}} now twist all {colour} objects");
-            let p = MultiPrompt::from_template(&t, &[Slot::Scene(before), Slot::Scene(after)]);
-            let n = twisted.len();
-            (p, vec![stage(goals)], n)
-        }
-        VimaTask::FollowOrder => {
-            let k = b.rng.random_range(2..=3);
-            let mut ids = Vec::new();
-            for _ in 0..k {
-                let taken: Vec<(Shape, Colour)> = ids.iter().map(|i| (b.desc(*i).shape, b.desc(*i).colour)).collect();
-                let (s, c) = b.draw(Role::Dragged, true, &|s, c| !taken.contains(&(s, c)))?;
-                ids.push(b.put(ObjectDesc::new(s, c, small))?);
-            }
-            let n = n_distract(&mut b, 1, 1);
-            b.distractors(n, &any)?;
-            let mut moved = Vec::new();
-            let mut slots = Vec::new();
-            let mut stages = Vec::new();
-            for id in &ids {
-                let t = b.target(*id)?;
-                moved.push((*id, t));
-                slots.push(Slot::Scene(b.arrangement(&moved)));
-                let goals = moved.iter().map(|(i, p)| at(*i, *p)).collect();
-                stages.push(Stage { goals, watch: vec![at(*id, t)] });
-            }
-            let t = (0..k).map(|i| format!("{{{i}}}")).collect::<Vec<_>>().join(" ");
-            let p = MultiPrompt::from_template(&format!("put objects in this order {t}"), &slots);
-            (p, stages, k)
-        }
-        VimaTask::SameShape | VimaTask::SameTexture => {
-            let shape_task = spec.task == VimaTask::SameShape;
-            let (bs, bc) = b.draw(Role::Base, true, &any)?;
-            let base = b.put(ObjectDesc::new(bs, bc, Size::Medium))?;
-            let (s0, c0) = b.draw(Role::Dragged, true, &|_, c| shape_task || c != bc)?;
-            let first = b.put(ObjectDesc::new(s0, c0, small))?;
-            let same = move |s: Shape, c: Colour| if shape_task { s == s0 && c != c0 } else { c == c0 && s != s0 };
-            let (s1, c1) = b.draw(Role::Dragged, true, &same)?;
-            let second = b.put(ObjectDesc::new(s1, c1, small))?;
-            let n = n_distract(&mut b, 1, 2);
-            b.distractors(n, &|s, c| if shape_task { s != s0 } else { c != c0 })?;
-            let (rs, rc) = b.draw(Role::Dragged, true, &|s, c| if shape_task { s == s0 } else { c == c0 })?;
-            let look = ObjectDesc::new(rs, rc, Size::Medium);
-            let t = if shape_task {
-                "put all objects with the same shape as {0} into {1}"
-            } else {
-                "put all objects with the same colour as {0} into {1}"
-            };
-            let p = MultiPrompt::from_template(t, &[Slot::Look(look), Slot::Object(base)]);
-            (p, vec![stage(vec![into(first, base, 0, 2), into(second, base, 1, 2)])], 2)
-        }
-        VimaTask::ManipulateOldNeighbor => {
-            let (bs, bc) = b.draw(Role::Base, true, &any)?;
-            let base = b.put(ObjectDesc::new(bs, bc, Size::Medium))?;
-            let (ds, dc) = b.draw(Role::Dragged, true, &any)?;
-            let d = b.put(ObjectDesc::new(ds, dc, small))?;
-            let dirs: [(&str, [f32; 2]); 4] = [("north", [1.0, 0.0]), ("south", [-1.0, 0.0]), ("west", [0.0, 1.0]), ("east", [0.0, -1.0])];
-            let (word, dir) = b.pick(&dirs);
-            let (ns, nc) = b.draw(Role::Dragged, true, &|s, c| (s, c) != (ds, dc))?;
-            let ndesc = ObjectDesc::new(ns, nc, small);
-            let home = b.placement(d);
-            let r = clearance_radius(ns, small) + clearance_radius(ds, small);
-            // The neighbour: the nearest object in that direction.
-            let in_dir = move |x: f32, y: f32| {
-                let (dx, dy) = (x - home.x, y - home.y);
-                let along = dx * dir[0] + dy * dir[1];
-                let across = (dy * dir[0] - dx * dir[1]).abs();
-                along > 0.0 && across < along
-            };
-            let near = move |x: f32, y: f32| {
-                let (dx, dy) = (x - home.x, y - home.y);
-                in_dir(x, y) && libm::sqrtf(dx * dx + dy * dy) < r + 0.03
-            };
-            let nb = b.put_where(ndesc, &near)?;
-            for _ in 0..n_distract(&mut b, 1, 1) {
-                let (s, c) = b.draw(Role::Dragged, false, &any)?;
-                b.put_where(ObjectDesc::new(s, c, small), &move |x, y| !in_dir(x, y))?;
-            }
-            let t = format!("first put {{0}} into {{1}} then put the object that was previously at its {word} into the same {{1}}");
-            let p = MultiPrompt::from_template(&t, &[Slot::Object(d), Slot::Object(base)]);
-            let stages = vec![stage(vec![into(d, base, 0, 2)]), stage(vec![into(d, base, 0, 2), into(nb, base, 1, 2)])];
-            (p, stages, 2)
-        }
-        VimaTask::PickInOrderThenRestore => {
-            let (b1s, b1c) = b.draw(Role::Base, true, &any)?;
-            let b1 = b.put(ObjectDesc::new(b1s, b1c, Size::Medium))?;
-            let (b2s, b2c) = b.draw(Role::Base, true, &|s, c| (s, c) != (b1s, b1c))?;
-            let b2 = b.put(ObjectDesc::new(b2s, b2c, Size::Medium))?;
-            let (ds, dc) = b.draw(Role::Dragged, true, &any)?;
-            let d = b.put(ObjectDesc::new(ds, dc, small))?;
-            let n = n_distract(&mut b, 1, 1);
-            b.distractors(n, &|s, c| (s, c) != (ds, dc))?;
-            let home = b.placement(d);
-            let p = MultiPrompt::from_template(
-                "put {0} into {1} then {2} finally restore it into its original position",
-                &[Slot::Object(d), Slot::Object(b1), Slot::Object(b2)],
-            );
-            let (g1, g2, g3) = (into(d, b1, 0, 1), into(d, b2, 0, 1), at(d, home));
-            let stages = vec![
-                Stage { goals: vec![g1.clone()], watch: vec![g1] },
-                Stage { goals: vec![g2.clone()], watch: vec![g2] },
-                stage(vec![g3]),
-            ];
-            (p, stages, 3)
-        }
-        VimaTask::FollowMotion => {
-            let (ds, dc) = b.draw(Role::Dragged, true, &any)?;
-            let d = b.put(ObjectDesc::new(ds, dc, small))?;
-            let n = n_distract(&mut b, 1, 2);
-            b.distractors(n, &|s, c| (s, c) != (ds, dc))?;
-            let k = b.rng.random_range(2..=3);
-            let mut slots = vec![Slot::Object(d)];
-            let mut stages = Vec::new();
-            let yaw = b.placement(d).yaw;
-            for _ in 0..k {
-                let t = Placement { yaw, ..b.target(d)? };
-                slots.push(Slot::Scene(b.arrangement(&[(d, t)])));
-                stages.push(Stage { goals: vec![at(d, t)], watch: vec![at(d, t)] });
-            }
-            let t = (1..=k).map(|i| format!("{{{i}}}")).collect::<Vec<_>>().join(" ");
-            let p = MultiPrompt::from_template(&format!("follow this motion for {{0}} {t}"), &slots);
-            (p, stages, k)
-        }
+        VimaTask::VisualManipulation => visual_manipulation(&mut b)?,
+        VimaTask::SceneUnderstanding => scene_understanding(&mut b)?,
+        VimaTask::Rotate => rotate(&mut b)?,
+        VimaTask::Rearrange | VimaTask::RearrangeThenRestore => rearrange(&mut b, spec.task)?,
+        VimaTask::NovelAdj | VimaTask::NovelAdjAndNoun => novel_adjective(&mut b, spec.task)?,
+        VimaTask::NovelNoun => novel_noun(&mut b)?,
+        VimaTask::Twist => twist(&mut b)?,
+        VimaTask::FollowOrder => follow_order(&mut b)?,
+        VimaTask::SameShape | VimaTask::SameTexture => same_shape_or_texture(&mut b, spec.task)?,
+        VimaTask::ManipulateOldNeighbor => manipulate_old_neighbor(&mut b)?,
+        VimaTask::PickInOrderThenRestore => pick_in_order_then_restore(&mut b)?,
+        VimaTask::FollowMotion => follow_motion(&mut b)?,
     };
     let scene =
         SceneSpec { background: Background::Wood, objects: b.objects, container: None, liquid_in: None, drops: 0, home: [0.22, 0.0, 0.22] };
@@ -797,4 +411,298 @@ fn sample(spec: &VimaSpec, rng: &mut ChaCha8Rng) -> Result<VimaInstance, Retry> 
         })
         .collect();
     Ok(VimaInstance { spec: spec.clone(), scene, prompt, stages, oracle_steps: steps })
+}
+
+/// What a task's builder returns: the prompt, the goal stages and the oracle's steps.
+type Built = (MultiPrompt, Vec<Stage>, usize);
+
+fn any(_: Shape, _: Colour) -> bool {
+    true
+}
+
+/// "put {0} into {1}": an object into a base, both shown as crops.
+fn visual_manipulation(b: &mut Builder) -> Result<Built, Retry> {
+    let small = Size::Small;
+    let (bs, bc) = b.draw(Role::Base, true, &any)?;
+    let base = b.put(ObjectDesc::new(bs, bc, Size::Medium))?;
+    let (ds, dc) = b.draw(Role::Dragged, true, &any)?;
+    let d = b.put(ObjectDesc::new(ds, dc, small))?;
+    let n = b.n_distract(1, 2);
+    b.distractors(n, &|s, c| (s, c) != (ds, dc))?;
+    let p = MultiPrompt::from_template("put {0} into {1}", &[Slot::Object(d), Slot::Object(base)]);
+    Ok((p, vec![stage(vec![into(d, base, 0, 1)])], 1))
+}
+
+/// "put the red object in {0} into the green object": colours named, the scene shown.
+fn scene_understanding(b: &mut Builder) -> Result<Built, Retry> {
+    let small = Size::Small;
+    let (bs, bc) = b.draw(Role::Base, true, &any)?;
+    let base = b.put(ObjectDesc::new(bs, bc, Size::Medium))?;
+    let (ds, dc) = b.draw(Role::Dragged, true, &|_, c| c != bc)?;
+    let d = b.put(ObjectDesc::new(ds, dc, small))?;
+    let n = b.n_distract(1, 2);
+    b.distractors(n, &|_, c| c != bc && c != dc)?;
+    let scene = b.arrangement(&[]);
+    let t = format!("put the {dc} object in {{0}} into the {bc} object");
+    let p = MultiPrompt::from_template(&t, &[Slot::Scene(scene)]);
+    Ok((p, vec![stage(vec![into(d, base, 0, 1)])], 1))
+}
+
+/// "rotate {0} 120 degrees": one object turned in place.
+fn rotate(b: &mut Builder) -> Result<Built, Retry> {
+    let small = Size::Small;
+    let (ds, dc) = b.draw(Role::Dragged, true, &not_round)?;
+    let d = b.put(ObjectDesc::new(ds, dc, small))?;
+    let n = b.n_distract(1, 2);
+    b.distractors(n, &|s, c| (s, c) != (ds, dc))?;
+    let deg = b.pick(&ANGLES);
+    let mut target = b.placement(d);
+    target.yaw += rad(deg);
+    let p = MultiPrompt::from_template(&format!("rotate {{0}} {deg} degrees"), &[Slot::Object(d)]);
+    Ok((p, vec![stage(vec![at(d, target)])], 1))
+}
+
+/// "rearrange to this {0}" (and, for the restoring task, back again): two or three objects moved.
+fn rearrange(b: &mut Builder, task: VimaTask) -> Result<Built, Retry> {
+    let small = Size::Small;
+    let movers = if task == VimaTask::Rearrange { b.rng.random_range(2..=3) } else { 2 };
+    let mut ids = Vec::new();
+    for _ in 0..movers {
+        let taken: Vec<(Shape, Colour)> = ids.iter().map(|i| (b.desc(*i).shape, b.desc(*i).colour)).collect();
+        let (s, c) = b.draw(Role::Dragged, true, &|s, c| !taken.contains(&(s, c)))?;
+        ids.push(b.put(ObjectDesc::new(s, c, small))?);
+    }
+    let mut still = Vec::new();
+    for _ in 0..b.n_distract(1, 1) {
+        let (s, c) = b.draw(Role::Dragged, false, &any)?;
+        still.push(b.put(ObjectDesc::new(s, c, small))?);
+    }
+    let mut moved = Vec::new();
+    for id in &ids {
+        moved.push((*id, b.target(*id)?));
+    }
+    let scene = b.arrangement(&moved);
+    let all: Vec<Goal> = (0..b.objects.len())
+        .map(|i| {
+            let id = ObjectId(i as u16);
+            at(id, moved.iter().find(|(m, _)| *m == id).map(|(_, p)| *p).unwrap_or(b.placement(id)))
+        })
+        .collect();
+    if task == VimaTask::Rearrange {
+        let p = MultiPrompt::from_template("rearrange to this {0}", &[Slot::Scene(scene)]);
+        Ok((p, vec![stage(all)], movers))
+    } else {
+        let back: Vec<Goal> = (0..b.objects.len()).map(|i| at(ObjectId(i as u16), b.placement(ObjectId(i as u16)))).collect();
+        let p = MultiPrompt::from_template("rearrange objects to this setup {0} and then restore", &[Slot::Scene(scene)]);
+        Ok((p, vec![stage(all), stage(back)], 2 * movers))
+    }
+}
+
+/// "{0} is daxer than {1} put the daxer {2} into {3}": a made-up comparative (and, for
+/// the noun task, a made-up noun) resolved by example.
+fn novel_adjective(b: &mut Builder, task: VimaTask) -> Result<Built, Retry> {
+    let (bs, bc) = b.draw(Role::Base, true, &any)?;
+    let base = b.put(ObjectDesc::new(bs, bc, Size::Medium))?;
+    // The object in two sizes; the cross is too wide for the gripper when large.
+    let (ds, dc) = b.draw(Role::Dragged, true, &|s, _| s != Shape::Cross)?;
+    let big = b.rng.random_bool(0.5);
+    let small_one = b.put(ObjectDesc::new(ds, dc, Size::Small))?;
+    let large_one = b.put(ObjectDesc::new(ds, dc, Size::Large))?;
+    let target = if big { large_one } else { small_one };
+    let (es, ec) = b.draw(Role::Dragged, true, &|s, _| s != ds)?;
+    let (more, less) = (ObjectDesc::new(es, ec, Size::Large), ObjectDesc::new(es, ec, Size::Small));
+    let (a, c) = if big { (more, less) } else { (less, more) };
+    let n = b.n_distract(1, 1);
+    b.distractors(n, &|s, _| s != ds)?;
+    let adj = b.pick(&NOVEL_ADJECTIVES);
+    let look = ObjectDesc::new(ds, dc, Size::Medium);
+    let p = if task == VimaTask::NovelAdj {
+        let t = format!("{{0}} is {adj} than {{1}} put the {adj} {{2}} into {{3}}");
+        MultiPrompt::from_template(&t, &[Slot::Look(a), Slot::Look(c), Slot::Look(look), Slot::Object(base)])
+    } else {
+        let noun = b.pick(&NOVEL_NOUNS);
+        let t = format!("this is a {noun} {{0}} {{1}} is {adj} than {{2}} put the {adj} {noun} into {{3}}");
+        MultiPrompt::from_template(&t, &[Slot::Look(look), Slot::Look(a), Slot::Look(c), Slot::Object(base)])
+    };
+    Ok((p, vec![stage(vec![into(target, base, 0, 1)])], 1))
+}
+
+/// "this is a dax {0} this is a blicket {1} put the dax into the blicket": two made-up nouns.
+fn novel_noun(b: &mut Builder) -> Result<Built, Retry> {
+    let small = Size::Small;
+    let (bs, bc) = b.draw(Role::Base, true, &any)?;
+    let base = b.put(ObjectDesc::new(bs, bc, Size::Medium))?;
+    let (ds, dc) = b.draw(Role::Dragged, true, &any)?;
+    let d = b.put(ObjectDesc::new(ds, dc, small))?;
+    let n = b.n_distract(1, 2);
+    b.distractors(n, &|s, c| (s, c) != (ds, dc))?;
+    let i = b.rng.random_range(0..NOVEL_NOUNS.len());
+    let j = (i + b.rng.random_range(1..NOVEL_NOUNS.len())) % NOVEL_NOUNS.len();
+    let (n1, n2) = (NOVEL_NOUNS[i], NOVEL_NOUNS[j]);
+    let t = format!("this is a {n1} {{0}} this is a {n2} {{1}} put the {n1} into the {n2}");
+    let p = MultiPrompt::from_template(&t, &[Slot::Look(b.desc(d).clone()), Slot::Look(b.desc(base).clone())]);
+    Ok((p, vec![stage(vec![into(d, base, 0, 1)])], 1))
+}
+
+/// "twist is rotating an object by a fixed angle from {0} to {1} now twist all red objects":
+/// the angle shown by example.
+fn twist(b: &mut Builder) -> Result<Built, Retry> {
+    let small = Size::Small;
+    let (s0, colour) = b.draw(Role::Dragged, true, &not_round)?;
+    let mut twisted = vec![b.put(ObjectDesc::new(s0, colour, small))?];
+    if b.rng.random_bool(0.5) {
+        if let Ok((s, c)) = b.draw(Role::Dragged, true, &|s, c| c == colour && s != s0 && symmetry(s).is_some()) {
+            twisted.push(b.put(ObjectDesc::new(s, c, small))?);
+        }
+    }
+    let n = b.n_distract(1, 2);
+    b.distractors(n, &|_, c| c != colour)?;
+    let deg = b.pick(&ANGLES);
+    let (es, ec) = b.draw(Role::Dragged, true, &not_round)?;
+    let example = ObjectDesc::new(es, ec, small);
+    let from = Placement { x: 0.26, y: 0.0, yaw: b.rng.random_range(-1.0..1.0) };
+    let to = Placement { yaw: from.yaw + rad(deg), ..from };
+    let before = Arrangement { objects: vec![Shown { desc: example.clone(), placement: from }] };
+    let after = Arrangement { objects: vec![Shown { desc: example, placement: to }] };
+    let goals = twisted
+        .iter()
+        .map(|id| {
+            let p = b.placement(*id);
+            at(*id, Placement { yaw: p.yaw + rad(deg), ..p })
+        })
+        .collect();
+    let t = format!("twist is rotating an object by a fixed angle from {{0}} to {{1}} now twist all {colour} objects");
+    let p = MultiPrompt::from_template(&t, &[Slot::Scene(before), Slot::Scene(after)]);
+    let n = twisted.len();
+    Ok((p, vec![stage(goals)], n))
+}
+
+/// "put objects in this order {0} {1} …": one object moved at a time, scene by scene.
+fn follow_order(b: &mut Builder) -> Result<Built, Retry> {
+    let small = Size::Small;
+    let k = b.rng.random_range(2..=3);
+    let mut ids = Vec::new();
+    for _ in 0..k {
+        let taken: Vec<(Shape, Colour)> = ids.iter().map(|i| (b.desc(*i).shape, b.desc(*i).colour)).collect();
+        let (s, c) = b.draw(Role::Dragged, true, &|s, c| !taken.contains(&(s, c)))?;
+        ids.push(b.put(ObjectDesc::new(s, c, small))?);
+    }
+    let n = b.n_distract(1, 1);
+    b.distractors(n, &any)?;
+    let mut moved = Vec::new();
+    let mut slots = Vec::new();
+    let mut stages = Vec::new();
+    for id in &ids {
+        let t = b.target(*id)?;
+        moved.push((*id, t));
+        slots.push(Slot::Scene(b.arrangement(&moved)));
+        let goals = moved.iter().map(|(i, p)| at(*i, *p)).collect();
+        stages.push(Stage { goals, watch: vec![at(*id, t)] });
+    }
+    let t = (0..k).map(|i| format!("{{{i}}}")).collect::<Vec<_>>().join(" ");
+    let p = MultiPrompt::from_template(&format!("put objects in this order {t}"), &slots);
+    Ok((p, stages, k))
+}
+
+/// "put all objects with the same shape (colour) as {0} into {1}": the two that match.
+fn same_shape_or_texture(b: &mut Builder, task: VimaTask) -> Result<Built, Retry> {
+    let small = Size::Small;
+    let shape_task = task == VimaTask::SameShape;
+    let (bs, bc) = b.draw(Role::Base, true, &any)?;
+    let base = b.put(ObjectDesc::new(bs, bc, Size::Medium))?;
+    let (s0, c0) = b.draw(Role::Dragged, true, &|_, c| shape_task || c != bc)?;
+    let first = b.put(ObjectDesc::new(s0, c0, small))?;
+    let same = move |s: Shape, c: Colour| if shape_task { s == s0 && c != c0 } else { c == c0 && s != s0 };
+    let (s1, c1) = b.draw(Role::Dragged, true, &same)?;
+    let second = b.put(ObjectDesc::new(s1, c1, small))?;
+    let n = b.n_distract(1, 2);
+    b.distractors(n, &|s, c| if shape_task { s != s0 } else { c != c0 })?;
+    let (rs, rc) = b.draw(Role::Dragged, true, &|s, c| if shape_task { s == s0 } else { c == c0 })?;
+    let look = ObjectDesc::new(rs, rc, Size::Medium);
+    let t = if shape_task {
+        "put all objects with the same shape as {0} into {1}"
+    } else {
+        "put all objects with the same colour as {0} into {1}"
+    };
+    let p = MultiPrompt::from_template(t, &[Slot::Look(look), Slot::Object(base)]);
+    Ok((p, vec![stage(vec![into(first, base, 0, 2), into(second, base, 1, 2)])], 2))
+}
+
+/// "first put {0} into {1} then put the object that was previously at its north into the
+/// same {1}".
+fn manipulate_old_neighbor(b: &mut Builder) -> Result<Built, Retry> {
+    let small = Size::Small;
+    let (bs, bc) = b.draw(Role::Base, true, &any)?;
+    let base = b.put(ObjectDesc::new(bs, bc, Size::Medium))?;
+    let (ds, dc) = b.draw(Role::Dragged, true, &any)?;
+    let d = b.put(ObjectDesc::new(ds, dc, small))?;
+    let dirs: [(&str, [f32; 2]); 4] = [("north", [1.0, 0.0]), ("south", [-1.0, 0.0]), ("west", [0.0, 1.0]), ("east", [0.0, -1.0])];
+    let (word, dir) = b.pick(&dirs);
+    let (ns, nc) = b.draw(Role::Dragged, true, &|s, c| (s, c) != (ds, dc))?;
+    let ndesc = ObjectDesc::new(ns, nc, small);
+    let home = b.placement(d);
+    let r = clearance_radius(ns, small) + clearance_radius(ds, small);
+    // The neighbour: the nearest object in that direction.
+    let in_dir = move |x: f32, y: f32| {
+        let (dx, dy) = (x - home.x, y - home.y);
+        let along = dx * dir[0] + dy * dir[1];
+        let across = (dy * dir[0] - dx * dir[1]).abs();
+        along > 0.0 && across < along
+    };
+    let near = move |x: f32, y: f32| {
+        let (dx, dy) = (x - home.x, y - home.y);
+        in_dir(x, y) && libm::sqrtf(dx * dx + dy * dy) < r + 0.03
+    };
+    let nb = b.put_where(ndesc, &near)?;
+    for _ in 0..b.n_distract(1, 1) {
+        let (s, c) = b.draw(Role::Dragged, false, &any)?;
+        b.put_where(ObjectDesc::new(s, c, small), &move |x, y| !in_dir(x, y))?;
+    }
+    let t = format!("first put {{0}} into {{1}} then put the object that was previously at its {word} into the same {{1}}");
+    let p = MultiPrompt::from_template(&t, &[Slot::Object(d), Slot::Object(base)]);
+    let stages = vec![stage(vec![into(d, base, 0, 2)]), stage(vec![into(d, base, 0, 2), into(nb, base, 1, 2)])];
+    Ok((p, stages, 2))
+}
+
+/// "put {0} into {1} then {2} finally restore it into its original position".
+fn pick_in_order_then_restore(b: &mut Builder) -> Result<Built, Retry> {
+    let small = Size::Small;
+    let (b1s, b1c) = b.draw(Role::Base, true, &any)?;
+    let b1 = b.put(ObjectDesc::new(b1s, b1c, Size::Medium))?;
+    let (b2s, b2c) = b.draw(Role::Base, true, &|s, c| (s, c) != (b1s, b1c))?;
+    let b2 = b.put(ObjectDesc::new(b2s, b2c, Size::Medium))?;
+    let (ds, dc) = b.draw(Role::Dragged, true, &any)?;
+    let d = b.put(ObjectDesc::new(ds, dc, small))?;
+    let n = b.n_distract(1, 1);
+    b.distractors(n, &|s, c| (s, c) != (ds, dc))?;
+    let home = b.placement(d);
+    let p = MultiPrompt::from_template(
+        "put {0} into {1} then {2} finally restore it into its original position",
+        &[Slot::Object(d), Slot::Object(b1), Slot::Object(b2)],
+    );
+    let (g1, g2, g3) = (into(d, b1, 0, 1), into(d, b2, 0, 1), at(d, home));
+    let stages =
+        vec![Stage { goals: vec![g1.clone()], watch: vec![g1] }, Stage { goals: vec![g2.clone()], watch: vec![g2] }, stage(vec![g3])];
+    Ok((p, stages, 3))
+}
+
+/// "follow this motion for {0} {1} {2} …": one object through two or three poses.
+fn follow_motion(b: &mut Builder) -> Result<Built, Retry> {
+    let small = Size::Small;
+    let (ds, dc) = b.draw(Role::Dragged, true, &any)?;
+    let d = b.put(ObjectDesc::new(ds, dc, small))?;
+    let n = b.n_distract(1, 2);
+    b.distractors(n, &|s, c| (s, c) != (ds, dc))?;
+    let k = b.rng.random_range(2..=3);
+    let mut slots = vec![Slot::Object(d)];
+    let mut stages = Vec::new();
+    let yaw = b.placement(d).yaw;
+    for _ in 0..k {
+        let t = Placement { yaw, ..b.target(d)? };
+        slots.push(Slot::Scene(b.arrangement(&[(d, t)])));
+        stages.push(Stage { goals: vec![at(d, t)], watch: vec![at(d, t)] });
+    }
+    let t = (1..=k).map(|i| format!("{{{i}}}")).collect::<Vec<_>>().join(" ");
+    let p = MultiPrompt::from_template(&format!("follow this motion for {{0}} {t}"), &slots);
+    Ok((p, stages, k))
 }

@@ -1,6 +1,7 @@
 //! Fast checks of the suite's data: names, seeds, splits and refusals (no physics).
-use super::levels::{episodes, Level, Split};
+use super::levels::{Level, Split};
 use super::objects::{self as objs, seen_in_training};
+use super::tasks::episodes;
 use super::tasks::{VimaError, VimaInstance, VimaSpec, VimaTask};
 use crate::prelude::*;
 use crate::sim::object::{Colour, Shape};
@@ -131,9 +132,10 @@ mod input {
     use crate::robot::observation::Observation;
     use crate::sim::object::ObjectId;
     use crate::vima::input::*;
-    use crate::vima::levels::{episodes, Level, Split};
+    use crate::vima::levels::{Level, Split};
     use crate::vima::primitive::{PickPlace, TablePose};
     use crate::vima::prompt::Part;
+    use crate::vima::tasks::episodes;
     use crate::vima::tasks::VimaTask;
     use rand::{Rng, SeedableRng};
 

@@ -77,7 +77,7 @@ pub fn render(a: RenderArgs) -> Result<(), String> {
     let palette = [[214u8, 48, 49], [46, 160, 67], [45, 98, 214], [240, 200, 40], [136, 72, 190]];
     let ep = expert_episode(&spec, &mut |w: &World, d| {
         let items = w.drawables();
-        table = w.background.table_rgb();
+        table = w.background().table_rgb();
         if first.is_none() {
             first = Some(items.clone());
         }

@@ -126,7 +126,7 @@ pub struct VimaExpertArgs {
     /// Episodes per task and level.
     #[arg(long, default_value_t = 100)]
     episodes: usize,
-    /// Master seed of the splits (`vima::levels::episodes`).
+    /// Master seed of the splits (`vima::tasks::episodes`).
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Print one JSON document instead of the table.
