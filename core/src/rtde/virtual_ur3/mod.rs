@@ -1,0 +1,335 @@
+//! A virtual UR3: the tabletop simulator behind an RTDE server, running the istar servo
+//! program's semantics (`ur3/istar_servo.script`): joint targets and the gripper command
+//! in input registers, a watchdog counted in control cycles, a command register, the
+//! program state and the gripper opening in output registers. Any RTDE client can connect
+//! (several at once; an input register belongs to the first client that sets it up).
+//!
+//! Beside RTDE it serves a "camera" on a second loopback port: a line protocol that
+//! answers `observation` with the current object tokens as one JSON line (a real robot's
+//! cameras and detector stand there), `task` with the task and its prompt, and `status`
+//! with the program's state.
+//!
+//! Time: the controller runs `control_hz` cycles per second of simulated time (125 for a
+//! CB3, 500 for an e-Series), `time_scale` times faster than real time. With `lockstep`,
+//! a cycle may also start as soon as a client has sent its inputs for the previous one
+//! (never later than its deadline), so tests run as fast as client and simulator allow;
+//! the watchdog counts cycles either way. The physics steps at 125 Hz: at 500 Hz the arm
+//! follows the latest target every fourth cycle.
+//!
+//! Files: this one starts and stops the server and holds the state its threads share;
+//! `program.rs` is the servo program and the control loop, `variables.rs` the RTDE variables
+//! and their values, `session.rs` one client's connection, `camera.rs` the camera port.
+use crate::prelude::*;
+use crate::robot::chunk::CONTROL_HZ;
+use crate::robot::exec::tcp_pose;
+use crate::robot::observation::Observation;
+use crate::robot::safety::{JointCommand, SafetyLayer, SafetyLimits};
+use crate::robot::tool::TOOL_LENGTH;
+use crate::robot::ur3::Joints;
+use crate::rtde::codec::{
+    ClientMessage, DecodeError, FieldType, Framer, Level, Recipe, RecipeEntry, ServerMessage, TextMessage, Value, PROTOCOL_VERSION,
+};
+use crate::rtde::registers::{self, command, robot_mode, runtime_state, safety_mode, ProgramState};
+use crate::sim::tasks::{Task, TaskSpec};
+use crate::sim::world::World;
+use std::collections::HashMap;
+use std::io::{BufRead, BufReader, ErrorKind, Read, Write};
+use std::net::{Shutdown, SocketAddr, TcpListener, TcpStream};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::thread::{self, JoinHandle};
+use std::time::{Duration, Instant};
+
+mod camera;
+mod program;
+mod session;
+mod variables;
+
+use camera::accept_camera;
+use program::{control_loop, Program, Registers};
+use session::{accept_rtde, send_or_drop, Session};
+use variables::{input_type, output_type, outputs_due, register_index};
+
+/// The controller version the virtual UR3 reports: a CB3 (3.15) at 125 Hz, an e-Series (5.11) at 500 Hz.
+fn controller_version(control_hz: f64) -> (u32, u32, u32, u32) {
+    if control_hz > 125.0 {
+        (5, 11, 0, 0)
+    } else {
+        (3, 15, 0, 0)
+    }
+}
+
+/// How the virtual UR3 runs.
+#[derive(Clone, Debug)]
+pub struct VirtualConfig {
+    /// RTDE address (port 30004 on a real controller; 0 picks a free port).
+    pub rtde_addr: SocketAddr,
+    /// Camera address.
+    pub camera_addr: SocketAddr,
+    /// Control cycles per second of simulated time: 125 (CB3) or 500 (e-Series).
+    pub control_hz: f64,
+    /// Simulated seconds per real second (1 = real time).
+    pub time_scale: f64,
+    /// Start a cycle as soon as a client has answered the previous one.
+    pub lockstep: bool,
+    /// Cycles without a watchdog change after which the program stops the arm.
+    pub watchdog_cycles: u32,
+    /// The scene on the table.
+    pub task: TaskSpec,
+}
+
+impl VirtualConfig {
+    /// Real time at 125 Hz on 127.0.0.1 (RTDE on 30004, the camera on 30014).
+    pub fn new(task: TaskSpec) -> Self {
+        Self {
+            rtde_addr: SocketAddr::from(([127, 0, 0, 1], crate::rtde::codec::RTDE_PORT)),
+            camera_addr: SocketAddr::from(([127, 0, 0, 1], 30014)),
+            control_hz: CONTROL_HZ,
+            time_scale: 1.0,
+            lockstep: false,
+            watchdog_cycles: registers::WATCHDOG_CYCLES,
+            task,
+        }
+    }
+
+    /// Both servers on free ports of 127.0.0.1 (for tests).
+    pub fn ephemeral(task: TaskSpec) -> Self {
+        let any = SocketAddr::from(([127, 0, 0, 1], 0));
+        Self { rtde_addr: any, camera_addr: any, ..Self::new(task) }
+    }
+}
+
+/// A snapshot of the virtual robot.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct RobotStatus {
+    /// Control cycles run.
+    pub cycle: u64,
+    /// Simulator ticks (125 Hz) run.
+    pub tick: u64,
+    pub program: ProgramState,
+    /// Why the program stopped, if it did.
+    pub stop_reason: Option<String>,
+    /// The cycle at which it stopped.
+    pub stop_cycle: Option<u64>,
+    /// The last cycle at which the watchdog changed.
+    pub last_kick_cycle: Option<u64>,
+    pub joints: Joints,
+    /// Joint targets executed (passed the safety check) since the start.
+    pub targets_executed: u64,
+    /// Cycles in which a servoing program got no new watchdog value.
+    pub missed_cycles: u64,
+    /// Packets refused as malformed or out of order.
+    pub refused_packets: u64,
+    /// Connected RTDE clients.
+    pub clients: usize,
+    /// Whether the task's success condition holds now.
+    pub task_success: bool,
+    /// Real seconds between the starts of successive cycles: median and largest.
+    pub cycle_period_p50_s: f64,
+    pub cycle_period_max_s: f64,
+}
+
+/// The running virtual UR3. Dropping it (or [`shutdown`](Self::shutdown)) stops it and
+/// closes every connection.
+pub struct VirtualUr3 {
+    shared: Arc<Shared>,
+    rtde_addr: SocketAddr,
+    camera_addr: SocketAddr,
+    threads: Vec<JoinHandle<()>>,
+}
+
+struct Sim {
+    world: World,
+    task: Task,
+    spec: TaskSpec,
+    prompt: String,
+    regs: Registers,
+    program: Program,
+    cycle: u64,
+    prev_q: Joints,
+    targets_executed: u64,
+    missed_cycles: u64,
+    refused_packets: u64,
+    /// Input variable → session that owns it.
+    owners: HashMap<String, u64>,
+    /// Bumped whenever a client's data package arrives (lockstep waits on it).
+    input_seq: u64,
+    periods: Vec<f64>,
+}
+
+struct Shared {
+    cfg: VirtualConfig,
+    sim: Mutex<Sim>,
+    input_arrived: Condvar,
+    sessions: Mutex<Vec<Arc<Session>>>,
+    stop: AtomicBool,
+    next_session: AtomicU64,
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Why the virtual UR3 could not start.
+#[derive(Debug)]
+pub enum StartError {
+    Config(String),
+    Task(String),
+    Bind(String),
+}
+
+impl core::fmt::Display for StartError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::Config(e) => write!(f, "bad configuration: {e}"),
+            Self::Task(e) => write!(f, "cannot build the scene: {e}"),
+            Self::Bind(e) => write!(f, "cannot listen: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for StartError {}
+
+impl VirtualUr3 {
+    /// Builds the scene and starts the control loop, the RTDE server and the camera.
+    pub fn start(cfg: VirtualConfig) -> Result<VirtualUr3, StartError> {
+        if !(cfg.control_hz == 125.0 || cfg.control_hz == 500.0) {
+            return Err(StartError::Config(format!("control rate {} Hz: use 125 (CB3) or 500 (e-Series)", cfg.control_hz)));
+        }
+        if !(cfg.time_scale.is_finite() && cfg.time_scale > 0.0 && cfg.time_scale <= 1000.0) {
+            return Err(StartError::Config(format!("time scale {} is not in (0, 1000]", cfg.time_scale)));
+        }
+        if cfg.watchdog_cycles == 0 {
+            return Err(StartError::Config("the watchdog needs at least 1 cycle".into()));
+        }
+        let task = Task::new(&cfg.task).map_err(|e| StartError::Task(e.to_string()))?;
+        let world = task.build().map_err(|e| StartError::Task(e.to_string()))?;
+        let prompt = task.prompt.text(&world);
+        let q = world.arm().joints;
+        let limits = SafetyLimits::ur3(TOOL_LENGTH, cfg.control_hz);
+        let program = Program {
+            state: ProgramState::Idle,
+            reason: None,
+            stop_cycle: None,
+            last_watchdog: 0,
+            stale: 0,
+            last_kick_cycle: None,
+            target: q,
+            gripper: world.gripper().command,
+            safety: SafetyLayer::new(world.arm().kin.clone(), limits, Some(q)),
+            accepted_cycle: 0,
+        };
+        let rtde = TcpListener::bind(cfg.rtde_addr).map_err(|e| StartError::Bind(format!("{}: {e}", cfg.rtde_addr)))?;
+        let camera = TcpListener::bind(cfg.camera_addr).map_err(|e| StartError::Bind(format!("{}: {e}", cfg.camera_addr)))?;
+        let (rtde_addr, camera_addr) = (
+            rtde.local_addr().map_err(|e| StartError::Bind(e.to_string()))?,
+            camera.local_addr().map_err(|e| StartError::Bind(e.to_string()))?,
+        );
+        for l in [&rtde, &camera] {
+            l.set_nonblocking(true).map_err(|e| StartError::Bind(e.to_string()))?;
+        }
+        let sim = Sim {
+            world,
+            task,
+            spec: cfg.task.clone(),
+            prompt,
+            regs: Registers { doubles: [0.0; 48], ints: [0; 48] },
+            program,
+            cycle: 0,
+            prev_q: q,
+            targets_executed: 0,
+            missed_cycles: 0,
+            refused_packets: 0,
+            owners: HashMap::new(),
+            input_seq: 0,
+            periods: Vec::new(),
+        };
+        let shared = Arc::new(Shared {
+            cfg,
+            sim: Mutex::new(sim),
+            input_arrived: Condvar::new(),
+            sessions: Mutex::new(Vec::new()),
+            stop: AtomicBool::new(false),
+            next_session: AtomicU64::new(1),
+        });
+        let mut threads = Vec::new();
+        let s = shared.clone();
+        threads.push(thread::spawn(move || control_loop(&s)));
+        let s = shared.clone();
+        threads.push(thread::spawn(move || accept_rtde(&s, rtde)));
+        let s = shared.clone();
+        threads.push(thread::spawn(move || accept_camera(&s, camera)));
+        Ok(VirtualUr3 { shared, rtde_addr, camera_addr, threads })
+    }
+
+    /// Where RTDE listens.
+    pub fn rtde_addr(&self) -> SocketAddr {
+        self.rtde_addr
+    }
+
+    /// Where the camera listens.
+    pub fn camera_addr(&self) -> SocketAddr {
+        self.camera_addr
+    }
+
+    /// The robot now.
+    pub fn status(&self) -> RobotStatus {
+        status(&lock(&self.shared.sim))
+    }
+
+    /// The task's prompt.
+    pub fn prompt(&self) -> String {
+        lock(&self.shared.sim).prompt.clone()
+    }
+
+    /// Runs `f` on the simulated world (for tests and pictures).
+    pub fn with_world<R>(&self, f: impl FnOnce(&World) -> R) -> R {
+        f(&lock(&self.shared.sim).world)
+    }
+
+    /// Stops the control loop and closes every connection.
+    pub fn shutdown(mut self) {
+        self.stop_threads();
+    }
+
+    fn stop_threads(&mut self) {
+        self.shared.stop.store(true, Ordering::SeqCst);
+        self.shared.input_arrived.notify_all();
+        for s in lock(&self.shared.sessions).iter() {
+            let _ = lock(&s.writer).shutdown(Shutdown::Both);
+        }
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
+}
+
+impl Drop for VirtualUr3 {
+    fn drop(&mut self) {
+        self.stop_threads();
+    }
+}
+
+fn status(sim: &Sim) -> RobotStatus {
+    let mut p = sim.periods.clone();
+    p.sort_by(|a, b| a.total_cmp(b));
+    RobotStatus {
+        cycle: sim.cycle,
+        tick: sim.world.tick(),
+        program: sim.program.state,
+        stop_reason: sim.program.reason.clone(),
+        stop_cycle: sim.program.stop_cycle,
+        last_kick_cycle: sim.program.last_kick_cycle,
+        joints: sim.world.arm().joints,
+        targets_executed: sim.targets_executed,
+        missed_cycles: sim.missed_cycles,
+        refused_packets: sim.refused_packets,
+        clients: sim.owners.values().collect::<std::collections::HashSet<_>>().len(),
+        task_success: sim.task.success(&sim.world),
+        cycle_period_p50_s: p.get(p.len() / 2).copied().unwrap_or(0.0),
+        cycle_period_max_s: p.last().copied().unwrap_or(0.0),
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// The control loop: one iteration per controller cycle.
