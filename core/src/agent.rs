@@ -8,7 +8,7 @@ use crate::data::features::{chunk_actions, step_input};
 use crate::data::vocab::{PromptError, Vocab};
 use crate::model::tensors::to_vec;
 use crate::model::weights::{self, WeightsError};
-use crate::model::{ActionPrediction, GraphState, IstarModel, Method, ModelError, PromptToken, Stage, StepExtras, StepInput};
+use crate::model::{ActionPrediction, GraphState, IstarModel, Method, ModelError, PromptToken, Stage, StepExtras, StepInput, StepOutput};
 use crate::prelude::*;
 use crate::robot::chunk::ActionChunk;
 use crate::robot::observation::{ObjectToken, Observation};
@@ -17,7 +17,7 @@ use crate::sim::object::Shape;
 use crate::sim::prompt::Prompt;
 use crate::sim::tasks::{Task, SUBTASK_TEMPLATES};
 use crate::sim::world::World;
-use burn::tensor::Device;
+use burn::tensor::{Device, Tensor};
 use core::fmt;
 use serde::{Deserialize, Serialize};
 
@@ -372,21 +372,10 @@ impl ModelPolicy {
     /// [`ModelPolicy::next`], calling `mark(stage)` as each [`Stage`] ends (for `istar bench`).
     pub fn next_traced(&mut self, obs: &Observation, mark: &mut dyn FnMut(Stage)) -> Result<(Decision, Insight), AgentError> {
         let started = self.started.as_ref().ok_or(AgentError::NotStarted)?;
-        let input = started.step_input(obs);
-        let batch = core::slice::from_ref(&input);
-        let subs = started.subtask_batch(self.model.cfg.method);
         let oracle = self.oracle.clone().filter(|_| self.model.projector.is_some()).map(|t| vec![t]);
-        let extras = StepExtras {
-            subtasks: subs.as_deref(),
-            teacher_subprompts: oracle.as_deref(),
-            policy_teacher: oracle.as_ref().map(|_| &[true][..]),
-        };
-        let out = self.model.step_traced(batch, self.state.take(), extras, mark)?;
-        let ActionPrediction::Chunk(chunk) = &out.action else {
-            return Err(ModelError::Missing("a chunk head for closed-loop control").into());
-        };
+        let (input, chunk, out) = query_model(&self.model, started, obs, self.state.take(), oracle.as_deref(), mark)?;
         let values = QueryValues {
-            chunk: to_vec(chunk.clone()),
+            chunk: to_vec(chunk),
             subprompt: out.subprompt.as_ref().map(|s| (to_vec(s.clone()), s.dims())),
             graph: out.graph.as_ref().map(|g| GraphValues {
                 attribute_gate: to_vec(g.attr_gate.clone()),
@@ -402,6 +391,29 @@ impl ModelPolicy {
         self.last = Some(insight.clone());
         Ok((decision, insight))
     }
+}
+
+/// The start of every model query, on the CPU and on WebGPU: the model input of `obs` under
+/// the episode's prompt (with `subs`' subtask list), and one step of `model` carrying the
+/// graph's `state`; `oracle` teacher-forces the subprompt ([`ModelPolicy::set_oracle_subprompt`]).
+/// Returns the input, the chunk head's output `[1, K, A]` and the whole step output; a model
+/// without a chunk head is refused.
+pub fn query_model(
+    model: &IstarModel,
+    started: &EpisodePrompt,
+    obs: &Observation,
+    state: Option<GraphState>,
+    oracle: Option<&[Vec<PromptToken>]>,
+    mark: &mut dyn FnMut(Stage),
+) -> Result<(StepInput, Tensor<3>, StepOutput), AgentError> {
+    let input = started.step_input(obs);
+    let subs = started.subtask_batch(model.cfg.method);
+    let extras = StepExtras { subtasks: subs.as_deref(), teacher_subprompts: oracle, policy_teacher: oracle.map(|_| &[true][..]) };
+    let out = model.step_traced(core::slice::from_ref(&input), state, extras, mark)?;
+    let ActionPrediction::Chunk(chunk) = &out.action else {
+        return Err(ModelError::Missing("a chunk head for closed-loop control").into());
+    };
+    Ok((input, chunk.clone(), out))
 }
 
 /// One query's outputs, read back to the host (batch row 0): the chunk head's values, the

@@ -68,17 +68,15 @@ impl Brain {
 mod gpu {
     use super::*;
     use burn::tensor::{TensorData, Transaction};
-    use istar_core::agent::{decide, EpisodePrompt, GraphValues, QueryValues};
-    use istar_core::data::vocab::Vocab;
-    use istar_core::model::{ActionPrediction, GraphState, IstarModel, ModelError, StepExtras};
+    use istar_core::agent::{decide, query_model, GraphValues, QueryValues};
+    use istar_core::model::{GraphState, IstarModel};
 
-    /// A model on WebGPU; its read-back of the subprompt runs on a CPU twin of the same
-    /// weights (it encodes a handful of candidate prompts and compares them on the host).
+    /// A model on WebGPU. Its prompt and the end of every query (the subprompt's read-back,
+    /// which encodes a handful of candidate prompts and compares them on the host) are a
+    /// [`ModelPolicy`] on a CPU twin of the same weights; only the step runs on the GPU.
     pub struct GpuPolicy {
         gpu: IstarModel,
-        cpu: IstarModel,
-        vocab: Vocab,
-        started: Option<EpisodePrompt>,
+        host: ModelPolicy,
         state: Option<GraphState>,
     }
 
@@ -88,41 +86,28 @@ mod gpu {
 
     impl GpuPolicy {
         pub fn new(gpu: IstarModel, cpu: IstarModel) -> Self {
-            Self { gpu, cpu, vocab: Vocab::suite(), started: None, state: None }
+            Self { gpu, host: ModelPolicy::new(cpu), state: None }
         }
 
         /// As `ModelPolicy::begin_task`.
         pub fn begin_task(&mut self, task: &Task, world: &World) -> Result<(), AgentError> {
-            let prompt = EpisodePrompt::of_task(&self.vocab, task, world)?;
-            self.start(prompt);
-            Ok(())
+            self.state = None;
+            self.host.begin_task(task, world)
         }
 
         /// As `ModelPolicy::begin_text`.
         pub fn begin_text(&mut self, text: &str, obs: &Observation) -> Result<(), AgentError> {
-            let prompt = EpisodePrompt::of_text(&self.vocab, text, obs)?;
-            self.start(prompt);
-            Ok(())
-        }
-
-        fn start(&mut self, prompt: EpisodePrompt) {
-            self.started = Some(prompt);
             self.state = None;
+            self.host.begin_text(text, obs)
         }
 
         /// As `ModelPolicy::next`, reading the outputs back with one asynchronous transaction
         /// and ending in the same `istar_core::agent::decide`.
         pub async fn next(&mut self, obs: &Observation) -> Result<(Decision, Insight), String> {
-            let started = self.started.as_ref().ok_or(AgentError::NotStarted.to_string())?;
-            let input = started.step_input(obs);
-            let batch = core::slice::from_ref(&input);
-            let subs = started.subtask_batch(self.gpu.cfg.method);
-            let extras = StepExtras { subtasks: subs.as_deref(), teacher_subprompts: None, policy_teacher: None };
-            let out = self.gpu.step(batch, self.state.take(), extras).map_err(|e| AgentError::from(e).to_string())?;
-            let ActionPrediction::Chunk(chunk_t) = &out.action else {
-                return Err(AgentError::from(ModelError::Missing("a chunk head for closed-loop control")).to_string());
-            };
-            let mut tx = Transaction::default().register(chunk_t.clone());
+            let started = self.host.episode_prompt().ok_or(AgentError::NotStarted.to_string())?;
+            let (input, chunk, out) =
+                query_model(&self.gpu, started, obs, self.state.take(), None, &mut |_| {}).map_err(|e| e.to_string())?;
+            let mut tx = Transaction::default().register(chunk);
             if let Some(s) = &out.subprompt {
                 tx = tx.register(s.clone());
             }
@@ -144,7 +129,7 @@ mod gpu {
                 values.graph = Some(GraphValues { attribute_gate, order_gate, attention, nodes, width, heads });
             }
             self.state = out.state.map(GraphState::detach);
-            decide(&self.cpu, started, obs, &input, values, &mut |_| {}).map_err(|e| e.to_string())
+            decide(self.host.model(), started, obs, &input, values, &mut |_| {}).map_err(|e| e.to_string())
         }
     }
 }

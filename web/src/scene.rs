@@ -125,12 +125,11 @@ pub fn frame(w: &World, colliders: &[ColliderHandle]) -> Frame {
         let top = iso * na::Point3::new(0.0, 0.0, -half);
         arm.extend_from_slice(&[top.x, top.y, top.z]);
     }
-    let q = w.arm().joints;
     Frame {
         tick: w.tick(),
         poses,
         arm,
-        joints: [q[0] as f32, q[1] as f32, q[2] as f32, q[3] as f32, q[4] as f32, q[5] as f32],
+        joints: w.arm().joints.map(|v| v as f32),
         gripper_width: w.gripper().width,
         gripper_command: w.gripper().command,
         lid_angle: w.lid_angle(),

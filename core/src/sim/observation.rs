@@ -43,14 +43,7 @@ impl Observation {
                 ObjectToken { position: local.translation.to_array(), orientation: local.rotation.to_array(), ..t.clone() }
             })
             .collect();
-        let q = w.arm().joints;
-        Observation {
-            tick: w.tick(),
-            overhead,
-            wrist,
-            joints: [q[0] as f32, q[1] as f32, q[2] as f32, q[3] as f32, q[4] as f32, q[5] as f32],
-            gripper_width: w.gripper().width,
-        }
+        Observation { tick: w.tick(), overhead, wrist, joints: w.arm().joints.map(|v| v as f32), gripper_width: w.gripper().width }
     }
 }
 
