@@ -244,12 +244,8 @@ fn a_variants_prompt_typed_as_text_starts_the_policy_as_the_task_does() {
             let of_text = EpisodePrompt::of_text(&vocab, &text, &obs).unwrap();
             assert_eq!(of_text.goal, of_task.goal, "{v} seed {seed}: \"{text}\"");
             assert_eq!(of_text.subtasks, of_task.subtasks, "{v} seed {seed}: \"{text}\": subtask list");
-            let sorted = |p: &EpisodePrompt| {
-                let mut c: Vec<String> = p.candidates.iter().map(|(_, t)| t.clone()).collect();
-                c.sort();
-                c
-            };
-            assert_eq!(sorted(&of_text), sorted(&of_task), "{v} seed {seed}: \"{text}\": read-back candidates");
+            // In the same order: the read-back reports a candidate by its index.
+            assert_eq!(of_text.candidates, of_task.candidates, "{v} seed {seed}: \"{text}\": read-back candidates");
         }
     }
 }
