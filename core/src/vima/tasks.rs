@@ -346,6 +346,18 @@ impl<'a> Builder<'a> {
         Arrangement { objects }
     }
 
+    /// `n` small task objects, each a shape and colour none of the others has, drawn and
+    /// placed one after the other.
+    fn distinct_dragged(&mut self, n: usize) -> Result<Vec<ObjectId>, Retry> {
+        let mut ids = Vec::new();
+        for _ in 0..n {
+            let taken: Vec<(Shape, Colour)> = ids.iter().map(|i| (self.desc(*i).shape, self.desc(*i).colour)).collect();
+            let (s, c) = self.draw(Role::Dragged, true, &|s, c| !taken.contains(&(s, c)))?;
+            ids.push(self.put(ObjectDesc::new(s, c, Size::Small))?);
+        }
+        Ok(ids)
+    }
+
     /// How many distractors: the spec's count, else one drawn from `lo..=hi`.
     fn n_distract(&mut self, lo: usize, hi: usize) -> usize {
         match self.distractors {
@@ -466,12 +478,7 @@ fn rotate(b: &mut Builder) -> Result<Built, Retry> {
 fn rearrange(b: &mut Builder, task: VimaTask) -> Result<Built, Retry> {
     let small = Size::Small;
     let movers = if task == VimaTask::Rearrange { b.rng.random_range(2..=3) } else { 2 };
-    let mut ids = Vec::new();
-    for _ in 0..movers {
-        let taken: Vec<(Shape, Colour)> = ids.iter().map(|i| (b.desc(*i).shape, b.desc(*i).colour)).collect();
-        let (s, c) = b.draw(Role::Dragged, true, &|s, c| !taken.contains(&(s, c)))?;
-        ids.push(b.put(ObjectDesc::new(s, c, small))?);
-    }
+    let ids = b.distinct_dragged(movers)?;
     let mut still = Vec::new();
     for _ in 0..b.n_distract(1, 1) {
         let (s, c) = b.draw(Role::Dragged, false, &any)?;
@@ -579,14 +586,8 @@ fn twist(b: &mut Builder) -> Result<Built, Retry> {
 
 /// "put objects in this order {0} {1} …": one object moved at a time, scene by scene.
 fn follow_order(b: &mut Builder) -> Result<Built, Retry> {
-    let small = Size::Small;
     let k = b.rng.random_range(2..=3);
-    let mut ids = Vec::new();
-    for _ in 0..k {
-        let taken: Vec<(Shape, Colour)> = ids.iter().map(|i| (b.desc(*i).shape, b.desc(*i).colour)).collect();
-        let (s, c) = b.draw(Role::Dragged, true, &|s, c| !taken.contains(&(s, c)))?;
-        ids.push(b.put(ObjectDesc::new(s, c, small))?);
-    }
+    let ids = b.distinct_dragged(k)?;
     let n = b.n_distract(1, 1);
     b.distractors(n, &any)?;
     let mut moved = Vec::new();
