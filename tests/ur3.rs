@@ -26,7 +26,7 @@ fn expert_chunks(spec: &TaskSpec) -> Vec<ActionChunk> {
 /// The virtual UR3 for episode tests: lockstep (faster than real time), a watchdog that
 /// tolerates a loaded CI machine.
 fn episode_robot(spec: TaskSpec) -> VirtualUr3 {
-    let cfg = VirtualConfig { lockstep: true, watchdog_cycles: 25, ..VirtualConfig::ephemeral(spec) };
+    let cfg = VirtualConfig { lockstep: true, watchdog: Duration::from_millis(200), ..VirtualConfig::ephemeral(spec) };
     VirtualUr3::start(cfg).unwrap()
 }
 
@@ -205,7 +205,8 @@ fn unsafe_setpoints_are_never_executed() {
 fn a_server_restart_leaves_the_client_stopped_and_a_new_run_works() {
     let spec = TaskSpec::new(Variant::PlaceLidOpen, 4);
     let chunks = expert_chunks(&spec);
-    let robot = VirtualUr3::start(VirtualConfig { watchdog_cycles: 25, ..VirtualConfig::ephemeral(spec.clone()) }).unwrap();
+    let robot =
+        VirtualUr3::start(VirtualConfig { watchdog: Duration::from_millis(200), ..VirtualConfig::ephemeral(spec.clone()) }).unwrap();
     let (rtde, camera) = (robot.rtde_addr(), robot.camera_addr());
     let worker = std::thread::spawn(move || {
         let mut cam = TcpCamera::connect(camera, Duration::from_secs(2)).unwrap();
@@ -228,7 +229,7 @@ fn a_server_restart_leaves_the_client_stopped_and_a_new_run_works() {
         rtde_addr: rtde,
         camera_addr: camera,
         lockstep: true,
-        watchdog_cycles: 25,
+        watchdog: Duration::from_millis(200),
         ..VirtualConfig::ephemeral(spec.clone())
     };
     let robot = VirtualUr3::start(cfg).unwrap();

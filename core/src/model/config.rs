@@ -87,6 +87,11 @@ pub enum HeadKind {
     Primitive,
 }
 
+/// The most heads, layers or poses a configuration may ask for ([`IstarConfig::validate`]).
+pub const MAX_COUNT: usize = 64;
+/// The largest width, length or bin count a configuration may ask for.
+pub const MAX_SIZE: usize = 1 << 16;
+
 /// Everything that sizes and weighs the model.
 #[derive(Config, Debug)]
 pub struct IstarConfig {
@@ -327,6 +332,43 @@ impl IstarConfig {
     /// Checks that the sizes fit together.
     pub fn validate(&self) -> Result<(), ModelError> {
         let bad = |m: &str| Err(ModelError::BadConfig(m.to_string()));
+        // Bounds that every real model is far inside; they keep a configuration read from a
+        // file from asking for billions of modules or elements before its record is checked.
+        let counts = [("n_heads", self.n_heads), ("graph_heads", self.graph_heads), ("n_layers", self.n_layers), ("n_poses", self.n_poses)];
+        if let Some((name, v)) = counts.iter().find(|(_, v)| !(1..=MAX_COUNT).contains(v)) {
+            return Err(ModelError::BadConfig(format!("{name} is {v}: it must be within 1..={MAX_COUNT}")));
+        }
+        let sizes = [
+            ("vocab_size", self.vocab_size),
+            ("max_prompt_len", self.max_prompt_len),
+            ("max_objects", self.max_objects),
+            ("obj_feat_dim", self.obj_feat_dim),
+            ("proprio_dim", self.proprio_dim),
+            ("d_model", self.d_model),
+            ("d_ff", self.d_ff),
+            ("prompt_dim", self.prompt_dim),
+            ("edge_hidden", self.edge_hidden),
+            ("subprompt_len", self.subprompt_len),
+            ("chunk_len", self.chunk_len),
+            ("action_dim", self.action_dim),
+            ("head_hidden", self.head_hidden),
+            ("x_bins", self.x_bins),
+            ("y_bins", self.y_bins),
+            ("rot_bins", self.rot_bins),
+        ];
+        if let Some((name, v)) = sizes.iter().find(|(_, v)| *v > MAX_SIZE) {
+            return Err(ModelError::BadConfig(format!("{name} is {v}: at most {MAX_SIZE}")));
+        }
+        let weights = [
+            ("w_action", self.w_action),
+            ("w_structure", self.w_structure),
+            ("w_subprompt", self.w_subprompt),
+            ("w_pad", self.w_pad),
+            ("lambda_entropy", self.lambda_entropy),
+        ];
+        if let Some((name, v)) = weights.iter().find(|(_, v)| !(v.is_finite() && *v >= 0.0)) {
+            return Err(ModelError::BadConfig(format!("{name} is {v}: it must be a finite number >= 0")));
+        }
         if !self.d_model.is_multiple_of(self.n_heads) {
             return bad("d_model must be divisible by n_heads");
         }
@@ -355,7 +397,7 @@ impl IstarConfig {
         if self.shared_layers >= self.n_layers {
             return bad("shared_layers must leave the action policy at least one layer of its own (shared_layers < n_layers)");
         }
-        if self.temperature <= 0.0 {
+        if !(self.temperature > 0.0 && self.temperature.is_finite()) {
             return bad("temperature must be positive");
         }
         if !(self.rot_scale > 0.0 && self.rot_scale.is_finite()) {

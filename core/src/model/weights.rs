@@ -74,9 +74,25 @@ pub fn to_bytes(model: &IstarModel) -> Result<Vec<u8>, WeightsError> {
     out.extend_from_slice(&cfg);
     out.extend_from_slice(&(pack.len() as u64).to_le_bytes());
     out.extend_from_slice(&pack);
-    let sum = fnv1a(&out);
-    out.extend_from_slice(&sum.to_le_bytes());
-    Ok(out)
+    Ok(seal(out))
+}
+
+/// Appends the checksum to a weight file's body (magic, configuration and record): what
+/// [`to_bytes`] does last, and what the weight loader's fuzz target does to every input so
+/// that it reaches the configuration and the record behind the checksum.
+pub fn seal(mut body: Vec<u8>) -> Vec<u8> {
+    let sum = fnv1a(&body);
+    body.extend_from_slice(&sum.to_le_bytes());
+    body
+}
+
+/// Counts parameter elements from their shapes, without initialising a lazy parameter.
+struct CountParams(u64);
+
+impl burn::module::ModuleVisitor for CountParams {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        self.0 = self.0.saturating_add(param.lazy_shape().num_elements() as u64);
+    }
 }
 
 /// Rounds every float parameter to IEEE half precision.
@@ -137,6 +153,18 @@ pub fn from_bytes(bytes: &[u8], device: &Device, expect: Option<&IstarConfig>) -
         }
     }
     let model = IstarModel::init(&cfg, device).map_err(|e| WeightsError::BadConfig(e.to_string()))?;
+    // Parameters are initialised lazily: a configuration is checked against the record's size
+    // before any of them is allocated, so that a small file never allocates a large model.
+    let mut count = CountParams(0);
+    model.visit(&mut count);
+    if count.0.saturating_mul(2) > pack.len() as u64 {
+        return Err(WeightsError::Record(format!(
+            "the configuration has {} parameters (at least {} bytes in half precision), the record holds {} bytes",
+            count.0,
+            count.0.saturating_mul(2),
+            pack.len()
+        )));
+    }
     let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(pack.to_vec()))
         .map_err(|e| WeightsError::Record(format!("{e:?}")))?
         .cast_to_module_dtype();

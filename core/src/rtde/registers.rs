@@ -39,8 +39,22 @@ pub const PROGRAM_STATE: &str = "output_int_register_24";
 /// The gripper opening register.
 pub const GRIPPER_WIDTH: &str = "output_double_register_24";
 
-/// Control cycles without a watchdog change after which the program stops the arm.
-pub const WATCHDOG_CYCLES: u32 = 2;
+/// How long the watchdog register may stay unchanged before the program stops the arm, by
+/// default: 16 ms, two cycles of a CB3 at 125 Hz (eight of an e-Series at 500 Hz), as
+/// `WATCHDOG_S` in `ur3/istar_servo.script`. Shorter stops a dead client sooner and a late
+/// one more often (`docs/results/reliability.md` measures both).
+pub const WATCHDOG_WINDOW: core::time::Duration = core::time::Duration::from_millis(16);
+
+/// The watchdog window in control cycles at `control_hz`: the nearest whole number, at least 1
+/// (what the servo program computes from `get_steptime()`).
+pub fn watchdog_cycles(window: core::time::Duration, control_hz: f64) -> u32 {
+    let c = (window.as_secs_f64() * control_hz).round();
+    if c.is_finite() && c >= 1.0 {
+        c.min(u32::MAX as f64) as u32
+    } else {
+        1
+    }
+}
 
 /// Values of the command register.
 pub mod command {

@@ -13,6 +13,7 @@ mod model_cmd;
 mod sim_cmd;
 mod train_cmd;
 mod ur3_cmd;
+mod ur3_faults;
 mod vima_cmd;
 
 #[derive(Parser)]

@@ -20,6 +20,12 @@ pub enum Ur3Command {
     Run(RunArgs),
     /// Control-loop cycle times at 125 Hz and 500 Hz and the policy's latency in the loop.
     Bench(BenchArgs),
+    /// The shipped policy on the virtual UR3, episode after episode for N minutes: episodes,
+    /// successes, stops by cause, memory.
+    Soak(super::ur3_faults::SoakArgs),
+    /// Faults against the virtual UR3: the client killed mid-chunk, the network cut, a stalled
+    /// policy query, a load generator; how the arm holds and how often the watchdog trips.
+    Faults(super::ur3_faults::FaultsArgs),
 }
 
 #[derive(Args)]
@@ -46,9 +52,10 @@ pub struct ServeArgs {
     /// Start a cycle as soon as a client has answered the previous one (faster than real time).
     #[arg(long)]
     lockstep: bool,
-    /// Cycles without a watchdog change before the arm stops.
-    #[arg(long, default_value_t = 2)]
-    watchdog_cycles: u32,
+    /// Milliseconds without a watchdog change before the arm stops (rounded to whole control
+    /// cycles: 16 ms is 2 cycles at 125 Hz, 8 at 500 Hz).
+    #[arg(long, default_value_t = 16.0)]
+    watchdog_ms: f64,
     /// Stop after this many seconds (default: run until killed) and print the final status.
     #[arg(long)]
     duration: Option<f64>,
@@ -103,10 +110,10 @@ pub struct BenchArgs {
     /// Time a trained model (this weight file) instead of replaying the expert's chunks.
     #[arg(long)]
     weights: Option<std::path::PathBuf>,
-    /// The controller's watchdog, in control cycles (2 as on the robot; more keeps a loaded
-    /// machine's late cycles from ending the run, so that they are measured).
-    #[arg(long, default_value_t = 2)]
-    watchdog_cycles: u32,
+    /// The controller's watchdog window in milliseconds (16 as the servo program's default;
+    /// more keeps a loaded machine's late cycles from ending the run, so that they are measured).
+    #[arg(long, default_value_t = 16.0)]
+    watchdog_ms: f64,
     #[arg(long)]
     json: bool,
 }
@@ -116,6 +123,8 @@ pub fn run(cmd: Ur3Command) -> Result<(), String> {
         Ur3Command::Serve(a) => serve(a),
         Ur3Command::Run(a) => run_policy(a),
         Ur3Command::Bench(a) => bench(a),
+        Ur3Command::Soak(a) => super::ur3_faults::soak(a),
+        Ur3Command::Faults(a) => super::ur3_faults::faults(a),
     }
 }
 
@@ -131,7 +140,7 @@ fn serve(a: ServeArgs) -> Result<(), String> {
         control_hz: a.hz,
         time_scale: a.time_scale,
         lockstep: a.lockstep,
-        watchdog_cycles: a.watchdog_cycles,
+        watchdog: watchdog_window(a.watchdog_ms)?,
         task: spec.clone(),
     };
     let robot = VirtualUr3::start(cfg).map_err(|e| e.to_string())?;
@@ -181,7 +190,16 @@ fn serve(a: ServeArgs) -> Result<(), String> {
 }
 
 /// The expert's chunks for a task, recorded in the simulator.
-fn expert_chunks(spec: &TaskSpec) -> Result<Vec<ActionChunk>, String> {
+/// A watchdog window from milliseconds on the command line.
+pub(crate) fn watchdog_window(ms: f64) -> Result<Duration, String> {
+    if ms.is_finite() && ms > 0.0 && ms <= 1000.0 {
+        Ok(Duration::from_secs_f64(ms / 1000.0))
+    } else {
+        Err(format!("--watchdog-ms {ms} is not within (0, 1000]"))
+    }
+}
+
+pub(crate) fn expert_chunks(spec: &TaskSpec) -> Result<Vec<ActionChunk>, String> {
     let ep = run_episode(spec, &mut ExpertPolicy::new(), &EpisodeConfig::default(), &mut |_, _| {}).map_err(|e| e.to_string())?;
     ep.queries.iter().map(|q| ActionChunk::new(q.actions.clone()).map_err(|e| e.to_string())).collect()
 }
@@ -244,7 +262,7 @@ fn run_policy(a: RunArgs) -> Result<(), String> {
 }
 
 /// p50, p99 and max of a sample, in the sample's unit.
-fn percentiles(v: &[f64]) -> serde_json::Value {
+pub(crate) fn percentiles(v: &[f64]) -> serde_json::Value {
     let mut s = v.to_vec();
     s.sort_by(|a, b| a.total_cmp(b));
     let at = |p: f64| if s.is_empty() { 0.0 } else { s[((s.len() - 1) as f64 * p).round() as usize] };
@@ -265,7 +283,7 @@ fn bench(a: BenchArgs) -> Result<(), String> {
             rtde_addr: any,
             camera_addr: any,
             control_hz: hz,
-            watchdog_cycles: a.watchdog_cycles,
+            watchdog: watchdog_window(a.watchdog_ms)?,
             ..VirtualConfig::new(spec.clone())
         };
         let robot = VirtualUr3::start(cfg).map_err(|e| e.to_string())?;
@@ -306,7 +324,7 @@ fn bench(a: BenchArgs) -> Result<(), String> {
     if a.json {
         println!(
             "{}",
-            json!({ "command": "ur3 bench", "machine": machine, "watchdog_cycles": a.watchdog_cycles, "policy": policy_name, "weights": a.weights.as_ref().map(|w| w.display().to_string()), "variant": variant.name(), "seed": a.seed, "rates": rows })
+            json!({ "command": "ur3 bench", "machine": machine, "watchdog_ms": a.watchdog_ms, "policy": policy_name, "weights": a.weights.as_ref().map(|w| w.display().to_string()), "variant": variant.name(), "seed": a.seed, "rates": rows })
         );
         return Ok(());
     }

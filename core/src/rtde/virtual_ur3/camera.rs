@@ -35,18 +35,22 @@ pub(super) fn serve_camera(shared: &Shared, stream: TcpStream) {
             let _ = writer.write_all(b"{\"error\":\"request line longer than 256 bytes\"}\n");
             return;
         }
-        let answer = {
-            let sim = lock(&shared.sim);
-            match line.trim() {
-                "observation" => serde_json::to_string(&Observation::of(&sim.world)).unwrap_or_default(),
-                "task" => serde_json::json!({ "spec": sim.spec, "prompt": sim.prompt }).to_string(),
-                "status" => serde_json::to_string(&status(&sim)).unwrap_or_default(),
-                other => serde_json::json!({ "error": format!("unknown request '{}' (known: observation, task, status)", other.escape_default()) }).to_string(),
-            }
-        };
+        let answer = answer(shared, &line);
         line.clear();
         if writer.write_all(answer.as_bytes()).and_then(|_| writer.write_all(b"\n")).is_err() {
             return;
         }
+    }
+}
+
+/// The camera's answer to one request line (without its newline).
+pub(super) fn answer(shared: &Shared, line: &str) -> String {
+    let sim = lock(&shared.sim);
+    match line.trim() {
+        "observation" => serde_json::to_string(&Observation::of(&sim.world)).unwrap_or_default(),
+        "task" => serde_json::json!({ "spec": sim.spec, "prompt": sim.prompt }).to_string(),
+        "status" => serde_json::to_string(&status(&sim)).unwrap_or_default(),
+        other => serde_json::json!({ "error": format!("unknown request '{}' (known: observation, task, status)", other.escape_default()) })
+            .to_string(),
     }
 }

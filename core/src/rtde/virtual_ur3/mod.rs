@@ -72,8 +72,9 @@ pub struct VirtualConfig {
     pub time_scale: f64,
     /// Start a cycle as soon as a client has answered the previous one.
     pub lockstep: bool,
-    /// Cycles without a watchdog change after which the program stops the arm.
-    pub watchdog_cycles: u32,
+    /// How long the watchdog may stay unchanged before the program stops the arm (rounded to
+    /// whole control cycles, at least one: [`registers::watchdog_cycles`]).
+    pub watchdog: Duration,
     /// The scene on the table.
     pub task: TaskSpec,
 }
@@ -87,7 +88,7 @@ impl VirtualConfig {
             control_hz: CONTROL_HZ,
             time_scale: 1.0,
             lockstep: false,
-            watchdog_cycles: registers::WATCHDOG_CYCLES,
+            watchdog: registers::WATCHDOG_WINDOW,
             task,
         }
     }
@@ -113,6 +114,10 @@ pub struct RobotStatus {
     pub stop_cycle: Option<u64>,
     /// The last cycle at which the watchdog changed.
     pub last_kick_cycle: Option<u64>,
+    /// The last cycle in which a joint moved (more than 0.1 µrad in a physics step).
+    pub last_motion_cycle: Option<u64>,
+    /// The watchdog window, in control cycles.
+    pub watchdog_cycles: u32,
     pub joints: Joints,
     /// Joint targets executed (passed the safety check) since the start.
     pub targets_executed: u64,
@@ -139,6 +144,7 @@ pub struct VirtualUr3 {
 }
 
 struct Sim {
+    watchdog_cycles: u32,
     world: World,
     task: Task,
     spec: TaskSpec,
@@ -154,6 +160,8 @@ struct Sim {
     owners: HashMap<String, u64>,
     /// Bumped whenever a client's data package arrives (lockstep waits on it).
     input_seq: u64,
+    /// The last cycle in which a joint moved more than [`program::STILL_RAD`].
+    last_motion_cycle: Option<u64>,
     periods: Vec<f64>,
 }
 
@@ -193,34 +201,10 @@ impl std::error::Error for StartError {}
 impl VirtualUr3 {
     /// Builds the scene and starts the control loop, the RTDE server and the camera.
     pub fn start(cfg: VirtualConfig) -> Result<VirtualUr3, StartError> {
-        if !(cfg.control_hz == 125.0 || cfg.control_hz == 500.0) {
-            return Err(StartError::Config(format!("control rate {} Hz: use 125 (CB3) or 500 (e-Series)", cfg.control_hz)));
-        }
-        if !(cfg.time_scale.is_finite() && cfg.time_scale > 0.0 && cfg.time_scale <= 1000.0) {
-            return Err(StartError::Config(format!("time scale {} is not in (0, 1000]", cfg.time_scale)));
-        }
-        if cfg.watchdog_cycles == 0 {
-            return Err(StartError::Config("the watchdog needs at least 1 cycle".into()));
-        }
-        let task = Task::new(&cfg.task).map_err(|e| StartError::Task(e.to_string()))?;
-        let world = task.build().map_err(|e| StartError::Task(e.to_string()))?;
-        let prompt = task.prompt.text(&world);
-        let q = world.arm().joints;
-        let limits = SafetyLimits::ur3(TOOL_LENGTH, cfg.control_hz);
-        let program = Program {
-            state: ProgramState::Idle,
-            reason: None,
-            stop_cycle: None,
-            last_watchdog: 0,
-            stale: 0,
-            last_kick_cycle: None,
-            target: q,
-            gripper: world.gripper().command,
-            safety: SafetyLayer::new(world.arm().kin.clone(), limits, Some(q)),
-            accepted_cycle: 0,
-        };
-        let rtde = TcpListener::bind(cfg.rtde_addr).map_err(|e| StartError::Bind(format!("{}: {e}", cfg.rtde_addr)))?;
-        let camera = TcpListener::bind(cfg.camera_addr).map_err(|e| StartError::Bind(format!("{}: {e}", cfg.camera_addr)))?;
+        let (rtde_addr, camera_addr) = (cfg.rtde_addr, cfg.camera_addr);
+        let shared = shared_for(cfg)?;
+        let rtde = TcpListener::bind(rtde_addr).map_err(|e| StartError::Bind(format!("{rtde_addr}: {e}")))?;
+        let camera = TcpListener::bind(camera_addr).map_err(|e| StartError::Bind(format!("{camera_addr}: {e}")))?;
         let (rtde_addr, camera_addr) = (
             rtde.local_addr().map_err(|e| StartError::Bind(e.to_string()))?,
             camera.local_addr().map_err(|e| StartError::Bind(e.to_string()))?,
@@ -228,30 +212,6 @@ impl VirtualUr3 {
         for l in [&rtde, &camera] {
             l.set_nonblocking(true).map_err(|e| StartError::Bind(e.to_string()))?;
         }
-        let sim = Sim {
-            world,
-            task,
-            spec: cfg.task.clone(),
-            prompt,
-            regs: Registers { doubles: [0.0; 48], ints: [0; 48] },
-            program,
-            cycle: 0,
-            prev_q: q,
-            targets_executed: 0,
-            missed_cycles: 0,
-            refused_packets: 0,
-            owners: HashMap::new(),
-            input_seq: 0,
-            periods: Vec::new(),
-        };
-        let shared = Arc::new(Shared {
-            cfg,
-            sim: Mutex::new(sim),
-            input_arrived: Condvar::new(),
-            sessions: Mutex::new(Vec::new()),
-            stop: AtomicBool::new(false),
-            next_session: AtomicU64::new(1),
-        });
         let mut threads = Vec::new();
         let s = shared.clone();
         threads.push(thread::spawn(move || control_loop(&s)));
@@ -287,6 +247,15 @@ impl VirtualUr3 {
         f(&lock(&self.shared.sim).world)
     }
 
+    /// Closes every RTDE client's connection from the server's side, as a cut network would
+    /// (the control loop and the camera go on): the fault tests' network cut.
+    pub fn disconnect_clients(&self) {
+        let sessions = lock(&self.shared.sessions).clone();
+        for s in &sessions {
+            session::close_session(&self.shared, s);
+        }
+    }
+
     /// Stops the control loop and closes every connection.
     pub fn shutdown(mut self) {
         self.stop_threads();
@@ -296,7 +265,7 @@ impl VirtualUr3 {
         self.shared.stop.store(true, Ordering::SeqCst);
         self.shared.input_arrived.notify_all();
         for s in lock(&self.shared.sessions).iter() {
-            let _ = lock(&s.writer).shutdown(Shutdown::Both);
+            lock(&s.writer).shutdown();
         }
         for t in self.threads.drain(..) {
             let _ = t.join();
@@ -310,6 +279,109 @@ impl Drop for VirtualUr3 {
     }
 }
 
+/// The state every thread of a virtual UR3 shares, for `cfg`, after checking it.
+fn shared_for(cfg: VirtualConfig) -> Result<Arc<Shared>, StartError> {
+    if !(cfg.control_hz == 125.0 || cfg.control_hz == 500.0) {
+        return Err(StartError::Config(format!("control rate {} Hz: use 125 (CB3) or 500 (e-Series)", cfg.control_hz)));
+    }
+    if !(cfg.time_scale.is_finite() && cfg.time_scale > 0.0 && cfg.time_scale <= 1000.0) {
+        return Err(StartError::Config(format!("time scale {} is not in (0, 1000]", cfg.time_scale)));
+    }
+    if cfg.watchdog.is_zero() || cfg.watchdog > Duration::from_secs(1) {
+        return Err(StartError::Config(format!("watchdog window {:?} is not within (0, 1 s]", cfg.watchdog)));
+    }
+    let task = Task::new(&cfg.task).map_err(|e| StartError::Task(e.to_string()))?;
+    let world = task.build().map_err(|e| StartError::Task(e.to_string()))?;
+    let prompt = task.prompt.text(&world);
+    let q = world.arm().joints;
+    let limits = SafetyLimits::ur3(TOOL_LENGTH, cfg.control_hz);
+    let program = Program {
+        state: ProgramState::Idle,
+        reason: None,
+        stop_cycle: None,
+        last_watchdog: 0,
+        stale: 0,
+        last_kick_cycle: None,
+        target: q,
+        gripper: world.gripper().command,
+        safety: SafetyLayer::new(world.arm().kin.clone(), limits, Some(q)),
+        accepted_cycle: 0,
+    };
+    let sim = Sim {
+        watchdog_cycles: registers::watchdog_cycles(cfg.watchdog, cfg.control_hz),
+        world,
+        task,
+        spec: cfg.task.clone(),
+        prompt,
+        regs: Registers { doubles: [0.0; 48], ints: [0; 48] },
+        program,
+        cycle: 0,
+        prev_q: q,
+        targets_executed: 0,
+        missed_cycles: 0,
+        refused_packets: 0,
+        owners: HashMap::new(),
+        input_seq: 0,
+        last_motion_cycle: None,
+        periods: Vec::new(),
+    };
+    Ok(Arc::new(Shared {
+        cfg,
+        sim: Mutex::new(sim),
+        input_arrived: Condvar::new(),
+        sessions: Mutex::new(Vec::new()),
+        stop: AtomicBool::new(false),
+        next_session: AtomicU64::new(1),
+    }))
+}
+
+/// The virtual UR3's request handling in this process, without sockets or threads: one
+/// connection's bytes in, what the server answers out, with a controller cycle after every
+/// piece that arrives. The fuzz target for the server (`fuzz/`) and the tests drive it; a
+/// real client talks to [`VirtualUr3`].
+pub struct InProcess {
+    shared: Arc<Shared>,
+    ticks_per_world_step: u64,
+}
+
+impl InProcess {
+    /// Builds the scene; nothing listens and no control loop runs (see [`InProcess::connection`]).
+    pub fn new(cfg: VirtualConfig) -> Result<InProcess, StartError> {
+        let ticks_per_world_step = (cfg.control_hz / CONTROL_HZ).round().max(1.0) as u64;
+        Ok(InProcess { shared: shared_for(cfg)?, ticks_per_world_step })
+    }
+
+    /// One RTDE connection that sends `bytes` in pieces of `piece` bytes (at least 1), one
+    /// controller cycle after each, and then closes: everything the server sent it.
+    pub fn connection(&self, bytes: &[u8], piece: usize) -> Vec<u8> {
+        let session = session::Session::new(&self.shared, session::Outlet::Memory(Vec::new()));
+        lock(&self.shared.sessions).push(session.clone());
+        let (mut framer, mut last_state) = (Framer::new(), None);
+        for p in bytes.chunks(piece.max(1)) {
+            if session::take_bytes(&self.shared, &session, &mut framer, p, &mut last_state).is_err() {
+                break;
+            }
+            program::run_cycle(&self.shared, self.ticks_per_world_step);
+        }
+        session::close_session(&self.shared, &session);
+        let written = core::mem::replace(&mut *lock(&session.writer), session::Outlet::Memory(Vec::new()));
+        match written {
+            session::Outlet::Memory(v) => v,
+            session::Outlet::Tcp(_) => Vec::new(),
+        }
+    }
+
+    /// The camera port's answer to one request line.
+    pub fn camera(&self, line: &str) -> String {
+        camera::answer(&self.shared, line)
+    }
+
+    /// The robot now.
+    pub fn status(&self) -> RobotStatus {
+        status(&lock(&self.shared.sim))
+    }
+}
+
 fn status(sim: &Sim) -> RobotStatus {
     let mut p = sim.periods.clone();
     p.sort_by(|a, b| a.total_cmp(b));
@@ -320,6 +392,8 @@ fn status(sim: &Sim) -> RobotStatus {
         stop_reason: sim.program.reason.clone(),
         stop_cycle: sim.program.stop_cycle,
         last_kick_cycle: sim.program.last_kick_cycle,
+        last_motion_cycle: sim.last_motion_cycle,
+        watchdog_cycles: sim.watchdog_cycles,
         joints: sim.world.arm().joints,
         targets_executed: sim.targets_executed,
         missed_cycles: sim.missed_cycles,

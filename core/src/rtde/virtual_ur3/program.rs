@@ -30,30 +30,16 @@ pub(super) fn control_loop(shared: &Shared) {
     let mut last_start: Option<Instant> = None;
     while !shared.stop.load(Ordering::SeqCst) {
         let start = Instant::now();
-        let packets = {
+        {
             let mut sim = lock(&shared.sim);
             if let Some(l) = last_start {
                 if sim.periods.len() < 1 << 20 {
                     sim.periods.push(start.duration_since(l).as_secs_f64());
                 }
             }
-            step_program(&mut sim, cfg.watchdog_cycles, cfg.control_hz);
-            if sim.cycle.is_multiple_of(ticks_per_world_step) {
-                let (target, gripper) = match sim.program.state {
-                    ProgramState::Servo => (sim.program.target, sim.program.gripper),
-                    _ => (sim.world.arm().joints, sim.program.gripper),
-                };
-                sim.prev_q = sim.world.arm().joints;
-                sim.world.servo_tick(&target, gripper);
-            }
-            sim.cycle += 1;
-            outputs_due(shared, &sim)
-        };
-        last_start = Some(start);
-        let seq = lock(&shared.sim).input_seq;
-        for (session, bytes) in packets {
-            send_or_drop(shared, &session, &bytes);
         }
+        let seq = run_cycle(shared, ticks_per_world_step);
+        last_start = Some(start);
         // Wait for the next cycle: its deadline, or (lockstep) a client's inputs.
         deadline += period;
         let now = Instant::now();
@@ -76,6 +62,39 @@ pub(super) fn control_loop(shared: &Shared) {
             sleep_until(deadline);
         }
     }
+}
+
+/// A joint that moves less than this in a physics step (8 ms) is still: 0.0125 mrad/s.
+pub(super) const STILL_RAD: f64 = 1e-7;
+
+/// One controller cycle: the servo program's step, the physics when due, and the output
+/// packages due, sent. Returns the input sequence number seen at the cycle's end.
+pub(super) fn run_cycle(shared: &Shared, ticks_per_world_step: u64) -> u64 {
+    let cfg = &shared.cfg;
+    let packets = {
+        let mut sim = lock(&shared.sim);
+        let watchdog_cycles = sim.watchdog_cycles;
+        step_program(&mut sim, watchdog_cycles, cfg.control_hz);
+        if sim.cycle.is_multiple_of(ticks_per_world_step) {
+            let (target, gripper) = match sim.program.state {
+                ProgramState::Servo => (sim.program.target, sim.program.gripper),
+                _ => (sim.world.arm().joints, sim.program.gripper),
+            };
+            sim.prev_q = sim.world.arm().joints;
+            sim.world.servo_tick(&target, gripper);
+            let moved = sim.world.arm().joints.iter().zip(&sim.prev_q).any(|(a, b)| (a - b).abs() > STILL_RAD);
+            if moved {
+                sim.last_motion_cycle = Some(sim.cycle);
+            }
+        }
+        sim.cycle += 1;
+        outputs_due(shared, &sim)
+    };
+    let seq = lock(&shared.sim).input_seq;
+    for (session, bytes) in packets {
+        send_or_drop(shared, &session, &bytes);
+    }
+    seq
 }
 
 pub(super) fn sleep_until(t: Instant) {

@@ -3,8 +3,39 @@ use super::*;
 
 pub(super) struct Session {
     pub(super) id: u64,
-    pub(super) writer: Mutex<TcpStream>,
+    pub(super) writer: Mutex<Outlet>,
     pub(super) state: Mutex<SessionState>,
+}
+
+/// Where a session's answers go: its socket, or memory (an in-process connection, [`super::InProcess`]).
+pub(super) enum Outlet {
+    Tcp(TcpStream),
+    Memory(Vec<u8>),
+}
+
+impl Outlet {
+    fn write_all(&mut self, bytes: &[u8]) -> std::io::Result<()> {
+        match self {
+            Outlet::Tcp(s) => s.write_all(bytes),
+            Outlet::Memory(v) => {
+                v.extend_from_slice(bytes);
+                Ok(())
+            }
+        }
+    }
+
+    pub(super) fn shutdown(&mut self) {
+        if let Outlet::Tcp(s) = self {
+            let _ = s.shutdown(Shutdown::Both);
+        }
+    }
+}
+
+impl Session {
+    pub(super) fn new(shared: &Shared, writer: Outlet) -> Arc<Session> {
+        let id = shared.next_session.fetch_add(1, Ordering::SeqCst);
+        Arc::new(Session { id, writer: Mutex::new(writer), state: Mutex::new(SessionState { next_recipe: 1, ..Default::default() }) })
+    }
 }
 
 #[derive(Default)]
@@ -25,12 +56,7 @@ pub(super) fn accept_rtde(shared: &Arc<Shared>, listener: TcpListener) {
                 let _ = stream.set_nodelay(true);
                 let Ok(writer) = stream.try_clone() else { continue };
                 let _ = writer.set_write_timeout(Some(Duration::from_millis(500)));
-                let id = shared.next_session.fetch_add(1, Ordering::SeqCst);
-                let session = Arc::new(Session {
-                    id,
-                    writer: Mutex::new(writer),
-                    state: Mutex::new(SessionState { next_recipe: 1, ..Default::default() }),
-                });
+                let session = Session::new(shared, Outlet::Tcp(writer));
                 lock(&shared.sessions).push(session.clone());
                 let s = shared.clone();
                 readers.push(thread::spawn(move || serve_session(&s, &session, stream)));
@@ -52,7 +78,7 @@ pub(super) fn send_or_drop(shared: &Shared, session: &Arc<Session>, bytes: &[u8]
 }
 
 pub(super) fn close_session(shared: &Shared, session: &Arc<Session>) {
-    let _ = lock(&session.writer).shutdown(Shutdown::Both);
+    lock(&session.writer).shutdown();
     lock(&shared.sessions).retain(|s| s.id != session.id);
     lock(&shared.sim).owners.retain(|_, owner| *owner != session.id);
 }
@@ -78,39 +104,56 @@ pub(super) fn serve_session(shared: &Shared, session: &Arc<Session>, mut stream:
     let _ = stream.set_read_timeout(Some(Duration::from_millis(50)));
     let mut last_state = None;
     while !shared.stop.load(Ordering::SeqCst) {
-        match stream.read(&mut buf) {
+        let n = match stream.read(&mut buf) {
             Ok(0) => break,
-            Ok(n) => framer.push(&buf[..n]),
-            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted) => {}
+            Ok(n) => n,
+            Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut | ErrorKind::Interrupted) => 0,
             Err(_) => break,
-        }
-        loop {
-            match framer.next_packet() {
-                Ok(Some((k, payload))) => match ClientMessage::decode_payload(k, &payload) {
-                    Ok(m) => handle(shared, session, m),
-                    Err(e) => refuse(shared, session, &format!("refused packet '{}': {e}", printable(k))),
-                },
-                Ok(None) => break,
-                Err(e) => {
-                    refuse(shared, session, &format!("{e}; closing the connection"));
-                    close_session(shared, session);
-                    return;
-                }
-            }
-        }
-        // Tell this client when the program stops.
-        let (state, reason) = {
-            let sim = lock(&shared.sim);
-            (sim.program.state, sim.program.reason.clone())
         };
-        if last_state != Some(state) {
-            if state.stopped() && last_state.is_some() {
-                text(shared, session, Level::Error, reason.as_deref().unwrap_or("program stopped"));
-            }
-            last_state = Some(state);
+        if take_bytes(shared, session, &mut framer, &buf[..n], &mut last_state).is_err() {
+            return;
         }
     }
     close_session(shared, session);
+}
+
+/// What a connection does with bytes that arrived: frames them into packets and handles each,
+/// then tells the client if the program stopped since `last_state`. `Err` when the stream can
+/// no longer be framed: the session is then closed.
+pub(super) fn take_bytes(
+    shared: &Shared,
+    session: &Arc<Session>,
+    framer: &mut Framer,
+    bytes: &[u8],
+    last_state: &mut Option<ProgramState>,
+) -> Result<(), ()> {
+    framer.push(bytes);
+    loop {
+        match framer.next_packet() {
+            Ok(Some((k, payload))) => match ClientMessage::decode_payload(k, &payload) {
+                Ok(m) => handle(shared, session, m),
+                Err(e) => refuse(shared, session, &format!("refused packet '{}': {e}", printable(k))),
+            },
+            Ok(None) => break,
+            Err(e) => {
+                refuse(shared, session, &format!("{e}; closing the connection"));
+                close_session(shared, session);
+                return Err(());
+            }
+        }
+    }
+    // Tell this client when the program stops.
+    let (state, reason) = {
+        let sim = lock(&shared.sim);
+        (sim.program.state, sim.program.reason.clone())
+    };
+    if *last_state != Some(state) {
+        if state.stopped() && last_state.is_some() {
+            text(shared, session, Level::Error, reason.as_deref().unwrap_or("program stopped"));
+        }
+        *last_state = Some(state);
+    }
+    Ok(())
 }
 
 pub(super) fn printable(k: u8) -> String {
