@@ -41,9 +41,10 @@ for t in "${TARGETS[@]}"; do
   rc=$?
   set -e
   secs=$(( $(date +%s) - start ))
-  units=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$log" | grep -o '[0-9]*$' | tail -1)
-  peak=$(grep -o 'stat::peak_rss_mb: *[0-9]*' "$log" | grep -o '[0-9]*$' | tail -1)
-  crash=$(grep -o "Test unit written to [^ ]*" "$log" | sed 's/Test unit written to //' | tail -1)
+  stat() { { grep -o "stat::$1: *[0-9]*" "$log" || true; } | grep -o '[0-9]*$' | tail -1; }
+  units=$(stat number_of_executed_units)
+  peak=$(stat peak_rss_mb)
+  crash=$({ grep -o "Test unit written to [^ ]*" "$log" || true; } | sed 's/Test unit written to //' | tail -1)
   result=ok
   if [ "$rc" -ne 0 ]; then result=crash; failed=1; fi
   printf '{"target":"%s","result":"%s","inputs":%s,"seconds":%s,"peak_rss_mb":%s,"corpus_files":%s,"crash":"%s","date":"%s"}\n' \

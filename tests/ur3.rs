@@ -239,6 +239,43 @@ fn a_server_restart_leaves_the_client_stopped_and_a_new_run_works() {
     assert!(robot.status().task_success);
 }
 
+/// A network cut mid-chunk (the server closes the client's connection while the arm moves):
+/// the client's run ends at once with a message saying so, and the controller, whose
+/// watchdog no longer changes, stops the arm within its window and holds it there.
+#[test]
+fn a_network_cut_mid_chunk_stops_the_client_with_a_message_and_the_arm_within_the_window() {
+    let spec = TaskSpec::new(Variant::PlaceLidOpen, 6);
+    let chunks = expert_chunks(&spec);
+    let robot = VirtualUr3::start(VirtualConfig::ephemeral(spec)).unwrap();
+    let (rtde, camera) = (robot.rtde_addr(), robot.camera_addr());
+    let worker = std::thread::spawn(move || {
+        let mut cam = TcpCamera::connect(camera, Duration::from_secs(2)).unwrap();
+        session::run(rtde, &mut cam, &mut ReplayPolicy::new(chunks), &SessionConfig::default())
+    });
+    // Mid-chunk: a chunk is 125 targets at 125 Hz.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while robot.status().targets_executed < 190 {
+        assert!(Instant::now() < deadline, "the run never got going: {:?}", robot.status());
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    robot.disconnect_clients();
+    let t0 = Instant::now();
+    let report = worker.join().unwrap().unwrap();
+    assert!(t0.elapsed() < Duration::from_secs(1), "the client noticed the cut after {:?}", t0.elapsed());
+    match &report.stop {
+        Some(StopReason::Connection(m)) => assert!(m.contains("lost"), "{m}"),
+        other => panic!("expected a connection stop, got {other:?}"),
+    }
+    std::thread::sleep(Duration::from_millis(200));
+    let s = robot.status();
+    assert_eq!(s.program, ProgramState::WatchdogStop, "{s:?}");
+    let (stop, kick) = (s.stop_cycle.unwrap(), s.last_kick_cycle.unwrap());
+    assert!(stop - kick <= s.watchdog_cycles as u64, "stopped {} cycles after the last kick", stop - kick);
+    assert!(s.last_motion_cycle.unwrap() <= stop + 1, "the arm moved after the stop: {s:?}");
+    std::thread::sleep(Duration::from_millis(100));
+    assert_eq!(robot.status().joints, s.joints, "the arm stays stopped");
+}
+
 /// The camera port answers observations, the task and the status as JSON lines, and
 /// refuses unknown requests with a message.
 #[test]

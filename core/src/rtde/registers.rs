@@ -134,3 +134,19 @@ pub fn output_variables() -> Vec<String> {
         .map(|s| String::from(*s))
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::{watchdog_cycles, WATCHDOG_WINDOW};
+    use core::time::Duration;
+
+    #[test]
+    fn the_watchdog_window_is_whole_cycles_at_the_controllers_rate_and_never_zero() {
+        assert_eq!(watchdog_cycles(WATCHDOG_WINDOW, 125.0), 2);
+        assert_eq!(watchdog_cycles(WATCHDOG_WINDOW, 500.0), 8);
+        assert_eq!(watchdog_cycles(Duration::from_millis(50), 125.0), 6);
+        assert_eq!(watchdog_cycles(Duration::from_micros(1), 500.0), 1);
+        assert_eq!(watchdog_cycles(Duration::ZERO, 125.0), 1);
+        assert_eq!(watchdog_cycles(Duration::from_millis(16), f64::NAN), 1);
+    }
+}

@@ -168,7 +168,8 @@ pub fn soak(a: SoakArgs) -> Result<(), String> {
                 "variant": variant.name(), "seed": spec_seed(k, variants.len()), "lost": false,
                 "success": status.task_success, "chunks": report.chunks, "cycles": report.cycles,
                 "stop": report.stop.as_ref().map(|s| s.to_string()), "cause": cause(&report.stop, &status),
-                "controller_missed_cycles": status.missed_cycles, "seconds": t0.elapsed().as_secs_f64(),
+                "controller_missed_cycles": status.missed_cycles, "controller_late_cycles": status.late_cycles,
+                "controller_period_max_s": status.cycle_period_max_s, "seconds": t0.elapsed().as_secs_f64(),
                 "policy_latency_s": percentiles(&report.policy_latency_s),
             }),
             Err(e) => json!({ "variant": variant.name(), "seed": spec_seed(k, variants.len()), "lost": true, "error": e,
@@ -433,7 +434,7 @@ pub fn faults(a: FaultsArgs) -> Result<(), String> {
         let mut rows = Vec::new();
         for hz in [125.0, 500.0] {
             for window in [Duration::from_secs_f64(2.0 / hz), registers::WATCHDOG_WINDOW, Duration::from_millis(50)] {
-                let (mut trips, mut missed, mut cycles, mut late) = (0, 0u64, 0u64, Vec::new());
+                let (mut trips, mut missed, mut cycles, mut late, mut controller_late) = (0, 0u64, 0u64, Vec::new(), 0u64);
                 for _ in 0..a.load_runs {
                     let robot = virtual_ur3(spec.clone(), hz, window)?;
                     let mut cam = TcpCamera::connect(robot.camera_addr(), Duration::from_secs(2))?;
@@ -443,6 +444,7 @@ pub fn faults(a: FaultsArgs) -> Result<(), String> {
                     robot.shutdown();
                     trips += usize::from(s.program == ProgramState::WatchdogStop);
                     missed += s.missed_cycles;
+                    controller_late += s.late_cycles;
                     cycles += s.cycle;
                     if let Ok(r) = r {
                         late.extend(r.cycle_times_s);
@@ -450,7 +452,7 @@ pub fn faults(a: FaultsArgs) -> Result<(), String> {
                 }
                 let row = json!({ "control_hz": hz, "window_ms": window.as_secs_f64() * 1e3,
                                   "window_cycles": registers::watchdog_cycles(window, hz), "runs": a.load_runs,
-                                  "watchdog_trips": trips, "controller_cycles": cycles, "missed_cycles": missed,
+                                  "watchdog_trips": trips, "controller_cycles": cycles, "missed_cycles": missed, "controller_late_cycles": controller_late,
                                   "client_cycle_time_s": percentiles(&late) });
                 if !a.json {
                     eprintln!("load: {row}");

@@ -123,6 +123,9 @@ pub struct RobotStatus {
     pub targets_executed: u64,
     /// Cycles in which a servoing program got no new watchdog value.
     pub missed_cycles: u64,
+    /// Cycles without a new watchdog value that the controller ran late, right after the one
+    /// before (it shares the machine with its clients): not counted against the watchdog.
+    pub late_cycles: u64,
     /// Packets refused as malformed or out of order.
     pub refused_packets: u64,
     /// Connected RTDE clients.
@@ -155,6 +158,7 @@ struct Sim {
     prev_q: Joints,
     targets_executed: u64,
     missed_cycles: u64,
+    late_cycles: u64,
     refused_packets: u64,
     /// Input variable → session that owns it.
     owners: HashMap<String, u64>,
@@ -319,6 +323,7 @@ fn shared_for(cfg: VirtualConfig) -> Result<Arc<Shared>, StartError> {
         prev_q: q,
         targets_executed: 0,
         missed_cycles: 0,
+        late_cycles: 0,
         refused_packets: 0,
         owners: HashMap::new(),
         input_seq: 0,
@@ -361,7 +366,7 @@ impl InProcess {
             if session::take_bytes(&self.shared, &session, &mut framer, p, &mut last_state).is_err() {
                 break;
             }
-            program::run_cycle(&self.shared, self.ticks_per_world_step);
+            program::run_cycle(&self.shared, self.ticks_per_world_step, true);
         }
         session::close_session(&self.shared, &session);
         let written = core::mem::replace(&mut *lock(&session.writer), session::Outlet::Memory(Vec::new()));
@@ -397,6 +402,7 @@ fn status(sim: &Sim) -> RobotStatus {
         joints: sim.world.arm().joints,
         targets_executed: sim.targets_executed,
         missed_cycles: sim.missed_cycles,
+        late_cycles: sim.late_cycles,
         refused_packets: sim.refused_packets,
         clients: sim.owners.values().collect::<std::collections::HashSet<_>>().len(),
         task_success: sim.task.success(&sim.world),

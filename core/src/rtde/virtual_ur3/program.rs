@@ -38,7 +38,11 @@ pub(super) fn control_loop(shared: &Shared) {
                 }
             }
         }
-        let seq = run_cycle(shared, ticks_per_world_step);
+        // A cycle run to catch up (the controller itself was late: it shares the machine with
+        // its clients, which a real controller never does) gives the client less than half a
+        // period to answer; it does not count against the watchdog.
+        let answerable = last_start.is_none_or(|l| start.duration_since(l) >= period / 2);
+        let seq = run_cycle(shared, ticks_per_world_step, answerable);
         last_start = Some(start);
         // Wait for the next cycle: its deadline, or (lockstep) a client's inputs.
         deadline += period;
@@ -68,13 +72,15 @@ pub(super) fn control_loop(shared: &Shared) {
 pub(super) const STILL_RAD: f64 = 1e-7;
 
 /// One controller cycle: the servo program's step, the physics when due, and the output
-/// packages due, sent. Returns the input sequence number seen at the cycle's end.
-pub(super) fn run_cycle(shared: &Shared, ticks_per_world_step: u64) -> u64 {
+/// packages due, sent. `answerable`: the client had a whole cycle to answer the previous
+/// outputs (not a cycle the controller ran late to catch up). Returns the input sequence
+/// number seen at the cycle's end.
+pub(super) fn run_cycle(shared: &Shared, ticks_per_world_step: u64, answerable: bool) -> u64 {
     let cfg = &shared.cfg;
     let packets = {
         let mut sim = lock(&shared.sim);
         let watchdog_cycles = sim.watchdog_cycles;
-        step_program(&mut sim, watchdog_cycles, cfg.control_hz);
+        step_program(&mut sim, watchdog_cycles, cfg.control_hz, answerable);
         if sim.cycle.is_multiple_of(ticks_per_world_step) {
             let (target, gripper) = match sim.program.state {
                 ProgramState::Servo => (sim.program.target, sim.program.gripper),
@@ -113,7 +119,7 @@ pub(super) fn sleep_until(t: Instant) {
 }
 
 /// The servo program's step for one cycle (what `istar_servo.script` does each `servoj`).
-pub(super) fn step_program(sim: &mut Sim, watchdog_cycles: u32, control_hz: f64) {
+pub(super) fn step_program(sim: &mut Sim, watchdog_cycles: u32, control_hz: f64, answerable: bool) {
     let wd = sim.regs.ints[24];
     let cmd = sim.regs.ints[25];
     let cycle = sim.cycle;
@@ -134,9 +140,13 @@ pub(super) fn step_program(sim: &mut Sim, watchdog_cycles: u32, control_hz: f64)
             }
         }
         ProgramState::Servo | ProgramState::Hold => {
-            p.stale = if kicked { 0 } else { p.stale + 1 };
-            if !kicked {
+            if kicked {
+                p.stale = 0;
+            } else if answerable {
+                p.stale += 1;
                 sim.missed_cycles += 1;
+            } else {
+                sim.late_cycles += 1;
             }
             if p.stale >= watchdog_cycles {
                 stop(sim, ProgramState::WatchdogStop, format!("watchdog: no change for {watchdog_cycles} control cycles"));
