@@ -195,12 +195,12 @@ fn ur3() -> &'static Mutex<InProcess> {
     static UR3: OnceLock<Mutex<InProcess>> = OnceLock::new();
     UR3.get_or_init(|| {
         let cfg = VirtualConfig::ephemeral(TaskSpec::new(Variant::PlaceLidClosed, 500_000));
-        Mutex::new(InProcess::new(cfg).expect("the virtual UR3 builds"))
+        Mutex::new(InProcess::new(cfg).expect("the virtual UR3 builds").without_physics())
     })
 }
 
-/// A byte stream into one RTDE connection of the virtual UR3 (in process; the first byte
-/// picks the size of the pieces it arrives in, a controller cycle after each), then the rest
+/// A byte stream into one RTDE connection of the virtual UR3 (in process, without physics; the
+/// first byte picks the size of the pieces it arrives in, a controller cycle after each), then the rest
 /// as camera request lines: every answer on RTDE is a well-formed server packet, every camera
 /// answer one JSON line.
 pub fn ur3_server(data: &[u8]) -> bool {

@@ -34,7 +34,8 @@ for t in "${TARGETS[@]}"; do
   log="$TARGET_DIR/$t.log"
   start=$(date +%s)
   set +e
-  RUSTUP_TOOLCHAIN=nightly CARGO_TARGET_DIR="$TARGET_DIR" \
+  # Leaks are not the property (and LeakSanitizer cannot run where ptrace is blocked).
+  ASAN_OPTIONS="${ASAN_OPTIONS:-detect_leaks=0}" RUSTUP_TOOLCHAIN=nightly CARGO_TARGET_DIR="$TARGET_DIR" \
     "$TOOLS/bin/cargo-fuzz" fuzz run "$t" "$corpus" -- \
     -runs="$RUNS" -max_total_time="$SECONDS_TO_RUN" -malloc_limit_mb=16 -rss_limit_mb=2048 \
     -max_len=70000 -timeout=10 -print_final_stats=1 >"$log" 2>&1

@@ -35,7 +35,11 @@ out, dest = sys.argv[1], sys.argv[2]
 fuzz = {}
 for line in open(f"{out}/fuzz.jsonl"):
     r = json.loads(line)
-    fuzz[r["target"]] = r  # the last run of each target
+    t = fuzz.setdefault(r["target"], {"target": r["target"], "inputs": 0, "seconds": 0, "crashes": 0, "sessions": []})
+    t["inputs"] += r["inputs"]
+    t["seconds"] += r["seconds"]
+    t["crashes"] += r["result"] != "ok"
+    t["sessions"].append(r)
 doc = {
     "command": "bash scripts/reliability.sh",
     "fuzz": list(fuzz.values()),

@@ -433,7 +433,10 @@ pub fn faults(a: FaultsArgs) -> Result<(), String> {
             .collect();
         let mut rows = Vec::new();
         for hz in [125.0, 500.0] {
-            for window in [Duration::from_secs_f64(2.0 / hz), registers::WATCHDOG_WINDOW, Duration::from_millis(50)] {
+            // Two cycles (the old default), the default window and 50 ms; at 125 Hz the first two are one.
+            let mut windows = vec![Duration::from_secs_f64(2.0 / hz), registers::WATCHDOG_WINDOW, Duration::from_millis(50)];
+            windows.dedup_by_key(|w| registers::watchdog_cycles(*w, hz));
+            for window in windows {
                 let (mut trips, mut missed, mut cycles, mut late, mut controller_late) = (0, 0u64, 0u64, Vec::new(), 0u64);
                 for _ in 0..a.load_runs {
                     let robot = virtual_ur3(spec.clone(), hz, window)?;

@@ -20,6 +20,9 @@ pub(super) fn accept_camera(shared: &Arc<Shared>, listener: TcpListener) {
 
 pub(super) fn serve_camera(shared: &Shared, stream: TcpStream) {
     let _ = stream.set_read_timeout(Some(Duration::from_millis(50)));
+    // Each answer goes out at once: with Nagle's algorithm a reply waited for the client's
+    // delayed acknowledgement, 44 ms per request on loopback (`docs/results/reliability.md`).
+    let _ = stream.set_nodelay(true);
     let Ok(mut writer) = stream.try_clone() else { return };
     let mut reader = BufReader::new(stream.take(1 << 20));
     let mut line = String::new();
@@ -35,9 +38,10 @@ pub(super) fn serve_camera(shared: &Shared, stream: TcpStream) {
             let _ = writer.write_all(b"{\"error\":\"request line longer than 256 bytes\"}\n");
             return;
         }
-        let answer = answer(shared, &line);
+        let mut answer = answer(shared, &line);
+        answer.push('\n');
         line.clear();
-        if writer.write_all(answer.as_bytes()).and_then(|_| writer.write_all(b"\n")).is_err() {
+        if writer.write_all(answer.as_bytes()).is_err() {
             return;
         }
     }

@@ -356,6 +356,14 @@ impl InProcess {
         Ok(InProcess { shared: shared_for(cfg)?, ticks_per_world_step })
     }
 
+    /// The same without the physics: the servo program, the registers and the outputs run,
+    /// the arm never moves. The fuzz target takes it (a physics step costs a thousand
+    /// times what a packet does, and is not what it fuzzes).
+    pub fn without_physics(mut self) -> InProcess {
+        self.ticks_per_world_step = 0;
+        self
+    }
+
     /// One RTDE connection that sends `bytes` in pieces of `piece` bytes (at least 1), one
     /// controller cycle after each, and then closes: everything the server sent it.
     pub fn connection(&self, bytes: &[u8], piece: usize) -> Vec<u8> {

@@ -73,15 +73,16 @@ pub(super) const STILL_RAD: f64 = 1e-7;
 
 /// One controller cycle: the servo program's step, the physics when due, and the output
 /// packages due, sent. `answerable`: the client had a whole cycle to answer the previous
-/// outputs (not a cycle the controller ran late to catch up). Returns the input sequence
-/// number seen at the cycle's end.
+/// outputs (not a cycle the controller ran late to catch up). `ticks_per_world_step` 0: no
+/// physics (the arm stays where it is; [`super::InProcess::without_physics`]). Returns the
+/// input sequence number seen at the cycle's end.
 pub(super) fn run_cycle(shared: &Shared, ticks_per_world_step: u64, answerable: bool) -> u64 {
     let cfg = &shared.cfg;
     let packets = {
         let mut sim = lock(&shared.sim);
         let watchdog_cycles = sim.watchdog_cycles;
         step_program(&mut sim, watchdog_cycles, cfg.control_hz, answerable);
-        if sim.cycle.is_multiple_of(ticks_per_world_step) {
+        if ticks_per_world_step > 0 && sim.cycle.is_multiple_of(ticks_per_world_step) {
             let (target, gripper) = match sim.program.state {
                 ProgramState::Servo => (sim.program.target, sim.program.gripper),
                 _ => (sim.world.arm().joints, sim.program.gripper),
