@@ -20,7 +20,7 @@ fn serve_then_run_drives_the_virtual_ur3_over_rtde() {
     let (rtde_s, camera_s) = (rtde.to_string(), camera.to_string());
     let mut server = istar()
         .args(["ur3", "serve", "--variant", "place-lid-open", "--seed", "2", "--port", &rtde_s, "--camera-port", &camera_s])
-        .args(["--lockstep", "--watchdog-cycles", "25", "--duration", "120", "--json"])
+        .args(["--lockstep", "--watchdog-ms", "200", "--duration", "120", "--json"])
         .stdout(Stdio::piped())
         .spawn()
         .unwrap();
