@@ -42,9 +42,9 @@ for t in "${TARGETS[@]}"; do
   rc=$?
   set -e
   secs=$(( $(date +%s) - start ))
-  stat() { { grep -o "stat::$1: *[0-9]*" "$log" || true; } | grep -o '[0-9]*$' | tail -1; }
-  units=$(stat number_of_executed_units)
-  peak=$(stat peak_rss_mb)
+  fuzz_stat() { { grep -o "stat::$1: *[0-9]*" "$log" || true; } | grep -o '[0-9]*$' | tail -1; }
+  units=$(fuzz_stat number_of_executed_units)
+  peak=$(fuzz_stat peak_rss_mb)
   crash=$({ grep -o "Test unit written to [^ ]*" "$log" || true; } | sed 's/Test unit written to //' | tail -1)
   result=ok
   if [ "$rc" -ne 0 ]; then result=crash; failed=1; fi
