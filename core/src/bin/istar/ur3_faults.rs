@@ -14,7 +14,7 @@ use istar_core::robot::chunk::ActionChunk;
 use istar_core::robot::observation::Observation;
 use istar_core::rtde::registers::{self, ProgramState};
 use istar_core::rtde::session::{self, ChunkPolicy, PromptedModel, ReplayPolicy, RunReport, SessionConfig, StopReason, TcpCamera};
-use istar_core::rtde::virtual_ur3::{RobotStatus, VirtualConfig, VirtualUr3};
+use istar_core::rtde::virtual_ur3::{cycles_per_physics_step, RobotStatus, VirtualConfig, VirtualUr3};
 use istar_core::sim::tasks::{TaskSpec, Variant};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -152,6 +152,7 @@ pub fn soak(a: SoakArgs) -> Result<(), String> {
     while started.elapsed() < until {
         let variant = variants[k as usize % variants.len()];
         let spec = TaskSpec::new(variant, 500_000 + k / variants.len() as u64);
+        let seed = spec.seed;
         let t0 = Instant::now();
         let robot = virtual_ur3(spec, a.hz, watchdog)?;
         let outcome = (|| -> Result<(RunReport, RobotStatus), String> {
@@ -165,21 +166,21 @@ pub fn soak(a: SoakArgs) -> Result<(), String> {
         robot.shutdown();
         let row = match outcome {
             Ok((report, status)) => json!({
-                "variant": variant.name(), "seed": spec_seed(k, variants.len()), "lost": false,
+                "variant": variant.name(), "seed": seed, "lost": false,
                 "success": status.task_success, "chunks": report.chunks, "cycles": report.cycles,
                 "stop": report.stop.as_ref().map(|s| s.to_string()), "cause": cause(&report.stop, &status),
                 "controller_missed_cycles": status.missed_cycles, "controller_late_cycles": status.late_cycles,
                 "controller_period_max_s": status.cycle_period_max_s, "seconds": t0.elapsed().as_secs_f64(),
                 "policy_latency_s": percentiles(&report.policy_latency_s),
             }),
-            Err(e) => json!({ "variant": variant.name(), "seed": spec_seed(k, variants.len()), "lost": true, "error": e,
+            Err(e) => json!({ "variant": variant.name(), "seed": seed, "lost": true, "error": e,
                               "seconds": t0.elapsed().as_secs_f64() }),
         };
         if !a.json {
             eprintln!(
                 "episode {k}: {} seed {}: {}",
                 variant.name(),
-                spec_seed(k, variants.len()),
+                seed,
                 if row["lost"] == true {
                     format!("LOST: {}", row["error"])
                 } else {
@@ -224,10 +225,6 @@ pub fn soak(a: SoakArgs) -> Result<(), String> {
     Ok(())
 }
 
-fn spec_seed(k: u64, n_variants: usize) -> u64 {
-    500_000 + k / n_variants as u64
-}
-
 /// Polls the robot until `ready` holds (true) or `timeout` passes (false).
 fn wait_for(robot: &VirtualUr3, timeout: Duration, ready: impl Fn(&RobotStatus) -> bool) -> bool {
     let deadline = Instant::now() + timeout;
@@ -250,7 +247,7 @@ fn hold_figures(robot: &VirtualUr3, window_cycles: u32, hz: f64) -> Value {
     let kick = s.last_kick_cycle.unwrap_or(0);
     let to_stop = s.stop_cycle.map(|c| c.saturating_sub(kick));
     let to_still = s.last_motion_cycle.map(|c| c.saturating_sub(kick)).unwrap_or(0);
-    let physics_step = (hz / 125.0).round().max(1.0) as u64;
+    let physics_step = cycles_per_physics_step(hz);
     let held = s.program == ProgramState::WatchdogStop
         && to_stop.is_some_and(|c| c <= window_cycles as u64)
         && to_still <= window_cycles as u64 + physics_step;

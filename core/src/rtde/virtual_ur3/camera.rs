@@ -53,7 +53,7 @@ pub(super) fn answer(shared: &Shared, line: &str) -> String {
     match line.trim() {
         "observation" => serde_json::to_string(&Observation::of(&sim.world)).unwrap_or_default(),
         "task" => serde_json::json!({ "spec": sim.spec, "prompt": sim.prompt }).to_string(),
-        "status" => serde_json::to_string(&status(&sim)).unwrap_or_default(),
+        "status" => serde_json::to_string(&status(&shared.cfg, &sim)).unwrap_or_default(),
         other => serde_json::json!({ "error": format!("unknown request '{}' (known: observation, task, status)", other.escape_default()) })
             .to_string(),
     }

@@ -93,6 +93,11 @@ impl VirtualConfig {
         }
     }
 
+    /// The watchdog window in whole control cycles at this rate.
+    pub fn watchdog_cycles(&self) -> u32 {
+        registers::watchdog_cycles(self.watchdog, self.control_hz)
+    }
+
     /// Both servers on free ports of 127.0.0.1 (for tests).
     pub fn ephemeral(task: TaskSpec) -> Self {
         let any = SocketAddr::from(([127, 0, 0, 1], 0));
@@ -147,7 +152,6 @@ pub struct VirtualUr3 {
 }
 
 struct Sim {
-    watchdog_cycles: u32,
     world: World,
     task: Task,
     spec: TaskSpec,
@@ -238,7 +242,7 @@ impl VirtualUr3 {
 
     /// The robot now.
     pub fn status(&self) -> RobotStatus {
-        status(&lock(&self.shared.sim))
+        status(&self.shared.cfg, &lock(&self.shared.sim))
     }
 
     /// The task's prompt.
@@ -283,6 +287,11 @@ impl Drop for VirtualUr3 {
     }
 }
 
+/// Control cycles per physics step: the world steps at 125 Hz, so at 500 Hz every 4th cycle.
+pub fn cycles_per_physics_step(control_hz: f64) -> u64 {
+    (control_hz / CONTROL_HZ).round().max(1.0) as u64
+}
+
 /// The state every thread of a virtual UR3 shares, for `cfg`, after checking it.
 fn shared_for(cfg: VirtualConfig) -> Result<Arc<Shared>, StartError> {
     if !(cfg.control_hz == 125.0 || cfg.control_hz == 500.0) {
@@ -312,7 +321,6 @@ fn shared_for(cfg: VirtualConfig) -> Result<Arc<Shared>, StartError> {
         accepted_cycle: 0,
     };
     let sim = Sim {
-        watchdog_cycles: registers::watchdog_cycles(cfg.watchdog, cfg.control_hz),
         world,
         task,
         spec: cfg.task.clone(),
@@ -352,7 +360,7 @@ pub struct InProcess {
 impl InProcess {
     /// Builds the scene; nothing listens and no control loop runs (see [`InProcess::connection`]).
     pub fn new(cfg: VirtualConfig) -> Result<InProcess, StartError> {
-        let ticks_per_world_step = (cfg.control_hz / CONTROL_HZ).round().max(1.0) as u64;
+        let ticks_per_world_step = cycles_per_physics_step(cfg.control_hz);
         Ok(InProcess { shared: shared_for(cfg)?, ticks_per_world_step })
     }
 
@@ -391,11 +399,11 @@ impl InProcess {
 
     /// The robot now.
     pub fn status(&self) -> RobotStatus {
-        status(&lock(&self.shared.sim))
+        status(&self.shared.cfg, &lock(&self.shared.sim))
     }
 }
 
-fn status(sim: &Sim) -> RobotStatus {
+fn status(cfg: &VirtualConfig, sim: &Sim) -> RobotStatus {
     let mut p = sim.periods.clone();
     p.sort_by(|a, b| a.total_cmp(b));
     RobotStatus {
@@ -406,7 +414,7 @@ fn status(sim: &Sim) -> RobotStatus {
         stop_cycle: sim.program.stop_cycle,
         last_kick_cycle: sim.program.last_kick_cycle,
         last_motion_cycle: sim.last_motion_cycle,
-        watchdog_cycles: sim.watchdog_cycles,
+        watchdog_cycles: cfg.watchdog_cycles(),
         joints: sim.world.arm().joints,
         targets_executed: sim.targets_executed,
         missed_cycles: sim.missed_cycles,

@@ -25,7 +25,7 @@ pub(super) struct Program {
 pub(super) fn control_loop(shared: &Shared) {
     let cfg = &shared.cfg;
     let period = Duration::from_secs_f64(1.0 / (cfg.control_hz * cfg.time_scale));
-    let ticks_per_world_step = (cfg.control_hz / CONTROL_HZ).round().max(1.0) as u64;
+    let ticks_per_world_step = super::cycles_per_physics_step(cfg.control_hz);
     let mut deadline = Instant::now();
     let mut last_start: Option<Instant> = None;
     while !shared.stop.load(Ordering::SeqCst) {
@@ -80,8 +80,7 @@ pub(super) fn run_cycle(shared: &Shared, ticks_per_world_step: u64, answerable: 
     let cfg = &shared.cfg;
     let packets = {
         let mut sim = lock(&shared.sim);
-        let watchdog_cycles = sim.watchdog_cycles;
-        step_program(&mut sim, watchdog_cycles, cfg.control_hz, answerable);
+        step_program(&mut sim, cfg.watchdog_cycles(), cfg.control_hz, answerable);
         if ticks_per_world_step > 0 && sim.cycle.is_multiple_of(ticks_per_world_step) {
             let (target, gripper) = match sim.program.state {
                 ProgramState::Servo => (sim.program.target, sim.program.gripper),
