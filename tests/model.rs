@@ -205,9 +205,14 @@ fn prompts_with_unknown_words_are_reported_not_dropped() {
     let text = task.prompt.text(&world);
     let parsed = vocab.parse(&text, &obs).unwrap();
     assert_eq!(parsed, vocab.encode(&task.prompt, &obs).unwrap(), "free text parses like the structured prompt");
-    let e = vocab.parse("put the block gently into the container", &obs).unwrap_err();
-    assert_eq!(e, PromptError::UnknownWord { word: "block".into(), position: 2 });
-    assert!(e.to_string().contains("'block'"));
+    let x = world.body(task.object.unwrap()).unwrap().desc.name();
+    assert_eq!(x.split(' ').count(), 3, "{x}");
+    let e = vocab.parse(&format!("put {x} gingerly into the container"), &obs).unwrap_err();
+    assert_eq!(e, PromptError::UnknownWord { word: "gingerly".into(), position: 4, suggestion: None });
+    assert!(e.to_string().contains("'gingerly'"));
+    let e = vocab.parse(&format!("put {x} into the contianer"), &obs).unwrap_err();
+    assert_eq!(e, PromptError::UnknownWord { word: "contianer".into(), position: 6, suggestion: Some("container".into()) });
+    assert!(e.to_string().contains("did you mean 'container'?"), "{e}");
     // A colour and shape of the suite that this scene does not hold names nothing: refused,
     // with the phrase and where it stands.
     let absent = Colour::ALL
@@ -216,10 +221,14 @@ fn prompts_with_unknown_words_are_reported_not_dropped() {
         .find(|(c, s)| !obs.overhead.iter().any(|t| t.colour == *c && t.shape == *s))
         .expect("a scene holds a few objects, not every colour and shape");
     let phrase = format!("the {} {}", absent.0.adjective(), absent.1.noun());
-    assert_eq!(
-        vocab.parse(&format!("put {phrase} into the container"), &obs).unwrap_err(),
-        PromptError::UnknownObject { phrase: phrase.clone(), position: 1 }
-    );
+    let e = vocab.parse(&format!("put {phrase} into the container"), &obs).unwrap_err();
+    let PromptError::UnknownObject { phrase: said, position: 1, scene } = &e else { panic!("{e:?}") };
+    assert_eq!(said, &phrase);
+    // The message lists what the scene has, by the names the parser accepts.
+    assert!(scene.contains(&"the container".to_string()) && scene.contains(&"the lid".to_string()), "{scene:?}");
+    for name in scene.iter().filter(|n| n.split(' ').count() == 3) {
+        assert!(vocab.parse(&format!("put {name} into the container"), &obs).is_ok(), "{name} is listed but not accepted");
+    }
     // The same shape in a colour the scene has is found.
     let present = obs.overhead.iter().find(|t| matches!(t.shape, Shape::Cube | Shape::Brick | Shape::Cylinder)).expect("a block to place");
     let name = format!("put the {} {} into the container", present.colour.adjective(), present.shape.noun());

@@ -137,6 +137,22 @@ fn evaluation_is_repeatable_and_refuses_bad_weights() {
     let b = eval::evaluate(&bytes, &cfg, &|_, _| {}).unwrap();
     assert_eq!(a, b, "same weights, same seeds: same episodes");
     assert_eq!(a.len(), 2);
+    // A paraphrase of the variant's goal reaches the model as the same tokens: the same episodes.
+    let typed = EvalConfig { prompt: Some("Place {object} in the box, please.".into()), ..cfg.clone() };
+    assert_eq!(eval::evaluate(&bytes, &typed, &|_, _| {}).unwrap(), a, "a paraphrase plays as the variant's own prompt");
+    let e = eval::evaluate(&bytes, &EvalConfig { prompt: Some("stack {object} on {target}".into()), ..cfg.clone() }, &|_, _| {});
+    assert!(e.unwrap_err().contains("names {target}, which place-lid-open has not"));
+    let e = eval::evaluate(&bytes, &EvalConfig { prompt: Some("put {object} into the fridge".into()), ..cfg.clone() }, &|_, _| {});
+    assert!(e.unwrap_err().contains("unknown word 'fridge'"), "refused before any episode");
+    // A literal prompt names the first scene's object; a scene without it ends with a policy
+    // error, never a success.
+    let task = istar_core::sim::tasks::Task::new(&istar_core::sim::tasks::TaskSpec::new(Variant::PlaceLidOpen, cfg.seed_base)).unwrap();
+    let first = eval::fill_prompt("put {object} into the container", &task, &task.build().unwrap()).unwrap();
+    let literal = eval::evaluate(&bytes, &EvalConfig { prompt: Some(first.clone()), episodes: 6, ..cfg.clone() }, &|_, _| {}).unwrap();
+    assert_eq!(literal[0], a[0], "{first}: the first scene plays as its own prompt");
+    let refused: Vec<_> = literal.iter().filter(|r| r.policy_error.is_some()).collect();
+    assert!(!refused.is_empty(), "six scenes all hold {first}?");
+    assert!(refused.iter().all(|r| !r.success && r.policy_error.as_ref().unwrap().contains("names no object")), "{refused:?}");
     assert!(a.iter().all(|r| r.subtask_correct.is_some()), "iSTAR's read-back is scored");
     let seeds: Vec<u64> = a.iter().map(|r| r.seed).collect();
     assert_eq!(seeds, [eval::EVAL_SEED_BASE, eval::EVAL_SEED_BASE + 1], "the first test seeds, in order");

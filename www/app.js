@@ -138,7 +138,9 @@ async function main() {
   $('backend-reason').textContent = `${fellBack ? '' : `${b.reason} · `}wasm ready in ${rt.wasmMs.toFixed(0)} ms`;
   if (fellBack) say(`WebGPU is not in use: ${b.reason}`, 'info', 'backend');
   for (const e of rt.errors) say(`${e.message} — the other methods keep working`, 'error', e.what);
-  $('vocab').textContent = `words the models know: ${rt.wasm.vocabulary().join(' ')} (objects: "the <colour> <shape>", "the container", "the lid")`;
+  $('vocab').textContent = `words the models know: ${rt.wasm.vocabulary().join(' ')} (objects: "the <colour> <shape>", "the container", "the lid"). ` +
+    'Typed the usual ways too: place/move → put, in/inside/to → into, box/bin → container, block → a cube or brick, ' +
+    'mug → cup, shut → close, "put X on Y" → stack, "pour X into Y", "it"/"both" → them; an unknown word is named with the nearest known one.';
   setMethods(rt);
   reset();
 

@@ -118,8 +118,8 @@ impl EpisodePrompt {
         Ok(Self { goal, subtasks, candidates })
     }
 
-    /// Free text ("put the red cube into the container"), resolved against the first
-    /// observation. The subtask vocabulary (for read-back and for `subs`) follows from the
+    /// Free text ("put the red cube into the container", or "place the red block in the box":
+    /// [`crate::data::lexicon`]), resolved against the first observation. The subtask vocabulary (for read-back and for `subs`) follows from the
     /// goal's form and the objects it names, as for a task.
     pub fn of_text(vocab: &Vocab, text: &str, obs: &Observation) -> Result<Self, AgentError> {
         let goal = vocab.parse(text, obs)?;
@@ -135,7 +135,14 @@ impl EpisodePrompt {
         let container = slot_of(Shape::Container);
         let movable: Vec<usize> =
             objects.iter().copied().filter(|&s| !matches!(obs.overhead[s].shape, Shape::Container | Shape::Lid)).collect();
-        let first_word = text.split_whitespace().next().unwrap_or("").to_lowercase();
+        // The plan follows from the normalised prompt's words ("place ... in the box" is
+        // "put ... into the container"), not from what was typed.
+        let word_at = |t: &PromptToken| match t {
+            PromptToken::Word(id) => vocab.word(*id),
+            PromptToken::Object(_) => None,
+        };
+        let first_word = goal.first().and_then(word_at).unwrap_or("").to_string();
+        let says_close = goal.iter().skip(1).any(|t| word_at(t) == Some("close"));
         let inst = |t: usize, slots: &[usize]| instantiate(vocab, SUBTASK_TEMPLATES[t], slots, obs);
         let (open, close) = (lid.map(|l| inst(0, &[l])), lid.map(|l| inst(1, &[l])));
         let mut candidates = Vec::new();
@@ -179,7 +186,7 @@ impl EpisodePrompt {
                     candidates.push(place.clone());
                     plan.extend(open.clone());
                     plan.push(place);
-                    if text.contains("close") {
+                    if says_close {
                         plan.extend(close.clone());
                     }
                 }

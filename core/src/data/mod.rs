@@ -2,4 +2,5 @@
 //! tokens (words and object references), and object/proprio features.
 pub mod demos;
 pub mod features;
+pub mod lexicon;
 pub mod vocab;

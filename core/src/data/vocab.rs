@@ -1,11 +1,14 @@
 //! The closed vocabulary, built from the task suite's prompt and subprompt templates, and
 //! the encoding of prompts into model tokens. Free text is parsed too ("put the red cube
-//! into the container"): object phrases become references to the scene's objects, and a
-//! word outside the vocabulary is reported (which word, where), never dropped.
+//! into the container", or as people type it: "place a red block in the box", through
+//! [`crate::data::lexicon`]): object phrases become references to the scene's objects, and a
+//! word outside the vocabulary and the lexicon is reported (which word, where, and the
+//! nearest known word), never dropped.
+use crate::data::lexicon::{self, Piece};
 use crate::model::PromptToken;
 use crate::prelude::*;
 use crate::robot::observation::Observation;
-use crate::sim::object::{Colour, Shape};
+use crate::sim::object::{object_name, Colour, Shape};
 use crate::sim::prompt::{Prompt, PromptPart};
 use crate::sim::tasks::SUBTASK_TEMPLATES;
 use core::fmt;
@@ -16,10 +19,14 @@ const GOAL_WORDS: &[&str] = &["and", "them", "close"];
 /// Why a prompt could not be encoded.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum PromptError {
-    /// A word the model does not know, at this word position (0-based).
-    UnknownWord { word: String, position: usize },
-    /// An object phrase that names nothing in the scene.
-    UnknownObject { phrase: String, position: usize },
+    /// A word the model does not know, at this word position (0-based), and the known word
+    /// nearest to it, if one is near.
+    UnknownWord { word: String, position: usize, suggestion: Option<String> },
+    /// An object phrase that names nothing in the scene; `scene` lists the names it has (empty
+    /// where the caller does not know them).
+    UnknownObject { phrase: String, position: usize, scene: Vec<String> },
+    /// An object phrase that fits several objects of the scene (listed).
+    Ambiguous { phrase: String, position: usize, matches: Vec<String> },
     /// The prompt has no words.
     Empty,
 }
@@ -27,11 +34,22 @@ pub enum PromptError {
 impl fmt::Display for PromptError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            PromptError::UnknownWord { word, position } => {
-                write!(f, "unknown word '{word}' at position {} of the prompt", position + 1)
+            PromptError::UnknownWord { word, position, suggestion } => {
+                write!(f, "unknown word '{word}' at position {} of the prompt", position + 1)?;
+                match suggestion {
+                    Some(s) => write!(f, " (did you mean '{s}'?)"),
+                    None => Ok(()),
+                }
             }
-            PromptError::UnknownObject { phrase, position } => {
-                write!(f, "'{phrase}' (at word {}) names no object in the scene", position + 1)
+            PromptError::UnknownObject { phrase, position, scene } => {
+                write!(f, "'{phrase}' (at word {}) names no object in the scene", position + 1)?;
+                if !scene.is_empty() {
+                    write!(f, "; it has {}", scene.join(", "))?;
+                }
+                Ok(())
+            }
+            PromptError::Ambiguous { phrase, position, matches } => {
+                write!(f, "'{phrase}' (at word {}) could be {}: name its colour", position + 1, matches.join(" or "))
             }
             PromptError::Empty => write!(f, "the prompt is empty"),
         }
@@ -105,52 +123,81 @@ impl Vocab {
             .iter()
             .enumerate()
             .map(|(i, p)| match p {
-                PromptPart::Word(w) => self.id(w).map(PromptToken::Word).ok_or(PromptError::UnknownWord { word: w.clone(), position: i }),
+                PromptPart::Word(w) => self.id(w).map(PromptToken::Word).ok_or_else(|| PromptError::UnknownWord {
+                    word: w.clone(),
+                    position: i,
+                    suggestion: None,
+                }),
                 PromptPart::Object(id) => obs
                     .overhead
                     .iter()
                     .position(|t| t.slot == id.0)
                     .map(PromptToken::Object)
-                    .ok_or(PromptError::UnknownObject { phrase: format!("object {}", id.0), position: i }),
+                    .ok_or_else(|| PromptError::UnknownObject { phrase: format!("object {}", id.0), position: i, scene: Vec::new() }),
             })
             .collect()
     }
 
-    /// Parses free text. "the <colour> <shape>", "the container", "the lid", "the cup"
-    /// name objects of the scene; every other word must be in the vocabulary.
+    /// Parses free text: [`lexicon::normalise`] maps it onto the templates' words and object
+    /// phrases, and each phrase ("the red cube", "the box", "a blue block") must name exactly
+    /// one object of the scene. Every other word must be in the vocabulary.
     pub fn parse(&self, text: &str, obs: &Observation) -> Result<Vec<PromptToken>, PromptError> {
-        let lower = text.to_lowercase();
-        let words: Vec<&str> =
-            lower.split_whitespace().map(|w| w.trim_matches(|c: char| !c.is_alphanumeric())).filter(|w| !w.is_empty()).collect();
-        if words.is_empty() {
+        let pieces = lexicon::normalise(text);
+        if pieces.is_empty() {
             return Err(PromptError::Empty);
         }
-        let mut out = Vec::new();
-        let mut i = 0;
-        while i < words.len() {
-            let colour = words.get(i + 1).and_then(|w| Colour::from_adjective(w));
-            let (shape, len) = match colour {
-                Some(_) => (words.get(i + 2).and_then(|w| Shape::from_noun(w)), 3),
-                None => (words.get(i + 1).and_then(|w| Shape::from_noun(w)), 2),
-            };
-            // "the liquid" is the pour templates' own words, never an object reference: a
-            // task's prompt encodes it so, and a typed prompt must give the same tokens.
-            if words[i] == "the" && shape.is_some_and(|s| s != Shape::Liquid) {
-                let phrase = words[i..(i + len).min(words.len())].join(" ");
-                let slot = obs.overhead.iter().position(|t| Some(t.shape) == shape && colour.is_none_or(|c| c == t.colour));
-                match slot {
-                    Some(s) => out.push(PromptToken::Object(s)),
-                    None => return Err(PromptError::UnknownObject { phrase, position: i }),
+        let names = || obs.overhead.iter().filter(|t| t.shape != Shape::Liquid).map(|t| object_name(t.shape, t.colour)).collect::<Vec<_>>();
+        let mut out = Vec::with_capacity(pieces.len());
+        for (k, p) in pieces.iter().enumerate() {
+            match &p.piece {
+                Piece::Word(w) => match self.id(w) {
+                    Some(id) => out.push(PromptToken::Word(id)),
+                    None => {
+                        // "the red banana": a colour before a word that names no shape of the
+                        // suite is an object the scene does not have.
+                        if let (Some(_), Some(Piece::Word(n))) = (Colour::from_adjective(w), pieces.get(k + 1).map(|q| &q.piece)) {
+                            let phrase = format!("{w} {n}");
+                            return Err(PromptError::UnknownObject { phrase, position: p.position, scene: names() });
+                        }
+                        return Err(PromptError::UnknownWord { suggestion: self.nearest(w), word: w.clone(), position: p.position });
+                    }
+                },
+                Piece::Object { noun, colour, phrase } => {
+                    let (noun, colour, phrase) = (*noun, *colour, phrase.clone());
+                    let fits: Vec<usize> = (0..obs.overhead.len())
+                        .filter(|&s| noun.fits(obs.overhead[s].shape) && colour.is_none_or(|c| c == obs.overhead[s].colour))
+                        .collect();
+                    match fits.as_slice() {
+                        [s] => out.push(PromptToken::Object(*s)),
+                        [] => return Err(PromptError::UnknownObject { phrase, position: p.position, scene: names() }),
+                        _ => {
+                            let matches = fits.iter().map(|&s| object_name(obs.overhead[s].shape, obs.overhead[s].colour)).collect();
+                            return Err(PromptError::Ambiguous { phrase, position: p.position, matches });
+                        }
+                    }
                 }
-                i += len;
-                continue;
             }
-            match self.id(words[i]) {
-                Some(id) => out.push(PromptToken::Word(id)),
-                None => return Err(PromptError::UnknownWord { word: words[i].to_string(), position: i }),
-            }
-            i += 1;
         }
         Ok(out)
+    }
+
+    /// The known word nearest to `word` (vocabulary and lexicon), if within a third of its
+    /// length in edits (a swap of two neighbours is one edit: "teh" is "the").
+    #[cfg(feature = "suggest")]
+    pub fn nearest(&self, word: &str) -> Option<String> {
+        let own: Vec<&str> = self.words.iter().map(String::as_str).collect();
+        let limit = (word.chars().count() / 3).max(1);
+        lexicon::known_words(&own)
+            .into_iter()
+            .map(|w| (strsim::osa_distance(word, &w), w))
+            .filter(|(d, _)| *d <= limit)
+            .min_by_key(|(d, _)| *d)
+            .map(|(_, w)| w)
+    }
+
+    /// Without the `suggest` feature (bare no_std builds), no suggestion.
+    #[cfg(not(feature = "suggest"))]
+    pub fn nearest(&self, _word: &str) -> Option<String> {
+        None
     }
 }

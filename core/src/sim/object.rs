@@ -271,9 +271,15 @@ impl ObjectDesc {
     }
     /// "the red cube", "the container".
     pub fn name(&self) -> String {
-        match self.shape {
-            Shape::Container | Shape::Lid | Shape::Liquid => format!("the {}", self.shape.noun()),
-            _ => format!("the {} {}", self.colour.adjective(), self.shape.noun()),
-        }
+        object_name(self.shape, self.colour)
+    }
+}
+
+/// How prompts name an object: "the red cube"; the container, the lid and the liquid are one
+/// of a kind and have no colour ("the container").
+pub fn object_name(shape: Shape, colour: Colour) -> String {
+    match shape {
+        Shape::Container | Shape::Lid | Shape::Liquid => format!("the {}", shape.noun()),
+        _ => format!("the {} {}", colour.adjective(), shape.noun()),
     }
 }

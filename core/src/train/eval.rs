@@ -35,6 +35,12 @@ pub struct EvalConfig {
     /// ([`ModelPolicy::set_oracle_subprompt`]); the other methods are evaluated as usual.
     #[serde(default)]
     pub oracle_subprompt: bool,
+    /// A typed goal prompt played instead of each variant's own ([`fill_prompt`]'s
+    /// placeholders `{object}`, `{target}`, `{container}` and `{lid}` are filled from each
+    /// scene), so that the effect of a paraphrase on success is measured. A prompt the scene's
+    /// objects cannot resolve ends that episode with a policy error.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prompt: Option<String>,
     /// Worker threads.
     pub threads: usize,
 }
@@ -48,6 +54,7 @@ impl Default for EvalConfig {
             extra_chunks: 8,
             execute: crate::robot::chunk::CHUNK_LEN,
             oracle_subprompt: false,
+            prompt: None,
             threads: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
         }
     }
@@ -81,6 +88,30 @@ struct Scored {
     total: u32,
     /// Feed the policy the true next subtask's subprompt ([`EvalConfig::oracle_subprompt`]).
     oracle: bool,
+    /// [`EvalConfig::prompt`].
+    prompt: Option<String>,
+}
+
+/// A typed prompt for one scene: `{object}` (the object moved; the source cup of a pour),
+/// `{target}` (what it goes on or into), `{container}` and `{lid}` become the scene's names
+/// ("the red cube"). A placeholder the task has no object for is an error.
+pub fn fill_prompt(template: &str, task: &Task, world: &World) -> Result<String, String> {
+    let mut out = template.to_string();
+    for (key, id) in [("{object}", task.object), ("{target}", task.target), ("{container}", task.container), ("{lid}", task.lid)] {
+        if !out.contains(key) {
+            continue;
+        }
+        let name = id.and_then(|id| world.body(id)).map(|b| b.desc.name());
+        let Some(name) = name else {
+            return Err(format!("the prompt names {key}, which {} has not", task.spec.variant));
+        };
+        out = out.replace(key, &name);
+    }
+    if let Some(k) = out.find('{') {
+        let rest: String = out[k..].chars().take_while(|c| *c != '}').chain(Some('}')).collect();
+        return Err(format!("unknown placeholder {rest} in the prompt (known: {{object}}, {{target}}, {{container}}, {{lid}})"));
+    }
+    Ok(out)
 }
 
 impl Policy for Scored {
@@ -88,7 +119,13 @@ impl Policy for Scored {
         self.plan = task.plan(world);
         self.texts = self.plan.iter().map(|s| s.prompt.text(world)).collect();
         self.task = Some(task.clone());
-        self.inner.reset(task, world)
+        match &self.prompt {
+            Some(template) => {
+                let text = fill_prompt(template, task, world).map_err(PolicyError)?;
+                Ok(self.inner.begin_text(&text, &Observation::of(world))?)
+            }
+            None => self.inner.reset(task, world),
+        }
     }
     fn act(&mut self, obs: &Observation, world: &World) -> Result<Option<Decision>, PolicyError> {
         let truth = self.task.as_ref().and_then(|task| {
@@ -118,6 +155,17 @@ pub fn evaluate(weights_bytes: &[u8], cfg: &EvalConfig, progress: &(dyn Fn(usize
     let device = Device::flex();
     // Refuse a bad file before starting threads.
     weights::from_bytes(weights_bytes, &device, None).map_err(|e| e.to_string())?;
+    // A typed prompt that cannot play the first scene of a variant is refused here, whole.
+    if let Some(template) = &cfg.prompt {
+        let vocab = crate::data::vocab::Vocab::suite();
+        for v in &cfg.variants {
+            let task = Task::new(&TaskSpec::new(*v, cfg.seed_base)).map_err(|e| e.to_string())?;
+            let world = task.build().map_err(|e| e.to_string())?;
+            let text = fill_prompt(template, &task, &world)?;
+            crate::agent::EpisodePrompt::of_text(&vocab, &text, &Observation::of(&world))
+                .map_err(|e| format!("--prompt \"{text}\" on {v} seed {}: {e}", cfg.seed_base))?;
+        }
+    }
     let jobs: Vec<(Variant, u64)> =
         cfg.variants.iter().flat_map(|v| (0..cfg.episodes).map(move |i| (*v, cfg.seed_base + i as u64))).collect();
     let next = AtomicUsize::new(0);
@@ -127,9 +175,16 @@ pub fn evaluate(weights_bytes: &[u8], cfg: &EvalConfig, progress: &(dyn Fn(usize
         for _ in 0..cfg.threads.max(1) {
             s.spawn(|| {
                 let mut policy = match ModelPolicy::from_bytes(weights_bytes, &device) {
-                    Ok(p) => {
-                        Scored { inner: p, task: None, plan: vec![], texts: vec![], correct: 0, total: 0, oracle: cfg.oracle_subprompt }
-                    }
+                    Ok(p) => Scored {
+                        inner: p,
+                        task: None,
+                        plan: vec![],
+                        texts: vec![],
+                        correct: 0,
+                        total: 0,
+                        oracle: cfg.oracle_subprompt,
+                        prompt: cfg.prompt.clone(),
+                    },
                     Err(_) => return,
                 };
                 loop {
@@ -428,6 +483,11 @@ pub fn markdown(reports: &[MethodReport], cfg: &EvalConfig, command: &str, notes
 
 ",
             cfg.execute
+        ));
+    }
+    if let Some(p) = &cfg.prompt {
+        s.push_str(&format!(
+            "**Typed prompt:** every episode starts from \"{p}\" (placeholders filled from its scene) instead of its variant's own prompt.\n\n"
         ));
     }
     if cfg.oracle_subprompt {

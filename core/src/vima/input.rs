@@ -140,17 +140,23 @@ pub fn encode(vocab: &Vocab, prompt: &MultiPrompt, obs: &Observation) -> Result<
     let mut tokens = Vec::with_capacity(prompt.parts.len());
     for (i, part) in prompt.parts.iter().enumerate() {
         match part {
-            Part::Word(w) => tokens.push(PromptToken::Word(vocab.id(w).ok_or(PromptError::UnknownWord { word: w.clone(), position: i })?)),
-            Part::Object(id) => tokens.push(PromptToken::Object(
-                slot_of(obs, *id).ok_or(PromptError::UnknownObject { phrase: format!("object {}", id.0), position: i })?,
-            )),
+            Part::Word(w) => tokens.push(PromptToken::Word(vocab.id(w).ok_or(PromptError::UnknownWord {
+                word: w.clone(),
+                position: i,
+                suggestion: None,
+            })?)),
+            Part::Object(id) => tokens.push(PromptToken::Object(slot_of(obs, *id).ok_or(PromptError::UnknownObject {
+                phrase: format!("object {}", id.0),
+                position: i,
+                scene: Vec::new(),
+            })?)),
             Part::Look(d) => {
                 tokens.push(PromptToken::Object(objects.len()));
                 objects.push(shown_token(d, None, 1));
             }
             Part::Scene(k) => {
                 let Some(image) = prompt.scenes.get(*k) else {
-                    return Err(PromptError::UnknownObject { phrase: format!("scene image {k}"), position: i });
+                    return Err(PromptError::UnknownObject { phrase: format!("scene image {k}"), position: i, scene: Vec::new() });
                 };
                 if image_slots[*k].is_none() {
                     let source = 2 + (*k).min(MAX_IMAGES - 1);

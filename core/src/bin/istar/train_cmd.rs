@@ -443,6 +443,12 @@ pub struct EvalArgs {
     /// their action policy is measured apart from their pre-action module.
     #[arg(long)]
     oracle_subprompt: bool,
+    /// Play this typed goal instead of each variant's own prompt, to measure what a paraphrase
+    /// does to success: "place {object} in the box". {object} (the object moved; the source
+    /// cup of a pour), {target} (what it goes on or into), {container} and {lid} are filled
+    /// from each scene; a literal prompt ("put the red cube into the container") suits one seed.
+    #[arg(long)]
+    prompt: Option<String>,
     /// Write the report as `<report>.md` and `<report>.json`.
     #[arg(long)]
     report: Option<PathBuf>,
@@ -535,6 +541,7 @@ pub fn evaluate(a: EvalArgs) -> Result<(), String> {
         seed_base: a.seed,
         execute: a.execute,
         oracle_subprompt: a.oracle_subprompt,
+        prompt: a.prompt.clone(),
         ..EvalConfig::default()
     };
     if a.episodes == 0 {
