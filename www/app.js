@@ -1,5 +1,5 @@
 // The demo page: controls, one or two views (two methods on the same seeded scene), panels.
-import { loadRuntime, methodsOf, METHOD_LABELS, messageOf } from './runtime.js';
+import { loadRuntime, methodsOf, METHOD_LABELS, messageOf, seedOf } from './runtime.js';
 import { Player } from './player.js';
 import { Timeline, ConceptGraph, Meter, scoreCard } from './panels.js';
 
@@ -69,28 +69,96 @@ const state = { rt: null, panels: [], fps: 0 };
 window.istar = state;
 
 function options() {
-  const o = { task: $('task').value, lid: $('lid').value, seed: Number($('seed').value) || 0 };
+  const o = { task: $('task').value, lid: $('lid').value, seed: seedOf($('seed').value) };
   const p = $('prompt').value.trim();
   if (p && p !== state.taskPrompt) o.prompt = p;
   if (params.get('max_chunks')) o.max_chunks = Number(params.get('max_chunks'));
   return o;
 }
 
-function reset() {
+/**
+ * The lid states a task can start with: a task of both (place, stack & place, the lid) keeps
+ * the choice; one that fixes it sets it and disables the box, with the reason beside it.
+ */
+function syncLid() {
+  const v = state.variants?.find((x) => x.name === $('task').value);
+  const lid = $('lid');
+  const note = $('lid-note');
+  if (!v) { lid.disabled = false; note.textContent = ''; return; }
+  if (v.lid_open === null || v.lid_open === undefined) {
+    lid.disabled = true;
+    note.textContent = 'this task has no container lid';
+  } else {
+    lid.value = v.lid_open ? 'open' : 'closed';
+    lid.disabled = true;
+    note.textContent = `this task starts with the lid ${lid.value}`;
+  }
+}
+
+/** The scene's objects by the names the prompt box accepts; a click types one into it. */
+function listObjects(episode) {
+  const names = [...new Set(JSON.parse(JSON.stringify(episode.scene())).parts.filter((p) => p.role === 'object' && p.name).map((p) => p.name))];
+  const box = $('objects');
+  box.replaceChildren(document.createTextNode('objects in this scene (click to type one): '));
+  for (const n of names) {
+    const b = document.createElement('button');
+    b.type = 'button';
+    b.className = 'object-name';
+    b.textContent = n;
+    b.onclick = () => {
+      const input = $('prompt');
+      const at = input.selectionStart ?? input.value.length;
+      const before = input.value.slice(0, at), after = input.value.slice(input.selectionEnd ?? at);
+      const gapBefore = before && !/\s$/.test(before) ? ' ' : '';
+      const gapAfter = after && !/^\s/.test(after) ? ' ' : '';
+      input.value = before + gapBefore + n + gapAfter + after;
+      input.focus();
+    };
+    box.append(b);
+  }
+}
+
+/**
+ * Starts the views' episodes from the controls. `why` is what changed: 'task' resets the
+ * prompt to the new task's own; 'scene' (lid, seed, method) keeps a typed prompt where it fits
+ * the new scene and otherwise plays the task's own, saying so; 'prompt' (Enter, reset) refuses
+ * a prompt that does not fit and leaves the episode as it was. The views never keep an episode
+ * whose task, lid or seed differ from the controls'.
+ */
+function reset(why = 'prompt') {
   unsay('prompt');
+  unsay('seed');
   $('prompt').classList.remove('bad');
+  $('seed').classList.remove('bad');
+  if (why === 'task') { state.taskPrompt = null; $('prompt').value = ''; }
+  syncLid();
   const o = options();
+  if (o.seed === null) {
+    $('seed').classList.add('bad');
+    say(`the seed must be a whole number of 0 or more (not "${$('seed').value}"); the scene was not changed`, 'error', 'seed');
+    return false;
+  }
   const methods = [$('method').value, $('compare').value].filter(Boolean);
   // Validate on the first view before touching the others: a bad prompt changes nothing.
-  try {
-    const probe = new state.rt.wasm.Episode({ ...o, method: methods[0] });
-    if (!o.prompt) { state.taskPrompt = probe.prompt(); $('prompt').value = state.taskPrompt; }
+  const tryStart = (opts) => {
+    const probe = new state.rt.wasm.Episode({ ...opts, method: methods[0] });
+    if (!opts.prompt) { state.taskPrompt = probe.prompt(); $('prompt').value = state.taskPrompt; }
+    listObjects(probe);
     probe.free();
+  };
+  try {
+    tryStart(o);
   } catch (e) {
     const msg = messageOf(e);
-    if (o.prompt) $('prompt').classList.add('bad');
-    say(`cannot start this episode: ${msg}`, 'error', 'prompt');
-    return false;
+    if (!o.prompt) { say(`cannot start this episode: ${msg}`, 'error', 'prompt'); return false; }
+    $('prompt').classList.add('bad');
+    if (why !== 'scene') { say(`cannot start this episode: ${msg}`, 'error', 'prompt'); return false; }
+    // The scene changed under a typed prompt that does not fit it: the new scene, with the
+    // task's own prompt, and the reason.
+    const typed = o.prompt;
+    delete o.prompt;
+    try { tryStart(o); } catch (e2) { say(`cannot start this episode: ${messageOf(e2)}`, 'error', 'prompt'); return false; }
+    say(`the typed prompt "${typed}" does not fit this scene (${msg}); playing the task's own prompt`, 'info', 'prompt');
   }
   while (state.panels.length > methods.length) state.panels.pop().remove();
   methods.forEach((m, i) => {
@@ -142,10 +210,12 @@ async function main() {
     'Typed the usual ways too: place/move → put, in/inside/to → into, box/bin → container, block → a cube or brick, ' +
     'mug → cup, shut → close, "put X on Y" → stack, "pour X into Y", "it"/"both" → them; an unknown word is named with the nearest known one.';
   setMethods(rt);
-  reset();
+  state.variants = JSON.parse(JSON.stringify(rt.wasm.variants()));
+  reset(params.get('prompt') ? 'prompt' : 'scene');
 
   $('reset').onclick = () => reset();
-  for (const id of ['task', 'lid', 'seed', 'method', 'compare']) $(id).onchange = () => reset();
+  $('task').onchange = () => reset('task');
+  for (const id of ['lid', 'seed', 'method', 'compare']) $(id).onchange = () => reset('scene');
   $('prompt').onkeydown = (e) => { if (e.key === 'Enter') reset(); };
   $('play').onclick = () => state.panels.forEach((p) => p.player.play());
   $('pause').onclick = () => state.panels.forEach((p) => p.player.pause());

@@ -1,7 +1,7 @@
 // <istar-demo task="place" lid="closed" method="istar" seed="500000" autoplay></istar-demo>
 // One <script type="module" src=".../istar-demo.js"> per page; any number of widgets share
 // one wasm runtime and one copy of the weights.
-import { loadRuntime, METHOD_LABELS, messageOf } from './runtime.js';
+import { loadRuntime, METHOD_LABELS, messageOf, seedOf } from './runtime.js';
 import { Player } from './player.js';
 import { Timeline } from './panels.js';
 
@@ -55,7 +55,7 @@ class IstarDemo extends HTMLElement {
   }
 
   options() {
-    const o = { task: this.getAttribute('task') ?? 'place', seed: Number(this.getAttribute('seed') ?? 500000) };
+    const o = { task: this.getAttribute('task') ?? 'place', seed: seedOf(this.getAttribute('seed') ?? 500000) };
     if (this.getAttribute('lid')) o.lid = this.getAttribute('lid');
     if (this.getAttribute('variant')) { o.variant = this.getAttribute('variant'); delete o.task; }
     if (this.getAttribute('prompt')) o.prompt = this.getAttribute('prompt');
@@ -117,6 +117,10 @@ class IstarDemo extends HTMLElement {
     delete this.dataset.success;
     this.summary = null;
     const o = this.options();
+    if (o.seed === null) {
+      this.error(`seed="${this.getAttribute('seed')}": a seed is a whole number of 0 or more`);
+      return false;
+    }
     try {
       this.player.reset(o);
     } catch (e) {

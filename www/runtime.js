@@ -77,3 +77,9 @@ export function messageOf(e) {
   if (typeof e === 'string') return e;
   return e.message || String(e);
 }
+
+/** A seed as typed (a box, an attribute): a whole number of 0 or more, or null. */
+export function seedOf(raw) {
+  const t = String(raw).trim();
+  return /^\d+$/.test(t) && Number.isSafeInteger(Number(t)) ? Number(t) : null;
+}

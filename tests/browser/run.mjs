@@ -135,6 +135,95 @@ const TESTS = {
     } finally { await b.close(); }
   },
 
+  async controls_never_keep_a_stale_episode(server) {
+    // Task, lid, seed and prompt changed in all 24 orders (the scripted expert, one view): after
+    // every change the view's episode is the one the controls describe (the same first frame as
+    // a fresh episode of their task, lid and seed; the prompt the box shows), a task change brings
+    // the new task's own prompt, a task that fixes the lid disables the box with the reason, a
+    // seed that is not a whole number of 0 or more is refused in plain words, and no message is
+    // a deserialiser's.
+    const b = await launch({ webgpu: false });
+    try {
+      const { page, problems } = await open(b.ctx, `${server.url}/index.html?task=place&lid=closed&seed=500000&method=expert&compare=`);
+      await waitReady(page);
+      const tasks = await page.$$eval('#task option', (os) => os.map((o) => o.value));
+      const perms = (xs) => (xs.length <= 1 ? [xs] : xs.flatMap((x, i) => perms([...xs.slice(0, i), ...xs.slice(i + 1)]).map((p) => [x, ...p])));
+      // A paraphrase of a task's own prompt, as a visitor might type it.
+      const paraphrase = (p) => p.replace(/^put /, 'place ').replace(/ into the container/g, ' in the box').replace(/^stack /, 'pile ')
+        .replace(/^pour the liquid from /, 'pour ').replace(/^open the lid$/, 'open the box').replace(/^close the lid$/, 'shut the box');
+      const seen = { changes: 0, refused_seeds: 0, fixed_lid: 0, paraphrases: 0, prompt_kept_out: 0 };
+      let k = 0;
+      const changeSeed = async (value) => { await page.fill('#seed', value); await page.dispatchEvent('#seed', 'change'); };
+      for (const order of perms(['task', 'lid', 'seed', 'prompt'])) {
+        for (const change of order) {
+          k += 1;
+          let typed = null;
+          if (change === 'task') {
+            const current = await page.inputValue('#task');
+            const others = tasks.filter((t) => t !== current);
+            await page.selectOption('#task', others[k % others.length]);
+          } else if (change === 'lid') {
+            if (await page.isDisabled('#lid')) {
+              seen.fixed_lid += 1;
+              const note = await page.textContent('#lid-note');
+              check(/lid/.test(note), `a disabled lid box says why: "${note}"`);
+            } else {
+              const cur = await page.inputValue('#lid');
+              await page.selectOption('#lid', cur === 'open' ? 'closed' : 'open');
+            }
+          } else if (change === 'seed') {
+            if (k % 3 === 0) {
+              const bad = ['-5', '1.5', 'abc', ''][k % 4];
+              await changeSeed(bad);
+              const msg = await page.textContent('#messages');
+              check(/whole number of 0 or more/.test(msg), `seed "${bad}" must be refused in plain words: "${msg}"`);
+              seen.refused_seeds += 1;
+            }
+            await changeSeed(String(500000 + (k % 7)));
+          } else {
+            const own = await page.evaluate(() => window.istar.panels[0].player.episode.prompt());
+            typed = paraphrase(own);
+            await page.fill('#prompt', typed);
+            await page.press('#prompt', 'Enter');
+          }
+          const st = await page.evaluate(() => {
+            const s = window.istar;
+            const ep = s.panels[0].player.episode;
+            const $ = (id) => document.getElementById(id);
+            const fresh = new s.rt.wasm.Episode({ task: $('task').value, lid: $('lid').value, seed: Number($('seed').value), method: 'expert' });
+            const out = {
+              same: JSON.stringify(fresh.frame().poses) === JSON.stringify(ep.frame().poses),
+              own: fresh.prompt(), prompt: ep.prompt(), box: $('prompt').value.trim(), bad: $('prompt').classList.contains('bad'),
+              messages: $('messages').textContent, objects: $('objects').textContent,
+            };
+            fresh.free();
+            return out;
+          });
+          const where = `after ${change} (${order.join(', ')}; task ${await page.inputValue('#task')}, seed ${await page.inputValue('#seed')})`;
+          check(st.same, `the view shows another scene than the controls describe, ${where}`);
+          check(st.prompt === st.box, `the episode plays "${st.prompt}" while the box shows "${st.box}", ${where}`);
+          check(!/serde|invalid type|floating point|expected u64|expected a/.test(st.messages), `a deserialiser's message, ${where}: ${st.messages}`);
+          check(/objects in this scene/.test(st.objects), `the scene's objects are listed, ${where}`);
+          if (change === 'task') check(st.prompt === st.own, `a task change plays the new task's own prompt ("${st.own}"), not "${st.prompt}", ${where}`);
+          if (typed !== null) {
+            check(!st.bad && st.prompt === typed, `the paraphrase "${typed}" must play (it plays "${st.prompt}"), ${where}: ${st.messages}`);
+            seen.paraphrases += 1;
+          }
+          if (change === 'seed' && st.prompt === st.own && /does not fit this scene/.test(st.messages)) seen.prompt_kept_out += 1;
+          seen.changes += 1;
+        }
+      }
+      // Clicking an object's name types it into the prompt box.
+      await page.fill('#prompt', '');
+      const name = await page.textContent('#objects .object-name');
+      await page.click('#objects .object-name');
+      check((await page.inputValue('#prompt')) === name, `clicking "${name}" types it into the prompt box`);
+      check(seen.fixed_lid > 0 && seen.refused_seeds > 0, `the orders must meet a fixed lid and a refused seed: ${JSON.stringify(seen)}`);
+      check(problems.length === 0, `page errors: ${problems.join(' | ')}`);
+      return seen;
+    } finally { await b.close(); }
+  },
+
   async random_clicks(server) {
     // 60 s of the controls clicked at random (a fixed seed; two views, models on the CPU): the
     // page keeps answering, with no page error. (On SwiftShader's WebGPU a query holds the
@@ -255,11 +344,11 @@ const TESTS = {
       const before = await page.evaluate(() => window.istar.panels[0].player.episode.prompt());
       // The task's own prompt with its last word ("container") swapped for one no model knows.
       const words = before.split(' ');
-      words[words.length - 1] = 'crate';
+      words[words.length - 1] = 'fridge';
       await page.fill('#prompt', words.join(' '));
       await page.press('#prompt', 'Enter');
       msg = await page.textContent('#messages');
-      check(msg.includes(`unknown word 'crate' at position ${words.length}`), `an unknown word must be named with its position; messages: "${msg}"`);
+      check(msg.includes(`unknown word 'fridge' at position ${words.length}`), `an unknown word must be named with its position; messages: "${msg}"`);
       const bad = await page.getAttribute('#prompt', 'class');
       check(/bad/.test(bad ?? ''), 'the prompt box is marked');
       const after = await page.evaluate(() => window.istar.panels[0].player.episode.prompt());
