@@ -1,5 +1,5 @@
 // The demo page: controls, one or two views (two methods on the same seeded scene), panels.
-import { loadRuntime, methodsOf, METHOD_LABELS, messageOf, seedOf } from './runtime.js';
+import { loadRuntime, methodsOf, METHOD_LABELS, messageOf, seedOf, remeasureBackend } from './runtime.js';
 import { Player } from './player.js';
 import { Timeline, ConceptGraph, Meter, scoreCard } from './panels.js';
 
@@ -187,7 +187,7 @@ function setMethods(rt) {
 async function main() {
   for (const k of ['task', 'lid', 'seed', 'speed']) if (params.get(k) !== null) $(k).value = params.get(k);
   if (params.get('prompt')) $('prompt').value = params.get('prompt');
-  const prefer = params.get('backend') ?? 'webgpu';
+  const prefer = params.get('backend') ?? 'auto';
   let rt;
   try {
     rt = await loadRuntime({ prefer });
@@ -201,10 +201,20 @@ async function main() {
   const b = rt.backend;
   $('backend').textContent = b.backend === 'webgpu' ? 'model on WebGPU' : 'model on the CPU';
   $('backend').className = `badge ${b.backend}`;
-  // The reason is said once: in the messages when WebGPU was wanted and is not in use.
-  const fellBack = b.backend !== 'webgpu' && prefer !== 'cpu';
+  // The reason is said once: in the messages when WebGPU could not be used, else beside the
+  // badge (the measured timings, or what was asked for).
+  const fellBack = b.backend !== 'webgpu' && prefer !== 'cpu' && !b.measured;
   $('backend-reason').textContent = `${fellBack ? '' : `${b.reason} · `}wasm ready in ${rt.wasmMs.toFixed(0)} ms`;
   if (fellBack) say(`WebGPU is not in use: ${b.reason}`, 'info', 'backend');
+  if (b.measured) {
+    const again = document.createElement('button');
+    again.id = 'remeasure';
+    again.className = 'link small';
+    again.textContent = 're-measure';
+    again.title = 'time both backends again';
+    again.onclick = () => remeasureBackend();
+    $('status').append(' ', again);
+  }
   for (const e of rt.errors) say(`${e.message} — the other methods keep working`, 'error', e.what);
   $('vocab').textContent = `words the models know: ${rt.wasm.vocabulary().join(' ')} (objects: "the <colour> <shape>", "the container", "the lid"). ` +
     'Typed the usual ways too: place/move → put, in/inside/to → into, box/bin → container, block → a cube or brick, ' +

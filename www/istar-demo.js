@@ -66,7 +66,7 @@ class IstarDemo extends HTMLElement {
 
   async start() {
     try {
-      this.rt = await loadRuntime({ prefer: this.getAttribute('prefer') ?? 'webgpu' });
+      this.rt = await loadRuntime({ prefer: this.getAttribute('prefer') ?? 'auto' });
     } catch (e) {
       this.error(`the simulator could not start: ${messageOf(e)}`);
       return;

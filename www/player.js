@@ -29,7 +29,10 @@ export class Player {
 
   /** Resets a seeded scene; throws the wasm's message on bad options (unknown word, ...). */
   reset(options) {
-    const ep = new this.rt.wasm.Episode(options);
+    // A model runs on the backend the runtime chose (by measurement, where it measured).
+    const opts = { ...options };
+    if (opts.method !== 'expert' && !opts.backend && this.rt.backend?.backend) opts.backend = this.rt.backend.backend;
+    const ep = new this.rt.wasm.Episode(opts);
     this.episode?.free?.();
     this.episode = ep;
     this.generation += 1;

@@ -27,12 +27,68 @@ async function pickBuild(prefer) {
 
 let started = null;
 
+/** Adapter names of software renderers: WebGPU there is far slower than the wasm CPU backend. */
+const SOFTWARE = /swiftshader|llvmpipe|lavapipe|softpipe|basic render|software/i;
+const CACHE_KEY = 'istar-backend';
+
 /**
- * Loads the runtime once per page. `prefer` is "webgpu" (falls back to the CPU) or "cpu".
- * Resolves to { wasm, backend, models, errors } where errors lists what failed, e.g. a
- * weight file that is missing or corrupted.
+ * The browser's WebGPU adapter, asked for without starting the model on it: `{ usable, name,
+ * reason }`, where a missing adapter, or one that reports itself as a fallback or names a
+ * software renderer, is not usable.
  */
-export function loadRuntime({ prefer = 'webgpu', weights = WEIGHTS } = {}) {
+async function adapterCheck() {
+  if (typeof navigator === 'undefined' || !navigator.gpu) return { usable: false, name: '', reason: 'this browser has no WebGPU: running on the CPU' };
+  let adapter = null;
+  try { adapter = await navigator.gpu.requestAdapter(); } catch { adapter = null; }
+  if (!adapter) return { usable: false, name: '', reason: 'no WebGPU adapter is available: running on the CPU' };
+  let info = adapter.info;
+  if (!info && adapter.requestAdapterInfo) { try { info = await adapter.requestAdapterInfo(); } catch { info = null; } }
+  const name = info ? [info.vendor, info.architecture, info.device, info.description].filter(Boolean).join(' ').trim() : '';
+  if (adapter.isFallbackAdapter || info?.isFallbackAdapter || SOFTWARE.test(name)) {
+    return { usable: false, name, reason: `the WebGPU adapter is a software renderer (${name || 'a fallback adapter'}): running on the CPU` };
+  }
+  return { usable: true, name, reason: '' };
+}
+
+/** Milliseconds of one warm policy query of `method` on `backend` (a first query warms it up). */
+async function timeQuery(wasm, method, backend) {
+  const make = () => new wasm.Episode({ variant: 'place-lid-closed', seed: 500000, method, backend, stop_on_success: false });
+  let ep = make();
+  await ep.query();
+  ep.free();
+  ep = make();
+  const t0 = performance.now();
+  await ep.query();
+  const ms = performance.now() - t0;
+  ep.free();
+  return ms;
+}
+
+const ms = (x) => `${Math.round(x).toLocaleString('en-US')} ms`;
+
+function cached(key) {
+  try {
+    const c = JSON.parse(localStorage.getItem(CACHE_KEY) ?? 'null');
+    return c && c.key === key ? c : null;
+  } catch { return null; }
+}
+
+/** Forgets the measured backend and reloads the page, which measures again. */
+export function remeasureBackend() {
+  try { localStorage.removeItem(CACHE_KEY); } catch { /* storage off: nothing was kept */ }
+  location.reload();
+}
+
+/**
+ * Loads the runtime once per page. `prefer` is "auto" (the default: a software or missing
+ * WebGPU adapter means the CPU; otherwise one warm query is timed on WebGPU and on the CPU and
+ * the faster is used, a choice this browser remembers), "webgpu" (WebGPU whatever it costs,
+ * falling back to the CPU only where it cannot start) or "cpu".
+ * Resolves to { wasm, backend, models, errors } where errors lists what failed, e.g. a
+ * weight file that is missing or corrupted; `backend.measured` holds the two timings when
+ * they decided.
+ */
+export function loadRuntime({ prefer = 'auto', weights = WEIGHTS } = {}) {
   if (started) return started;
   started = (async () => {
     const t0 = performance.now();
@@ -40,7 +96,25 @@ export function loadRuntime({ prefer = 'webgpu', weights = WEIGHTS } = {}) {
     const wasm = await import(new URL(`${build}/istar_web.js`, here).href);
     await wasm.default({ module_or_path: new URL(`${build}/istar_web_bg.wasm`, here) });
     const wasmMs = performance.now() - t0;
-    const backend = await wasm.init(prefer);
+    let backend;
+    let measure = null;
+    if (prefer === 'auto' && wasm.hasWebgpuBackend()) {
+      const adapter = await adapterCheck();
+      const key = `${build} | ${adapter.name} | ${navigator.userAgent}`;
+      const before = adapter.usable ? cached(key) : null;
+      if (!adapter.usable) {
+        backend = { ...(await wasm.init('cpu')), reason: adapter.reason, webgpu_rejected: true };
+      } else if (before) {
+        backend = { ...(await wasm.init(before.backend === 'cpu' ? 'cpu' : 'webgpu')), measured: before, cached: true };
+        backend.reason = `${before.sentence} (measured before in this browser)`;
+      } else {
+        backend = await wasm.init('webgpu');
+        if (backend.backend === 'webgpu') measure = key;
+      }
+    } else {
+      // A CPU-only build says so itself ("this build is the CPU-only one").
+      backend = await wasm.init(prefer === 'auto' ? 'webgpu' : prefer);
+    }
     const errors = [];
     const models = {};
     await Promise.all(Object.entries(weights).map(async ([name, path]) => {
@@ -53,6 +127,23 @@ export function loadRuntime({ prefer = 'webgpu', weights = WEIGHTS } = {}) {
         errors.push({ what: `weights:${name}`, message: e.message || String(e) });
       }
     }));
+    if (measure) {
+      // One warm query on each backend, of the first model that loaded; the faster is used.
+      const method = ['istar', 'goal', 'subs'].find((m) => models[m]);
+      if (method) {
+        try {
+          const cpu = await timeQuery(wasm, method, 'cpu');
+          const gpu = await timeQuery(wasm, method, 'webgpu');
+          const pick = gpu < cpu ? 'webgpu' : 'cpu';
+          const sentence = `CPU ${ms(cpu)}, WebGPU ${ms(gpu)}: using ${pick === 'cpu' ? 'the CPU' : 'WebGPU'}`;
+          const measured = { key: measure, backend: pick, cpu_ms: cpu, webgpu_ms: gpu, sentence };
+          try { localStorage.setItem(CACHE_KEY, JSON.stringify(measured)); } catch { /* storage off: measured again next time */ }
+          backend = { ...backend, backend: pick, reason: sentence, measured };
+        } catch (e) {
+          errors.push({ what: 'backend', message: `timing the backends failed (${messageOf(e)}); staying on WebGPU` });
+        }
+      }
+    }
     return { wasm, backend, models, errors, wasmMs, build };
   })();
   return started;

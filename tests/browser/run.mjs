@@ -42,7 +42,9 @@ async function placeEpisode(server, { webgpu, name }) {
   const b = await launch({ webgpu });
   try {
     const method = 'istar';
-    const { page, problems } = await open(b.ctx, `${server.url}/index.html?task=place&lid=closed&seed=${SEED}&method=${method}&compare=`);
+    // SwiftShader's WebGPU is a software renderer, which the page's own choice passes over:
+    // `backend=webgpu` asks for it.
+    const { page, problems } = await open(b.ctx, `${server.url}/index.html?task=place&lid=closed&seed=${SEED}&method=${method}&compare=${webgpu ? '&backend=webgpu' : ''}`);
     await waitReady(page);
     const backend = await page.evaluate(() => window.istar.rt.backend);
     if (webgpu) check(backend.backend === 'webgpu', `expected the WebGPU backend, got ${backend.backend}: ${backend.reason}`);
@@ -266,7 +268,7 @@ const TESTS = {
     // seconds a query) must neither spin nor start a second run, and pause must stop it.
     const b = await launch({ webgpu: true });
     try {
-      const { page, problems } = await open(b.ctx, `${server.url}/index.html?task=place&lid=closed&seed=${SEED}&method=istar&compare=`);
+      const { page, problems } = await open(b.ctx, `${server.url}/index.html?task=place&lid=closed&seed=${SEED}&method=istar&compare=&backend=webgpu`);
       await waitReady(page);
       await page.click('#play');
       await page.waitForFunction(() => window.istar.panels[0].player.inflight !== null, null, { timeout: 60000 });
@@ -366,6 +368,64 @@ const TESTS = {
     } finally { await b.close(); }
   },
 
+  async backend_by_measurement(server) {
+    // Left to itself the page passes over a software adapter (SwiftShader here) for the CPU and
+    // says why in one sentence. An adapter that looks like hardware (SwiftShader's, renamed by
+    // the test) has one warm query timed on each backend: the faster is used, the badge gives
+    // both times, the choice is kept for the next visit, and "re-measure" times them again.
+    const b = await launch({ webgpu: true });
+    try {
+      const { page, problems } = await open(b.ctx, `${server.url}/index.html?task=place&lid=closed&seed=${SEED}&method=istar&compare=`);
+      await waitReady(page);
+      let backend = await page.evaluate(() => window.istar.rt.backend);
+      check(backend.backend === 'cpu' && /software renderer \(.*swiftshader.*\)/i.test(backend.reason), `a software adapter must lead to the CPU, with the reason: ${JSON.stringify(backend)}`);
+      let text = await page.evaluate(() => document.body.innerText);
+      check(text.split(backend.reason).length === 2, `the reason "${backend.reason}" must appear once on the page`);
+      const software = backend.reason;
+
+      const renamed = await b.ctx.newPage();
+      renamed.on('pageerror', (e) => problems.push(`uncaught: ${e.message}`));
+      await renamed.addInitScript(() => {
+        if (!navigator.gpu) return;
+        const ask = navigator.gpu.requestAdapter.bind(navigator.gpu);
+        navigator.gpu.requestAdapter = async (o) => {
+          const a = await ask(o);
+          if (a) {
+            Object.defineProperty(a, 'info', { value: { vendor: 'test-vendor', architecture: 'test', device: 'Test GPU 9000', description: 'a hardware adapter' } });
+            Object.defineProperty(a, 'isFallbackAdapter', { value: false });
+          }
+          return a;
+        };
+      });
+      await renamed.goto(`${server.url}/index.html?task=place&lid=closed&seed=${SEED}&method=istar&compare=`);
+      await waitReady(renamed);
+      backend = await renamed.evaluate(() => window.istar.rt.backend);
+      const m = backend.measured;
+      check(m && m.cpu_ms > 0 && m.webgpu_ms > 0, `a hardware adapter must be measured: ${JSON.stringify(backend)}`);
+      check(backend.backend === (m.webgpu_ms < m.cpu_ms ? 'webgpu' : 'cpu'), `the faster backend is used: ${JSON.stringify(m)}`);
+      const badge = await renamed.textContent('#status');
+      check(/CPU [\d,]+ ms, WebGPU [\d,]+ ms: using (the CPU|WebGPU)/.test(badge), `the badge gives both times: "${badge}"`);
+      const msgs = await renamed.textContent('#messages');
+      check(!/WebGPU is not in use/.test(msgs), `a measured choice is not an error: "${msgs}"`);
+      await renamed.click('#step');
+      await renamed.waitForFunction(() => window.istar.panels[0].player.reports.length > 0, null, { timeout: 120000 });
+      const title = await renamed.textContent('.view-title');
+      check(title.includes(backend.backend === 'cpu' ? 'CPU' : 'WebGPU'), `the view runs on the chosen backend: "${title}"`);
+      // The next visit uses the kept choice without timing again.
+      await renamed.reload();
+      await waitReady(renamed);
+      const again = await renamed.evaluate(() => window.istar.rt.backend);
+      check(again.cached && again.backend === backend.backend && /measured before/.test(again.reason), `the choice is kept: ${JSON.stringify(again)}`);
+      // "re-measure" forgets it and times both again.
+      await Promise.all([renamed.waitForNavigation(), renamed.click('#remeasure')]);
+      await waitReady(renamed);
+      const fresh = await renamed.evaluate(() => window.istar.rt.backend);
+      check(fresh.measured && !fresh.cached, `re-measure times both again: ${JSON.stringify(fresh)}`);
+      check(problems.length === 0, `page errors: ${problems.join(' | ')}`);
+      return { software, measured: { cpu_ms: m.cpu_ms, webgpu_ms: m.webgpu_ms, backend: backend.backend } };
+    } finally { await b.close(); }
+  },
+
   async no_adapter(server) {
     // WebGPU is there but yields no adapter (as on a machine whose GPU it cannot use):
     // the page says so and runs the model on the CPU.
@@ -404,7 +464,7 @@ const TESTS = {
     const ref = JSON.parse(fs.readFileSync(path.join(PARITY, 'parity.json'), 'utf8'));
     const b = await launch({ webgpu: true });
     try {
-      const { page, problems } = await open(b.ctx, `${server.url}/index.html?method=expert&compare=`);
+      const { page, problems } = await open(b.ctx, `${server.url}/index.html?method=expert&compare=&backend=webgpu`);
       await waitReady(page);
       const out = [];
       for (const c of ref.cases) {
