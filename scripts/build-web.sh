@@ -2,6 +2,7 @@
 # Builds the browser crate (web/) for wasm32 and puts the page's module in www/pkg/:
 #   www/pkg/istar_web.js, istar_web_bg.wasm   (wasm-bindgen --target web)
 #   www/weights/*.istar                       (the shipped weights, copied from weights/)
+#   www/results/realworld.json                (their report, copied from docs/results/)
 # Options (environment):
 #   ISTAR_WEB_PROFILE=dev|release   dev (default: the tests' build, 5-7 min clean) or release (lto, ~25 min clean)
 #   ISTAR_WEB_FEATURES=webgpu|cpu   webgpu (default: WebGPU + CPU fallback) or cpu (CPU only, small;
@@ -59,4 +60,7 @@ rm -f "$ROOT"/www/weights/*.istar
 if compgen -G "$ROOT/weights/*.istar" >/dev/null; then
   cp -f "$ROOT"/weights/*.istar "$ROOT/www/weights/"
 fi
+# The committed report of the shipped weights, for the page's measured figures per task.
+mkdir -p "$ROOT/www/results"
+cp -f "$ROOT/docs/results/realworld.json" "$ROOT/www/results/realworld.json"
 ls -l "$OUT/istar_web_bg.wasm" >&2

@@ -7,7 +7,8 @@
 //! succeeds with iSTAR, its timeline showing "open ..." before "put ..."; with WebGPU off the
 //! CPU fallback runs the same episode; embed.html's two widgets both run; an unknown word,
 //! weights that fail to load and a missing adapter each give a visible message and the page
-//! keeps working; the browser's model outputs match these native ones within 1e-3.
+//! keeps working; the browser's model outputs match these native ones within 1e-3; the page's
+//! evaluation mode counts the same episodes as `istar eval` on the same seeds and weights.
 use burn::tensor::{Device, Tensor};
 use istar_core::data::features::{step_input, suite_config, ModelSize};
 use istar_core::data::vocab::Vocab;
@@ -15,6 +16,7 @@ use istar_core::model::tensors::to_vec;
 use istar_core::model::{weights, ActionPrediction, IstarModel, Method, StepExtras, StepOutput};
 use istar_core::robot::observation::Observation;
 use istar_core::sim::tasks::{Task, TaskSpec, Variant};
+use istar_core::train::eval::{self, EvalConfig, VALIDATION_SEED_BASE};
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -88,7 +90,24 @@ fn parity_reference(dir: &Path) {
         c["seed"] = json!(seed);
     }
     std::fs::write(dir.join("parity.json"), serde_json::to_string(&json!({ "cases": cases })).unwrap()).unwrap();
+    // The page's evaluation mode against `istar eval`: the shipped iSTAR on the first
+    // validation seeds of lid-closed Place, per seed.
+    let cfg = EvalConfig {
+        variants: vec![Variant::PlaceLidClosed],
+        episodes: EVAL_MODE_SEEDS,
+        seed_base: VALIDATION_SEED_BASE,
+        threads: 2,
+        ..EvalConfig::default()
+    };
+    let bytes = std::fs::read(root().join("weights/istar-small.istar")).expect("the shipped iSTAR");
+    let results = eval::evaluate(&bytes, &cfg, &|_, _| {}).expect("native evaluation");
+    let episodes: Vec<Value> = results.iter().map(|r| json!({ "seed": r.seed, "success": r.success, "chunks": r.chunks })).collect();
+    let reference = json!({ "method": "istar", "variant": "place-lid-closed", "episodes": episodes });
+    std::fs::write(dir.join("eval.json"), serde_json::to_string(&reference).unwrap()).unwrap();
 }
+
+/// Validation seeds the page's evaluation mode plays in the test, beside `istar eval`.
+const EVAL_MODE_SEEDS: usize = 6;
 
 fn need(cond: bool, what: &str) {
     assert!(cond, "{what} is missing: run `bash scripts/setup.sh`");

@@ -65,8 +65,127 @@ class ViewPanel {
   remove() { this.player.pause(); this.node.remove(); }
 }
 
-const state = { rt: null, panels: [], fps: 0 };
+const state = { rt: null, panels: [], fps: 0, report: null, evaluating: null };
 window.istar = state;
+
+/** The first validation seed: the page's default scene and the evaluation mode's seeds. */
+const VALIDATION_SEED = 500000;
+const pct = (x) => `${(100 * x).toFixed(0)}%`;
+
+/** A proportion's Wilson 95% interval, as `istar eval` reports it. */
+function wilson(k, n) {
+  if (n === 0) return [0, 0];
+  const z = 1.959964, p = k / n, den = 1 + (z * z) / n;
+  const centre = (p + (z * z) / (2 * n)) / den;
+  const half = (z * Math.sqrt((p * (1 - p)) / n + (z * z) / (4 * n * n))) / den;
+  return [Math.max(0, centre - half), Math.min(1, centre + half)];
+}
+
+/** The committed report's success of a method on a variant (`docs/results/realworld.json`). */
+function reported(method, variant) {
+  const row = state.report?.reports?.find((r) => r.label === method);
+  return row?.success?.find(([v]) => v === variant)?.[1] ?? null;
+}
+
+function variantNow() {
+  try { return state.rt.wasm.variantOf({ task: $('task').value, lid: $('lid').value }); } catch { return null; }
+}
+
+/** Beside the task menu: each model's measured success on this task, from the report. */
+function showExpected() {
+  const v = variantNow();
+  const rows = methodsOf(state.rt).filter((m) => m !== 'expert').map((m) => [m, v && reported(m, v)]).filter(([, r]) => r);
+  const seeds = state.report?.seed_range ? ` ${state.report.seed_range} seeds` : '';
+  $('expected').textContent = rows.length
+    ? `measured on ${v} (${rows[0][1].n}${seeds} each, docs/results/realworld.md): ${rows.map(([m, r]) => `${METHOD_LABELS[m]} ${pct(r.rate)}`).join(', ')}`
+    : '';
+}
+
+/** Plays an episode to its end without drawing, letting the page answer between chunks. */
+async function playHeadless(ep, job) {
+  while (!ep.done()) {
+    if (job.stop) return null;
+    if (ep.needsQuery()) await ep.query();
+    else if (ep.pendingTicks() > 0 || ep.phase() === 'settling') {
+      ep.tick(ep.pendingTicks() || 125);
+      await new Promise((r) => setTimeout(r, 0));
+    } else throw new Error(`the episode cannot go on (phase ${ep.phase()})`);
+  }
+  return JSON.parse(JSON.stringify(ep.summary()));
+}
+
+function showEvaluation(job) {
+  const box = $('evaluation');
+  box.replaceChildren();
+  const head = document.createElement('div');
+  head.textContent = `${job.variant}, validation seeds ${VALIDATION_SEED}–${VALIDATION_SEED + job.seeds - 1}, the horizon of istar eval (the expert's chunks + 8)${job.stop ? ' · stopped' : job.done ? ' · done' : ' · running…'}`;
+  box.append(head);
+  for (const row of job.rows) {
+    const line = document.createElement('div');
+    line.className = 'eval-row';
+    line.dataset.method = row.method;
+    const [lo, hi] = wilson(row.k, row.n);
+    const rep = reported(row.method, job.variant);
+    const marks = row.episodes.map((e) => (e.error ? '!' : e.success ? '✓' : '✗')).join('');
+    line.textContent = `${METHOD_LABELS[row.method] ?? row.method}: ${row.k} of ${row.n} solved${row.n ? ` (${pct(row.k / row.n)}, 95% [${pct(lo)}, ${pct(hi)}])` : ''} ${marks}` +
+      (rep ? ` · the report: ${pct(rep.rate)} [${pct(rep.lo)}, ${pct(rep.hi)}] of ${rep.n} test seeds` : '');
+    box.append(line);
+  }
+}
+
+/**
+ * The evaluation mode: `n` validation seeds of the chosen task for the views' methods, played
+ * headless with `istar eval`'s horizon and success rule, counted as they come. Pressed again,
+ * it stops.
+ */
+async function evaluate(n = Number(params.get('eval_seeds') ?? 20)) {
+  if (state.evaluating) { state.evaluating.stop = true; return state.evaluating.promise; }
+  const base = { task: $('task').value, lid: $('lid').value };
+  const typed = $('prompt').value.trim();
+  if (typed && typed !== state.taskPrompt) base.prompt = typed;
+  const methods = [...new Set([$('method').value, $('compare').value].filter(Boolean))];
+  const job = { stop: false, done: false, variant: state.rt.wasm.variantOf(base), seeds: n, rows: methods.map((m) => ({ method: m, k: 0, n: 0, episodes: [] })) };
+  state.evaluating = job;
+  state.lastEvaluation = job;
+  $('evaluate').textContent = 'stop the evaluation';
+  showEvaluation(job);
+  job.promise = (async () => {
+    try {
+      for (let i = 0; i < n && !job.stop; i++) {
+        const seed = VALIDATION_SEED + i;
+        // The expert's chunks on this seed set the horizon, as in `istar eval`.
+        const { prompt: _typed, ...scene } = base;
+        const expertEp = new state.rt.wasm.Episode({ ...scene, seed, method: 'expert' });
+        const expert = await playHeadless(expertEp, job).finally(() => expertEp.free());
+        if (!expert) break;
+        for (const row of job.rows) {
+          let s = expert;
+          if (row.method !== 'expert') {
+            let ep;
+            try {
+              ep = new state.rt.wasm.Episode({ ...base, seed, method: row.method, backend: state.rt.backend.backend, max_chunks: expert.chunks + 8, stop_on_success: true });
+              s = await playHeadless(ep, job);
+            } catch (e) {
+              s = { seed, success: false, chunks: 0, error: messageOf(e) };
+            } finally { ep?.free(); }
+          }
+          if (!s) break;
+          row.n += 1;
+          row.k += s.success ? 1 : 0;
+          row.episodes.push({ seed, success: s.success, chunks: s.chunks, error: s.error ?? null });
+          showEvaluation(job);
+        }
+      }
+    } finally {
+      job.done = true;
+      state.evaluating = null;
+      $('evaluate').textContent = `play ${n} validation seeds`;
+      showEvaluation(job);
+    }
+    return job;
+  })();
+  return job.promise;
+}
 
 function options() {
   const o = { task: $('task').value, lid: $('lid').value, seed: seedOf($('seed').value) };
@@ -222,10 +341,19 @@ async function main() {
   setMethods(rt);
   state.variants = JSON.parse(JSON.stringify(rt.wasm.variants()));
   reset(params.get('prompt') ? 'prompt' : 'scene');
+  try {
+    const res = await fetch('results/realworld.json');
+    if (res.ok) state.report = await res.json();
+  } catch { /* no report next to the page: no measured figures shown */ }
+  showExpected();
 
   $('reset').onclick = () => reset();
-  $('task').onchange = () => reset('task');
-  for (const id of ['lid', 'seed', 'method', 'compare']) $(id).onchange = () => reset('scene');
+  $('task').onchange = () => { reset('task'); showExpected(); };
+  $('lid').onchange = () => { reset('scene'); showExpected(); };
+  for (const id of ['seed', 'method', 'compare']) $(id).onchange = () => reset('scene');
+  $('evaluate').textContent = `play ${Number(params.get('eval_seeds') ?? 20)} validation seeds`;
+  $('evaluate').onclick = () => evaluate();
+  state.evaluate = evaluate;
   $('prompt').onkeydown = (e) => { if (e.key === 'Enter') reset(); };
   $('play').onclick = () => state.panels.forEach((p) => p.player.play());
   $('pause').onclick = () => state.panels.forEach((p) => p.player.pause());

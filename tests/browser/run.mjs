@@ -459,6 +459,41 @@ const TESTS = {
     } finally { await b.close(); }
   },
 
+  async evaluation_mode(server) {
+    // "play N validation seeds": the shipped iSTAR on lid-closed Place, headless on the CPU,
+    // counted as `istar eval` counts the same seeds and weights (tests/browser.rs writes its
+    // per-seed results), shown with the rate, its interval and the report's figure; the page
+    // keeps answering while it runs.
+    check(PARITY, 'ISTAR_PARITY is not set: tests/browser.rs writes the native reference');
+    const ref = JSON.parse(fs.readFileSync(path.join(PARITY, 'eval.json'), 'utf8'));
+    const n = ref.episodes.length;
+    const b = await launch({ webgpu: false });
+    try {
+      const { page, problems } = await open(b.ctx, `${server.url}/index.html?task=place&lid=closed&method=istar&compare=&eval_seeds=${n}`);
+      await waitReady(page);
+      const expected = await page.textContent('#expected');
+      check(/measured on place-lid-closed .*iSTAR \d+%/.test(expected), `the report's figures beside the task menu: "${expected}"`);
+      await page.click('#evaluate');
+      const answers = (ms) => Promise.race([page.evaluate(() => true), new Promise((r) => setTimeout(() => r(false), ms))]);
+      await page.waitForFunction(() => document.querySelector('#evaluation .eval-row')?.textContent.match(/(\d+) of (\d+)/)?.[2] >= 1, null, { timeout: 120000 });
+      check(await answers(2000), 'the page answers while the evaluation runs');
+      await page.waitForFunction((n) => { const m = document.querySelector('#evaluation .eval-row')?.textContent.match(/(\d+) of (\d+)/); return m && Number(m[2]) === n; }, n, { timeout: 600000 });
+      await page.waitForFunction(() => window.istar.evaluating === null, null, { timeout: 60000 });
+      const row = await page.textContent('#evaluation .eval-row');
+      const got = await page.evaluate(() => window.istar.lastEvaluation.rows[0].episodes);
+      const k = ref.episodes.filter((e) => e.success).length;
+      for (const [i, e] of ref.episodes.entries()) {
+        const g = got[i];
+        check(g && g.seed === e.seed && g.success === e.success && g.chunks === e.chunks, `seed ${e.seed}: istar eval ${JSON.stringify(e)}, the page ${JSON.stringify(g)}`);
+      }
+      check(row.startsWith(`iSTAR: ${k} of ${n} solved`), `the page counts ${row}; istar eval solved ${k} of ${n}: ${JSON.stringify(ref.episodes)}`);
+      check(/95% \[\d+%, \d+%\]/.test(row) && /the report: \d+%/.test(row), `the rate's interval and the report's figure: "${row}"`);
+      await page.screenshot({ path: path.join(ART, 'evaluation-mode.png'), fullPage: true });
+      check(problems.length === 0, `page errors: ${problems.join(' | ')}`);
+      return { row, native: ref.episodes, got };
+    } finally { await b.close(); }
+  },
+
   async parity(server) {
     check(PARITY, 'ISTAR_PARITY is not set: tests/browser.rs writes the native reference');
     const ref = JSON.parse(fs.readFileSync(path.join(PARITY, 'parity.json'), 'utf8'));
@@ -510,7 +545,7 @@ const server = await serve({ extra: PARITY ?? undefined });
 let failed = 0;
 for (const [name, fn] of Object.entries(TESTS)) {
   if (only.length && !only.includes(name)) continue;
-  if (name === 'parity' && !PARITY) { results.push({ name, skipped: 'ISTAR_PARITY not set' }); continue; }
+  if ((name === 'parity' || name === 'evaluation_mode') && !PARITY) { results.push({ name, skipped: 'ISTAR_PARITY not set' }); continue; }
   const t0 = Date.now();
   try {
     const r = await fn(server);

@@ -260,6 +260,15 @@ pub fn variants() -> Result<JsValue, JsError> {
     to_js(&v)
 }
 
+/// The variant that episode options (`task` and `lid`, or `variant`) start, as `new
+/// Episode(options)` resolves them: for the page's measured figures per variant.
+#[wasm_bindgen(js_name = variantOf)]
+pub fn variant_of(options: JsValue) -> Result<String, JsError> {
+    let o: episode::EpisodeOptions =
+        serde_wasm_bindgen::from_value(options).map_err(|e| JsError::new(&format!("bad episode options: {e}")))?;
+    episode::resolve_variant(&o).map(|v| v.name().to_string()).map_err(|e| JsError::new(&e))
+}
+
 /// The words the models know (for the prompt box's hints).
 #[wasm_bindgen]
 pub fn vocabulary() -> Vec<String> {
