@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# The main job: the browser demo. Installs what it needs, builds the wasm (web/ → www/pkg/,
-# scripts/build-web.sh) and serves www/ on 127.0.0.1 with istar-serve (serve/: a small file
-# server that compiles without the training stack), printing the URL; Ctrl-C stops it.
+# The main job: the browser demo. Installs what it needs, builds the CPU-only wasm (web/ →
+# www/pkg-cpu/, scripts/build-web.sh), serves www/ on 127.0.0.1 with istar-serve (serve/: a
+# small file server that compiles without the training stack), printing the URL, and builds the
+# WebGPU wasm (www/pkg/) behind it; Ctrl-C stops both.
 # `istar demo` does the same from the full command line.
 #   ISTAR_DEMO_ADDR=127.0.0.1:8000   where to serve
 #   ISTAR_DEMO_RELEASE=1             the optimised wasm (release + wasm-opt + gzip/brotli; ~30 min clean on 2 cores)
@@ -19,11 +20,22 @@ for a in "$@"; do
   esac
 done
 bash scripts/setup.sh
+behind=""
 if [ "$build" = 1 ]; then
   if [ "$release" = 1 ]; then
+    ISTAR_WEB_FEATURES=cpu ISTAR_WEB_PROFILE=release ISTAR_WASM_OPT=1 bash scripts/build-web.sh
     ISTAR_WEB_PROFILE=release ISTAR_WASM_OPT=1 bash scripts/build-web.sh
   else
-    bash scripts/build-web.sh
+    # What the page needs first: the CPU-only wasm (www/pkg-cpu/, the page's choice wherever
+    # WebGPU is missing or a software renderer). The WebGPU build (www/pkg/) follows while the
+    # page is served; until it is there, the page runs on the CPU and says so.
+    ISTAR_WEB_FEATURES=cpu bash scripts/build-web.sh
+    mkdir -p out
+    echo "building the WebGPU wasm behind the served page (log: out/webgpu-build.log)" >&2
+    bash scripts/build-web.sh > out/webgpu-build.log 2>&1 &
+    behind=$!
   fi
 fi
+# Ctrl-C stops the build behind the page too.
+[ -n "$behind" ] && trap 'kill "$behind" 2>/dev/null || true' EXIT
 cargo run --release --locked -p istar-serve -- --addr "${ISTAR_DEMO_ADDR:-127.0.0.1:8000}" "${rest[@]}"

@@ -29,9 +29,10 @@
 #                                               two instances; beside every goal and subs run;
 #                                               validation seeds (10 per variant)
 #   bash scripts/realworld.sh steps [SEED...]   does a longer run help? `goal` with the whole recipe
-#                                               at its 7,000 steps and at 14,000 (DAgger at the
-#                                               same thirds of the run), on the full suite (default
-#                                               seed 0); validation seeds (10 per variant)
+#                                               at 7,000 steps (the earlier default) and at the
+#                                               recipe's 14,000 (DAgger at the same thirds of the
+#                                               run), on the full suite (default seed 0);
+#                                               validation seeds (10 per variant)
 #   bash scripts/realworld.sh memory-full [SEED...]
 #                                               the same on the full suite with the whole recipe
 #                                               (default seed 0): iSTAR with and without memory,
@@ -178,17 +179,18 @@ case "${1:-}" in
     ;;
   steps)
     # Is the recipe's budget the limit? The same `goal` run (same demonstrations, same seed) at
-    # the default 7,000 steps and at twice that. Choices are made here, on validation seeds.
+    # 7,000 steps, the default when this was asked, and at twice that, the default since.
+    # Choices are made here, on validation seeds.
     shift
     seeds=("${@:-0}")
     jobs=()
     for s in ${seeds[*]}; do
-      jobs+=("run '$RUNS' goal $s" "run '$RUNS/steps-14000' goal $s --steps 14000")
+      jobs+=("run '$RUNS/steps-7000' goal $s --steps 7000" "run '$RUNS' goal $s")
     done
     two_lanes "${jobs[@]}"
     weights=()
-    for f in "$RUNS"/goal-small-s*/model.istar; do [ -f "$f" ] && weights+=("goal[7000]=$f"); done
-    for f in "$RUNS"/steps-14000/goal-small-s*/model.istar; do [ -f "$f" ] && weights+=("goal[14000]=$f"); done
+    for f in "$RUNS"/steps-7000/goal-small-s*/model.istar; do [ -f "$f" ] && weights+=("goal[7000]=$f"); done
+    for f in "$RUNS"/goal-small-s*/model.istar; do [ -f "$f" ] && weights+=("goal[14000]=$f"); done
     # shellcheck disable=SC2046
     "$ISTAR" eval --weights "${weights[@]}" --seed 500000 --episodes 10 --report docs/results/steps \
       $(notes docs/results/steps-notes.md) --command "bash scripts/realworld.sh steps ${seeds[*]}"

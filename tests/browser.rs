@@ -124,8 +124,17 @@ fn browser_demo_in_headless_chromium() {
     need(root.join("www/node_modules/playwright-core").exists(), "www/node_modules (npm ci)");
     need(root.join("www/node_modules/three").exists(), "three.js (npm ci)");
 
-    let build = Command::new("bash").arg(root.join("scripts/build-web.sh")).current_dir(&root).status().expect("bash runs");
-    assert!(build.success(), "building the wasm failed");
+    // The WebGPU build (www/pkg/) and the CPU-only one (www/pkg-cpu/) the page loads where it
+    // will not use WebGPU.
+    for features in ["webgpu", "cpu"] {
+        let build = Command::new("bash")
+            .arg(root.join("scripts/build-web.sh"))
+            .env("ISTAR_WEB_FEATURES", features)
+            .current_dir(&root)
+            .status()
+            .expect("bash runs");
+        assert!(build.success(), "building the {features} wasm failed");
+    }
 
     let artifacts = std::env::var("ISTAR_ARTIFACTS").map(PathBuf::from).unwrap_or_else(|_| root.join("out/browser"));
     let parity = artifacts.join("parity");

@@ -10,18 +10,24 @@ export const WEIGHTS = {
   subs: 'weights/subs-small.istar',
 };
 
+async function exists(rel) {
+  try { return (await fetch(new URL(rel, here), { method: 'HEAD' })).ok; } catch { return false; }
+}
+
 /**
- * Which build to load: `pkg/` (WebGPU + CPU fallback) where the browser has WebGPU, else the
- * small CPU-only `pkg-cpu/` when it was built (`ISTAR_WEB_FEATURES=cpu`); `?build=` overrides.
+ * Which build to load: the small CPU-only `pkg-cpu/` (built by `ISTAR_WEB_FEATURES=cpu
+ * scripts/build-web.sh`, which `scripts/demo.sh` builds first) unless WebGPU may be used (asked
+ * for, or a usable adapter whose measurement did not already pick the CPU), which needs `pkg/`
+ * (WebGPU + CPU); whichever of the two exists when the other does not. `?build=` overrides.
  */
-async function pickBuild(prefer) {
+async function pickBuild(prefer, adapter, before) {
   const asked = new URLSearchParams(location.search).get('build');
   if (asked === 'pkg' || asked === 'pkg-cpu') return asked;
-  if (prefer !== 'cpu' && typeof navigator !== 'undefined' && navigator.gpu) return 'pkg';
-  try {
-    const r = await fetch(new URL('pkg-cpu/istar_web.js', here), { method: 'HEAD' });
-    if (r.ok) return 'pkg-cpu';
-  } catch { /* no CPU-only build: the full one has the CPU backend too */ }
+  const [cpu, full] = await Promise.all([exists('pkg-cpu/istar_web.js'), exists('pkg/istar_web.js')]);
+  const gpuInBrowser = typeof navigator !== 'undefined' && !!navigator.gpu;
+  const mayUseGpu = prefer === 'webgpu' ? gpuInBrowser : prefer === 'auto' && adapter?.usable && before?.backend !== 'cpu';
+  if (mayUseGpu && full) return 'pkg';
+  if (cpu) return 'pkg-cpu';
   return 'pkg';
 }
 
@@ -92,16 +98,24 @@ export function loadRuntime({ prefer = 'auto', weights = WEIGHTS } = {}) {
   if (started) return started;
   started = (async () => {
     const t0 = performance.now();
-    const build = await pickBuild(prefer);
+    // The adapter is looked at before any wasm loads: where WebGPU will not be used, the small
+    // CPU-only build is enough.
+    const adapter = prefer === 'auto' ? await adapterCheck() : null;
+    const key = adapter ? `${adapter.name} | ${navigator.userAgent}` : '';
+    const before = adapter?.usable ? cached(key) : null;
+    const build = await pickBuild(prefer, adapter, before);
     const wasm = await import(new URL(`${build}/istar_web.js`, here).href);
     await wasm.default({ module_or_path: new URL(`${build}/istar_web_bg.wasm`, here) });
     const wasmMs = performance.now() - t0;
     let backend;
     let measure = null;
-    if (prefer === 'auto' && wasm.hasWebgpuBackend()) {
-      const adapter = await adapterCheck();
-      const key = `${build} | ${adapter.name} | ${navigator.userAgent}`;
-      const before = adapter.usable ? cached(key) : null;
+    if (prefer === 'auto' && !wasm.hasWebgpuBackend()) {
+      const reason = !adapter.usable ? adapter.reason
+        : before ? `${before.sentence} (measured before in this browser)`
+          : 'the WebGPU build (pkg/) is not there yet: running on the CPU';
+      backend = { ...(await wasm.init('cpu')), reason, webgpu_rejected: !adapter.usable };
+      if (before) Object.assign(backend, { measured: before, cached: true });
+    } else if (prefer === 'auto') {
       if (!adapter.usable) {
         backend = { ...(await wasm.init('cpu')), reason: adapter.reason, webgpu_rejected: true };
       } else if (before) {
@@ -112,8 +126,8 @@ export function loadRuntime({ prefer = 'auto', weights = WEIGHTS } = {}) {
         if (backend.backend === 'webgpu') measure = key;
       }
     } else {
-      // A CPU-only build says so itself ("this build is the CPU-only one").
-      backend = await wasm.init(prefer === 'auto' ? 'webgpu' : prefer);
+      // "webgpu" on a CPU-only build says so itself ("this build is the CPU-only one").
+      backend = await wasm.init(prefer);
     }
     const errors = [];
     const models = {};

@@ -379,6 +379,8 @@ const TESTS = {
       await waitReady(page);
       let backend = await page.evaluate(() => window.istar.rt.backend);
       check(backend.backend === 'cpu' && /software renderer \(.*swiftshader.*\)/i.test(backend.reason), `a software adapter must lead to the CPU, with the reason: ${JSON.stringify(backend)}`);
+      const build = await page.evaluate(() => window.istar.rt.build);
+      check(build === 'pkg-cpu', `where WebGPU will not be used the small CPU-only build loads, not ${build}`);
       let text = await page.evaluate(() => document.body.innerText);
       check(text.split(backend.reason).length === 2, `the reason "${backend.reason}" must appear once on the page`);
       const software = backend.reason;
@@ -416,6 +418,8 @@ const TESTS = {
       await waitReady(renamed);
       const again = await renamed.evaluate(() => window.istar.rt.backend);
       check(again.cached && again.backend === backend.backend && /measured before/.test(again.reason), `the choice is kept: ${JSON.stringify(again)}`);
+      const builds = await renamed.evaluate(() => window.istar.rt.build);
+      check(builds === (again.backend === 'cpu' ? 'pkg-cpu' : 'pkg'), `a kept CPU choice loads the CPU-only build: ${builds}`);
       // "re-measure" forgets it and times both again.
       await Promise.all([renamed.waitForNavigation(), renamed.click('#remeasure')]);
       await waitReady(renamed);

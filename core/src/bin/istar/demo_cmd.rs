@@ -29,18 +29,22 @@ fn repo_root() -> PathBuf {
 pub fn demo(a: DemoArgs) -> Result<(), String> {
     let root = a.root.clone().unwrap_or_else(|| repo_root().join("www"));
     if !a.no_build {
-        let mut cmd = Command::new("bash");
-        cmd.arg(repo_root().join("scripts/build-web.sh"));
-        if a.release {
-            cmd.env("ISTAR_WEB_PROFILE", "release").env("ISTAR_WASM_OPT", "1");
-        }
-        let status = cmd.status().map_err(|e| format!("cannot run scripts/build-web.sh: {e}"))?;
-        if !status.success() {
-            return Err("building the wasm failed (see above); run `bash scripts/setup.sh` if a tool is missing".into());
+        // The CPU-only build (www/pkg-cpu/, what the page loads where WebGPU is missing or a
+        // software renderer), then the WebGPU one (www/pkg/).
+        for features in ["cpu", "webgpu"] {
+            let mut cmd = Command::new("bash");
+            cmd.arg(repo_root().join("scripts/build-web.sh")).env("ISTAR_WEB_FEATURES", features);
+            if a.release {
+                cmd.env("ISTAR_WEB_PROFILE", "release").env("ISTAR_WASM_OPT", "1");
+            }
+            let status = cmd.status().map_err(|e| format!("cannot run scripts/build-web.sh: {e}"))?;
+            if !status.success() {
+                return Err("building the wasm failed (see above); run `bash scripts/setup.sh` if a tool is missing".into());
+            }
         }
     }
-    if !root.join("pkg/istar_web_bg.wasm").exists() {
-        return Err(format!("{} has no pkg/istar_web_bg.wasm: build it (drop --no-build)", root.display()));
+    if !root.join("pkg/istar_web_bg.wasm").exists() && !root.join("pkg-cpu/istar_web_bg.wasm").exists() {
+        return Err(format!("{} has neither pkg/ nor pkg-cpu/istar_web_bg.wasm: build them (drop --no-build)", root.display()));
     }
     istar_serve::serve("istar demo", &a.addr, &root)
 }
