@@ -60,7 +60,13 @@ rm -f "$ROOT"/www/weights/*.istar
 if compgen -G "$ROOT/weights/*.istar" >/dev/null; then
   cp -f "$ROOT"/weights/*.istar "$ROOT/www/weights/"
 fi
-# The committed report of the shipped weights, for the page's measured figures per task.
+# The committed report of the shipped weights, for the page's measured figures per task: its
+# success per row and variant only (the whole report, every episode of it, is 0.6 MB).
 mkdir -p "$ROOT/www/results"
-cp -f "$ROOT/docs/results/realworld.json" "$ROOT/www/results/realworld.json"
+node -e '
+const fs = require("fs");
+const r = JSON.parse(fs.readFileSync(process.argv[1], "utf8"));
+const slim = { command: r.command, seed_range: r.seed_range, reports: r.reports.map((x) => ({ label: x.label, method: x.method, success: x.success })) };
+fs.writeFileSync(process.argv[2], JSON.stringify(slim));
+' "$ROOT/docs/results/realworld.json" "$ROOT/www/results/realworld.json"
 ls -l "$OUT/istar_web_bg.wasm" >&2

@@ -3,7 +3,8 @@
 // In headless Chromium (SwiftShader's WebGPU on a machine without a GPU: a software GPU),
 // per backend (WebGPU, CPU): the policy latency of iSTAR per query (the first, which compiles
 // the shaders, apart), the physics time of one 1 s chunk (125 control ticks), then the page's
-// drawing frame rate while an episode plays, and the size of the wasm in www/pkg (raw, gzip).
+// drawing frame rate while an episode plays, the size of the wasm in www/pkg (raw, gzip), and
+// the bytes a visitor's first load takes before the first episode can start, by file.
 // Build first: bash scripts/build-web.sh (ISTAR_WEB_PROFILE=release ISTAR_WASM_OPT=1 for the served build).
 import fs from 'node:fs';
 import path from 'node:path';
@@ -28,9 +29,34 @@ const mean = (xs) => (xs.length ? xs.reduce((a, b) => a + b, 0) / xs.length : nu
 
 const server = await serve({ extra: WEIGHTS ? path.dirname(path.resolve(WEIGHTS)) : undefined });
 const b = await launch({ webgpu: true });
-const report = { browser: 'headless Chromium, WebGPU adapter: SwiftShader (software)', method: METHOD, backends: {}, page: {}, wasm: {} };
+const report = { browser: 'headless Chromium, WebGPU adapter: SwiftShader (software)', method: METHOD, backends: {}, page: {}, wasm: {}, first_load: {} };
 try {
-  const { page } = await open(b.ctx, `${server.url}/index.html?method=expert&compare=`);
+  // The first load as a visitor gets it: the page's defaults (iSTAR beside goal only, the
+  // backend by the page's own choice), every response until the first episode can start.
+  {
+    const fresh = await b.ctx.newPage();
+    const files = [];
+    fresh.on('requestfinished', async (req) => {
+      const sizes = await req.sizes().catch(() => null);
+      const url = new URL(req.url());
+      files.push({ path: url.pathname, wire_bytes: sizes ? sizes.responseBodySize + sizes.responseHeadersSize : null, body_bytes: sizes?.responseBodySize ?? null });
+    });
+    const t0 = Date.now();
+    await fresh.goto(`${server.url}/index.html`);
+    await waitReady(fresh);
+    const readyMs = Date.now() - t0;
+    const rtInfo = await fresh.evaluate(() => ({ backend: window.istar.rt.backend, build: window.istar.rt.build }));
+    await fresh.close();
+    files.sort((x, y) => (y.wire_bytes ?? 0) - (x.wire_bytes ?? 0));
+    report.first_load = {
+      url: '/index.html (the page\'s defaults)', ready_ms: readyMs, build: rtInfo.build, backend: rtInfo.backend.backend, reason: rtInfo.backend.reason,
+      requests: files.length, wire_bytes: files.reduce((n, f) => n + (f.wire_bytes ?? 0), 0), files,
+      note: 'bytes as this bench\'s server sends them (no compression); the served release build has brotli copies (docs/results/web.md)',
+    };
+  }
+  // The latencies on both backends: WebGPU asked for (the page's own choice passes over
+  // SwiftShader's software renderer).
+  const { page } = await open(b.ctx, `${server.url}/index.html?method=expert&compare=&backend=webgpu`);
   await waitReady(page);
   const rt = await page.evaluate(() => ({ backend: window.istar.rt.backend, models: Object.keys(window.istar.rt.models), wasmMs: window.istar.rt.wasmMs }));
   report.page.backend = rt.backend;
@@ -116,6 +142,9 @@ else {
     console.log(`${k.padEnd(7)} ${METHOD}: first query ${f(v.first_query_ms)} ms; steady latency median ${f(v.latency_ms_median)} ms (min ${f(v.latency_ms_min)}, max ${f(v.latency_ms_max)}, ${v.queries - 1} queries) = ${f(v.query_rate_hz)} Hz; physics ${f(v.physics_ms_per_chunk_median)} ms per 1 s chunk`);
   }
   console.log(`page: ${f(report.page.frames_per_second)} frames/s with ${report.page.views} view(s) playing at 1x; wasm init ${f(report.page.wasm_init_ms, 0)} ms`);
+  const fl = report.first_load;
+  console.log(`first load: ${(fl.wire_bytes / 1e6).toFixed(2)} MB in ${fl.requests} requests before the first episode can start (${fl.ready_ms} ms; build ${fl.build}, backend ${fl.backend}: ${fl.reason})`);
+  for (const x of fl.files.slice(0, 8)) console.log(`  ${(x.wire_bytes / 1e6).toFixed(3).padStart(7)} MB  ${x.path}`);
   if (report.wasm.bytes) console.log(`wasm: ${(report.wasm.bytes / 1e6).toFixed(2)} MB raw, ${(report.wasm.gzip9_bytes / 1e6).toFixed(2)} MB gzip -9, ${(report.wasm.brotli_bytes / 1e6).toFixed(2)} MB brotli (${report.wasm.path})`);
   if (report.wasm_cpu_only) console.log(`wasm (CPU only): ${(report.wasm_cpu_only.bytes / 1e6).toFixed(2)} MB raw, ${(report.wasm_cpu_only.gzip9_bytes / 1e6).toFixed(2)} MB gzip -9`);
 }
