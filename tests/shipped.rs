@@ -63,28 +63,27 @@ fn check(file: &str, what: &str, floors: [usize; 10], total: usize) {
 }
 
 // Measured with `istar eval --weights weights/istar-small.istar weights/goal-small.istar
-// weights/subs-small.istar --seed 500000 --episodes 5` (the same seeds), per variant in
-// `Variant::ALL` order (open-lid, close-lid, stack, the two pours, place-and-close, lid-closed
-// and lid-open Place, the two Stack & Place):
-// - iSTAR: 4 5 0 0 3 1 1 1 0 0, 15 of 50;
-// - goal: 1 5 2 0 5 1 2 5 0 2, 23 of 50;
-// - subs: 1 5 4 4 5 0 3 5 0 3, 30 of 50.
+// weights/subs-small.istar --seed 500000 --episodes 5` (the same seeds; the recipe at 14,000
+// steps, seed 0 of each method), per variant in `Variant::ALL` order (open-lid, close-lid,
+// stack, the two pours, place-and-close, lid-closed and lid-open Place, the two Stack & Place):
+// - iSTAR: 4 5 5 5 5 4 4 5 4 5, 46 of 50;
+// - goal: 3 5 5 5 5 3 4 5 0 2, 37 of 50;
+// - subs: 5 5 5 4 5 4 4 5 0 4, 41 of 50.
 // Each floor is 2 below the measured count (never below 0), and the total floor 60% of the
-// measured total: room for the floating-point differences between CPUs that a closed loop
-// amplifies, and a failure when a policy stops solving what it learned (every model pours into
-// the container, which no shipped model did before rotations were regressed in radians).
+// measured total (rounded down): room for the floating-point differences between CPUs that a
+// closed loop amplifies, and a failure when a policy stops solving what it learned.
 
 #[test]
 fn shipped_istar_solves_held_out_episodes_of_what_it_learned() {
-    check("istar-small.istar", "iSTAR", [2, 3, 0, 0, 1, 0, 0, 0, 0, 0], 9);
+    check("istar-small.istar", "iSTAR", [2, 3, 3, 3, 3, 2, 2, 3, 2, 3], 27);
 }
 
 #[test]
 fn shipped_goal_baseline_solves_held_out_episodes_of_what_it_learned() {
-    check("goal-small.istar", "the goal-only baseline", [0, 3, 0, 0, 3, 0, 0, 3, 0, 0], 13);
+    check("goal-small.istar", "the goal-only baseline", [1, 3, 3, 3, 3, 1, 2, 3, 0, 0], 22);
 }
 
 #[test]
 fn shipped_subtask_concatenating_baseline_solves_held_out_episodes_of_what_it_learned() {
-    check("subs-small.istar", "the subs baseline", [0, 3, 2, 2, 3, 0, 1, 3, 0, 1], 18);
+    check("subs-small.istar", "the subs baseline", [3, 3, 3, 2, 3, 2, 2, 3, 0, 2], 24);
 }

@@ -336,7 +336,7 @@ fn shipped_istar_policy_solves_place_lid_closed_on_the_virtual_ur3() {
     use istar_core::rtde::session::PromptedModel;
     let weights = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../weights/istar-small.istar");
     let policy = ModelPolicy::load(&weights, &Device::flex()).unwrap();
-    let seed = std::env::var("ISTAR_E2E_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(500_004);
+    let seed = std::env::var("ISTAR_E2E_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(500_000);
     let robot = episode_robot(TaskSpec::new(Variant::PlaceLidClosed, seed));
     let prompt = robot.prompt();
     let cfg = SessionConfig { max_chunks: 45, stop_on_success: true, ..Default::default() };

@@ -152,7 +152,7 @@ impl TrainConfig {
             projector: ProjectorKind::Enc,
             shared_trunk: true,
             narrow_prompt: true,
-            steps: 7_000,
+            steps: 14_000,
             lanes: 8,
             bptt: 4,
             scheduled_sampling: 0.5,

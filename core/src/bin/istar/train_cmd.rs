@@ -31,8 +31,9 @@ pub struct TrainArgs {
     /// Training seed (initialisation and episode order).
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Optimizer steps per method.
-    #[arg(long, default_value_t = 7_000)]
+    /// Optimizer steps per method (14,000: twice the 7,000 of the earlier recipe, chosen on
+    /// validation seeds, docs/results/steps.md).
+    #[arg(long, default_value_t = 14_000)]
     steps: usize,
     /// Episodes played side by side; each step sees `lanes · bptt` samples.
     #[arg(long, default_value_t = 8)]
