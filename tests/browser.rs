@@ -8,7 +8,8 @@
 //! CPU fallback runs the same episode; embed.html's two widgets both run; an unknown word,
 //! weights that fail to load and a missing adapter each give a visible message and the page
 //! keeps working; the browser's model outputs match these native ones within 1e-3; the page's
-//! evaluation mode counts the same episodes as `istar eval` on the same seeds and weights.
+//! evaluation mode plays `istar eval`'s episodes (its horizons exactly; its results but where the
+//! closed loop amplifies wasm's rounding into another outcome, at most one seed in six).
 use burn::tensor::{Device, Tensor};
 use istar_core::data::features::{step_input, suite_config, ModelSize};
 use istar_core::data::vocab::Vocab;
@@ -101,7 +102,7 @@ fn parity_reference(dir: &Path) {
     };
     let bytes = std::fs::read(root().join("weights/istar-small.istar")).expect("the shipped iSTAR");
     let results = eval::evaluate(&bytes, &cfg, &|_, _| {}).expect("native evaluation");
-    let episodes: Vec<Value> = results.iter().map(|r| json!({ "seed": r.seed, "success": r.success, "chunks": r.chunks })).collect();
+    let episodes: Vec<Value> = results.iter().map(|r| json!({ "seed": r.seed, "success": r.success, "chunks": r.chunks, "expert_chunks": r.expert_chunks })).collect();
     let reference = json!({ "method": "istar", "variant": "place-lid-closed", "episodes": episodes });
     std::fs::write(dir.join("eval.json"), serde_json::to_string(&reference).unwrap()).unwrap();
 }

@@ -172,7 +172,7 @@ async function evaluate(n = Number(params.get('eval_seeds') ?? 20)) {
           if (!s) break;
           row.n += 1;
           row.k += s.success ? 1 : 0;
-          row.episodes.push({ seed, success: s.success, chunks: s.chunks, error: s.error ?? null });
+          row.episodes.push({ seed, success: s.success, chunks: s.chunks, horizon: expert.chunks + 8, error: s.error ?? null });
           showEvaluation(job);
         }
       }
