@@ -102,7 +102,10 @@ fn parity_reference(dir: &Path) {
     };
     let bytes = std::fs::read(root().join("weights/istar-small.istar")).expect("the shipped iSTAR");
     let results = eval::evaluate(&bytes, &cfg, &|_, _| {}).expect("native evaluation");
-    let episodes: Vec<Value> = results.iter().map(|r| json!({ "seed": r.seed, "success": r.success, "chunks": r.chunks, "expert_chunks": r.expert_chunks })).collect();
+    let episodes: Vec<Value> = results
+        .iter()
+        .map(|r| json!({ "seed": r.seed, "success": r.success, "chunks": r.chunks, "expert_chunks": r.expert_chunks }))
+        .collect();
     let reference = json!({ "method": "istar", "variant": "place-lid-closed", "episodes": episodes });
     std::fs::write(dir.join("eval.json"), serde_json::to_string(&reference).unwrap()).unwrap();
 }
