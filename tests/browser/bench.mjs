@@ -1,5 +1,5 @@
 // Benchmark of the browser demo (a command that prints figures; not a test):
-//   node tests/browser/bench.mjs [--queries 12] [--seconds 8] [--json]
+//   node tests/browser/bench.mjs [--queries 12] [--seconds 8] [--json] [--out docs/results/web.json]
 // In headless Chromium (SwiftShader's WebGPU on a machine without a GPU: a software GPU),
 // per backend (WebGPU, CPU): the policy latency of iSTAR per query (the first, which compiles
 // the shaders, apart), the physics time of one 1 s chunk (125 control ticks), then the page's
@@ -133,6 +133,10 @@ for (const extra of ['www/pkg-cpu/istar_web_bg.wasm']) {
   const p = path.join(ROOT, extra);
   if (fs.existsSync(p)) { const buf = fs.readFileSync(p); report.wasm_cpu_only = { path: extra, bytes: buf.length, gzip9_bytes: zlib.gzipSync(buf, { level: 9 }).length }; }
 }
+report.measured_at = new Date().toISOString();
+report.command = `node tests/browser/bench.mjs ${process.argv.slice(2).join(' ')}`.trim();
+const OUT = arg('out', null);
+if (OUT) fs.writeFileSync(path.resolve(OUT), `${JSON.stringify(report, null, 2)}\n`);
 if (JSON_OUT) console.log(JSON.stringify(report));
 else {
   const f = (x, d = 1) => (x === null || x === undefined ? '—' : x.toFixed(d));
