@@ -119,8 +119,9 @@ impl EpisodePrompt {
     }
 
     /// Free text ("put the red cube into the container", or "place the red block in the box":
-    /// [`crate::data::lexicon`]), resolved against the first observation. The subtask vocabulary (for read-back and for `subs`) follows from the
-    /// goal's form and the objects it names, as for a task.
+    /// [`crate::data::lexicon`]), resolved against the first observation. The subtask
+    /// vocabulary (for read-back and for `subs`) follows from the goal's form and the objects
+    /// it names, as for a task.
     pub fn of_text(vocab: &Vocab, text: &str, obs: &Observation) -> Result<Self, AgentError> {
         let goal = vocab.parse(text, obs)?;
         let objects: Vec<usize> = goal
