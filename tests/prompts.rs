@@ -392,9 +392,8 @@ fn prompts_the_models_cannot_follow_are_refused_with_the_reason() {
     assert_eq!((phrase.as_str(), matches.len()), ("the cup", 2));
     assert!(e.to_string().contains(" or ") && e.to_string().contains("name its colour"), "{e}");
     let many = obs.overhead.iter().filter(|t| t.shape.graspable()).count();
-    if many > 1 {
-        assert!(matches!(err("put the object into the box"), PromptError::Ambiguous { .. }));
-    }
+    assert!(many > 1, "the Place scene holds a distractor beside the object");
+    assert!(matches!(err("put the object into the box"), PromptError::Ambiguous { .. }));
 
     // Nothing to do.
     for empty in ["", "   ", "!!!", "please", "now, please."] {

@@ -353,7 +353,6 @@ async function main() {
   for (const id of ['seed', 'method', 'compare']) $(id).onchange = () => reset('scene');
   $('evaluate').textContent = `play ${Number(params.get('eval_seeds') ?? 20)} validation seeds`;
   $('evaluate').onclick = () => evaluate();
-  state.evaluate = evaluate;
   $('prompt').onkeydown = (e) => { if (e.key === 'Enter') reset(); };
   $('play').onclick = () => state.panels.forEach((p) => p.player.play());
   $('pause').onclick = () => state.panels.forEach((p) => p.player.pause());

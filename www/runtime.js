@@ -109,17 +109,16 @@ export function loadRuntime({ prefer = 'auto', weights = WEIGHTS } = {}) {
     const wasmMs = performance.now() - t0;
     let backend;
     let measure = null;
-    if (prefer === 'auto' && !wasm.hasWebgpuBackend()) {
-      const reason = !adapter.usable ? adapter.reason
-        : before ? `${before.sentence} (measured before in this browser)`
-          : 'the WebGPU build (pkg/) is not there yet: running on the CPU';
-      backend = { ...(await wasm.init('cpu')), reason, webgpu_rejected: !adapter.usable };
-      if (before) Object.assign(backend, { measured: before, cached: true });
-    } else if (prefer === 'auto') {
-      if (!adapter.usable) {
-        backend = { ...(await wasm.init('cpu')), reason: adapter.reason, webgpu_rejected: true };
+    if (prefer === 'auto') {
+      if (!adapter.usable || !wasm.hasWebgpuBackend() || before?.backend === 'cpu') {
+        // WebGPU unusable here, not in this build, or measured slower before: the CPU.
+        const reason = !adapter.usable ? adapter.reason
+          : before ? `${before.sentence} (measured before in this browser)`
+            : 'the WebGPU build (pkg/) is not there yet: running on the CPU';
+        backend = { ...(await wasm.init('cpu')), reason };
+        if (before) Object.assign(backend, { measured: before, cached: true });
       } else if (before) {
-        backend = { ...(await wasm.init(before.backend === 'cpu' ? 'cpu' : 'webgpu')), measured: before, cached: true };
+        backend = { ...(await wasm.init('webgpu')), measured: before, cached: true };
         backend.reason = `${before.sentence} (measured before in this browser)`;
       } else {
         backend = await wasm.init('webgpu');
