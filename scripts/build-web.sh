@@ -52,14 +52,22 @@ if [ "${ISTAR_WASM_OPT:-0}" = 1 ]; then
       [z.constants.BROTLI_PARAM_LGWIN]: 24, [z.constants.BROTLI_PARAM_SIZE_HINT]: b.length } }));' "$OUT/istar_web_bg.wasm"
   ls -l "$OUT"/istar_web_bg.wasm* >&2
 else
-  rm -f "$OUT/istar_web_bg.wasm.gz" "$OUT/istar_web_bg.wasm.br"
+  # A gzip copy (seconds) for istar-serve to answer browsers that accept it: 7.7 MB of the dev
+  # CPU-only wasm go over the wire as 1.9 MB.
+  rm -f "$OUT/istar_web_bg.wasm.br"
+  gzip -6 -k -f "$OUT/istar_web_bg.wasm"
 fi
 
 mkdir -p "$ROOT/www/weights"
-rm -f "$ROOT"/www/weights/*.istar
+rm -f "$ROOT"/www/weights/*.istar "$ROOT"/www/weights/*.istar.gz
 if compgen -G "$ROOT/weights/*.istar" >/dev/null; then
   cp -f "$ROOT"/weights/*.istar "$ROOT/www/weights/"
+  # Half-precision weights gain 8% from gzip; three.js, which every page loads, 75%.
+  gzip -9 -k -f "$ROOT"/www/weights/*.istar
 fi
+for f in "$ROOT"/www/node_modules/three/build/three.module.js "$ROOT"/www/node_modules/three/build/three.core.js; do
+  [ -f "$f" ] && gzip -9 -k -f "$f"
+done
 # The committed report of the shipped weights, for the page's measured figures per task: its
 # success per row and variant only (the whole report, every episode of it, is 0.6 MB).
 mkdir -p "$ROOT/www/results"

@@ -7,8 +7,10 @@
 #   bash scripts/realworld.sh train [SEED...]   train what is missing (default seeds 0 1 2), two
 #                                               runs side by side, one thread each
 #   bash scripts/realworld.sh ablation          the recipe ablation of `goal` (seed 0)
-#   bash scripts/realworld.sh report            evaluate every finished run on the test seeds (from
-#                                               1,000,000; 50 per variant) and write the report
+#   bash scripts/realworld.sh report            evaluate every finished run not yet recorded on the
+#                                               test seeds (from 1,000,000; 50 per variant), into
+#                                               docs/results/realworld-runs/, and write the report
+#                                               from every record there
 #   bash scripts/realworld.sh validate          evaluate every finished run on validation seeds
 #                                               (from 500,000; 10 per variant), where choices are made
 #   bash scripts/realworld.sh ship [METHOD...]  the seed-0 runs of these methods (default istar goal
@@ -204,15 +206,34 @@ case "${1:-}" in
       --notes docs/results/realworld-validation-notes.md --command "bash scripts/realworld.sh validate"
     ;;
   report)
-    weights=()
+    # Each finished run is played on the test seeds once, into a record of its own in
+    # docs/results/realworld-runs/ (committed); the report joins every record, so that its rows
+    # keep the seeds of runs trained in earlier sessions or on other machines. A retrained run's
+    # record must be deleted by hand before it is played again.
+    rec=docs/results/realworld-runs
+    mkdir -p "$rec"
+    record() { # record NAME LABEL FILE
+      [ -f "$rec/$1.json" ] && return
+      [ -f "$3" ] || return 0
+      "$ISTAR" eval --weights "$2=$3" --episodes 50 --report "$rec/$1" --command "bash scripts/realworld.sh report" --json > /dev/null
+      rm -f "$rec/$1.md"
+      echo "recorded: $rec/$1.json" >&2
+    }
     for m in istar subs goal; do
-      for f in "$RUNS"/$m-small-s*/model.istar; do [ -f "$f" ] && weights+=("$m=$f"); done
+      for f in "$RUNS"/$m-small-s*/model.istar; do
+        d="${f%/model.istar}"
+        record "$m-s${d##*-s}" "$m" "$f"
+      done
     done
     for row in a:paper-1500 b:+scale c:+phases; do
-      f="$RUNS/ablation-${row%%:*}/goal-small-s0/model.istar"
-      [ -f "$f" ] && weights+=("goal[${row#*:}]=$f")
+      record "goal-ablation-${row%%:*}-s0" "goal[${row#*:}]" "$RUNS/ablation-${row%%:*}/goal-small-s0/model.istar"
     done
-    "$ISTAR" eval --weights "${weights[@]}" --episodes 50 --report docs/results/realworld \
+    records=()
+    for m in istar subs goal; do
+      for f in "$rec/$m"-s*.json; do [ -f "$f" ] && records+=("$f"); done
+    done
+    for f in "$rec"/goal-ablation-*.json; do [ -f "$f" ] && records+=("$f"); done
+    "$ISTAR" eval --recorded "${records[@]}" --episodes 50 --report docs/results/realworld \
       --notes docs/results/realworld-notes.md --command "bash scripts/realworld.sh report"
     ;;
   *)

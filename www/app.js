@@ -1,5 +1,5 @@
 // The demo page: controls, one or two views (two methods on the same seeded scene), panels.
-import { loadRuntime, methodsOf, METHOD_LABELS, messageOf, seedOf, remeasureBackend } from './runtime.js';
+import { loadRuntime, ensureModel, modelReady, methodsOf, METHOD_LABELS, messageOf, seedOf, remeasureBackend } from './runtime.js';
 import { Player } from './player.js';
 import { Timeline, ConceptGraph, Meter, scoreCard } from './panels.js';
 
@@ -245,8 +245,10 @@ function listObjects(episode) {
  * whose task, lid or seed differ from the controls'.
  */
 function reset(why = 'prompt') {
+  const gen = (state.loads = (state.loads ?? 0) + 1); // a later reset supersedes a pending one
   unsay('prompt');
   unsay('seed');
+  unsay('loading');
   $('prompt').classList.remove('bad');
   $('seed').classList.remove('bad');
   if (why === 'task') { state.taskPrompt = null; $('prompt').value = ''; }
@@ -258,6 +260,19 @@ function reset(why = 'prompt') {
     return false;
   }
   const methods = [$('method').value, $('compare').value].filter(Boolean);
+  // A method's weights arrive when a view first needs them: the views start once they are in
+  // (unless the controls changed again meanwhile); a file that fails is reported and its
+  // method leaves the menus.
+  const missing = methods.filter((m) => !modelReady(state.rt, m));
+  if (missing.length) {
+    say(`loading the weights of ${missing.map((m) => METHOD_LABELS[m] ?? m).join(' and ')}…`, 'info', 'loading');
+    Promise.allSettled(missing.map((m) => ensureModel(state.rt, m))).then((done) => {
+      done.forEach((d, i) => { if (d.status === 'rejected') say(`${messageOf(d.reason)} — the other methods keep working`, 'error', `weights:${missing[i]}`); });
+      if (done.some((d) => d.status === 'rejected')) setMethods(state.rt);
+      if (gen === state.loads) reset(why);
+    });
+    return false;
+  }
   // Validate on the first view before touching the others: a bad prompt changes nothing.
   const tryStart = (opts) => {
     const probe = new state.rt.wasm.Episode({ ...opts, method: methods[0] });
@@ -293,13 +308,16 @@ function reset(why = 'prompt') {
   return true;
 }
 
+/** Fills the method menus from what the runtime offers; a choice made before is kept where it is still offered. */
 function setMethods(rt) {
   const ms = methodsOf(rt);
+  const [was, wasCmp] = [$('method').value, $('compare').value];
+  const first = $('method').options.length === 0;
   $('method').replaceChildren(...ms.map((m) => new Option(METHOD_LABELS[m], m)));
   $('compare').replaceChildren(new Option('(one view)', ''), ...ms.map((m) => new Option(METHOD_LABELS[m], m)));
-  const want = params.get('method');
+  const want = first ? params.get('method') : was;
   if (want && ms.includes(want)) $('method').value = want;
-  const cmp = params.get('compare') ?? (ms.includes('goal') && $('method').value === 'istar' ? 'goal' : '');
+  const cmp = first ? (params.get('compare') ?? (ms.includes('goal') && $('method').value === 'istar' ? 'goal' : '')) : wasCmp;
   if (ms.includes(cmp) || cmp === '') $('compare').value = cmp;
 }
 
@@ -335,10 +353,20 @@ async function main() {
     $('status').append(' ', again);
   }
   for (const e of rt.errors) say(`${e.message} — the other methods keep working`, 'error', e.what);
+  state.ensureModel = (m) => ensureModel(rt, m);
   $('vocab').textContent = `words the models know: ${rt.wasm.vocabulary().join(' ')} (objects: "the <colour> <shape>", "the container", "the lid"). ` +
     'Typed the usual ways too: place/move → put, in/inside/to → into, box/bin → container, block → a cube or brick, ' +
     'mug → cup, shut → close, "put X on Y" → stack, "pour X into Y", "it"/"both" → them; an unknown word is named with the nearest known one.';
   setMethods(rt);
+  // The first views' weights, before the first episode (a method that fails leaves the menus
+  // and the next one offered takes its place).
+  for (;;) {
+    const need = [$('method').value, $('compare').value].filter((m) => m && !modelReady(rt, m));
+    if (!need.length) break;
+    const done = await Promise.allSettled(need.map((m) => ensureModel(rt, m)));
+    done.forEach((d, i) => { if (d.status === 'rejected') say(`${messageOf(d.reason)} — the other methods keep working`, 'error', `weights:${need[i]}`); });
+    setMethods(rt);
+  }
   state.variants = JSON.parse(JSON.stringify(rt.wasm.variants()));
   reset(params.get('prompt') ? 'prompt' : 'scene');
   try {

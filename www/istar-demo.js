@@ -1,7 +1,7 @@
 // <istar-demo task="place" lid="closed" method="istar" seed="500000" autoplay></istar-demo>
 // One <script type="module" src=".../istar-demo.js"> per page; any number of widgets share
-// one wasm runtime and one copy of the weights.
-import { loadRuntime, METHOD_LABELS, messageOf, seedOf } from './runtime.js';
+// one wasm runtime and one copy of each method's weights, fetched when a widget first needs it.
+import { loadRuntime, ensureModel, modelReady, METHOD_LABELS, messageOf, seedOf } from './runtime.js';
 import { Player } from './player.js';
 import { Timeline } from './panels.js';
 
@@ -95,6 +95,12 @@ class IstarDemo extends HTMLElement {
     this.root.querySelector('.play').onclick = () => this.player.play();
     this.root.querySelector('.pause').onclick = () => this.player.pause();
     this.root.querySelector('.reset').onclick = () => this.reset();
+    try {
+      await ensureModel(this.rt, this.options().method);
+    } catch (e) {
+      this.error(messageOf(e));
+      return;
+    }
     if (!this.reset()) return;
     this.dataset.ready = '1';
     let last = performance.now();
@@ -117,8 +123,15 @@ class IstarDemo extends HTMLElement {
     delete this.dataset.success;
     this.summary = null;
     const o = this.options();
+    const gen = (this.loads = (this.loads ?? 0) + 1); // a later reset supersedes a pending one
     if (o.seed === null) {
       this.error(`seed="${this.getAttribute('seed')}": a seed is a whole number of 0 or more`);
+      return false;
+    }
+    if (!modelReady(this.rt, o.method)) {
+      // Another method's weights, asked for by an attribute: the episode starts when they are in.
+      this.root.querySelector('.result').textContent = ` · loading the weights of ${METHOD_LABELS[o.method] ?? o.method}…`;
+      ensureModel(this.rt, o.method).then(() => { if (gen === this.loads) this.reset(); }, (e) => { if (gen === this.loads) this.error(messageOf(e)); });
       return false;
     }
     try {

@@ -1,6 +1,7 @@
 // The one wasm runtime a page shares between its views and widgets: loads the wasm module,
-// picks the backend (WebGPU, or the CPU with the reason) and fetches the shipped weights.
-// Every failure becomes a message; what did load keeps working.
+// picks the backend (WebGPU, or the CPU with the reason), and fetches a method's shipped
+// weights when a view first needs them (ensureModel), once per page. Every failure becomes a
+// message; what did load keeps working.
 const here = new URL('.', import.meta.url);
 
 /** The shipped models, by method name (copied next to the page by scripts/build-web.sh). */
@@ -90,9 +91,10 @@ export function remeasureBackend() {
  * WebGPU adapter means the CPU; otherwise one warm query is timed on WebGPU and on the CPU and
  * the faster is used, a choice this browser remembers), "webgpu" (WebGPU whatever it costs,
  * falling back to the CPU only where it cannot start) or "cpu".
- * Resolves to { wasm, backend, models, errors } where errors lists what failed, e.g. a
- * weight file that is missing or corrupted; `backend.measured` holds the two timings when
- * they decided.
+ * Resolves to { wasm, backend, models, errors, ... }: `models` holds the methods loaded so far
+ * (ensureModel loads one; the measurement loads the first that is there), `errors` what failed,
+ * e.g. a weight file that is missing or corrupted; `backend.measured` holds the two timings
+ * when they decided.
  */
 export function loadRuntime({ prefer = 'auto', weights = WEIGHTS } = {}) {
   if (started) return started;
@@ -128,21 +130,22 @@ export function loadRuntime({ prefer = 'auto', weights = WEIGHTS } = {}) {
       // "webgpu" on a CPU-only build says so itself ("this build is the CPU-only one").
       backend = await wasm.init(prefer);
     }
-    const errors = [];
-    const models = {};
+    const rt = { wasm, backend, models: {}, errors: [], wasmMs, build, weights, failed: new Set(), loading: {} };
+    // Which weight files are there is asked without their bytes: a missing file is reported
+    // now and its method not offered; the bytes come when a view first needs the method.
     await Promise.all(Object.entries(weights).map(async ([name, path]) => {
-      try {
-        const res = await fetch(new URL(path, here));
-        if (!res.ok) throw new Error(`weights '${name}' did not load: ${path} answered ${res.status} ${res.statusText}`);
-        const bytes = new Uint8Array(await res.arrayBuffer());
-        models[name] = wasm.loadWeights(name, bytes);
-      } catch (e) {
-        errors.push({ what: `weights:${name}`, message: e.message || String(e) });
-      }
+      let res = null;
+      try { res = await fetch(new URL(path, here), { method: 'HEAD' }); } catch (e) { res = { ok: false, status: 0, statusText: messageOf(e) }; }
+      if (!res.ok) fail(rt, name, `weights '${name}' did not load: ${path} answered ${res.status} ${res.statusText}`.trim());
     }));
+    const errors = rt.errors;
     if (measure) {
-      // One warm query on each backend, of the first model that loaded; the faster is used.
-      const method = ['istar', 'goal', 'subs'].find((m) => models[m]);
+      // One warm query on each backend, of the first model that loads; the faster is used.
+      let method = null;
+      for (const m of ['istar', 'goal', 'subs']) {
+        if (!(m in weights) || rt.failed.has(m)) continue;
+        try { await ensureModel(rt, m); method = m; break; } catch { /* reported; the next one */ }
+      }
       if (method) {
         try {
           const cpu = await timeQuery(wasm, method, 'cpu');
@@ -157,15 +160,55 @@ export function loadRuntime({ prefer = 'auto', weights = WEIGHTS } = {}) {
         }
       }
     }
-    return { wasm, backend, models, errors, wasmMs, build };
+    rt.backend = backend;
+    return rt;
   })();
   return started;
 }
 
-/** Methods the page offers: the loaded models, then the scripted expert. */
+/** Records that a method's weights cannot be used, with the message the page shows. */
+function fail(rt, name, message) {
+  rt.failed.add(name);
+  if (!rt.errors.some((e) => e.what === `weights:${name}`)) rt.errors.push({ what: `weights:${name}`, message });
+  return new Error(message);
+}
+
+/**
+ * Resolves once method `name`'s weights are loaded into the runtime (fetched the first time a
+ * view needs them, once per page however many views ask at once); rejects with the message
+ * where the file is missing or is not a weight file. The scripted expert and names without a
+ * shipped file need nothing (the episode itself refuses an unknown method).
+ */
+export function ensureModel(rt, name) {
+  if (rt.models[name] || !(name in rt.weights)) return Promise.resolve(rt.models[name] ?? null);
+  if (rt.failed.has(name)) return Promise.reject(new Error(rt.errors.find((e) => e.what === `weights:${name}`)?.message ?? `weights '${name}' did not load`));
+  if (!rt.loading[name]) {
+    const path = rt.weights[name];
+    rt.loading[name] = (async () => {
+      let bytes;
+      try {
+        const res = await fetch(new URL(path, here));
+        if (!res.ok) throw new Error(`${path} answered ${res.status} ${res.statusText}`.trim());
+        bytes = new Uint8Array(await res.arrayBuffer());
+        rt.models[name] = rt.wasm.loadWeights(name, bytes);
+        return rt.models[name];
+      } catch (e) {
+        throw fail(rt, name, `weights '${name}' did not load: ${messageOf(e)}`);
+      } finally {
+        delete rt.loading[name];
+      }
+    })();
+  }
+  return rt.loading[name];
+}
+
+/** Whether a view of this method can start now (its weights loaded, or none needed). */
+export function modelReady(rt, name) { return !!rt.models[name] || !(name in rt.weights); }
+
+/** Methods the page offers: those whose weight file is there and did not fail to load, then the scripted expert. */
 export function methodsOf(rt) {
   const order = ['istar', 'goal', 'subs'];
-  return [...order.filter((m) => rt.models[m]), 'expert'];
+  return [...order.filter((m) => m in rt.weights && !rt.failed.has(m)), 'expert'];
 }
 
 export const METHOD_LABELS = {

@@ -333,3 +333,49 @@ fn trace_shows_the_policy_beside_the_expert_at_every_query() {
         assert!(err.starts_with("error: ") && !err.contains("panicked"), "{args:?}: {err}");
     }
 }
+
+/// A report's rows can join runs evaluated before, on this machine or another, without playing
+/// their episodes again: the same report as one command that played them all, and refusals of
+/// a record played with other settings or given twice.
+#[test]
+fn eval_joins_recorded_runs_into_the_same_report() {
+    let dir = std::env::temp_dir().join(format!("istar-recorded-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let weights = concat!(env!("CARGO_MANIFEST_DIR"), "/../weights/goal-small.istar");
+    let common = ["--variant", "open-lid", "--episodes", "2", "--threads", "1", "--command", "test"];
+    let path = |name: &str| dir.join(name).to_str().unwrap().to_string();
+    let eval = |extra: &[&str], report: &str| {
+        let mut args = vec!["eval"];
+        args.extend(extra);
+        args.extend(common);
+        let report = path(report);
+        args.extend(["--report", &report, "--json"]);
+        let out = istar(&args);
+        assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).expect("one JSON document")
+    };
+    let copy = path("goal-copy.istar");
+    std::fs::copy(weights, &copy).unwrap();
+    // Two files of one method: its two "seeds" (the same model twice, so both rows agree).
+    let both = eval(&["--weights", &format!("goal={weights}"), &format!("goal={copy}")], "both");
+    eval(&["--weights", &format!("goal={weights}")], "first");
+    let joined = eval(&["--recorded", &path("first.json"), "--weights", &format!("goal={copy}")], "joined");
+    assert_eq!(joined["reports"], both["reports"], "recorded and played runs make the same report");
+    assert_eq!(joined["episodes"], both["episodes"]);
+    assert_eq!(joined["weights"], both["weights"]);
+    assert_eq!(std::fs::read_to_string(path("joined.md")).unwrap(), std::fs::read_to_string(path("both.md")).unwrap());
+    let first = path("first.json");
+    for (args, want) in [
+        (vec!["eval", "--recorded", &first, "--variant", "open-lid", "--episodes", "3"], "episodes differs"),
+        (vec!["eval", "--recorded", &first, "--variant", "stack", "--episodes", "2"], "variants differs"),
+        (vec!["eval", "--recorded", &first, &first, "--variant", "open-lid", "--episodes", "2"], "twice"),
+        (vec!["eval", "--recorded", weights, "--variant", "open-lid", "--episodes", "2"], "not an `istar eval --report` JSON"),
+        (vec!["eval", "--recorded", "/nonexistent.json"], "cannot read it"),
+    ] {
+        let out = istar(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.starts_with("error: ") && err.contains(want) && !err.contains("panicked"), "{args:?}: {err}");
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}

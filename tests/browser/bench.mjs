@@ -9,6 +9,7 @@
 import fs from 'node:fs';
 import path from 'node:path';
 import zlib from 'node:zlib';
+import { spawn } from 'node:child_process';
 import { ROOT, serve, launch, open, waitReady } from './harness.mjs';
 
 const arg = (name, dflt) => {
@@ -28,12 +29,30 @@ const median = (xs) => { const s = [...xs].sort((a, b) => a - b); return s.lengt
 const mean = (xs) => (xs.length ? xs.reduce((a, b) => a + b, 0) / xs.length : null);
 
 const server = await serve({ extra: WEIGHTS ? path.dirname(path.resolve(WEIGHTS)) : undefined });
+
+/**
+ * The server a visitor's page comes from (istar-serve, which `scripts/demo.sh` runs; it answers
+ * the gzip and brotli copies that scripts/build-web.sh writes) on a free port, where its release
+ * binary is built (ISTAR_SERVE_BIN, else $CARGO_TARGET_DIR/release/istar-serve); else null.
+ */
+async function visitorServer() {
+  const bin = process.env.ISTAR_SERVE_BIN ?? path.join(process.env.CARGO_TARGET_DIR ?? path.join(ROOT, 'target'), 'release/istar-serve');
+  if (!fs.existsSync(bin)) return null;
+  const child = spawn(bin, ['--addr', '127.0.0.1:0', '--root', path.join(ROOT, 'www')], { stdio: ['ignore', 'pipe', 'inherit'] });
+  const url = await new Promise((resolve, reject) => {
+    let out = '';
+    child.stdout.on('data', (d) => { out += d; const m = /at (http:\/\/127\.0\.0\.1:\d+)\//.exec(out); if (m) resolve(m[1]); });
+    child.on('exit', (code) => reject(new Error(`${bin} exited (${code}) before it served`)));
+  });
+  return { url, bin, close: () => child.kill() };
+}
 const b = await launch({ webgpu: true });
 const report = { browser: 'headless Chromium, WebGPU adapter: SwiftShader (software)', method: METHOD, backends: {}, page: {}, wasm: {}, first_load: {} };
 try {
   // The first load as a visitor gets it: the page's defaults (iSTAR beside goal only, the
   // backend by the page's own choice), every response until the first episode can start.
   {
+    const visitor = await visitorServer();
     const fresh = await b.ctx.newPage();
     const files = [];
     fresh.on('requestfinished', async (req) => {
@@ -42,16 +61,18 @@ try {
       files.push({ path: url.pathname, wire_bytes: sizes ? sizes.responseBodySize + sizes.responseHeadersSize : null, body_bytes: sizes?.responseBodySize ?? null });
     });
     const t0 = Date.now();
-    await fresh.goto(`${server.url}/index.html`);
+    await fresh.goto(`${(visitor ?? server).url}/index.html`);
     await waitReady(fresh);
     const readyMs = Date.now() - t0;
-    const rtInfo = await fresh.evaluate(() => ({ backend: window.istar.rt.backend, build: window.istar.rt.build }));
+    const rtInfo = await fresh.evaluate(() => ({ backend: window.istar.rt.backend, build: window.istar.rt.build, models: Object.keys(window.istar.rt.models) }));
     await fresh.close();
+    visitor?.close();
     files.sort((x, y) => (y.wire_bytes ?? 0) - (x.wire_bytes ?? 0));
     report.first_load = {
       url: '/index.html (the page\'s defaults)', ready_ms: readyMs, build: rtInfo.build, backend: rtInfo.backend.backend, reason: rtInfo.backend.reason,
-      requests: files.length, wire_bytes: files.reduce((n, f) => n + (f.wire_bytes ?? 0), 0), files,
-      note: 'bytes as this bench\'s server sends them (no compression); the served release build has brotli copies (docs/results/web.md)',
+      requests: files.length, wire_bytes: files.reduce((n, f) => n + (f.wire_bytes ?? 0), 0), models_loaded: rtInfo.models, files,
+      server: visitor ? `istar-serve (${path.relative(ROOT, visitor.bin) || visitor.bin}): the page as scripts/demo.sh serves it, gzip/brotli copies where build-web.sh wrote them`
+        : 'this bench\'s own server (no compression): istar-serve\'s release binary is not built',
     };
   }
   // The latencies on both backends: WebGPU asked for (the page's own choice passes over
@@ -71,7 +92,12 @@ try {
     report.weights = { file: WEIGHTS, method: info.method, parameters: info.parameters };
     rt.models.push(METHOD);
   }
-  if (!rt.models.includes(METHOD)) throw new Error(`no '${METHOD}' weights in www/weights (loaded: ${rt.models.join(', ') || 'none'})`);
+  if (!rt.models.includes(METHOD)) {
+    // The page loads a method's weights when a view first needs it; this one is timed.
+    const loaded = await page.evaluate((m) => window.istar.ensureModel(m).then(() => null, (e) => e.message), METHOD);
+    if (loaded !== null) throw new Error(`no '${METHOD}' weights in www/weights: ${loaded}`);
+    rt.models.push(METHOD);
+  }
   for (const backend of rt.backend.backend === 'webgpu' ? ['webgpu', 'cpu'] : ['cpu']) {
     const r = await page.evaluate(async ({ backend, n, method }) => {
       const w = window.istar.rt.wasm;
@@ -106,7 +132,7 @@ try {
   // Drawing: the page plays two views at 1x (iSTAR and the goal baseline where shipped;
   // otherwise the expert twice: the drawing cost is the same).
   const shipped = fs.existsSync(path.join(ROOT, `www/weights/${METHOD}-small.istar`));
-  const cmp = shipped && rt.models.includes('goal') ? 'goal' : 'expert';
+  const cmp = shipped && fs.existsSync(path.join(ROOT, 'www/weights/goal-small.istar')) ? 'goal' : 'expert';
   await page.goto(`${server.url}/index.html?method=${shipped ? METHOD : 'expert'}&compare=${cmp}&task=place&lid=closed&seed=0&autoplay`);
   await waitReady(page);
   await page.waitForTimeout(2000);
@@ -148,6 +174,7 @@ else {
   console.log(`page: ${f(report.page.frames_per_second)} frames/s with ${report.page.views} view(s) playing at 1x; wasm init ${f(report.page.wasm_init_ms, 0)} ms`);
   const fl = report.first_load;
   console.log(`first load: ${(fl.wire_bytes / 1e6).toFixed(2)} MB in ${fl.requests} requests before the first episode can start (${fl.ready_ms} ms; build ${fl.build}, backend ${fl.backend}: ${fl.reason})`);
+  console.log(`  served by ${fl.server}; weights loaded: ${fl.models_loaded.join(', ') || 'none'}`);
   for (const x of fl.files.slice(0, 8)) console.log(`  ${(x.wire_bytes / 1e6).toFixed(3).padStart(7)} MB  ${x.path}`);
   if (report.wasm.bytes) console.log(`wasm: ${(report.wasm.bytes / 1e6).toFixed(2)} MB raw, ${(report.wasm.gzip9_bytes / 1e6).toFixed(2)} MB gzip -9, ${(report.wasm.brotli_bytes / 1e6).toFixed(2)} MB brotli (${report.wasm.path})`);
   if (report.wasm_cpu_only) console.log(`wasm (CPU only): ${(report.wasm_cpu_only.bytes / 1e6).toFixed(2)} MB raw, ${(report.wasm_cpu_only.gzip9_bytes / 1e6).toFixed(2)} MB gzip -9`);

@@ -421,8 +421,14 @@ pub struct EvalArgs {
     /// Weight files to evaluate; files of the same method are its training seeds. `NAME=FILE`
     /// puts a file in a row of its own name (files of one name are that row's seeds), e.g. the
     /// rows of a training ablation of one method.
-    #[arg(long, num_args = 1.., required = true)]
+    #[arg(long, num_args = 1.., required_unless_present = "recorded")]
     weights: Vec<String>,
+    /// Evaluations recorded before (the JSON that `--report` writes), joined to this report as
+    /// they are, without playing their episodes again: a row's seeds may come from runs that no
+    /// longer exist on this machine, and test seeds are played once per model. Their settings
+    /// (variants, episodes, seeds, horizon, execution, prompt) must be this command's.
+    #[arg(long, num_args = 1..)]
+    recorded: Vec<PathBuf>,
     /// Episodes per variant and weight file.
     #[arg(long, default_value_t = 50)]
     episodes: usize,
@@ -461,6 +467,85 @@ pub struct EvalArgs {
     notes: Option<PathBuf>,
     #[arg(long)]
     json: bool,
+}
+
+/// A report row: its label, method, weight files and their episodes per variant.
+type Row = (String, Method, Vec<String>, Vec<Vec<EpisodeResult>>);
+
+/// Adds one weight file's episodes to its row (a new row for a new label). A file twice in one
+/// row would count one model as two training seeds.
+fn add_run(rows: &mut Vec<Row>, name: String, method: Method, file: String, results: Vec<EpisodeResult>) -> Result<(), String> {
+    match rows.iter_mut().find(|r| r.0 == name) {
+        Some(r) if r.1 != method => {
+            Err(format!("row '{name}' mixes methods ({} and {}): give the files other names", r.1.name(), method.name()))
+        }
+        Some(r) if r.2.contains(&file) => Err(format!("row '{name}' has {file} twice: one model would count as two training seeds")),
+        Some(r) => {
+            r.2.push(file);
+            r.3.push(results);
+            Ok(())
+        }
+        None => {
+            rows.push((name, method, vec![file], vec![results]));
+            Ok(())
+        }
+    }
+}
+
+/// One run of a recorded evaluation: its row's label, method, weight file and episodes.
+type RecordedRun = (String, Method, String, Vec<EpisodeResult>);
+
+/// The runs of an evaluation recorded by `--report`, refused unless it was played with this
+/// evaluation's settings.
+fn read_recorded(path: &Path, cfg: &EvalConfig) -> Result<Vec<RecordedRun>, String> {
+    #[derive(serde::Deserialize)]
+    struct Doc {
+        config: EvalConfig,
+        weights: Vec<Files>,
+        episodes: Vec<Runs>,
+    }
+    #[derive(serde::Deserialize)]
+    struct Files {
+        label: String,
+        files: Vec<String>,
+    }
+    #[derive(serde::Deserialize)]
+    struct Runs {
+        label: String,
+        method: String,
+        runs: Vec<Vec<EpisodeResult>>,
+    }
+    let at = |e: String| format!("recorded evaluation {}: {e}", path.display());
+    let bytes = std::fs::read(path).map_err(|e| at(format!("cannot read it: {e}")))?;
+    let doc: Doc = serde_json::from_slice(&bytes).map_err(|e| at(format!("not an `istar eval --report` JSON: {e}")))?;
+    let c = &doc.config;
+    let same = [
+        ("variants", c.variants == cfg.variants),
+        ("episodes", c.episodes == cfg.episodes),
+        ("first seed", c.seed_base == cfg.seed_base),
+        ("horizon", c.extra_chunks == cfg.extra_chunks),
+        ("execute", c.execute == cfg.execute),
+        ("oracle subprompt", c.oracle_subprompt == cfg.oracle_subprompt),
+        ("prompt", c.prompt == cfg.prompt),
+    ];
+    if let Some((what, _)) = same.iter().find(|(_, ok)| !ok) {
+        return Err(at(format!("it was played with other settings ({what} differs) than this evaluation's")));
+    }
+    let mut out = Vec::new();
+    for r in doc.episodes {
+        let method = parse_method(&r.method).map_err(at)?;
+        let files = doc.weights.iter().find(|w| w.label == r.label).map(|w| w.files.clone()).unwrap_or_default();
+        if files.len() != r.runs.len() {
+            return Err(at(format!("row '{}' has {} runs but {} weight files", r.label, r.runs.len(), files.len())));
+        }
+        for (file, results) in files.into_iter().zip(r.runs) {
+            if results.len() != cfg.variants.len() * cfg.episodes {
+                return Err(at(format!("{file} has {} episodes, not {}", results.len(), cfg.variants.len() * cfg.episodes)));
+            }
+            out.push((r.label.clone(), method, file, results));
+        }
+    }
+    Ok(out)
 }
 
 /// `NAME=FILE` as a row name and a file; a plain path (even one with `=` in a folder's name)
@@ -573,9 +658,12 @@ pub fn evaluate(a: EvalArgs) -> Result<(), String> {
         }
     }
     // Rows: one per label (the method's name where none is given), its files as seeds.
-    // A report row: its label, method, weight files and their episodes per variant.
-    type Row = (String, Method, Vec<String>, Vec<Vec<EpisodeResult>>);
     let mut rows: Vec<Row> = Vec::new();
+    for p in &a.recorded {
+        for (name, method, file, results) in read_recorded(p, &cfg)? {
+            add_run(&mut rows, name, method, file, results)?;
+        }
+    }
     let t0 = Instant::now();
     for (path, bytes, method, label) in &files {
         let name = label.clone().unwrap_or_else(|| method.name().to_string());
@@ -588,13 +676,7 @@ pub fn evaluate(a: EvalArgs) -> Result<(), String> {
         let pb = bar(n as u64, a.json, &name);
         let results = eval::evaluate(bytes, &cfg, &|_, _| pb.inc(1)).map_err(|e| format!("{}: {e}", path.display()))?;
         pb.finish_and_clear();
-        match rows.iter_mut().find(|r| r.0 == name) {
-            Some(e) => {
-                e.2.push(path.display().to_string());
-                e.3.push(results);
-            }
-            None => rows.push((name, *method, vec![path.display().to_string()], vec![results])),
-        }
+        add_run(&mut rows, name, *method, path.display().to_string(), results)?;
     }
     let seconds = t0.elapsed().as_secs_f64();
     let reports: Vec<_> = rows
