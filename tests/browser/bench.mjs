@@ -71,7 +71,7 @@ try {
     report.first_load = {
       url: '/index.html (the page\'s defaults)', ready_ms: readyMs, build: rtInfo.build, backend: rtInfo.backend.backend, reason: rtInfo.backend.reason,
       requests: files.length, wire_bytes: files.reduce((n, f) => n + (f.wire_bytes ?? 0), 0), models_loaded: rtInfo.models, files,
-      server: visitor ? `istar-serve (${path.relative(ROOT, visitor.bin) || visitor.bin}): the page as scripts/demo.sh serves it, gzip/brotli copies where build-web.sh wrote them`
+      server: visitor ? `istar-serve (${path.relative(ROOT, visitor.bin).startsWith('..') ? visitor.bin : path.relative(ROOT, visitor.bin)}): the page as scripts/demo.sh serves it, gzip/brotli copies where build-web.sh wrote them`
         : 'this bench\'s own server (no compression): istar-serve\'s release binary is not built',
     };
   }
