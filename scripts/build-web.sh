@@ -68,13 +68,16 @@ fi
 for f in "$ROOT"/www/node_modules/three/build/three.module.js "$ROOT"/www/node_modules/three/build/three.core.js; do
   [ -f "$f" ] && gzip -9 -k -f "$f"
 done
-# The committed report of the shipped weights, for the page's measured figures per task: its
-# success per row and variant only (the whole report, every episode of it, is 0.6 MB).
+# The page's measured figures per task: the test episodes of the shipped weights, which are the
+# seed-0 runs (docs/results/realworld-runs/<method>-s0.json; the report pools every seed), their
+# success per variant only (the records, every episode of them, are 0.2 MB each).
 mkdir -p "$ROOT/www/results"
 node -e '
 const fs = require("fs");
-const r = JSON.parse(fs.readFileSync(process.argv[1], "utf8"));
-const slim = { command: r.command, seed_range: r.seed_range, reports: r.reports.map((x) => ({ label: x.label, method: x.method, success: x.success })) };
-fs.writeFileSync(process.argv[2], JSON.stringify(slim));
-' "$ROOT/docs/results/realworld.json" "$ROOT/www/results/realworld.json"
+const [out, ...records] = process.argv.slice(1);
+const docs = records.filter((f) => fs.existsSync(f)).map((f) => JSON.parse(fs.readFileSync(f, "utf8")));
+const slim = { command: "bash scripts/realworld.sh report", seed_range: docs[0]?.seed_range, runs: "the shipped weights (seed 0 of each method)",
+  reports: docs.flatMap((r) => r.reports.map((x) => ({ label: x.label, method: x.method, success: x.success }))) };
+fs.writeFileSync(out, JSON.stringify(slim));
+' "$ROOT/www/results/realworld.json" "$ROOT"/docs/results/realworld-runs/{istar,goal,subs}-s0.json
 ls -l "$OUT/istar_web_bg.wasm" >&2

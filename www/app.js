@@ -97,7 +97,7 @@ function showExpected() {
   const rows = methodsOf(state.rt).filter((m) => m !== 'expert').map((m) => [m, v && reported(m, v)]).filter(([, r]) => r);
   const seeds = state.report?.seed_range ? ` ${state.report.seed_range} seeds` : '';
   $('expected').textContent = rows.length
-    ? `measured on ${v} (${rows[0][1].n}${seeds} each, docs/results/realworld.md): ${rows.map(([m, r]) => `${METHOD_LABELS[m]} ${pct(r.rate)}`).join(', ')}`
+    ? `the shipped models measured on ${v} (${rows[0][1].n}${seeds} each, docs/results/realworld.md): ${rows.map(([m, r]) => `${METHOD_LABELS[m]} ${pct(r.rate)}`).join(', ')}`
     : '';
 }
 
