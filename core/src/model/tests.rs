@@ -690,3 +690,26 @@ fn one_batch_has_the_loss_of_its_equal_slices_averaged() {
         assert!((whole - halves).abs() < 1e-5 * whole.abs().max(1.0), "{method:?}: {whole} vs {halves}");
     }
 }
+
+#[test]
+fn int8_rounding_keeps_every_parameter_within_half_a_step() {
+    use crate::model::weights::{fake_quantize_int8, quantize_int8};
+    let mut v = vec![0.5, -1.27, 0.0, 0.003, 1.0];
+    quantize_int8(&mut v);
+    let s = 1.27 / 127.0;
+    for (q, x) in v.iter().zip([0.5f32, -1.27, 0.0, 0.003, 1.0]) {
+        assert!((q - x).abs() <= s / 2.0 + 1e-7, "{x} became {q}");
+        assert!(((q / s).round() - q / s).abs() < 1e-3, "{q} is a multiple of the scale");
+    }
+    assert_eq!(v[1], -1.27, "the largest magnitude is kept");
+    let mut zeros = vec![0.0; 4];
+    quantize_int8(&mut zeros);
+    assert_eq!(zeros, vec![0.0; 4]);
+    // A whole model: the same shapes, every tensor on its own 255 levels.
+    let cfg = IstarConfig::tiny(Method::Istar);
+    let model = IstarModel::init(&cfg, &device()).unwrap();
+    let q = fake_quantize_int8(&model);
+    let (a, b) = (weights::to_bytes(&model).unwrap(), weights::to_bytes(&q).unwrap());
+    assert_eq!(a.len(), b.len(), "the same parameters");
+    assert_ne!(a, b, "the parameters were rounded");
+}

@@ -111,6 +111,41 @@ pub fn to_bytes_half(model: &IstarModel) -> Result<Vec<u8>, WeightsError> {
     to_bytes(&model.clone().map(&mut ToHalf))
 }
 
+/// Rounds every float parameter to 8-bit integers with one scale per tensor (its largest
+/// magnitude over 127) and back: what an int8 weight file with per-tensor scales would load
+/// as. For measuring what such a file costs in success before one is written
+/// (`istar eval --quantize int8`); the model stays in f32.
+struct FakeInt8;
+
+impl ModuleMapper for FakeInt8 {
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        param.map(|t| {
+            let (shape, device) = (t.shape(), t.device());
+            let mut v = super::tensors::to_vec(t);
+            quantize_int8(&mut v);
+            Tensor::from_data(burn::tensor::TensorData::new(v, shape), &device)
+        })
+    }
+}
+
+/// Rounds `v` in place to the 255 levels `k · s`, `k` in -127..=127, with `s` its largest
+/// magnitude over 127 (all zeros stay zeros); the error of each element is at most `s / 2`.
+pub fn quantize_int8(v: &mut [f32]) {
+    let max = v.iter().fold(0.0f32, |m, x| m.max(x.abs()));
+    if max == 0.0 || !max.is_finite() {
+        return;
+    }
+    let s = max / 127.0;
+    for x in v.iter_mut() {
+        *x = (*x / s).round().clamp(-127.0, 127.0) * s;
+    }
+}
+
+/// The model with every float parameter through [`quantize_int8`] (per tensor).
+pub fn fake_quantize_int8(model: &IstarModel) -> IstarModel {
+    model.clone().map(&mut FakeInt8)
+}
+
 /// The configuration stored in a weight file, after checking the container.
 pub fn read_config(bytes: &[u8]) -> Result<IstarConfig, WeightsError> {
     parse(bytes).map(|(cfg, _)| cfg)

@@ -456,6 +456,11 @@ pub struct EvalArgs {
     /// from each scene; a literal prompt ("put the red cube into the container") suits one seed.
     #[arg(long)]
     prompt: Option<String>,
+    /// Play every model with its parameters rounded to 8-bit integers with one scale per
+    /// tensor and back (`int8`), to measure what such weights would cost in success before
+    /// any are shipped; the report's weights entries say so.
+    #[arg(long, value_parser = ["int8"])]
+    quantize: Option<String>,
     /// Write the report as `<report>.md` and `<report>.json`.
     #[arg(long)]
     report: Option<PathBuf>,
@@ -497,10 +502,12 @@ type RecordedRun = (String, Method, String, Vec<EpisodeResult>);
 
 /// The runs of an evaluation recorded by `--report`, refused unless it was played with this
 /// evaluation's settings.
-fn read_recorded(path: &Path, cfg: &EvalConfig) -> Result<Vec<RecordedRun>, String> {
+fn read_recorded(path: &Path, cfg: &EvalConfig, quantize: Option<&str>) -> Result<Vec<RecordedRun>, String> {
     #[derive(serde::Deserialize)]
     struct Doc {
         config: EvalConfig,
+        #[serde(default)]
+        quantize: Option<String>,
         weights: Vec<Files>,
         episodes: Vec<Runs>,
     }
@@ -527,6 +534,7 @@ fn read_recorded(path: &Path, cfg: &EvalConfig) -> Result<Vec<RecordedRun>, Stri
         ("execute", c.execute == cfg.execute),
         ("oracle subprompt", c.oracle_subprompt == cfg.oracle_subprompt),
         ("prompt", c.prompt == cfg.prompt),
+        ("quantize", doc.quantize.as_deref() == quantize),
     ];
     if let Some((what, _)) = same.iter().find(|(_, ok)| !ok) {
         return Err(at(format!("it was played with other settings ({what} differs) than this evaluation's")));
@@ -644,8 +652,13 @@ pub fn evaluate(a: EvalArgs) -> Result<(), String> {
     let mut files: Vec<(PathBuf, Vec<u8>, Method, Option<String>)> = Vec::new();
     for w in &a.weights {
         let (label, p) = split_label(w);
-        let bytes = std::fs::read(&p).map_err(|e| format!("cannot read weights {}: {e}", p.display()))?;
+        let mut bytes = std::fs::read(&p).map_err(|e| format!("cannot read weights {}: {e}", p.display()))?;
         let c = weights::read_config(&bytes).map_err(|e| format!("{}: {e}", p.display()))?;
+        if a.quantize.is_some() {
+            let device = burn::tensor::Device::flex();
+            let model = weights::from_bytes(&bytes, &device, None).map_err(|e| format!("{}: {e}", p.display()))?;
+            bytes = weights::to_bytes(&weights::fake_quantize_int8(&model)).map_err(|e| format!("{}: {e}", p.display()))?;
+        }
         files.push((p, bytes, c.method, label));
     }
     let notes = match &a.notes {
@@ -660,7 +673,7 @@ pub fn evaluate(a: EvalArgs) -> Result<(), String> {
     // Rows: one per label (the method's name where none is given), its files as seeds.
     let mut rows: Vec<Row> = Vec::new();
     for p in &a.recorded {
-        for (name, method, file, results) in read_recorded(p, &cfg)? {
+        for (name, method, file, results) in read_recorded(p, &cfg, a.quantize.as_deref())? {
             add_run(&mut rows, name, method, file, results)?;
         }
     }
@@ -691,6 +704,7 @@ pub fn evaluate(a: EvalArgs) -> Result<(), String> {
     let doc = json!({
         "command": "eval", "invocation": command, "config": cfg, "seed_range": eval::seed_range(cfg.seed_base), "seconds": seconds,
         "weights": rows.iter().map(|(l, m, f, _)| json!({ "label": l, "method": m.name(), "files": f })).collect::<Vec<_>>(),
+        "quantize": a.quantize,
         "reports": reports,
         "episodes": rows.iter().map(|(l, m, _, r)| json!({ "label": l, "method": m.name(), "runs": r })).collect::<Vec<_>>(),
     });
