@@ -369,6 +369,8 @@ fn eval_joins_recorded_runs_into_the_same_report() {
         (vec!["eval", "--recorded", &first, "--variant", "open-lid", "--episodes", "3"], "episodes differs"),
         (vec!["eval", "--recorded", &first, "--variant", "stack", "--episodes", "2"], "variants differs"),
         (vec!["eval", "--recorded", &first, &first, "--variant", "open-lid", "--episodes", "2"], "twice"),
+        (vec!["eval", "--recorded", &first, "--variant", "open-lid", "--episodes", "2", "--quantize", "int8"], "quantize differs"),
+        (vec!["eval", "--weights", weights, "--variant", "open-lid", "--episodes", "2", "--quantize", "int4"], "int4"),
         (vec!["eval", "--recorded", weights, "--variant", "open-lid", "--episodes", "2"], "not an `istar eval --report` JSON"),
         (vec!["eval", "--recorded", "/nonexistent.json"], "cannot read it"),
     ] {
