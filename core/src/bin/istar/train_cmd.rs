@@ -426,7 +426,8 @@ pub struct EvalArgs {
     /// Evaluations recorded before (the JSON that `--report` writes), joined to this report as
     /// they are, without playing their episodes again: a row's seeds may come from runs that no
     /// longer exist on this machine, and test seeds are played once per model. Their settings
-    /// (variants, episodes, seeds, horizon, execution, prompt) must be this command's.
+    /// (variants, episodes, seeds, horizon, execution, prompt, quantisation) must be this
+    /// command's.
     #[arg(long, num_args = 1..)]
     recorded: Vec<PathBuf>,
     /// Episodes per variant and weight file.
@@ -458,7 +459,7 @@ pub struct EvalArgs {
     prompt: Option<String>,
     /// Play every model with its parameters rounded to 8-bit integers with one scale per
     /// tensor and back (`int8`), to measure what such weights would cost in success before
-    /// any are shipped; the report's weights entries say so.
+    /// any are shipped; the report's JSON records it (`quantize`).
     #[arg(long, value_parser = ["int8"])]
     quantize: Option<String>,
     /// Write the report as `<report>.md` and `<report>.json`.
