@@ -267,8 +267,7 @@ function reset(why = 'prompt') {
   if (missing.length) {
     say(`loading the weights of ${missing.map((m) => METHOD_LABELS[m] ?? m).join(' and ')}…`, 'info', 'loading');
     Promise.allSettled(missing.map((m) => ensureModel(state.rt, m))).then((done) => {
-      done.forEach((d, i) => { if (d.status === 'rejected') say(`${messageOf(d.reason)} — the other methods keep working`, 'error', `weights:${missing[i]}`); });
-      if (done.some((d) => d.status === 'rejected')) setMethods(state.rt);
+      if (sayFailedLoads(done, missing)) setMethods(state.rt);
       if (gen === state.loads) reset(why);
     });
     return false;
@@ -306,6 +305,12 @@ function reset(why = 'prompt') {
   }
   state.options = o;
   return true;
+}
+
+/** Says which of `methods`' weight loads (`Promise.allSettled` results) failed; whether any did. */
+function sayFailedLoads(done, methods) {
+  done.forEach((d, i) => { if (d.status === 'rejected') say(`${messageOf(d.reason)} — the other methods keep working`, 'error', `weights:${methods[i]}`); });
+  return done.some((d) => d.status === 'rejected');
 }
 
 /** Fills the method menus from what the runtime offers; a choice made before is kept where it is still offered. */
@@ -364,7 +369,7 @@ async function main() {
     const need = [$('method').value, $('compare').value].filter((m) => m && !modelReady(rt, m));
     if (!need.length) break;
     const done = await Promise.allSettled(need.map((m) => ensureModel(rt, m)));
-    done.forEach((d, i) => { if (d.status === 'rejected') say(`${messageOf(d.reason)} — the other methods keep working`, 'error', `weights:${need[i]}`); });
+    sayFailedLoads(done, need);
     setMethods(rt);
   }
   state.variants = JSON.parse(JSON.stringify(rt.wasm.variants()));
