@@ -88,12 +88,15 @@ case "${1:-}" in
     two_lanes "${jobs[@]}"
     ;;
   ablation)
-    # Each row adds one part of the recipe; the last row is the recipe itself (goal, seed 0).
-    two_lanes \
-      "run '$RUNS/ablation-a' goal 0 --demos paper --steps 1500 --lanes 32 --bptt 1 --phases 1 --drift-share 0.5 --dagger 0 --rot-scale 10" \
-      "run '$RUNS/ablation-b' goal 0 --phases 1 --dagger 0" \
-      "run '$RUNS/ablation-c' goal 0 --dagger 0" \
-      "run '$RUNS' goal 0"
+    # Each row adds one part of the recipe; the last row is the recipe itself, `goal`'s seed-0
+    # run of `train` (its test record, docs/results/realworld-runs/goal-s0.json, where one is).
+    jobs=(
+      "run '$RUNS/ablation-a' goal 0 --demos paper --steps 1500 --lanes 32 --bptt 1 --phases 1 --drift-share 0.5 --dagger 0 --rot-scale 10"
+      "run '$RUNS/ablation-b' goal 0 --phases 1 --dagger 0"
+      "run '$RUNS/ablation-c' goal 0 --dagger 0"
+    )
+    [ -f docs/results/realworld-runs/goal-s0.json ] || jobs+=("run '$RUNS' goal 0")
+    two_lanes "${jobs[@]}"
     ;;
   ship)
     # The shipped weights are the seed-0 runs: resuming a finished run only writes its copy.

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Installs what istar-rs needs on a fresh Debian bookworm machine with rustup.
 # Idempotent: safe to run again; skips what is already there.
-# ISTAR_SKIP_WEB=1 skips the browser demo's tools (wasm32, wasm-bindgen, chromium, npm).
+# ISTAR_SKIP_WEB=1 skips the browser demo's tools (wasm32, wasm-bindgen, wasm-pack, chromium, npm).
 set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 
@@ -61,6 +61,12 @@ WB_VERSION="$(awk '/^name = "wasm-bindgen"$/ {getline; gsub(/version = |"/, "");
 if [ "$("$TOOLS/bin/wasm-bindgen" --version 2>/dev/null | awk '{print $2}')" != "$WB_VERSION" ]; then
   # Not --locked: its own lockfile pins a webpki-roots version the registry does not serve.
   cargo install wasm-bindgen-cli --version "$WB_VERSION" --root "$TOOLS" --force
+fi
+
+# wasm-pack, which builds the widget's npm package (scripts/package-widget.sh; a few minutes once).
+WP_VERSION=0.15.1
+if [ "$("$TOOLS/bin/wasm-pack" --version 2>/dev/null | awk '{print $2}')" != "$WP_VERSION" ]; then
+  cargo install wasm-pack --version "$WP_VERSION" --locked --root "$TOOLS" --force
 fi
 
 # Headless Chromium (its SwiftShader gives WebGPU without a GPU) and node for the tests.

@@ -9,7 +9,9 @@
 //! weights that fail to load and a missing adapter each give a visible message and the page
 //! keeps working; the browser's model outputs match these native ones within 1e-3; the page's
 //! evaluation mode plays `istar eval`'s episodes (its horizons exactly; its results but where the
-//! closed loop amplifies wasm's rounding into another outcome, at most one seed in six).
+//! closed loop amplifies wasm's rounding into another outcome, at most two seeds in six); the
+//! widget's npm package (`scripts/package-widget.sh`, then `npm pack`), installed into a blank
+//! site outside `www/`, plays an episode to its end from its own files.
 use burn::tensor::{Device, Tensor};
 use istar_core::data::features::{step_input, suite_config, ModelSize};
 use istar_core::data::vocab::Vocab;
@@ -125,6 +127,7 @@ fn browser_demo_in_headless_chromium() {
         .unwrap_or_else(|_| PathBuf::from(std::env::var("HOME").unwrap_or_default()).join(".cache/istar-tools"));
     need(Path::new(&std::env::var("ISTAR_CHROMIUM").unwrap_or("/usr/bin/chromium".into())).exists(), "chromium");
     need(tools.join("bin/wasm-bindgen").exists(), "wasm-bindgen-cli");
+    need(tools.join("bin/wasm-pack").exists(), "wasm-pack");
     need(root.join("www/node_modules/playwright-core").exists(), "www/node_modules (npm ci)");
     need(root.join("www/node_modules/three").exists(), "three.js (npm ci)");
 
@@ -144,11 +147,34 @@ fn browser_demo_in_headless_chromium() {
     let parity = artifacts.join("parity");
     parity_reference(&parity);
 
+    // The widget's npm package (`wasm-pack build web --target web` of the dev build compiled
+    // above, with the element, three.js and the weights), packed as a site owner installs it.
+    let package = artifacts.join("package");
+    let built = Command::new("bash")
+        .arg(root.join("scripts/package-widget.sh"))
+        .arg(&package)
+        .env("ISTAR_WEB_PROFILE", "dev")
+        .current_dir(&root)
+        .status()
+        .expect("bash runs");
+    assert!(built.success(), "scripts/package-widget.sh failed");
+    let packed = Command::new("npm")
+        .args(["pack", "--loglevel=error", "--pack-destination"])
+        .arg(&artifacts)
+        .current_dir(&package)
+        .output()
+        .expect("npm runs");
+    assert!(packed.status.success(), "npm pack failed: {}", String::from_utf8_lossy(&packed.stderr));
+    let tarball = String::from_utf8_lossy(&packed.stdout).lines().last().unwrap_or_default().trim().to_string();
+    let tarball = artifacts.join(&tarball);
+    assert!(tarball.is_file(), "npm pack wrote no tarball: {}", tarball.display());
+
     let out = Command::new("node")
         .arg(root.join("tests/browser/run.mjs"))
         .current_dir(&root)
         .env("ISTAR_ARTIFACTS", &artifacts)
         .env("ISTAR_PARITY", &parity)
+        .env("ISTAR_PACKAGE", &tarball)
         .output()
         .expect("node runs");
     let stdout = String::from_utf8_lossy(&out.stdout);

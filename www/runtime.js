@@ -3,6 +3,9 @@
 // weights when a view first needs them (ensureModel), once per page. Every failure becomes a
 // message; what did load keeps working.
 const here = new URL('.', import.meta.url);
+// In the npm package (scripts/package-widget.sh, which sets this to true) the one wasm build
+// sits beside this file; on the page (www/) there are two, in pkg-cpu/ and pkg/.
+const PACKAGED = false;
 
 /** The shipped models, by method name (copied next to the page by scripts/build-web.sh). */
 export const WEIGHTS = {
@@ -20,8 +23,10 @@ async function exists(rel) {
  * scripts/build-web.sh`, which `scripts/demo.sh` builds first) unless WebGPU may be used (asked
  * for, or a usable adapter whose measurement did not already pick the CPU), which needs `pkg/`
  * (WebGPU + CPU); whichever of the two exists when the other does not. `?build=` overrides.
+ * In the npm package, its one build, beside this file.
  */
 async function pickBuild(prefer, adapter, before) {
+  if (PACKAGED) return '.';
   const asked = new URLSearchParams(location.search).get('build');
   if (asked === 'pkg' || asked === 'pkg-cpu') return asked;
   const [cpu, full] = await Promise.all([exists('pkg-cpu/istar_web.js'), exists('pkg/istar_web.js')]);
@@ -116,7 +121,8 @@ export function loadRuntime({ prefer = 'auto', weights = WEIGHTS } = {}) {
         // WebGPU unusable here, not in this build, or measured slower before: the CPU.
         const reason = !adapter.usable ? adapter.reason
           : before ? `${before.sentence} (measured before in this browser)`
-            : 'the WebGPU build (pkg/) is not there yet: running on the CPU';
+            : build === '.' ? 'this package is the CPU-only build: running on the CPU'
+              : 'the WebGPU build (pkg/) is not there yet: running on the CPU';
         backend = { ...(await wasm.init('cpu')), reason };
         if (before) Object.assign(backend, { measured: before, cached: true });
       } else if (before) {

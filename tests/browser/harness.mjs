@@ -16,11 +16,14 @@ const { chromium } = require('playwright-core');
 const TYPES = { '.html': 'text/html; charset=utf-8', '.js': 'text/javascript', '.mjs': 'text/javascript', '.css': 'text/css',
   '.wasm': 'application/wasm', '.json': 'application/json', '.png': 'image/png' };
 
-/** Serves www/ and, under /__test/, the folder `extra` (test inputs). Resolves to { url, close }. */
-export function serve({ extra } = {}) {
+/**
+ * Serves www/ (or the folder `root`) and, under /__test/, the folder `extra` (test inputs).
+ * Resolves to { url, close }.
+ */
+export function serve({ extra, root = WWW } = {}) {
   const server = http.createServer((req, res) => {
     const u = decodeURIComponent(new URL(req.url, 'http://x').pathname);
-    let base = WWW, rel = u;
+    let base = root, rel = u;
     if (extra && u.startsWith('/__test/')) { base = extra; rel = u.slice('/__test'.length); }
     let file = path.join(base, path.normalize(rel));
     if (!file.startsWith(base)) { res.writeHead(403).end(); return; }

@@ -2,9 +2,12 @@
 // tests/browser.rs (cargo test), which builds the wasm and writes the native parity reference
 // first; or by hand: node tests/browser/run.mjs [--only name,...].
 // Environment: ISTAR_ARTIFACTS (screenshots and results; default out/browser),
-// ISTAR_PARITY (folder with the native reference parity.json and its weight files).
+// ISTAR_PARITY (folder with the native reference parity.json and its weight files),
+// ISTAR_PACKAGE (the widget's npm tarball, from scripts/package-widget.sh and npm pack).
 import fs from 'node:fs';
+import os from 'node:os';
 import path from 'node:path';
+import { execFileSync } from 'node:child_process';
 import { ROOT, serve, launch, open, waitReady } from './harness.mjs';
 
 const ART = path.resolve(process.env.ISTAR_ARTIFACTS ?? path.join(ROOT, 'out/browser'));
@@ -329,6 +332,50 @@ const TESTS = {
     } finally { await b.close(); }
   },
 
+  // The npm package, installed into a blank site outside www/ and served from there: the widget
+  // plays an episode to its end with nothing of this repository's layout (every file it fetches
+  // is the site's page or comes from the installed package).
+  async packaged_widget() {
+    const site = fs.mkdtempSync(path.join(os.tmpdir(), 'istar-site-'));
+    const b = await launch({ webgpu: false });
+    let server = null;
+    try {
+      fs.writeFileSync(path.join(site, 'package.json'), JSON.stringify({ name: 'a-project-site', private: true }));
+      execFileSync('npm', ['install', '--offline', '--no-audit', '--no-fund', '--loglevel=error', path.resolve(process.env.ISTAR_PACKAGE)],
+        { cwd: site, stdio: ['ignore', 'ignore', 'inherit'] });
+      fs.writeFileSync(path.join(site, 'index.html'), `<!doctype html>
+<html lang="en"><head><meta charset="utf-8"><title>A project site</title>
+<script type="module" src="node_modules/istar-web/istar-demo.js"></script></head>
+<body><h1>Our robot</h1><istar-demo task="place" lid="closed" method="istar" seed="${SEED}"></istar-demo></body></html>`);
+      server = await serve({ root: site });
+      const fetched = [];
+      b.ctx.on('request', (r) => { if (r.url().startsWith(server.url)) fetched.push(new URL(r.url()).pathname); });
+      const { page, problems } = await open(b.ctx, `${server.url}/index.html`);
+      await page.waitForFunction(() => { const w = document.querySelector('istar-demo'); return w?.dataset.ready || w?.dataset.error; },
+        null, { timeout: 180000, polling: 200 });
+      const error = await page.$eval('istar-demo', (w) => w.dataset.error ?? null);
+      check(!error, `the packaged widget did not start: ${error}`);
+      const s = await page.$eval('istar-demo', (w) => w.runToEnd());
+      check(s && s.method === 'istar' && s.seed === SEED && s.chunks > 0, `the packaged widget must play an iSTAR episode to its end: ${JSON.stringify(s)}`);
+      check(s.ended !== 'policy_error' && s.backend === 'cpu', `ended ${s.ended} on ${s.backend}: ${s.error}`);
+      // The scene the page's own tests solve with the same weights (placeEpisode).
+      check(s.success, `the packaged iSTAR must solve the default scene as the page does (ended: ${s.ended}, ${s.chunks} chunks)`);
+      const shown = await page.$eval('istar-demo', (w) => ({ canvas: !!w.shadowRoot.querySelector('canvas'), result: w.shadowRoot.querySelector('.result').textContent }));
+      check(shown.canvas && /solved/.test(shown.result), `the widget must draw and show its result: ${JSON.stringify(shown)}`);
+      const outside = fetched.filter((p) => p !== '/index.html' && !p.startsWith('/node_modules/istar-web/'));
+      check(outside.length === 0, `the widget fetched files outside its package: ${outside.join(', ')}`);
+      check(fetched.some((p) => p.endsWith('/istar_web_bg.wasm')) && fetched.some((p) => p.endsWith('/weights/istar-small.istar')),
+        `the wasm and the weights come from the package: ${fetched.join(', ')}`);
+      await page.screenshot({ path: path.join(ART, 'packaged-widget.png'), fullPage: true });
+      check(problems.length === 0, `page errors: ${problems.join(' | ')}`);
+      return { chunks: s.chunks, success: s.success, files: fetched.length };
+    } finally {
+      await b.close();
+      if (server) await server.close();
+      fs.rmSync(site, { recursive: true, force: true });
+    }
+  },
+
   async bad_input(server) {
     const b = await launch({ webgpu: true });
     try {
@@ -563,6 +610,7 @@ let failed = 0;
 for (const [name, fn] of Object.entries(TESTS)) {
   if (only.length && !only.includes(name)) continue;
   if ((name === 'parity' || name === 'evaluation_mode') && !PARITY) { results.push({ name, skipped: 'ISTAR_PARITY not set' }); continue; }
+  if (name === 'packaged_widget' && !process.env.ISTAR_PACKAGE) { results.push({ name, skipped: 'ISTAR_PACKAGE not set' }); continue; }
   const t0 = Date.now();
   try {
     const r = await fn(server);
