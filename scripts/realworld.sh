@@ -35,6 +35,10 @@
 #                                               recipe's 14,000 (DAgger at the same thirds of the
 #                                               run), on the full suite (default seed 0);
 #                                               validation seeds (10 per variant)
+#   bash scripts/realworld.sh seeds [SEED...]   is the recipe reliable for iSTAR? More training
+#                                               seeds of iSTAR (default 3 4) beside the table's
+#                                               (every istar-small-s* in $ISTAR_RUNS), trained by
+#                                               the same recipe; validation seeds (10 per variant)
 #   bash scripts/realworld.sh memory-full [SEED...]
 #                                               the same on the full suite with the whole recipe
 #                                               (default seed 0): iSTAR with and without memory,
@@ -157,6 +161,24 @@ case "${1:-}" in
     done
     "$ISTAR" eval --weights "${weights[@]}" --seed 500000 --episodes 10 --report docs/results/memory-full \
       --notes docs/results/memory-full-notes.md --command "bash scripts/realworld.sh memory-full"
+    ;;
+  seeds)
+    # The table's three iSTAR seeds spread over 49–92%: is its third seed the exception or the
+    # rule? Further seeds in a folder of their own (the report plays only $RUNS/*-small-s*),
+    # every iSTAR run of the recipe on validation seeds; no test seed is played.
+    shift
+    seeds=("${@:-3 4}")
+    out="$RUNS/seeds"
+    jobs=()
+    for s in ${seeds[*]}; do jobs+=("run '$out' istar $s"); done
+    two_lanes "${jobs[@]}"
+    weights=()
+    for f in "$RUNS"/istar-small-s*/model.istar "$out"/istar-small-s*/model.istar; do
+      d="${f%/model.istar}"
+      [ -f "$f" ] && weights+=("istar[s${d##*-s}]=$f")
+    done
+    "$ISTAR" eval --weights "${weights[@]}" --seed 500000 --episodes 10 --report docs/results/istar-seeds \
+      $(notes docs/results/istar-seeds-notes.md) --command "bash scripts/realworld.sh seeds ${seeds[*]}"
     ;;
   layouts)
     # Which of iSTAR's layouts acts best with the whole recipe on the full suite: the shared
