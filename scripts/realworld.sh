@@ -39,6 +39,10 @@
 #                                               seeds of iSTAR (default 3 4) beside the table's
 #                                               (every istar-small-s* in $ISTAR_RUNS), trained by
 #                                               the same recipe; validation seeds (10 per variant)
+#   bash scripts/realworld.sh phases [SEED...]  the recipe without its phase shifts (--phases 1),
+#                                               DAgger kept: iSTAR (default seeds 1 2 3 4, in
+#                                               $ISTAR_RUNS/phases1) beside the recipe's iSTAR runs
+#                                               of the same seeds; validation seeds (10 per variant)
 #   bash scripts/realworld.sh memory-full [SEED...]
 #                                               the same on the full suite with the whole recipe
 #                                               (default seed 0): iSTAR with and without memory,
@@ -174,11 +178,32 @@ case "${1:-}" in
     two_lanes "${jobs[@]}"
     weights=()
     for f in "$RUNS"/istar-small-s*/model.istar "$out"/istar-small-s*/model.istar; do
-      d="${f%/model.istar}"
-      [ -f "$f" ] && weights+=("istar[s${d##*-s}]=$f")
+      [ -f "$f" ] && weights+=("istar=$f")
     done
     "$ISTAR" eval --weights "${weights[@]}" --seed 500000 --episodes 10 --report docs/results/istar-seeds \
       $(notes docs/results/istar-seeds-notes.md) --command "bash scripts/realworld.sh seeds ${seeds[*]}"
+    ;;
+  phases)
+    # The ablation (goal, seed 0, test seeds) lost 22 points to the phase shifts without DAgger
+    # and won 19 back with it: is the recipe better without them, and are iSTAR's seeds closer
+    # together? The same recipe but --phases 1, on the seeds of the recipe's own iSTAR runs
+    # (in $RUNS and $RUNS/seeds); choices are made here, on validation seeds.
+    shift
+    seeds=("${@:-1 2 3 4}")
+    out="$RUNS/phases1"
+    jobs=()
+    for s in ${seeds[*]}; do jobs+=("run '$out' istar $s --phases 1"); done
+    two_lanes "${jobs[@]}"
+    weights=()
+    for s in ${seeds[*]}; do
+      for f in "$RUNS/istar-small-s$s/model.istar" "$RUNS/seeds/istar-small-s$s/model.istar"; do
+        [ -f "$f" ] && weights+=("istar=$f")
+      done
+      f="$out/istar-small-s$s/model.istar"
+      [ -f "$f" ] && weights+=("istar[phases1]=$f")
+    done
+    "$ISTAR" eval --weights "${weights[@]}" --seed 500000 --episodes 10 --report docs/results/phases \
+      $(notes docs/results/phases-notes.md) --command "bash scripts/realworld.sh phases ${seeds[*]}"
     ;;
   layouts)
     # Which of iSTAR's layouts acts best with the whole recipe on the full suite: the shared

@@ -713,3 +713,41 @@ fn int8_rounding_keeps_every_parameter_within_half_a_step() {
     assert_eq!(a.len(), b.len(), "the same parameters");
     assert_ne!(a, b, "the parameters were rounded");
 }
+
+#[test]
+fn int8_blocks_round_each_block_on_its_own_scale() {
+    use crate::model::weights::{fake_quantize_int8, fake_quantize_int8_blocks, quantize_int8_blocks};
+    // Two blocks of two and a shorter last one: each keeps its own largest magnitude, so the
+    // small values of the second block are not flattened by the first block's 100.
+    let x = [100.0f32, -3.0, 0.02, -0.011, 0.5];
+    let mut v = x.to_vec();
+    quantize_int8_blocks(&mut v, 2);
+    for (i, (q, x)) in v.iter().zip(x).enumerate() {
+        let s = [100.0f32, 0.02, 0.5][i / 2] / 127.0;
+        assert!((q - x).abs() <= s / 2.0 + 1e-7, "element {i}: {x} became {q}");
+    }
+    assert_eq!((v[0], v[2], v[4]), (100.0, 0.02, 0.5), "each block keeps its largest magnitude");
+    assert_ne!(v[3], 0.0, "per tensor, -0.011 would round to 0 (a step of {})", 100.0 / 127.0);
+    // A whole model: finer blocks keep it closer to the original than one scale per tensor.
+    let cfg = IstarConfig::tiny(Method::Istar);
+    let model = IstarModel::init(&cfg, &device()).unwrap();
+    struct Values(Vec<f32>);
+    impl burn::module::ModuleVisitor for Values {
+        fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+            self.0.extend(crate::model::tensors::to_vec(param.val()));
+        }
+    }
+    let values = |m: &IstarModel| {
+        let mut v = Values(Vec::new());
+        burn::module::Module::visit(m, &mut v);
+        v.0
+    };
+    let orig = values(&model);
+    let err = |q: &IstarModel| {
+        let v = values(q);
+        assert_eq!(v.len(), orig.len(), "the same parameters");
+        orig.iter().zip(v).map(|(a, b)| ((a - b) as f64).powi(2)).sum::<f64>()
+    };
+    let (tensor, blocks) = (err(&fake_quantize_int8(&model)), err(&fake_quantize_int8_blocks(&model, 32)));
+    assert!(blocks > 0.0 && blocks < tensor, "blocks of 32: squared error {blocks}, per tensor {tensor}");
+}

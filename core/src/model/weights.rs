@@ -112,17 +112,24 @@ pub fn to_bytes_half(model: &IstarModel) -> Result<Vec<u8>, WeightsError> {
 }
 
 /// Rounds every float parameter to 8-bit integers with one scale per tensor (its largest
-/// magnitude over 127) and back: what an int8 weight file with per-tensor scales would load
-/// as. For measuring what such a file costs in success before one is written
-/// (`istar eval --quantize int8`); the model stays in f32.
-struct FakeInt8;
+/// magnitude over 127), or per block of `block` consecutive elements, and back: what an int8
+/// weight file with such scales would load as. For measuring what such a file costs in
+/// success before one is written (`istar eval --quantize int8|int8-block32`); the model stays
+/// in f32.
+struct FakeInt8 {
+    block: Option<usize>,
+}
 
 impl ModuleMapper for FakeInt8 {
     fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        let block = self.block;
         param.map(|t| {
             let (shape, device) = (t.shape(), t.device());
             let mut v = super::tensors::to_vec(t);
-            quantize_int8(&mut v);
+            match block {
+                Some(b) => quantize_int8_blocks(&mut v, b),
+                None => quantize_int8(&mut v),
+            }
             Tensor::from_data(burn::tensor::TensorData::new(v, shape), &device)
         })
     }
@@ -141,9 +148,25 @@ pub fn quantize_int8(v: &mut [f32]) {
     }
 }
 
+/// [`quantize_int8`] on each block of `block` consecutive elements (the last one may be
+/// shorter), each on its own scale: what an int8 file with one scale per block (as GGML's
+/// Q8_0 with blocks of 32) would load as. The error of an element is at most half its
+/// block's step.
+pub fn quantize_int8_blocks(v: &mut [f32], block: usize) {
+    for b in v.chunks_mut(block.max(1)) {
+        quantize_int8(b);
+    }
+}
+
 /// The model with every float parameter through [`quantize_int8`] (per tensor).
 pub fn fake_quantize_int8(model: &IstarModel) -> IstarModel {
-    model.clone().map(&mut FakeInt8)
+    model.clone().map(&mut FakeInt8 { block: None })
+}
+
+/// The model with every float parameter through [`quantize_int8_blocks`], blocks of `block`
+/// consecutive elements of each tensor.
+pub fn fake_quantize_int8_blocks(model: &IstarModel, block: usize) -> IstarModel {
+    model.clone().map(&mut FakeInt8 { block: Some(block) })
 }
 
 /// The configuration stored in a weight file, after checking the container.

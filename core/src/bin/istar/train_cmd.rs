@@ -457,10 +457,11 @@ pub struct EvalArgs {
     /// from each scene; a literal prompt ("put the red cube into the container") suits one seed.
     #[arg(long)]
     prompt: Option<String>,
-    /// Play every model with its parameters rounded to 8-bit integers with one scale per
-    /// tensor and back (`int8`), to measure what such weights would cost in success before
-    /// any are shipped; the report's JSON records it (`quantize`).
-    #[arg(long, value_parser = ["int8"])]
+    /// Play every model with its parameters rounded to 8-bit integers and back, with one
+    /// scale per tensor (`int8`) or per block of 32 consecutive elements (`int8-block32`), to
+    /// measure what such weights would cost in success before any are shipped; the report's
+    /// JSON records it (`quantize`).
+    #[arg(long, value_parser = ["int8", "int8-block32"])]
     quantize: Option<String>,
     /// Write the report as `<report>.md` and `<report>.json`.
     #[arg(long)]
@@ -655,10 +656,14 @@ pub fn evaluate(a: EvalArgs) -> Result<(), String> {
         let (label, p) = split_label(w);
         let mut bytes = std::fs::read(&p).map_err(|e| format!("cannot read weights {}: {e}", p.display()))?;
         let c = weights::read_config(&bytes).map_err(|e| format!("{}: {e}", p.display()))?;
-        if a.quantize.is_some() {
+        if let Some(q) = &a.quantize {
             let device = burn::tensor::Device::flex();
             let model = weights::from_bytes(&bytes, &device, None).map_err(|e| format!("{}: {e}", p.display()))?;
-            bytes = weights::to_bytes(&weights::fake_quantize_int8(&model)).map_err(|e| format!("{}: {e}", p.display()))?;
+            let model = match q.as_str() {
+                "int8-block32" => weights::fake_quantize_int8_blocks(&model, 32),
+                _ => weights::fake_quantize_int8(&model),
+            };
+            bytes = weights::to_bytes(&model).map_err(|e| format!("{}: {e}", p.display()))?;
         }
         files.push((p, bytes, c.method, label));
     }
