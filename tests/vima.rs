@@ -192,6 +192,7 @@ mod learned {
             train_seed: 0,
             tiny: true,
             threads: 2,
+            bin_sigma: 0.0,
         };
         let mut log = Vec::new();
         let rep = run_table(&cfg, &out, &mut |row, what| log.push(format!("{row}: {what}"))).unwrap();
@@ -204,6 +205,9 @@ mod learned {
             assert_eq!(r.level(Level::L2).n, 0);
         }
         let md = markdown(&rep, "istar vima table ...");
+        // The build that made a table is in its JSON, and a debug build's table says so.
+        assert!(["debug", "release"].contains(&rep.build.as_str()), "build: {}", rep.build);
+        assert_eq!(md.contains("made by a debug build"), rep.build == "debug");
         for needle in [
             "| VIMA-Small (goal) |",
             "| iSTAR (Enc-Dec) |",
@@ -262,6 +266,7 @@ mod learned {
             train_seed: 0,
             tiny: true,
             threads: 1,
+            bin_sigma: 0.0,
         };
         assert!(bad.validate().unwrap_err().contains("unknown row 'vima-huge'"));
         let held = TableConfig { rows: vec!["istar".into()], tasks: vec![VimaTask::FollowMotion], ..bad };

@@ -198,6 +198,11 @@ pub struct IstarConfig {
     /// Poses per primitive (pick, place).
     #[config(default = 2)]
     pub n_poses: usize,
+    /// Gaussian smoothing of the primitive head's bin targets: the standard deviation, in
+    /// bins, of the target distribution around the true bin (rotations wrap around); 0 is
+    /// VIMA's one-hot target. A prediction one bin off then costs less than one far off.
+    #[config(default = 0.0)]
+    pub bin_sigma: f32,
     /// Weight of the action loss.
     #[config(default = 1.0)]
     pub w_action: f64,
@@ -405,6 +410,9 @@ impl IstarConfig {
         }
         if !(self.w_rot >= 0.0 && self.w_rot.is_finite()) {
             return bad("w_rot must be a finite number >= 0");
+        }
+        if !(self.bin_sigma >= 0.0 && self.bin_sigma <= 1e3) {
+            return bad("bin_sigma must be a number of bins from 0 to 1000");
         }
         Ok(())
     }

@@ -125,6 +125,39 @@ pub fn chunk_l1_loss(pred: Tensor<3>, target: Tensor<3>, weight: Option<Tensor<3
     }
 }
 
+/// A bin target smoothed by a Gaussian of `sigma` bins around `bin`, over `bins` bins
+/// (`circular`: the distance wraps around, as headings do); sums to 1. `sigma` 0 is one-hot.
+pub fn smoothed_bin_target(bins: usize, bin: usize, sigma: f32, circular: bool) -> Vec<f32> {
+    if sigma <= 0.0 {
+        return (0..bins).map(|j| if j == bin { 1.0 } else { 0.0 }).collect();
+    }
+    let w: Vec<f32> = (0..bins)
+        .map(|j| {
+            let d = j.abs_diff(bin);
+            let d = if circular { d.min(bins - d) } else { d } as f32;
+            libm::expf(-0.5 * (d / sigma) * (d / sigma))
+        })
+        .collect();
+    let sum: f32 = w.iter().sum();
+    w.into_iter().map(|x| x / sum).collect()
+}
+
+/// Cross-entropy of the primitive bins against smoothed targets: mean over components of the
+/// batch-mean `-Σ q log p`. `logits[c] [B, bins_c]`, `targets[c] [B, bins_c]` (rows sum to 1).
+pub fn bins_soft_cross_entropy(logits: &[Tensor<2>], targets: &[Tensor<2>]) -> Tensor<1> {
+    let c = logits.len();
+    let mut total: Option<Tensor<1>> = None;
+    for (l, q) in logits.iter().zip(targets) {
+        let b = l.dims()[0];
+        let ce = (log_softmax(l.clone(), 1) * q.clone()).sum().neg().div_scalar(b as f32); // [1]
+        total = Some(match total {
+            Some(t) => t + ce,
+            None => ce,
+        });
+    }
+    total.expect("at least one bin component").div_scalar(c as f32)
+}
+
 /// Cross-entropy of the primitive bins (VIMA): mean over components of the batch-mean CE.
 /// `logits[c] [B, bins_c]`, `targets [B, C]`.
 pub fn bins_cross_entropy(logits: &[Tensor<2>], targets: Tensor<2, Int>) -> Tensor<1> {

@@ -8,7 +8,10 @@ use burn::tensor::{Bool, Device, Tensor};
 
 use super::encoder::{masked_mean, Backbone, PromptEncoder};
 use super::graph::{ConceptGraph, GraphOutput};
-use super::loss::{bins_cross_entropy, chunk_l1_loss, pad_target_loss, structure_loss, subprompt_loss, ActionTarget, Losses, StepTarget};
+use super::loss::{
+    bins_cross_entropy, bins_soft_cross_entropy, chunk_l1_loss, pad_target_loss, smoothed_bin_target, structure_loss, subprompt_loss,
+    ActionTarget, Losses, StepTarget,
+};
 use super::policy::{ActionHead, ActionPolicy};
 use super::projector::SubpromptProjector;
 use super::tensors::{float3, int2, no_padding, scene_batch, to_vec, token_batch, validate_batch, validate_tokens, SceneBatch};
@@ -573,7 +576,20 @@ impl IstarModel {
                         _ => return Err(ModelError::Missing("bin targets for the primitive head")),
                     }
                 }
-                bins_cross_entropy(logits, int2(flat, [b, c], &device))
+                if cfg.bin_sigma > 0.0 {
+                    // Each pose's components are x, y and heading; headings wrap around.
+                    let soft: Vec<Tensor<2>> = (0..c)
+                        .map(|k| {
+                            let n = logits[k].dims()[1];
+                            let q: Vec<f32> =
+                                (0..b).flat_map(|i| smoothed_bin_target(n, flat[i * c + k] as usize, cfg.bin_sigma, k % 3 == 2)).collect();
+                            Tensor::<2>::from_data(burn::tensor::TensorData::new(q, [b, n]), &device)
+                        })
+                        .collect();
+                    bins_soft_cross_entropy(logits, &soft)
+                } else {
+                    bins_cross_entropy(logits, int2(flat, [b, c], &device))
+                }
             }
         };
         let mut total = action.clone().mul_scalar(cfg.w_action);

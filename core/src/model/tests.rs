@@ -751,3 +751,47 @@ fn int8_blocks_round_each_block_on_its_own_scale() {
     let (tensor, blocks) = (err(&fake_quantize_int8(&model)), err(&fake_quantize_int8_blocks(&model, 32)));
     assert!(blocks > 0.0 && blocks < tensor, "blocks of 32: squared error {blocks}, per tensor {tensor}");
 }
+
+#[test]
+fn smoothed_bin_targets_give_credit_to_near_bins() {
+    use super::loss::{bins_cross_entropy, bins_soft_cross_entropy, smoothed_bin_target};
+    // The target distribution: sums to 1, peaks at the true bin, symmetric; headings wrap.
+    let q = smoothed_bin_target(10, 0, 1.0, true);
+    assert!((q.iter().sum::<f32>() - 1.0).abs() < 1e-6);
+    assert!(q.iter().all(|x| *x <= q[0]), "the true bin is the most likely");
+    assert!((q[1] - q[9]).abs() < 1e-7, "a heading wraps around: bin 9 is next to bin 0");
+    let lin = smoothed_bin_target(10, 0, 1.0, false);
+    assert!(lin[9] < 1e-9 && (lin[1] - q[1]).abs() > 0.0, "a position does not wrap");
+    assert_eq!(smoothed_bin_target(5, 3, 0.0, false), vec![0.0, 0.0, 0.0, 1.0, 0.0], "sigma 0 is one-hot");
+    // The loss: with one-hot targets a prediction one bin off costs what one nine bins off does;
+    // smoothed, the near miss costs less.
+    let dev = device();
+    let peaked = |at: usize| {
+        let v: Vec<f32> = (0..20).map(|j| if j == at { 8.0 } else { 0.0 }).collect();
+        Tensor::<2>::from_data(burn::tensor::TensorData::new(v, [1, 20]), &dev)
+    };
+    let target = Tensor::<2, burn::tensor::Int>::from_data(burn::tensor::TensorData::new(vec![5i64], [1, 1]), &dev);
+    let soft = |s: f32| Tensor::<2>::from_data(burn::tensor::TensorData::new(smoothed_bin_target(20, 5, s, false), [1, 20]), &dev);
+    let hard = |at| to_vec(bins_cross_entropy(&[peaked(at)], target.clone()))[0];
+    let smooth = |at, s| to_vec(bins_soft_cross_entropy(&[peaked(at)], &[soft(s)]))[0];
+    assert!((hard(6) - hard(14)).abs() < 1e-5, "one-hot: {} vs {}", hard(6), hard(14));
+    assert!(smooth(6, 1.5) + 1.0 < smooth(14, 1.5), "smoothed: near {} vs far {}", smooth(6, 1.5), smooth(14, 1.5));
+    // A tiny sigma is the one-hot loss.
+    assert!((smooth(6, 1e-3) - hard(6)).abs() < 1e-4);
+}
+
+#[test]
+fn bin_sigma_smooths_the_primitive_loss_of_the_same_weights() {
+    let cfg = IstarConfig::tiny(Method::Goal).with_head(HeadKind::Primitive);
+    assert!(cfg.clone().with_bin_sigma(-1.0).validate().is_err(), "a negative sigma is refused");
+    let model = IstarModel::init(&cfg, &device()).unwrap();
+    let mut smoothed = model.clone();
+    smoothed.cfg.bin_sigma = 1.5;
+    let batch = toy_batch(&cfg);
+    let targets: Vec<StepTarget> =
+        toy_targets(&cfg, 2).into_iter().map(|t| StepTarget { action: ActionTarget::Bins(vec![1, 2, 3, 0, 5, 1]), ..t }).collect();
+    let loss = |m: &IstarModel| to_vec(m.forward_train(&batch, None, None, &targets).unwrap().1.action)[0];
+    let (hard, soft) = (loss(&model), loss(&smoothed));
+    // Smoothed targets have entropy, so the same logits cost more or less, never the same.
+    assert!(hard.is_finite() && soft.is_finite() && (hard - soft).abs() > 1e-4, "one-hot {hard}, smoothed {soft}");
+}

@@ -115,6 +115,10 @@ pub struct TrainConfig {
     /// in checkpoints written before it: 1.
     #[serde(default = "unit")]
     pub w_rot: f64,
+    /// Gaussian smoothing of the primitive head's bin targets ([`IstarConfig::bin_sigma`]; 0 =
+    /// one-hot, as before).
+    #[serde(default)]
+    pub bin_sigma: f32,
     /// Memory across queries ([`IstarConfig::memory`]). Absent in checkpoints written before
     /// it: on.
     #[serde(default = "yes")]
@@ -159,6 +163,7 @@ impl TrainConfig {
             w_pad: 1.0,
             rot_scale: crate::data::features::ROT_SCALE,
             w_rot: 1.0,
+            bin_sigma: 0.0,
             memory: true,
             trunk_goal: false,
             lr: 1e-3,
@@ -193,6 +198,7 @@ impl TrainConfig {
             .with_w_pad(self.w_pad)
             .with_rot_scale(self.rot_scale)
             .with_w_rot(self.w_rot)
+            .with_bin_sigma(self.bin_sigma)
             .with_memory(self.memory)
             .with_trunk_goal(self.trunk_goal && shared > 0)
             .with_lambda_entropy(self.lambda_entropy)

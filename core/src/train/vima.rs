@@ -294,6 +294,12 @@ pub struct TableConfig {
     /// Use tiny models instead of the rows' sizes (the test's reduced version).
     pub tiny: bool,
     pub threads: usize,
+    /// Gaussian smoothing of the absolute-bin head's targets, in bins ([`IstarConfig::bin_sigma`];
+    /// 0 = VIMA's one-hot targets).
+    ///
+    /// [`IstarConfig::bin_sigma`]: crate::model::IstarConfig::bin_sigma
+    #[serde(default)]
+    pub bin_sigma: f32,
 }
 
 impl TableConfig {
@@ -337,6 +343,7 @@ impl TableConfig {
         c.scheduled_sampling = 0.0;
         c.w_pad = 0.0;
         c.lr = self.lr;
+        c.bin_sigma = self.bin_sigma;
         c.warmup = (self.steps / 10).clamp(1, 100);
         c.checkpoint_every = 0;
         c.log_every = (self.steps / 40).max(1);
@@ -370,6 +377,10 @@ pub struct TableReport {
     pub demo_seconds: f64,
     pub rows: Vec<RowResult>,
     pub total_seconds: f64,
+    /// The build that ran it, "release" or "debug": a debug build trains and plays several
+    /// times slower, so its timings (and the steps a budget allows) are not the table's.
+    #[serde(default)]
+    pub build: String,
 }
 
 impl RowResult {
@@ -469,8 +480,12 @@ pub fn run_table(cfg: &TableConfig, out: &Path, progress: &mut dyn FnMut(&str, &
         demo_seconds,
         rows: results,
         total_seconds: t0.elapsed().as_secs_f64(),
+        build: BUILD.into(),
     })
 }
+
+/// Which build this binary is: "debug" or "release".
+pub const BUILD: &str = if cfg!(debug_assertions) { "debug" } else { "release" };
 
 impl TableReport {
     /// The report's JSON document: the configuration, and per row its success per level and
@@ -574,6 +589,12 @@ pub fn markdown(rep: &TableReport, command: &str) -> String {
     let row_seconds: f64 = rep.rows.iter().map(|r| r.train_seconds + r.eval_seconds).sum();
     s.push_str("# VIMA-style suite: the paper's Table 1 re-run\n\n");
     s.push_str(&format!("Produced by:\n\n```\n{command}\n```\n\n"));
+    if rep.build == "debug" {
+        s.push_str("**This table was made by a debug build**: its times are several times a release build's, and are not comparable with other tables'.\n\n");
+    }
+    if c.bin_sigma > 0.0 {
+        s.push_str(&format!("Bin targets: Gaussian-smoothed, σ = {} bins (headings wrap around).\n\n", c.bin_sigma));
+    }
     s.push_str(&format!(
         "Training: {} oracle demonstrations ({} per task of the {} training tasks, {} primitives; {} left out: the oracle failed or an input exceeded the model's limits), {} optimizer steps at batch {} per row{}. Evaluation: {} episodes per task and level, seeds from `vima::tasks::episodes(level, task, {}, n)`. Time: the rows' training and evaluation add up to {:.0} s ({:.1} h); collecting the demonstrations took {:.0} s with {} threads.\n\n",
         rep.demos, c.demos_per_task, c.tasks.len(), rep.demo_queries, rep.left_out, c.steps, c.lanes,

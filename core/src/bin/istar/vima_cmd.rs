@@ -54,6 +54,10 @@ pub struct VimaTableArgs {
     /// Tiny models instead of the rows' sizes (a quick check of the whole pipeline).
     #[arg(long)]
     tiny: bool,
+    /// Gaussian smoothing of the bin targets, in bins (standard deviation; headings wrap
+    /// around); 0 = VIMA's one-hot targets.
+    #[arg(long, default_value_t = 0.0)]
+    bin_sigma: f32,
     /// Worker threads for demonstrations and evaluation (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
@@ -181,7 +185,11 @@ fn table(a: VimaTableArgs) -> Result<(), String> {
         train_seed: a.train_seed,
         tiny: a.tiny,
         threads: threads(a.threads),
+        bin_sigma: a.bin_sigma,
     };
+    if istar_core::train::vima::BUILD == "debug" {
+        eprintln!("WARNING: this is a debug build of istar: the table trains and plays several times slower than a release build (cargo build --release), and its report says so");
+    }
     let rows = cfg.validate()?;
     for r in &rows {
         cfg.train_config(r).validate().map_err(|e| e.to_string())?;
