@@ -193,6 +193,7 @@ mod learned {
             tiny: true,
             threads: 2,
             bin_sigma: 0.0,
+            weight_decay: 0.0,
         };
         let mut log = Vec::new();
         let rep = run_table(&cfg, &out, &mut |row, what| log.push(format!("{row}: {what}"))).unwrap();
@@ -267,6 +268,7 @@ mod learned {
             tiny: true,
             threads: 1,
             bin_sigma: 0.0,
+            weight_decay: 0.0,
         };
         assert!(bad.validate().unwrap_err().contains("unknown row 'vima-huge'"));
         let held = TableConfig { rows: vec!["istar".into()], tasks: vec![VimaTask::FollowMotion], ..bad };

@@ -795,3 +795,40 @@ fn bin_sigma_smooths_the_primitive_loss_of_the_same_weights() {
     // Smoothed targets have entropy, so the same logits cost more or less, never the same.
     assert!(hard.is_finite() && soft.is_finite() && (hard - soft).abs() > 1e-4, "one-hot {hard}, smoothed {soft}");
 }
+
+#[test]
+fn weight_decay_shrinks_the_embedding_of_a_word_no_sample_uses() {
+    use crate::train::{optimizer, TrainConfig};
+    let cfg = IstarConfig::tiny(Method::Goal);
+    let batch = toy_batch(&cfg); // words 1, 2 and 3 only
+    let targets = toy_targets(&cfg, 2);
+    let unused = cfg.vocab_size - 1;
+    assert!(unused > 3, "a word the toy batch does not use");
+    let row = |m: &IstarModel| -> f32 {
+        let w = to_vec(m.prompt.word.weight.val().slice([unused..unused + 1]));
+        w.iter().map(|x| x * x).sum::<f32>().sqrt()
+    };
+    let train = |decay: f64| {
+        let dev = device();
+        dev.seed(3);
+        let mut model = IstarModel::init(&cfg, &dev).unwrap();
+        let start = row(&model);
+        let mut tc = TrainConfig::new(Method::Goal, crate::data::features::ModelSize::Tiny, 0);
+        tc.weight_decay = decay;
+        tc.validate().unwrap();
+        let mut optim = optimizer(&tc);
+        for _ in 0..30 {
+            let (_, losses) = model.forward_train(&batch, None, None, &targets).unwrap();
+            let grads = GradientsParams::from_grads(losses.total.backward(), &model);
+            model = optim.step(1e-2, model, grads);
+        }
+        (start, row(&model))
+    };
+    let (start, kept) = train(0.0);
+    assert!(start > 0.0 && (kept - start).abs() < 1e-6, "without decay an unused embedding stays as initialised: {start} → {kept}");
+    let (start, decayed) = train(0.1);
+    assert!(decayed < 0.8 * start, "with decay it shrinks: {start} → {decayed}");
+    let mut bad = TrainConfig::new(Method::Goal, crate::data::features::ModelSize::Tiny, 0);
+    bad.weight_decay = -0.1;
+    assert!(bad.validate().is_err(), "a negative decay is refused");
+}

@@ -134,6 +134,12 @@ pub struct TrainConfig {
     pub min_lr: f64,
     /// Gradient norm clipping.
     pub grad_clip: f32,
+    /// L2 weight decay, added to every parameter's gradient before Adam (burn's
+    /// `WeightDecayConfig`). An embedding that no training sample uses (an unseen word or
+    /// object) then shrinks towards zero instead of staying at its random initialisation.
+    /// 0 = none, as before.
+    #[serde(default)]
+    pub weight_decay: f64,
     pub w_action: f64,
     pub w_structure: f64,
     pub w_subprompt: f64,
@@ -170,6 +176,7 @@ impl TrainConfig {
             warmup: 100,
             min_lr: 2e-5,
             grad_clip: 1.0,
+            weight_decay: 0.0,
             w_action: 1.0,
             w_structure: 0.1,
             w_subprompt: 0.1,
@@ -252,6 +259,9 @@ impl TrainConfig {
         if self.bptt > 64 {
             return bad("bptt must be at most 64 queries");
         }
+        if !(self.weight_decay >= 0.0 && self.weight_decay <= 1.0) {
+            return bad("weight_decay must be from 0 to 1");
+        }
         if !(0.0..=1.0).contains(&self.scheduled_sampling) {
             return bad("scheduled_sampling must be a fraction of the run in [0, 1]");
         }
@@ -309,9 +319,10 @@ struct Lane {
     query: usize,
 }
 
-/// The optimizer of a run: Adam with gradient-norm clipping.
+/// The optimizer of a run: Adam with gradient-norm clipping, and L2 weight decay where asked.
 pub fn optimizer(cfg: &TrainConfig) -> ModuleOptimizer {
-    AdamConfig::new().with_grad_clipping(Some(GradientClippingConfig::Norm(cfg.grad_clip))).init()
+    let decay = (cfg.weight_decay > 0.0).then(|| burn::optim::decay::WeightDecayConfig::new(cfg.weight_decay as f32));
+    AdamConfig::new().with_grad_clipping(Some(GradientClippingConfig::Norm(cfg.grad_clip))).with_weight_decay(decay).init()
 }
 
 /// One slice of a training window: the current query of every lane, and which lanes start

@@ -300,6 +300,9 @@ pub struct TableConfig {
     /// [`IstarConfig::bin_sigma`]: crate::model::IstarConfig::bin_sigma
     #[serde(default)]
     pub bin_sigma: f32,
+    /// L2 weight decay of every row's training ([`TrainConfig::weight_decay`]; 0 = none).
+    #[serde(default)]
+    pub weight_decay: f64,
 }
 
 impl TableConfig {
@@ -344,6 +347,7 @@ impl TableConfig {
         c.w_pad = 0.0;
         c.lr = self.lr;
         c.bin_sigma = self.bin_sigma;
+        c.weight_decay = self.weight_decay;
         c.warmup = (self.steps / 10).clamp(1, 100);
         c.checkpoint_every = 0;
         c.log_every = (self.steps / 40).max(1);

@@ -82,6 +82,9 @@ pub struct TrainArgs {
     /// λ of eq. 7 (order-gate entropy).
     #[arg(long, default_value_t = 0.01)]
     lambda: f64,
+    /// L2 weight decay added to every gradient before Adam (0 = none).
+    #[arg(long, default_value_t = 0.0)]
+    weight_decay: f64,
     /// Demonstrations per variant: one number for every variant (balanced), or "paper" for the
     /// paper's real-world counts (10+10, 30, 10+10, 20+30+30, 30+30), then optionally
     /// `,VARIANT=N` for single variants (e.g. `200,pour-cup-to-cup=400`). Recorded in parallel.
@@ -257,6 +260,7 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
             c.w_structure = a.w_structure;
             c.w_subprompt = a.w_subprompt;
             c.lambda_entropy = a.lambda;
+            c.weight_decay = a.weight_decay;
             c.checkpoint_every = a.checkpoint_every;
             c.validate().map_err(|e| e.to_string()).map(|_| c)
         })

@@ -58,6 +58,10 @@ pub struct VimaTableArgs {
     /// around); 0 = VIMA's one-hot targets.
     #[arg(long, default_value_t = 0.0)]
     bin_sigma: f32,
+    /// L2 weight decay of every row's training, so that embeddings no sample uses shrink
+    /// instead of staying at their random initialisation (0 = none).
+    #[arg(long, default_value_t = 0.0)]
+    weight_decay: f64,
     /// Worker threads for demonstrations and evaluation (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
@@ -186,6 +190,7 @@ fn table(a: VimaTableArgs) -> Result<(), String> {
         tiny: a.tiny,
         threads: threads(a.threads),
         bin_sigma: a.bin_sigma,
+        weight_decay: a.weight_decay,
     };
     if istar_core::train::vima::BUILD == "debug" {
         eprintln!("WARNING: this is a debug build of istar: the table trains and plays several times slower than a release build (cargo build --release), and its report says so");
