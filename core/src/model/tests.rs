@@ -805,7 +805,9 @@ fn weight_decay_shrinks_the_embedding_of_a_word_no_sample_uses() {
     let unused = cfg.vocab_size - 1;
     assert!(unused > 3, "a word the toy batch does not use");
     let row = |m: &IstarModel| -> f32 {
-        let w = to_vec(m.prompt.word.weight.val().slice([unused..unused + 1]));
+        let table = m.prompt.word.weight.val(); // [vocab, p]
+        let p = table.dims()[1];
+        let w = to_vec(table.slice([unused..unused + 1, 0..p]));
         w.iter().map(|x| x * x).sum::<f32>().sqrt()
     };
     let train = |decay: f64| {
