@@ -463,3 +463,79 @@ fn bad_task_specs_are_refused_with_a_message() {
     assert_eq!(ep.prompt, "put the green brick into the container");
     assert!(ep.success);
 }
+
+/// The hinge angle a lid token shows, read as `World::lid_angle` reads the lid's pose: the
+/// lid's x axis in the container's frame, as an angle about its y axis.
+fn shown_lid_angle(obs: &Observation) -> f32 {
+    let q = |s: Shape| obs.overhead.iter().find(|t| t.shape == s).expect("container and lid").orientation;
+    // Quaternions [x, y, z, w]: r = conj(c) * l, then r applied to the x axis.
+    let mul = |a: [f32; 4], b: [f32; 4]| {
+        [
+            a[3] * b[0] + a[0] * b[3] + a[1] * b[2] - a[2] * b[1],
+            a[3] * b[1] - a[0] * b[2] + a[1] * b[3] + a[2] * b[0],
+            a[3] * b[2] + a[0] * b[1] - a[1] * b[0] + a[2] * b[3],
+            a[3] * b[3] - a[0] * b[0] - a[1] * b[1] - a[2] * b[2],
+        ]
+    };
+    let (c, l) = (q(Shape::Container), q(Shape::Lid));
+    let r = mul([-c[0], -c[1], -c[2], c[3]], l);
+    let x = mul(mul(r, [1.0, 0.0, 0.0, 0.0]), [-r[0], -r[1], -r[2], r[3]]);
+    (-x[2]).atan2(x[0]).clamp(0.0, std::f32::consts::PI)
+}
+
+#[test]
+fn a_detector_sees_the_lid_coarsely_and_the_same_errors_on_the_same_scene() {
+    use istar_core::sim::observation::{Perception, LID_STATES};
+    let exact_lid = Perception { jitter: 0.0, spurious: 0.0, lid_confusion: 0.0 };
+    for (variant, state) in [(Variant::PlaceLidClosed, 0), (Variant::PlaceLidOpen, 2)] {
+        let w = Task::new(&TaskSpec::new(variant, 3)).unwrap().build().unwrap();
+        let exact = Observation::of(&w);
+        // No confusion, no jitter: the lid shows its state's angle, everything else is exact.
+        let seen = Observation::perceived(&w, &exact_lid, 3);
+        assert!((shown_lid_angle(&seen) - LID_STATES[state]).abs() < 1e-3, "{variant}: lid at {}", shown_lid_angle(&seen));
+        assert_eq!(seen.overhead.len(), exact.overhead.len());
+        for (a, b) in seen.overhead.iter().zip(&exact.overhead) {
+            if a.shape != Shape::Lid {
+                assert_eq!(a, b, "{variant}: only the lid changes");
+            }
+        }
+        // Always confused: a closed or open lid is seen ajar.
+        let confused = Observation::perceived(&w, &Perception { lid_confusion: 1.0, ..exact_lid }, 3);
+        assert!((shown_lid_angle(&confused) - LID_STATES[1]).abs() < 1e-3, "{variant}: confused lid at {}", shown_lid_angle(&confused));
+        // The camera setting: repeatable per seed (so every method sees the same errors),
+        // different across seeds, positions off by millimetres, the wrist view derived from it.
+        let a = Observation::perceived(&w, &Perception::CAMERA, 11);
+        assert_eq!(a, Observation::perceived(&w, &Perception::CAMERA, 11), "the same seed gives the same errors");
+        assert_ne!(a, Observation::perceived(&w, &Perception::CAMERA, 12));
+        for (t, e) in a.overhead.iter().zip(&exact.overhead).filter(|(t, _)| t.shape != Shape::Lid) {
+            let d: f32 = t.position.iter().zip(e.position).map(|(x, y)| (x - y).powi(2)).sum::<f32>().sqrt();
+            assert!(d > 0.0 && d < 0.04, "{variant}: slot {} moved {d} m", t.slot);
+        }
+        assert!(a.wrist.iter().all(|t| a.overhead.iter().any(|o| o.slot == t.slot)));
+        // A spurious object comes after the real ones, so a prompt's objects keep their tokens.
+        let ghost = Observation::perceived(&w, &Perception { spurious: 1.0, ..exact_lid }, 3);
+        assert_eq!(ghost.overhead.len(), exact.overhead.len() + 1);
+        let extra = ghost.overhead.last().unwrap();
+        assert!(exact.overhead.iter().all(|t| t.slot != extra.slot));
+        assert!(matches!(extra.shape, Shape::Cube | Shape::Brick | Shape::Cylinder | Shape::Cup));
+        assert_eq!(&ghost.overhead[..exact.overhead.len()], &seen.overhead[..]);
+    }
+    assert!(Perception { jitter: -0.1, ..exact_lid }.check().is_err());
+    assert!(Perception { spurious: 1.5, ..exact_lid }.check().is_err());
+}
+
+#[test]
+fn an_episode_with_a_detector_records_what_the_policy_saw() {
+    use istar_core::sim::observation::Perception;
+    let spec = TaskSpec::new(Variant::PlaceLidClosed, 5);
+    let cfg = EpisodeConfig { perception: Some(Perception::CAMERA), ..EpisodeConfig::default() };
+    let noisy = run_episode(&spec, &mut ExpertPolicy::new(), &cfg, &mut |_, _| {}).unwrap();
+    let exact = run_episode(&spec, &mut ExpertPolicy::new(), &EpisodeConfig::default(), &mut |_, _| {}).unwrap();
+    // The expert reads the world, so it acts the same; the observations it was shown differ.
+    assert_eq!(noisy.success, exact.success);
+    assert_eq!(noisy.queries.len(), exact.queries.len());
+    assert!(noisy.queries.iter().zip(&exact.queries).all(|(a, b)| a.actions == b.actions));
+    assert!(noisy.queries.iter().zip(&exact.queries).any(|(a, b)| a.observation != b.observation));
+    let bad = EpisodeConfig { perception: Some(Perception { lid_confusion: 2.0, ..Perception::CAMERA }), ..EpisodeConfig::default() };
+    assert!(bad.check().is_err());
+}

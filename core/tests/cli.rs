@@ -371,6 +371,10 @@ fn eval_joins_recorded_runs_into_the_same_report() {
         (vec!["eval", "--recorded", &first, &first, "--variant", "open-lid", "--episodes", "2"], "twice"),
         (vec!["eval", "--recorded", &first, "--variant", "open-lid", "--episodes", "2", "--quantize", "int8"], "quantize differs"),
         (vec!["eval", "--weights", weights, "--variant", "open-lid", "--episodes", "2", "--quantize", "int4"], "int4"),
+        (vec!["eval", "--recorded", &first, "--variant", "open-lid", "--episodes", "2", "--perception", "camera"], "perception differs"),
+        (vec!["eval", "--weights", weights, "--variant", "open-lid", "--episodes", "2", "--perception", "0.01,0.1"], "three numbers"),
+        (vec!["eval", "--weights", weights, "--variant", "open-lid", "--episodes", "2", "--perception", "0.5,0,0"], "jitter must be"),
+        (vec!["eval", "--weights", weights, "--variant", "open-lid", "--episodes", "2", "--perception", "foggy"], "--perception foggy"),
         (vec!["eval", "--recorded", weights, "--variant", "open-lid", "--episodes", "2"], "not an `istar eval --report` JSON"),
         (vec!["eval", "--recorded", "/nonexistent.json"], "cannot read it"),
     ] {

@@ -262,7 +262,8 @@ struct DriftingExpert {
     clean: Vec<Vec<Action>>,
 }
 
-fn gaussian(rng: &mut ChaCha8Rng) -> f32 {
+/// A standard normal draw (Box–Muller).
+pub(crate) fn gaussian(rng: &mut ChaCha8Rng) -> f32 {
     // Box–Muller.
     let u1: f32 = rng.random_range(1e-7..1.0);
     let u2: f32 = rng.random_range(0.0..1.0);

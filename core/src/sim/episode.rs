@@ -104,6 +104,12 @@ pub struct EpisodeConfig {
     /// [`CHUNK_LEN`].
     #[serde(default = "whole_chunk")]
     pub execute: usize,
+    /// What the policy's observations get wrong, as a camera-based detector's would
+    /// ([`Observation::perceived`], seeded by the task's seed); exact poses when absent. The
+    /// prompt is still grounded on the exact scene, and the expert and the success check read
+    /// the world itself.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub perception: Option<crate::sim::observation::Perception>,
 }
 
 pub(crate) fn whole_chunk() -> usize {
@@ -112,7 +118,7 @@ pub(crate) fn whole_chunk() -> usize {
 
 impl Default for EpisodeConfig {
     fn default() -> Self {
-        EpisodeConfig { max_chunks: 45, settle_ticks: 100, stop_on_success: false, execute: CHUNK_LEN }
+        EpisodeConfig { max_chunks: 45, settle_ticks: 100, stop_on_success: false, execute: CHUNK_LEN, perception: None }
     }
 }
 
@@ -121,6 +127,9 @@ impl EpisodeConfig {
     pub fn check(&self) -> Result<(), String> {
         if !(1..=CHUNK_LEN).contains(&self.execute) {
             return Err(format!("execute must be 1 to {CHUNK_LEN} actions per query, got {}", self.execute));
+        }
+        if let Some(p) = &self.perception {
+            p.check()?;
         }
         Ok(())
     }
@@ -300,7 +309,10 @@ impl Runner {
             self.settle(Ended::Horizon);
             return None;
         }
-        let obs = Observation::of(&self.world);
+        let obs = match &self.cfg.perception {
+            Some(p) => Observation::perceived(&self.world, p, self.spec.seed),
+            None => Observation::of(&self.world),
+        };
         self.awaiting = Some(obs.clone());
         Some(obs)
     }

@@ -41,6 +41,10 @@ pub struct EvalConfig {
     /// objects cannot resolve ends that episode with a policy error.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub prompt: Option<String>,
+    /// The policies' observations as a detector gives them ([`EpisodeConfig::perception`]);
+    /// exact when absent.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub perception: Option<crate::sim::observation::Perception>,
     /// Worker threads.
     pub threads: usize,
 }
@@ -55,6 +59,7 @@ impl Default for EvalConfig {
             execute: crate::robot::chunk::CHUNK_LEN,
             oracle_subprompt: false,
             prompt: None,
+            perception: None,
             threads: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
         }
     }
@@ -190,7 +195,7 @@ pub fn evaluate(weights_bytes: &[u8], cfg: &EvalConfig, progress: &(dyn Fn(usize
                 loop {
                     let i = next.fetch_add(1, Ordering::SeqCst);
                     let Some(&(variant, seed)) = jobs.get(i) else { break };
-                    let r = one(&mut policy, variant, seed, cfg.extra_chunks, cfg.execute);
+                    let r = one(&mut policy, variant, seed, cfg);
                     results.lock().unwrap()[i] = Some(r);
                     progress(done.fetch_add(1, Ordering::SeqCst) + 1, jobs.len());
                 }
@@ -209,9 +214,11 @@ pub fn episode_config(spec: &TaskSpec, extra: usize, execute: usize) -> Result<(
     Ok((cfg, expert.queries.len()))
 }
 
-fn one(policy: &mut Scored, variant: Variant, seed: u64, extra: usize, execute: usize) -> Result<EpisodeResult, String> {
+fn one(policy: &mut Scored, variant: Variant, seed: u64, eval: &EvalConfig) -> Result<EpisodeResult, String> {
     let spec = TaskSpec::new(variant, seed);
-    let (cfg, expert_chunks) = episode_config(&spec, extra, execute)?;
+    let (mut cfg, expert_chunks) = episode_config(&spec, eval.extra_chunks, eval.execute)?;
+    cfg.perception = eval.perception;
+    cfg.check()?;
     policy.correct = 0;
     policy.total = 0;
     let ep = run_episode(&spec, policy, &cfg, &mut |_, _| {}).map_err(|e| e.to_string())?;

@@ -5,6 +5,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use istar_core::data::demos::{self, DemoConfig, Labeller, NoisyLabeller, PredicateLabeller};
 use istar_core::data::features::ModelSize;
 use istar_core::model::{weights, Method};
+use istar_core::sim::observation::Perception;
 use istar_core::sim::tasks::Variant;
 use istar_core::train::eval::{self, EpisodeResult, EvalConfig};
 use istar_core::train::{dagger, Layout, TrainConfig, TrainSummary, Trainer};
@@ -461,6 +462,12 @@ pub struct EvalArgs {
     /// from each scene; a literal prompt ("put the red cube into the container") suits one seed.
     #[arg(long)]
     prompt: Option<String>,
+    /// Observations as a camera-based detector gives them instead of exact poses: `camera`
+    /// (5 mm of position jitter, a spurious object in one observation of ten, the lid seen only
+    /// as closed, ajar or open and wrong one time in ten; the same errors for every model on
+    /// the same scene), or `JITTER,SPURIOUS,LID` for other amounts (metres, probabilities).
+    #[arg(long)]
+    perception: Option<String>,
     /// Play every model with its parameters rounded to 8-bit integers and back, with one
     /// scale per tensor (`int8`) or per block of 32 consecutive elements (`int8-block32`), to
     /// measure what such weights would cost in success before any are shipped; the report's
@@ -540,6 +547,7 @@ fn read_recorded(path: &Path, cfg: &EvalConfig, quantize: Option<&str>) -> Resul
         ("execute", c.execute == cfg.execute),
         ("oracle subprompt", c.oracle_subprompt == cfg.oracle_subprompt),
         ("prompt", c.prompt == cfg.prompt),
+        ("perception", c.perception == cfg.perception),
         ("quantize", doc.quantize.as_deref() == quantize),
     ];
     if let Some((what, _)) = same.iter().find(|(_, ok)| !ok) {
@@ -635,6 +643,21 @@ pub fn trace(a: TraceArgs) -> Result<(), String> {
     Ok(())
 }
 
+/// `--perception`: `camera`, or `JITTER,SPURIOUS,LID`.
+fn parse_perception(s: &str) -> Result<Perception, String> {
+    let p = if s == "camera" {
+        Perception::CAMERA
+    } else {
+        let v: Vec<f32> =
+            s.split(',').map(|x| x.trim().parse::<f32>()).collect::<Result<_, _>>().map_err(|e| format!("--perception {s}: {e}"))?;
+        let [jitter, spurious, lid_confusion] =
+            <[f32; 3]>::try_from(v).map_err(|_| format!("--perception takes `camera` or three numbers JITTER,SPURIOUS,LID, not '{s}'"))?;
+        Perception { jitter, spurious, lid_confusion }
+    };
+    p.check().map_err(|e| format!("--perception {s}: {e}"))?;
+    Ok(p)
+}
+
 pub fn evaluate(a: EvalArgs) -> Result<(), String> {
     let mut cfg = EvalConfig {
         episodes: a.episodes,
@@ -642,6 +665,7 @@ pub fn evaluate(a: EvalArgs) -> Result<(), String> {
         execute: a.execute,
         oracle_subprompt: a.oracle_subprompt,
         prompt: a.prompt.clone(),
+        perception: a.perception.as_deref().map(parse_perception).transpose()?,
         ..EvalConfig::default()
     };
     if a.episodes == 0 {
