@@ -43,6 +43,10 @@
 #                                               DAgger kept: iSTAR (default seeds 1 2 3 4, in
 #                                               $ISTAR_RUNS/phases1) beside the recipe's iSTAR runs
 #                                               of the same seeds; validation seeds (10 per variant)
+#   bash scripts/realworld.sh perception        the table's runs in $ISTAR_RUNS with a detector's
+#                                               view (istar eval --perception camera) on the
+#                                               lid-conditioned variants' test seeds (50 each),
+#                                               beside their exact-perception records
 #   bash scripts/realworld.sh memory-full [SEED...]
 #                                               the same on the full suite with the whole recipe
 #                                               (default seed 0): iSTAR with and without memory,
@@ -204,6 +208,18 @@ case "${1:-}" in
     done
     "$ISTAR" eval --weights "${weights[@]}" --seed 500000 --episodes 10 --report docs/results/phases \
       $(notes docs/results/phases-notes.md) --command "bash scripts/realworld.sh phases ${seeds[*]}"
+    ;;
+  perception)
+    # Does structure help more when the scene says less? The same models, the same test seeds
+    # as their records in docs/results/realworld-runs/, observed as a detector would
+    # (Perception::CAMERA, fixed before this was run); no choice is made from it.
+    v=place-lid-closed,place-lid-open,stack-place-lid-closed,stack-place-lid-open,place-and-close
+    weights=()
+    for m in istar goal subs; do
+      for f in "$RUNS"/$m-small-s*/model.istar; do [ -f "$f" ] && weights+=("$m=$f"); done
+    done
+    "$ISTAR" eval --weights "${weights[@]}" --variant "$v" --episodes 50 --perception camera --report docs/results/perception \
+      $(notes docs/results/perception-notes.md) --command "bash scripts/realworld.sh perception"
     ;;
   layouts)
     # Which of iSTAR's layouts acts best with the whole recipe on the full suite: the shared
