@@ -111,9 +111,10 @@ impl Observation {
         let mut obs = Observation::of(w);
         // The lid, as a coarse state about its hinge.
         if let (Some(parts), Some(angle)) = (w.container(), w.lid_angle()) {
-            let state = if angle < crate::sim::predicates::LID_CLOSED_ANGLE {
+            use crate::sim::predicates::{lid_closed, lid_open};
+            let state = if lid_closed(w) {
                 0
-            } else if angle > crate::sim::predicates::LID_OPEN_ANGLE {
+            } else if lid_open(w) {
                 2
             } else {
                 1

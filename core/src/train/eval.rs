@@ -18,7 +18,7 @@ use std::sync::Mutex;
 pub const EVAL_SEED_BASE: u64 = 1_000_000;
 
 /// What to evaluate.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EvalConfig {
     pub variants: Vec<Variant>,
     /// Episodes per variant.

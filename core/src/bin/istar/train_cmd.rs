@@ -549,6 +549,8 @@ fn read_recorded(path: &Path, cfg: &EvalConfig, quantize: Option<&str>) -> Resul
         ("prompt", c.prompt == cfg.prompt),
         ("perception", c.perception == cfg.perception),
         ("quantize", doc.quantize.as_deref() == quantize),
+        // Any other setting, including one added after this list: all but the worker threads.
+        ("a setting", EvalConfig { threads: cfg.threads, ..c.clone() } == *cfg),
     ];
     if let Some((what, _)) = same.iter().find(|(_, ok)| !ok) {
         return Err(at(format!("it was played with other settings ({what} differs) than this evaluation's")));
