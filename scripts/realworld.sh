@@ -2,15 +2,23 @@
 # The real-world experiment (docs/results/realworld.md): iSTAR, goal-only and goal + subtasks
 # trained by `istar train`'s default recipe on the ten-variant suite, and the recipe's ablation on
 # `goal`. Run folders live outside the clone, in $ISTAR_RUNS (default /var/tmp/istar-runs), so a
-# later session on the same machine continues them; every run checkpoints and resumes.
+# later session on the same machine continues them; every run checkpoints and resumes. The
+# table's runs are in $ISTAR_RUNS/table. The runs of the recipe before 2026-12-24 (`--phases 5`,
+# docs/results/realworld-phases5.md) are $ISTAR_RUNS/*-small-s*; the experiments that were
+# measured on that recipe (rotscale to memory-full below) pass `--phases 5` so that they still
+# train what they measured.
 #
 #   bash scripts/realworld.sh train [SEED...]   train what is missing (default seeds 0 1 2), two
 #                                               runs side by side, one thread each
+#   bash scripts/realworld.sh train-phases5 [SEED...]
+#                                               the same with the earlier recipe (--phases 5) into
+#                                               $ISTAR_RUNS, the runs the experiments below compare
 #   bash scripts/realworld.sh ablation          the recipe ablation of `goal` (seed 0)
 #   bash scripts/realworld.sh report            evaluate every finished run not yet recorded on the
 #                                               test seeds (from 1,000,000; 50 per variant), into
 #                                               docs/results/realworld-runs/, and write the report
-#                                               from every record there
+#                                               from every record there (and the earlier recipe's
+#                                               from docs/results/realworld-runs/phases5/)
 #   bash scripts/realworld.sh validate          evaluate every finished run on validation seeds
 #                                               (from 500,000; 10 per variant), where choices are made
 #   bash scripts/realworld.sh ship [METHOD...]  the seed-0 runs of these methods (default istar goal
@@ -55,6 +63,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 RUNS="${ISTAR_RUNS:-/var/tmp/istar-runs}"
+TABLE="$RUNS/table"
+# The recipe's phase shifts before they were dropped: every experiment measured with them.
+P5="--phases 5"
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-/var/tmp/istar-ci-target}"
 # ISTAR_BIN runs a binary built before (a copy, so that rebuilding the clone mid-experiment does
 # not change the runs still to start); by default the clone's release build.
@@ -96,18 +107,26 @@ case "${1:-}" in
     shift
     seeds=("${@:-0 1 2}")
     jobs=()
-    for s in ${seeds[*]}; do for m in istar goal subs; do jobs+=("run '$RUNS' $m $s"); done; done
+    for s in ${seeds[*]}; do for m in istar goal subs; do jobs+=("run '$TABLE' $m $s"); done; done
+    two_lanes "${jobs[@]}"
+    ;;
+  train-phases5)
+    shift
+    seeds=("${@:-0 1 2}")
+    jobs=()
+    for s in ${seeds[*]}; do for m in istar goal subs; do jobs+=("run '$RUNS' $m $s $P5"); done; done
     two_lanes "${jobs[@]}"
     ;;
   ablation)
-    # Each row adds one part of the recipe; the last row is the recipe itself, `goal`'s seed-0
-    # run of `train` (its test record, docs/results/realworld-runs/goal-s0.json, where one is).
+    # Rows a and b add scale to the earlier recipe; the recipe itself (b plus DAgger) is `goal`'s
+    # seed-0 run of `train` (its test record, docs/results/realworld-runs/goal-s0.json, where one
+    # is). Row c adds the phase shifts to b, which the recipe leaves out (docs/results/phases.md).
     jobs=(
       "run '$RUNS/ablation-a' goal 0 --demos paper --steps 1500 --lanes 32 --bptt 1 --phases 1 --drift-share 0.5 --dagger 0 --rot-scale 10"
       "run '$RUNS/ablation-b' goal 0 --phases 1 --dagger 0"
-      "run '$RUNS/ablation-c' goal 0 --dagger 0"
+      "run '$RUNS/ablation-c' goal 0 --phases 5 --dagger 0"
     )
-    [ -f docs/results/realworld-runs/goal-s0.json ] || jobs+=("run '$RUNS' goal 0")
+    [ -f docs/results/realworld-runs/goal-s0.json ] || jobs+=("run '$TABLE' goal 0")
     two_lanes "${jobs[@]}"
     ;;
   ship)
@@ -115,15 +134,15 @@ case "${1:-}" in
     shift
     methods=("${@:-istar goal subs}")
     for m in ${methods[*]}; do
-      run "$RUNS" $m 0
-      RAYON_NUM_THREADS=1 "$ISTAR" train --method $m --seed 0 --out "$RUNS" --demo-cache "$RUNS/demos" --resume --ship weights --json > /dev/null
+      run "$TABLE" $m 0
+      RAYON_NUM_THREADS=1 "$ISTAR" train --method $m --seed 0 --out "$TABLE" --demo-cache "$RUNS/demos" --resume --ship weights --json > /dev/null
     done
     ;;
   rotscale)
     # Does the size of what the head regresses (--rot-scale) or the cost of a rotation error
     # (--w-rot) decide whether pouring is learned? Choices are made here, on validation seeds.
     out="$RUNS/rotscale" v=place-lid-open,stack,pour-cup-to-cup,pour-cup-to-container
-    common="--variants $v --steps 2500 --dagger 0"
+    common="--variants $v --steps 2500 --dagger 0 $P5"
     jobs=()
     for s in 0 1; do
       jobs+=("run '$out/rot10' goal $s $common --rot-scale 10" "run '$out/rot1w10' goal $s $common --rot-scale 1 --w-rot 10" "run '$out/rot1' goal $s $common --rot-scale 1")
@@ -141,7 +160,7 @@ case "${1:-}" in
     # closed-loop success where the scene decides the plan? Choices are made here, on
     # validation seeds.
     out="$RUNS/memory" v=place-lid-closed,place-lid-open,stack-place-lid-closed,stack-place-lid-open
-    common="--variants $v --steps 2500 --dagger 0"
+    common="--variants $v --steps 2500 --dagger 0 $P5"
     jobs=()
     for s in 0 1; do
       jobs+=("run '$out/memory' istar $s $common" "run '$out/no-memory' istar $s $common --no-memory" "run '$out/goal' goal $s $common")
@@ -160,7 +179,7 @@ case "${1:-}" in
     out="$RUNS/memory-full"
     jobs=()
     for s in ${seeds[*]}; do
-      jobs+=("run '$out/memory' istar $s" "run '$out/no-memory' istar $s --no-memory" "run '$out/goal' goal $s" "run '$out/subs' subs $s")
+      jobs+=("run '$out/memory' istar $s $P5" "run '$out/no-memory' istar $s --no-memory $P5" "run '$out/goal' goal $s $P5" "run '$out/subs' subs $s $P5")
     done
     two_lanes "${jobs[@]}"
     weights=()
@@ -178,7 +197,7 @@ case "${1:-}" in
     seeds=("${@:-3 4}")
     out="$RUNS/seeds"
     jobs=()
-    for s in ${seeds[*]}; do jobs+=("run '$out' istar $s"); done
+    for s in ${seeds[*]}; do jobs+=("run '$out' istar $s $P5"); done
     two_lanes "${jobs[@]}"
     weights=()
     for f in "$RUNS"/istar-small-s*/model.istar "$out"/istar-small-s*/model.istar; do
@@ -196,7 +215,11 @@ case "${1:-}" in
     seeds=("${@:-1 2 3 4}")
     out="$RUNS/phases1"
     jobs=()
-    for s in ${seeds[*]}; do jobs+=("run '$out' istar $s --phases 1"); done
+    for s in ${seeds[*]}; do
+      jobs+=("run '$out' istar $s --phases 1")
+      # The recipe's run of the same seed, where neither the table nor `seeds` trained it.
+      [ -f "$RUNS/istar-small-s$s/model.istar" ] || jobs+=("run '$RUNS/seeds' istar $s $P5")
+    done
     two_lanes "${jobs[@]}"
     weights=()
     for s in ${seeds[*]}; do
@@ -211,7 +234,7 @@ case "${1:-}" in
     ;;
   perception)
     # Does structure help more when the scene says less? The same models, the same test seeds
-    # as their records in docs/results/realworld-runs/, observed as a detector would
+    # as their records in docs/results/realworld-runs/phases5/, observed as a detector would
     # (Perception::CAMERA, fixed before this was run); no choice is made from it.
     v=place-lid-closed,place-lid-open,stack-place-lid-closed,stack-place-lid-open,place-and-close
     weights=()
@@ -232,7 +255,7 @@ case "${1:-}" in
     out="$RUNS/layouts"
     jobs=()
     for s in ${seeds[*]}; do
-      jobs+=("run '$out/shared' istar $s" "run '$out/trunk-goal' istar $s --trunk-goal" "run '$out/separate' istar $s --layout separate")
+      jobs+=("run '$out/shared' istar $s $P5" "run '$out/trunk-goal' istar $s --trunk-goal $P5" "run '$out/separate' istar $s --layout separate $P5")
     done
     two_lanes "${jobs[@]}"
     weights=()
@@ -253,7 +276,7 @@ case "${1:-}" in
     seeds=("${@:-0}")
     jobs=()
     for s in ${seeds[*]}; do
-      jobs+=("run '$RUNS/steps-7000' goal $s --steps 7000" "run '$RUNS' goal $s")
+      jobs+=("run '$RUNS/steps-7000' goal $s --steps 7000 $P5" "run '$RUNS' goal $s $P5")
     done
     two_lanes "${jobs[@]}"
     weights=()
@@ -266,7 +289,7 @@ case "${1:-}" in
   validate)
     weights=()
     for m in istar subs goal; do
-      for f in "$RUNS"/$m-small-s*/model.istar; do [ -f "$f" ] && weights+=("$m=$f"); done
+      for f in "$TABLE"/$m-small-s*/model.istar; do [ -f "$f" ] && weights+=("$m=$f"); done
     done
     "$ISTAR" eval --weights "${weights[@]}" --seed 500000 --episodes 10 --report docs/results/realworld-validation \
       --notes docs/results/realworld-validation-notes.md --command "bash scripts/realworld.sh validate"
@@ -286,7 +309,7 @@ case "${1:-}" in
       echo "recorded: $rec/$1.json" >&2
     }
     for m in istar subs goal; do
-      for f in "$RUNS"/$m-small-s*/model.istar; do
+      for f in "$TABLE"/$m-small-s*/model.istar; do
         d="${f%/model.istar}"
         record "$m-s${d##*-s}" "$m" "$f"
       done
@@ -301,6 +324,15 @@ case "${1:-}" in
     for f in "$rec"/goal-ablation-*.json; do [ -f "$f" ] && records+=("$f"); done
     "$ISTAR" eval --recorded "${records[@]}" --episodes 50 --report docs/results/realworld \
       --notes docs/results/realworld-notes.md --command "bash scripts/realworld.sh report"
+    # The table of the recipe before it dropped the phase shifts, from its runs' records.
+    records=()
+    for m in istar subs goal; do
+      for f in "$rec/phases5/$m"-s*.json; do [ -f "$f" ] && records+=("$f"); done
+    done
+    if [ ${#records[@]} -gt 0 ]; then
+      "$ISTAR" eval --recorded "${records[@]}" --episodes 50 --report docs/results/realworld-phases5 \
+        --notes docs/results/realworld-phases5-notes.md --command "bash scripts/realworld.sh report"
+    fi
     ;;
   *)
     sed -n '2,/^set -euo/p' "$0" | grep '^#' >&2

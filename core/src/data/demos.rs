@@ -29,6 +29,11 @@ pub const HOLD_QUERIES: usize = 1;
 pub const PHASE_STRIDE: usize = 5;
 /// Phase-shifted query sequences per demonstration (offsets 0, 5, …, 20 actions).
 pub const PHASES: usize = CHUNK_LEN / PHASE_STRIDE;
+/// Query sequences per demonstration in the recipe (`istar train --phases`' default): only
+/// the expert's own (offset 0). Chosen on validation seeds (`docs/results/phases.md`): with
+/// DAgger kept, iSTAR's seeds 1–4 solved 87, 93, 87 and 93 of 100 without the phase shifts,
+/// 92, 47, 29 and 93 with all five; DAgger's own on-policy states cover the off-phase ones.
+pub const RECIPE_PHASES: usize = 1;
 
 /// Demonstrations per variant, the paper's real-world counts (Open/Close 10+10, Stack 30,
 /// Pour 10+10, Place 20+30+30, Stack & Place 30+30).
@@ -37,7 +42,7 @@ pub fn paper_counts() -> Vec<(Variant, usize)> {
 }
 
 /// The recipe's demonstrations (`istar train --demos`' default): 200 per variant, 400 of each
-/// pour, whose turns the policy needs more of to learn (`docs/results/realworld-notes.md`).
+/// pour, whose turns the policy needs more of to learn (`docs/results/realworld-phases5-notes.md`).
 pub const RECIPE_DEMOS: &str = "200,pour-cup-to-cup=400,pour-cup-to-container=400";
 
 /// Demonstrations per variant from `istar train --demos`: `paper` ([`paper_counts`]), one

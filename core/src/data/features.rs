@@ -87,7 +87,7 @@ pub fn chunk_dims(action_dim: usize, rot_scale: f32, w_rot: f64) -> (Vec<f32>, V
 /// The rotation scale of the models `istar train` builds by default ([`IstarConfig::rot_scale`],
 /// `istar train --rot-scale`): radians. In deci-radians (10, the earlier default) a pour's
 /// 1–2 rad turns are 10–20 units, likely out of reach of the head's final LayerNorm: the
-/// full-suite models trained so never turned at all (`docs/results/realworld-notes.md`).
+/// full-suite models trained so never turned at all (`docs/results/realworld-phases5-notes.md`).
 pub const ROT_SCALE: f32 = 1.0;
 
 /// The model configuration for the real-world suite.

@@ -92,8 +92,9 @@ pub struct TrainArgs {
     #[arg(long, default_value = demos::RECIPE_DEMOS)]
     demos: String,
     /// Phase-shifted query sequences per demonstration (1 to 5): sequence k queries every chunk
-    /// from 5·k actions in, so the policy sees off-phase states; 1 = the expert's own queries.
-    #[arg(long, default_value_t = demos::PHASES)]
+    /// from 5·k actions in, so the policy sees off-phase states; 1 = the expert's own queries
+    /// (the recipe: docs/results/phases.md).
+    #[arg(long, default_value_t = demos::RECIPE_PHASES)]
     phases: usize,
     /// Train on these variants only (comma-separated; all when not given).
     #[arg(long, value_delimiter = ',')]
