@@ -297,8 +297,9 @@ pub fn seeds(target: &str) -> Vec<Vec<u8>> {
             let model = tiny_suite_model(Method::Goal);
             let full = weights::to_bytes(&model).expect("a tiny model serialises");
             let half = weights::to_bytes_half(&model).expect("a tiny model serialises");
+            let int8 = weights::to_bytes_as(&model, weights::Precision::Int8Block32).expect("a tiny model serialises");
             // The fuzz target appends the checksum itself: the seeds are bodies.
-            vec![full[..full.len() - 8].to_vec(), half[..half.len() - 8].to_vec()]
+            vec![full[..full.len() - 8].to_vec(), half[..half.len() - 8].to_vec(), int8[..int8.len() - 8].to_vec()]
         }
         "prompt_text" => {
             let s = scene();

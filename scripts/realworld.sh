@@ -24,6 +24,8 @@
 #   bash scripts/realworld.sh ship [METHOD...]  the seed-0 runs of these methods (default istar goal
 #                                               subs), in half precision, into weights/ (training
 #                                               what is missing first)
+#   bash scripts/realworld.sh ship-phases5 [METHOD...]
+#                                               the same from the earlier recipe's runs
 #   bash scripts/realworld.sh rotscale          the rotation-scale experiment: `goal` on Place
 #                                               (lid open), Stack and the two pours, 2,500 steps,
 #                                               no DAgger, seeds 0 and 1, at three scale/weight
@@ -129,13 +131,17 @@ case "${1:-}" in
     [ -f docs/results/realworld-runs/goal-s0.json ] || jobs+=("run '$TABLE' goal 0")
     two_lanes "${jobs[@]}"
     ;;
-  ship)
+  ship | ship-phases5)
     # The shipped weights are the seed-0 runs: resuming a finished run only writes its copy.
+    # ship-phases5 ships the earlier recipe's run instead (what a method ships until its run
+    # of the recipe is trained; the README says which file came from which).
+    from="$TABLE" flags=()
+    [ "$1" = ship-phases5 ] && from="$RUNS" flags=($P5)
     shift
     methods=("${@:-istar goal subs}")
     for m in ${methods[*]}; do
-      run "$TABLE" $m 0
-      RAYON_NUM_THREADS=1 "$ISTAR" train --method $m --seed 0 --out "$TABLE" --demo-cache "$RUNS/demos" --resume --ship weights --json > /dev/null
+      run "$from" $m 0 "${flags[@]}"
+      RAYON_NUM_THREADS=1 "$ISTAR" train --method $m --seed 0 --out "$from" --demo-cache "$RUNS/demos" "${flags[@]}" --resume --ship weights --json > /dev/null
     done
     ;;
   rotscale)

@@ -184,6 +184,74 @@ fn weights_round_trip_and_bad_files_are_refused() {
 }
 
 #[test]
+fn int8_weight_files_load_exactly_what_the_quantised_evaluation_measured() {
+    let dev = Device::flex();
+    let cfg = small_cfg(Method::Istar);
+    let model = IstarModel::init(&cfg, &dev).unwrap();
+    let half = weights::to_bytes_half(&model).unwrap();
+    let int8 = weights::to_bytes_as(&model, weights::Precision::Int8Block32).unwrap();
+    assert!(int8.len() * 100 < half.len() * 60, "int8 {} vs half {} bytes", int8.len(), half.len());
+    assert_eq!(serde_json::to_value(weights::read_config(&int8).unwrap()).unwrap(), serde_json::to_value(&cfg).unwrap());
+    let loaded = weights::from_bytes(&int8, &dev, Some(&cfg)).unwrap();
+    // `istar eval --quantize int8-block32` plays this model: the file must load as it, bit for bit.
+    let measured = weights::fake_quantize_int8_blocks(&model, weights::INT8_BLOCK);
+    let vocab = Vocab::suite();
+    let s = &demo_samples(&vocab)[0];
+    let act = |m: &IstarModel| match m.step(std::slice::from_ref(&s.input), None, StepExtras::default()).unwrap().action {
+        istar_core::model::ActionPrediction::Chunk(x) => to_vec(x),
+        _ => panic!("chunk head expected"),
+    };
+    let (a, b, full) = (act(&loaded), act(&measured), act(&model));
+    assert_eq!(a, b, "the int8 file loads as the fake-quantised model");
+    let worst = a.iter().zip(&full).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+    assert!(worst > 0.0 && worst < 5e-2, "int8 actions differ from f32 by {worst}");
+    // Written again in int8 it is the same file: its values are already on their blocks' steps.
+    assert_eq!(weights::to_bytes_as(&loaded, weights::Precision::Int8Block32).unwrap(), int8);
+
+    // Damaged files are refused with what is wrong, never loaded or panicked on.
+    let n = int8.len();
+    assert!(matches!(weights::from_bytes(&int8[..n / 2], &dev, None), Err(WeightsError::Corrupted | WeightsError::Truncated { .. })));
+    let mut corrupted = int8.clone();
+    corrupted[n / 2] ^= 0x55;
+    assert_eq!(weights::from_bytes(&corrupted, &dev, None).unwrap_err(), WeightsError::Corrupted);
+    let e = weights::from_bytes(&int8, &dev, Some(&small_cfg(Method::Goal))).unwrap_err();
+    assert!(matches!(e, WeightsError::Mismatch { .. }), "{e}");
+    // A sealed file with one tensor too few, or a dimension changed, does not fit the model.
+    let body = &int8[..n - 8];
+    let e = weights::from_bytes(&weights::seal(body[..body.len() - 40].to_vec()), &dev, None).unwrap_err();
+    assert!(matches!(e, WeightsError::Truncated { .. } | WeightsError::Record(_)), "{e}");
+    let cfg_len = u32::from_le_bytes(int8[8..12].try_into().unwrap()) as usize;
+    let first_dim = 12 + cfg_len + 4 + 4 + 1;
+    let mut reshaped = body.to_vec();
+    reshaped[first_dim] ^= 1;
+    let e = weights::from_bytes(&weights::seal(reshaped), &dev, None).unwrap_err();
+    assert!(matches!(e, WeightsError::Truncated { .. } | WeightsError::Record(_)), "{e}");
+    // Non-finite weights cannot be stored.
+    let nan = burn::module::Module::map(model.clone(), &mut PoisonFirst(false));
+    assert!(matches!(weights::to_bytes_as(&nan, weights::Precision::Int8Block32), Err(WeightsError::Record(_))));
+}
+
+/// Sets one element of the first float parameter to NaN.
+struct PoisonFirst(bool);
+
+impl burn::module::ModuleMapper for PoisonFirst {
+    fn map_float<const D: usize>(
+        &mut self,
+        param: burn::module::Param<burn::tensor::Tensor<D>>,
+    ) -> burn::module::Param<burn::tensor::Tensor<D>> {
+        if std::mem::replace(&mut self.0, true) {
+            return param;
+        }
+        param.map(|t| {
+            let (shape, device) = (t.shape(), t.device());
+            let mut v = to_vec(t);
+            v[0] = f32::NAN;
+            burn::tensor::Tensor::from_data(burn::tensor::TensorData::new(v, shape), &device)
+        })
+    }
+}
+
+#[test]
 fn suite_sizes_match_the_paper() {
     let dev = Device::flex();
     let count = |m, s| IstarModel::init(&suite_config(m, s), &dev).unwrap().param_counts().total as f64;

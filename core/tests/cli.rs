@@ -220,6 +220,36 @@ fn model_info_counts_parameters_in_every_layout() {
 }
 
 #[test]
+fn model_convert_writes_a_smaller_file_that_loads_and_refuses_bad_requests() {
+    let dir = std::env::temp_dir().join(format!("istar-convert-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/../weights/goal-small.istar");
+    let int8 = dir.join("goal-int8.istar");
+    let out = istar(&["model", "convert", "--weights", shipped, "--out", int8.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (before, after) = (std::fs::metadata(shipped).unwrap().len(), std::fs::metadata(&int8).unwrap().len());
+    assert!(after * 100 < before * 60, "int8 {after} bytes from {before}");
+    assert!(String::from_utf8_lossy(&out.stdout).contains("int8-block32"));
+    let cfg = istar_core::model::weights::read_config(&std::fs::read(&int8).unwrap()).unwrap();
+    assert_eq!(cfg.method.name(), "goal");
+    // Unknown precisions, a missing file and writing over the input are refused, and nothing
+    // is written.
+    for (args, says) in [
+        (vec!["--weights", shipped, "--out", "/nonexistent-dir/x.istar", "--to", "f8"], "unknown precision"),
+        (vec!["--weights", "/nonexistent.istar", "--out", dir.join("y.istar").to_str().unwrap(), "--to", "f16"], "nonexistent.istar"),
+        (vec!["--weights", int8.to_str().unwrap(), "--out", int8.to_str().unwrap()], "write the converted file elsewhere"),
+    ] {
+        let out = istar(&[&["model", "convert"][..], &args].concat());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
+    assert!(!dir.join("y.istar").exists());
+    assert_eq!(std::fs::metadata(&int8).unwrap().len(), after, "the refused conversion left the file as it was");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn train_builds_the_layout_it_is_asked_for() {
     let dir = std::env::temp_dir().join(format!("istar-train-layout-{}", std::process::id()));
     let run = |layout: Option<&str>| {

@@ -59,6 +59,20 @@ enum ModelCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Write a weight file again in another precision (f32, f16, or int8-block32: 8-bit
+    /// integers with one scale per 32 elements, what `istar eval --quantize int8-block32`
+    /// measures); prints both sizes.
+    Convert {
+        /// The weight file to read (any precision).
+        #[arg(long)]
+        weights: std::path::PathBuf,
+        /// Where to write it (written beside it and renamed into place).
+        #[arg(long)]
+        out: std::path::PathBuf,
+        /// The precision to write.
+        #[arg(long, default_value = "int8-block32")]
+        to: String,
+    },
 }
 
 #[derive(Subcommand)]
@@ -153,6 +167,7 @@ fn main() -> ExitCode {
         Command::Sim(SimCommand::Render(a)) => sim_cmd::render(a),
         Command::Sim(SimCommand::Bench(a)) => sim_cmd::bench(a),
         Command::Model(ModelCommand::Info { json }) => model_cmd::info(json),
+        Command::Model(ModelCommand::Convert { weights, out, to }) => model_cmd::convert(&weights, &out, &to),
         Command::Train(a) => train_cmd::train(a),
         Command::Eval(a) => train_cmd::evaluate(a),
         Command::Trace(a) => train_cmd::trace(a),

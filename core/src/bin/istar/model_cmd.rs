@@ -1,6 +1,6 @@
 //! `istar model ...`: the model's description.
 use istar_core::data::features::ModelSize;
-use istar_core::model::{IstarModel, Method};
+use istar_core::model::{weights, IstarModel, Method};
 use istar_core::train::{Layout, TrainConfig};
 use serde_json::json;
 
@@ -51,5 +51,27 @@ pub fn info(json_out: bool) -> Result<(), String> {
     if json_out {
         println!("{}", json!({ "command": "model info", "models": rows }));
     }
+    Ok(())
+}
+
+/// `istar model convert`: a weight file written again in another precision.
+pub fn convert(from: &std::path::Path, to: &std::path::Path, precision: &str) -> Result<(), String> {
+    let precision = weights::Precision::from_name(precision)?;
+    if from == to {
+        return Err(format!("--out is --weights ({}): write the converted file elsewhere", from.display()));
+    }
+    let before = std::fs::metadata(from).map_err(|e| format!("reading {}: {e}", from.display()))?.len();
+    let model = weights::load(from, &burn::tensor::Device::flex(), None).map_err(|e| format!("{}: {e}", from.display()))?;
+    weights::save_as(&model, to, precision).map_err(|e| e.to_string())?;
+    let after = std::fs::metadata(to).map_err(|e| format!("reading {}: {e}", to.display()))?.len();
+    println!(
+        "{} ({} bytes) -> {} ({} bytes, {}, {:.0}%)",
+        from.display(),
+        before,
+        to.display(),
+        after,
+        precision.name(),
+        100.0 * after as f64 / before.max(1) as f64
+    );
     Ok(())
 }

@@ -125,10 +125,13 @@ pub struct TrainArgs {
     /// Output folder; each method trains into `<out>/<method>-<size>-s<seed>`.
     #[arg(long, default_value = "runs")]
     out: PathBuf,
-    /// Also write each trained model, in half precision, as `<ship>/<method>-<size>.istar`
+    /// Also write each trained model, in `--ship-precision`, as `<ship>/<method>-<size>.istar`
     /// (how the default weights in `weights/` are made).
     #[arg(long)]
     ship: Option<PathBuf>,
+    /// The precision of `--ship`'s files: f32, f16 or int8-block32 (`istar model convert`).
+    #[arg(long, default_value = "f16")]
+    ship_precision: String,
     /// Record the demonstrations again instead of reading them from the cache.
     #[arg(long)]
     fresh_demos: bool,
@@ -268,6 +271,7 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
         })
         .collect::<Result<_, _>>()?;
     std::fs::create_dir_all(&a.out).map_err(|e| format!("cannot create output folder {}: {e}", a.out.display()))?;
+    let ship_precision = weights::Precision::from_name(&a.ship_precision).map_err(|e| format!("--ship-precision: {e}"))?;
     if let Some(ship) = &a.ship {
         std::fs::create_dir_all(ship).map_err(|e| format!("cannot create --ship folder {}: {e}", ship.display()))?;
     }
@@ -384,7 +388,7 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
         if let Some(ship) = &a.ship {
             let to = ship.join(format!("{}-{}.istar", c.method.name(), size_name(size)));
             let model = weights::load(Path::new(&summary.weights), &burn::tensor::Device::flex(), None).map_err(|e| e.to_string())?;
-            weights::save_half(&model, &to).map_err(|e| e.to_string())?;
+            weights::save_as(&model, &to, ship_precision).map_err(|e| e.to_string())?;
         }
         summaries.push((summary, t.elapsed().as_secs_f64(), rounds));
     }
