@@ -26,6 +26,10 @@
 #                                               what is missing first)
 #   bash scripts/realworld.sh ship-phases5 [METHOD...]
 #                                               the same from the earlier recipe's runs
+#   bash scripts/realworld.sh ship-check        which files to ship: the recipe's seed-0 runs in half
+#                                               precision and in int8; validation seeds (10 per
+#                                               variant, the seeds of the shipped files' earlier
+#                                               figures in docs/results/int8-validation-f16.md)
 #   bash scripts/realworld.sh rotscale          the rotation-scale experiment: `goal` on Place
 #                                               (lid open), Stack and the two pours, 2,500 steps,
 #                                               no DAgger, seeds 0 and 1, at three scale/weight
@@ -143,6 +147,23 @@ case "${1:-}" in
       run "$from" $m 0 "${flags[@]}"
       RAYON_NUM_THREADS=1 "$ISTAR" train --method $m --seed 0 --out "$from" --demo-cache "$RUNS/demos" "${flags[@]}" --resume --ship weights --json > /dev/null
     done
+    ;;
+  ship-check)
+    # Choices are made here, on validation seeds: does int8 cost the recipe's seed-0 runs
+    # anything, and how do they compare with the files they replace (the same seeds' figures of
+    # those files are in docs/results/int8-validation-f16.md)?
+    out="$TABLE/ship-check"
+    mkdir -p "$out"
+    weights=()
+    for m in istar goal subs; do
+      f="$TABLE/$m-small-s0/model.istar"
+      [ -f "$f" ] || continue
+      "$ISTAR" model convert --weights "$f" --out "$out/$m-f16.istar" --to f16 > /dev/null
+      "$ISTAR" model convert --weights "$f" --out "$out/$m-int8.istar" --to int8-block32 > /dev/null
+      weights+=("$m=$out/$m-f16.istar" "$m[int8]=$out/$m-int8.istar")
+    done
+    "$ISTAR" eval --weights "${weights[@]}" --seed 500000 --episodes 10 --report docs/results/ship-check \
+      $(notes docs/results/ship-check-notes.md) --command "bash scripts/realworld.sh ship-check"
     ;;
   rotscale)
     # Does the size of what the head regresses (--rot-scale) or the cost of a rotation error
