@@ -351,12 +351,14 @@ case "${1:-}" in
     for f in "$rec"/goal-ablation-*.json; do [ -f "$f" ] && records+=("$f"); done
     "$ISTAR" eval --recorded "${records[@]}" --episodes 50 --report docs/results/realworld \
       --notes docs/results/realworld-notes.md --command "bash scripts/realworld.sh report"
-    # The table of the recipe before it dropped the phase shifts, from its runs' records.
+    # The table of the recipe before it dropped the phase shifts, from its runs' records, with
+    # the ablation, whose notes it holds.
     records=()
     for m in istar subs goal; do
       for f in "$rec/phases5/$m"-s*.json; do [ -f "$f" ] && records+=("$f"); done
     done
     if [ ${#records[@]} -gt 0 ]; then
+      for f in "$rec"/goal-ablation-*.json; do [ -f "$f" ] && records+=("$f"); done
       "$ISTAR" eval --recorded "${records[@]}" --episodes 50 --report docs/results/realworld-phases5 \
         --notes docs/results/realworld-phases5-notes.md --command "bash scripts/realworld.sh report"
     fi

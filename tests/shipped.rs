@@ -62,25 +62,28 @@ fn check(file: &str, what: &str, floors: [usize; 10], total: usize) {
     );
 }
 
-// Measured with `istar eval --weights weights/istar-small.istar weights/goal-small.istar
-// weights/subs-small.istar --seed 500000 --episodes 5` (the same seeds; the recipe at 14,000
-// steps, seed 0 of each method), per variant in `Variant::ALL` order (open-lid, close-lid,
-// stack, the two pours, place-and-close, lid-closed and lid-open Place, the two Stack & Place):
-// - iSTAR: 4 5 5 5 5 4 4 5 4 5, 46 of 50;
-// - goal: 3 5 5 5 5 3 4 5 0 2, 37 of 50;
-// - subs: 5 5 5 4 5 4 4 5 0 4, 41 of 50.
+// Measured on the same seeds, per variant in `Variant::ALL` order (open-lid, close-lid, stack,
+// the two pours, place-and-close, lid-closed and lid-open Place, the two Stack & Place):
+// - iSTAR and goal (the recipe's seed-0 runs, without the phase shifts; the first 5 seeds of
+//   each variant in `bash scripts/realworld.sh ship-check`, docs/results/ship-check.json, whose
+//   half-precision files are byte for byte the shipped ones):
+//   - iSTAR: 4 5 5 5 5 3 5 5 1 5, 43 of 50;
+//   - goal: 5 5 4 5 5 5 5 5 2 1, 42 of 50;
+// - subs (the earlier recipe's seed-0 run, with the phase shifts, until its run of the recipe
+//   is trained; `istar eval --weights weights/subs-small.istar --seed 500000 --episodes 5`):
+//   5 5 5 4 5 4 4 5 0 4, 41 of 50.
 // Each floor is 2 below the measured count (never below 0), and the total floor 60% of the
 // measured total (rounded down): room for the floating-point differences between CPUs that a
 // closed loop amplifies, and a failure when a policy stops solving what it learned.
 
 #[test]
 fn shipped_istar_solves_held_out_episodes_of_what_it_learned() {
-    check("istar-small.istar", "iSTAR", [2, 3, 3, 3, 3, 2, 2, 3, 2, 3], 27);
+    check("istar-small.istar", "iSTAR", [2, 3, 3, 3, 3, 1, 3, 3, 0, 3], 25);
 }
 
 #[test]
 fn shipped_goal_baseline_solves_held_out_episodes_of_what_it_learned() {
-    check("goal-small.istar", "the goal-only baseline", [1, 3, 3, 3, 3, 1, 2, 3, 0, 0], 22);
+    check("goal-small.istar", "the goal-only baseline", [3, 3, 2, 3, 3, 3, 3, 3, 0, 0], 25);
 }
 
 #[test]
