@@ -5,7 +5,7 @@
 //! Layout (little endian): `b"ISTARWT1"`, `u32` config length, the configuration as JSON,
 //! `u64` burnpack length, the burnpack bytes, `u64` FNV-1a checksum of everything before it.
 //!
-//! The int8 layout ([`to_bytes_int8`], for shipping: 28% of the full-precision file, 53% of the
+//! The int8 layout ([`to_bytes_int8`], for shipping: 28% of the full-precision file, 56% of the
 //! half-precision one): `b"ISTARWQ8"`, `u32` config length, the configuration as JSON, `u32`
 //! block length `B`, `u32` tensor count, then every float parameter in the model's visiting
 //! order as `u8` rank, `rank × u32` dimensions and, for each run of `B` consecutive elements
