@@ -141,6 +141,14 @@ fn batched_read_back_matches_one_sample_at_a_time_and_stages_run_in_order() {
     assert_eq!(stages, vec![Inputs, Prompt, Policy, Head], "the goal-only policy has no pre-action module");
 }
 
+/// The chunk a model predicts for one step input.
+fn chunk_actions(model: &IstarModel, input: &StepInput) -> Vec<f32> {
+    match model.step(std::slice::from_ref(input), None, StepExtras::default()).unwrap().action {
+        istar_core::model::ActionPrediction::Chunk(x) => to_vec(x),
+        _ => panic!("chunk head expected"),
+    }
+}
+
 #[test]
 fn weights_round_trip_and_bad_files_are_refused() {
     let dev = Device::flex();
@@ -150,23 +158,14 @@ fn weights_round_trip_and_bad_files_are_refused() {
     let loaded = weights::from_bytes(&bytes, &dev, Some(&cfg)).unwrap();
     let vocab = Vocab::suite();
     let s = &demo_samples(&vocab)[0];
-    let a = model.step(std::slice::from_ref(&s.input), None, StepExtras::default()).unwrap();
-    let b = loaded.step(std::slice::from_ref(&s.input), None, StepExtras::default()).unwrap();
-    let (va, vb) = match (a.action, b.action) {
-        (istar_core::model::ActionPrediction::Chunk(x), istar_core::model::ActionPrediction::Chunk(y)) => (to_vec(x), to_vec(y)),
-        _ => panic!("chunk head expected"),
-    };
+    let (va, vb) = (chunk_actions(&model, &s.input), chunk_actions(&loaded, &s.input));
     assert_eq!(va, vb, "loaded weights give the same actions");
     // Half precision (the shipped files): about half the size, loaded back as f32, and the
     // actions differ only by rounding.
     let half = weights::to_bytes_half(&model).unwrap();
     assert!(half.len() * 10 < bytes.len() * 6, "half {} vs full {} bytes", half.len(), bytes.len());
     let h = weights::from_bytes(&half, &dev, Some(&cfg)).unwrap();
-    let c = h.step(std::slice::from_ref(&s.input), None, StepExtras::default()).unwrap();
-    let vc = match c.action {
-        istar_core::model::ActionPrediction::Chunk(x) => to_vec(x),
-        _ => panic!("chunk head expected"),
-    };
+    let vc = chunk_actions(&h, &s.input);
     let worst = va.iter().zip(&vc).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
     assert!(worst < 1e-2 && worst > 0.0, "half-precision actions differ by {worst}");
 
@@ -197,11 +196,7 @@ fn int8_weight_files_load_exactly_what_the_quantised_evaluation_measured() {
     let measured = weights::fake_quantize_int8_blocks(&model, weights::INT8_BLOCK);
     let vocab = Vocab::suite();
     let s = &demo_samples(&vocab)[0];
-    let act = |m: &IstarModel| match m.step(std::slice::from_ref(&s.input), None, StepExtras::default()).unwrap().action {
-        istar_core::model::ActionPrediction::Chunk(x) => to_vec(x),
-        _ => panic!("chunk head expected"),
-    };
-    let (a, b, full) = (act(&loaded), act(&measured), act(&model));
+    let (a, b, full) = (chunk_actions(&loaded, &s.input), chunk_actions(&measured, &s.input), chunk_actions(&model, &s.input));
     assert_eq!(a, b, "the int8 file loads as the fake-quantised model");
     let worst = a.iter().zip(&full).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
     assert!(worst > 0.0 && worst < 5e-2, "int8 actions differ from f32 by {worst}");

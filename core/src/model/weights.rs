@@ -198,14 +198,26 @@ impl ModuleMapper for FakeInt8 {
 /// Rounds `v` in place to the 255 levels `k · s`, `k` in -127..=127, with `s` its largest
 /// magnitude over 127 (all zeros stay zeros); the error of each element is at most `s / 2`.
 pub fn quantize_int8(v: &mut [f32]) {
-    let max = v.iter().fold(0.0f32, |m, x| m.max(x.abs()));
-    if max == 0.0 || !max.is_finite() {
+    let s = int8_step(v);
+    if s == 0.0 || !s.is_finite() {
         return;
     }
-    let s = max / 127.0;
     for x in v.iter_mut() {
-        *x = (*x / s).round().clamp(-127.0, 127.0) * s;
+        *x = int8_level(*x, s) as f32 * s;
     }
+}
+
+/// The step of `v`'s 255 levels: its largest magnitude over 127.
+fn int8_step(v: &[f32]) -> f32 {
+    v.iter().fold(0.0f32, |m, x| m.max(x.abs())) / 127.0
+}
+
+/// The level `k` in -127..=127 whose `k · step` is nearest `x` (0 for a zero step).
+fn int8_level(x: f32, step: f32) -> i8 {
+    if step == 0.0 {
+        return 0;
+    }
+    (x / step).round().clamp(-127.0, 127.0) as i8
 }
 
 /// [`quantize_int8`] on each block of `block` consecutive elements (the last one may be
@@ -231,6 +243,9 @@ pub fn fake_quantize_int8_blocks(model: &IstarModel, block: usize) -> IstarModel
 
 /// The configuration stored in a weight file, after checking the container.
 pub fn read_config(bytes: &[u8]) -> Result<IstarConfig, WeightsError> {
+    if bytes.starts_with(MAGIC_INT8) {
+        return parse_int8(bytes).map(|(cfg, _, _)| cfg);
+    }
     parse(bytes).map(|(cfg, _)| cfg)
 }
 
@@ -242,10 +257,7 @@ fn take<'a>(bytes: &'a [u8], at: &mut usize, n: usize) -> Result<&'a [u8], Weigh
 }
 
 fn parse(bytes: &[u8]) -> Result<(IstarConfig, &[u8]), WeightsError> {
-    if bytes.len() >= MAGIC_INT8.len() && &bytes[..MAGIC_INT8.len()] == MAGIC_INT8 {
-        return parse_int8(bytes).map(|(cfg, _, _)| (cfg, &[][..]));
-    }
-    if bytes.len() < MAGIC.len() || &bytes[..MAGIC.len()] != MAGIC {
+    if !bytes.starts_with(MAGIC) {
         return Err(WeightsError::BadMagic);
     }
     let mut at = MAGIC.len();
@@ -271,7 +283,7 @@ pub fn from_bytes(bytes: &[u8], device: &Device, expect: Option<&IstarConfig>) -
         Some(e) if describe(e) != describe(cfg) => Err(WeightsError::Mismatch { expected: describe(e), found: describe(cfg) }),
         _ => Ok(()),
     };
-    if bytes.len() >= MAGIC_INT8.len() && &bytes[..MAGIC_INT8.len()] == MAGIC_INT8 {
+    if bytes.starts_with(MAGIC_INT8) {
         let (cfg, tensors, block) = parse_int8(bytes)?;
         expected(&cfg)?;
         return load_int8(&cfg, &tensors, block, device);
@@ -330,14 +342,11 @@ pub fn to_bytes_int8(model: &IstarModel) -> Result<Vec<u8>, WeightsError> {
         for d in dims {
             out.extend_from_slice(&(*d as u32).to_le_bytes());
         }
+        // The levels and steps of quantize_int8_blocks, so that loading gives its model.
         for block in values.chunks(INT8_BLOCK) {
-            // As quantize_int8: the step is the block's largest magnitude over 127.
-            let scale = block.iter().fold(0.0f32, |m, x| m.max(x.abs())) / 127.0;
-            out.extend_from_slice(&scale.to_le_bytes());
-            for x in block {
-                let k = if scale == 0.0 { 0.0 } else { (*x / scale).round().clamp(-127.0, 127.0) };
-                out.push(k as i8 as u8);
-            }
+            let step = int8_step(block);
+            out.extend_from_slice(&step.to_le_bytes());
+            out.extend(block.iter().map(|x| int8_level(*x, step) as u8));
         }
     }
     Ok(seal(out))

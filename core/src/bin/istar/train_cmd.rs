@@ -695,7 +695,7 @@ pub fn evaluate(a: EvalArgs) -> Result<(), String> {
             let device = burn::tensor::Device::flex();
             let model = weights::from_bytes(&bytes, &device, None).map_err(|e| format!("{}: {e}", p.display()))?;
             let model = match q.as_str() {
-                "int8-block32" => weights::fake_quantize_int8_blocks(&model, 32),
+                "int8-block32" => weights::fake_quantize_int8_blocks(&model, weights::INT8_BLOCK),
                 _ => weights::fake_quantize_int8(&model),
             };
             bytes = weights::to_bytes(&model).map_err(|e| format!("{}: {e}", p.display()))?;
