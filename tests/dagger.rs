@@ -5,7 +5,7 @@ use istar_core::data::features::chunk_target;
 use istar_core::model::ActionTarget;
 use istar_core::robot::chunk::{Action, ActionChunk, CHUNK_LEN};
 use istar_core::robot::observation::Observation;
-use istar_core::sim::episode::{run_episode, Decision, EpisodeConfig, ExpertPolicy, Policy, PolicyError};
+use istar_core::sim::episode::{run_episode, Decision, EpisodeConfig, ExpertPolicy, Policy, PolicyError, SimScene};
 use istar_core::sim::expert::{Expert, Relabeller};
 use istar_core::sim::predicates as pred;
 use istar_core::sim::tasks::{SubtaskKind, Task, TaskSpec, Variant};
@@ -26,12 +26,13 @@ struct Handover<F: Fn(&Task, &World) -> bool> {
     plan_there: Vec<SubtaskKind>,
 }
 
-impl<F: Fn(&Task, &World) -> bool> Policy for Handover<F> {
-    fn reset(&mut self, task: &Task, world: &World) -> Result<(), PolicyError> {
-        self.task = Some(task.clone());
-        self.expert.reset(task, world)
+impl<F: Fn(&Task, &World) -> bool> Policy<SimScene> for Handover<F> {
+    fn reset(&mut self, prompt: &str, first: &Observation, scene: &SimScene) -> Result<(), PolicyError> {
+        self.task = Some(scene.task().clone());
+        self.expert.reset(prompt, first, scene)
     }
-    fn act(&mut self, obs: &Observation, world: &World) -> Result<Option<Decision>, PolicyError> {
+    fn act(&mut self, obs: &Observation, scene: &SimScene) -> Result<Option<Decision>, PolicyError> {
+        let world = scene.world();
         let task = self.task.clone().ok_or_else(|| PolicyError("not reset".into()))?;
         if !self.handed_over && (self.reached)(&task, world) {
             self.handed_over = true;
@@ -41,7 +42,7 @@ impl<F: Fn(&Task, &World) -> bool> Policy for Handover<F> {
             }
         }
         if !self.handed_over {
-            return self.expert.act(obs, world);
+            return self.expert.act(obs, scene);
         }
         let r = self.relabeller.get_or_insert_with(|| Relabeller::new(&task, world));
         Ok(Some(Decision { chunk: r.label(world).0, labels: None }))

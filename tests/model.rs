@@ -299,15 +299,18 @@ fn prompts_with_unknown_words_are_reported_not_dropped() {
     assert_eq!(vocab.parse("   ", &obs).unwrap_err(), PromptError::Empty);
 }
 
-/// A variant's own goal prompt typed as free text (as the page and the UR3 client start a
-/// model) gives the policy what the task itself gives it: the same goal tokens, the same
-/// subtask list for `subs`, and the same candidates for iSTAR's read-back.
+/// A variant's own goal prompt as free text (how every policy is started: `Policy::reset`
+/// takes the prompt, in the simulator, the page and on the UR3) gives the policy what the task
+/// itself gives it: the same goal tokens, the same subtask list for `subs`, and the same
+/// candidates for iSTAR's read-back. On scenes of every seed range the project uses
+/// (demonstrations, DAgger, validation, test), so that no evaluation depends on the difference.
 #[test]
 fn a_variants_prompt_typed_as_text_starts_the_policy_as_the_task_does() {
     use istar_core::agent::EpisodePrompt;
     let vocab = Vocab::suite();
-    for v in Variant::ALL {
-        for seed in [500_000, 500_001, 500_002] {
+    let seeds = (0..60).chain(200_000..200_020).chain(500_000..500_030).chain(1_000_000..1_000_030);
+    for seed in seeds {
+        for v in Variant::ALL {
             let task = Task::new(&TaskSpec::new(v, seed)).unwrap();
             let world = task.build().unwrap();
             let obs = Observation::of(&world);

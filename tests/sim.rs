@@ -1,7 +1,8 @@
 //! The simulator, the task suite and the scripted expert, as a user meets them.
 use istar_core::robot::chunk::{CHUNK_LEN, SUBSTEPS};
 use istar_core::robot::observation::Observation;
-use istar_core::sim::episode::{run_episode, Ended, EpisodeConfig, ExpertPolicy, PolicyError};
+use istar_core::robot::policy::Scene;
+use istar_core::sim::episode::{run_episode, Ended, EpisodeConfig, ExpertPolicy, PolicyError, SimScene};
 use istar_core::sim::tasks::{ObjectName, Task, TaskError, TaskSpec, Variant};
 use istar_core::sim::Shape;
 use istar_tests::expert_episode;
@@ -85,22 +86,16 @@ fn every_chunk_runs_25_actions_at_125_hz() {
     assert_eq!(ticks, vec![0, 125, 250]);
 }
 
-/// A policy that moves the tool 1 mm up per action, counting its queries.
+/// A policy that moves the tool 1 mm up per action, in any scene.
 struct Rise;
-impl istar_core::sim::episode::Policy for Rise {
-    fn reset(&mut self, _: &Task, _: &istar_core::sim::world::World) -> Result<(), PolicyError> {
+impl<S: Scene + ?Sized> istar_core::sim::episode::Policy<S> for Rise {
+    fn reset(&mut self, _: &str, _: &Observation, _: &S) -> Result<(), PolicyError> {
         Ok(())
     }
-    fn act(
-        &mut self,
-        _: &Observation,
-        _: &istar_core::sim::world::World,
-    ) -> Result<Option<istar_core::sim::episode::Decision>, PolicyError> {
+    fn act(&mut self, _: &Observation, _: &S) -> Result<Option<istar_core::robot::policy::Decision<S::Label>>, PolicyError> {
         let a = istar_core::robot::chunk::Action { dpos: [0.0, 0.0, 0.001], drot: [0.0; 3], gripper: 0.0 };
-        Ok(Some(istar_core::sim::episode::Decision {
-            chunk: istar_core::robot::chunk::ActionChunk::new(vec![a; CHUNK_LEN]).unwrap(),
-            labels: None,
-        }))
+        let chunk = istar_core::robot::chunk::ActionChunk::new(vec![a; CHUNK_LEN]).unwrap();
+        Ok(Some(istar_core::robot::policy::Decision::unlabelled(chunk)))
     }
 }
 
@@ -125,16 +120,12 @@ fn a_shorter_execution_horizon_queries_more_often_in_the_same_time() {
 
 /// The expert until it has finished, then an error where the expert would say "done".
 struct FailsWhenDone(ExpertPolicy);
-impl istar_core::sim::episode::Policy for FailsWhenDone {
-    fn reset(&mut self, task: &Task, world: &istar_core::sim::world::World) -> Result<(), PolicyError> {
-        self.0.reset(task, world)
+impl istar_core::sim::episode::Policy<SimScene> for FailsWhenDone {
+    fn reset(&mut self, prompt: &str, first: &Observation, scene: &SimScene) -> Result<(), PolicyError> {
+        self.0.reset(prompt, first, scene)
     }
-    fn act(
-        &mut self,
-        obs: &Observation,
-        world: &istar_core::sim::world::World,
-    ) -> Result<Option<istar_core::sim::episode::Decision>, PolicyError> {
-        match self.0.act(obs, world)? {
+    fn act(&mut self, obs: &Observation, scene: &SimScene) -> Result<Option<istar_core::sim::episode::Decision>, PolicyError> {
+        match self.0.act(obs, scene)? {
             Some(d) => Ok(Some(d)),
             None => Err(PolicyError("the model's action chunk is not executable: NaN".into())),
         }
@@ -183,7 +174,7 @@ fn the_runner_queries_executes_settles_and_records_in_order() {
         assert!(run.query_due() && run.tick().is_none(), "chunk {chunk}: nothing runs before the query");
         let obs = run.next_query().expect("a query is due");
         assert!(run.awaiting() && run.next_query().is_none() && run.tick().is_none(), "one query at a time, awaited");
-        run.answer(expert.act(&obs, run.world()));
+        run.answer(expert.act(&obs, run.scene()));
         assert_eq!(run.pending_ticks(), CHUNK_LEN * SUBSTEPS);
         while let Some(t) = run.tick() {
             order.push(t);
@@ -229,7 +220,7 @@ fn the_runner_ends_on_a_policy_error_and_on_success_after_a_chunk() {
     run.start(&mut expert);
     let mut pending = Vec::new();
     while let Some(obs) = run.next_query() {
-        run.answer(expert.act(&obs, run.world()));
+        run.answer(expert.act(&obs, run.scene()));
         pending.push(run.pending_ticks());
         run.ticks(run.pending_ticks());
     }
@@ -239,7 +230,7 @@ fn the_runner_ends_on_a_policy_error_and_on_success_after_a_chunk() {
     let mut expert = ExpertPolicy::new();
     run.start(&mut expert);
     while let Some(obs) = run.next_query() {
-        run.answer(expert.act(&obs, run.world()));
+        run.answer(expert.act(&obs, run.scene()));
         run.ticks(run.pending_ticks());
         let done = run.task().success(run.world());
         assert_eq!(run.phase() == Phase::Settling, done, "settling exactly when the chunk ended with the lid closed");
@@ -254,19 +245,16 @@ struct CloseFirst {
     then: Option<istar_core::sim::expert::Expert>,
     task: Option<Task>,
 }
-impl istar_core::sim::episode::Policy for CloseFirst {
-    fn reset(&mut self, task: &Task, world: &istar_core::sim::world::World) -> Result<(), PolicyError> {
-        let mut close = task.clone();
+impl istar_core::sim::episode::Policy<SimScene> for CloseFirst {
+    fn reset(&mut self, _: &str, _: &Observation, scene: &SimScene) -> Result<(), PolicyError> {
+        let mut close = scene.task().clone();
         close.spec.variant = Variant::CloseLid;
-        self.close = Some(istar_core::sim::expert::Expert::new(&close, world));
-        self.task = Some(task.clone());
+        self.close = Some(istar_core::sim::expert::Expert::new(&close, scene.world()));
+        self.task = Some(scene.task().clone());
         Ok(())
     }
-    fn act(
-        &mut self,
-        _: &Observation,
-        world: &istar_core::sim::world::World,
-    ) -> Result<Option<istar_core::sim::episode::Decision>, PolicyError> {
+    fn act(&mut self, _: &Observation, scene: &SimScene) -> Result<Option<istar_core::sim::episode::Decision>, PolicyError> {
+        let world = scene.world();
         let decision = |(chunk, labels)| istar_core::sim::episode::Decision { chunk, labels: Some(labels) };
         if let Some(step) = self.close.as_mut().and_then(|e| e.act(world)) {
             return Ok(Some(decision(step)));
@@ -279,22 +267,19 @@ impl istar_core::sim::episode::Policy for CloseFirst {
 
 /// Stops the expert once the lid is open and the block lifted, before it is placed.
 struct StopBeforePlacing(ExpertPolicy, Option<istar_core::sim::ObjectId>);
-impl istar_core::sim::episode::Policy for StopBeforePlacing {
-    fn reset(&mut self, task: &Task, world: &istar_core::sim::world::World) -> Result<(), PolicyError> {
-        self.1 = task.object;
-        self.0.reset(task, world)
+impl istar_core::sim::episode::Policy<SimScene> for StopBeforePlacing {
+    fn reset(&mut self, prompt: &str, first: &Observation, scene: &SimScene) -> Result<(), PolicyError> {
+        self.1 = scene.task().object;
+        self.0.reset(prompt, first, scene)
     }
-    fn act(
-        &mut self,
-        obs: &Observation,
-        world: &istar_core::sim::world::World,
-    ) -> Result<Option<istar_core::sim::episode::Decision>, PolicyError> {
+    fn act(&mut self, obs: &Observation, scene: &SimScene) -> Result<Option<istar_core::sim::episode::Decision>, PolicyError> {
+        let world = scene.world();
         let block = self.1.ok_or_else(|| PolicyError("a place task names its block".into()))?;
         let lifted = world.grasped() == Some(block) && world.pose(block).translation.z > 0.05;
         if lifted && istar_core::sim::predicates::lid_open(world) {
             return Ok(None);
         }
-        self.0.act(obs, world)
+        self.0.act(obs, scene)
     }
 }
 
@@ -374,7 +359,7 @@ fn a_pour_succeeds_exactly_when_most_of_the_liquid_left_the_cup_for_the_target()
         let mut partial = 0;
         loop {
             if let Some(obs) = run.next_query() {
-                run.answer(expert.act(&obs, run.world()));
+                run.answer(expert.act(&obs, run.scene()));
                 continue;
             }
             if run.tick().is_none() {

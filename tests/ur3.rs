@@ -3,10 +3,11 @@
 //! and the faults a user meets on a real robot stop the arm safely.
 use istar_core::robot::chunk::{Action, ActionChunk, CHUNK_LEN, SUBSTEPS};
 use istar_core::robot::observation::Observation;
+use istar_core::robot::policy::Policy;
 use istar_core::rtde::client::RtdeClient;
 use istar_core::rtde::codec::{ClientMessage, Level, ServerMessage, Value};
 use istar_core::rtde::registers::{command, ProgramState};
-use istar_core::rtde::session::{self, ChunkPolicy, ReplayPolicy, SessionConfig, StopReason, TcpCamera};
+use istar_core::rtde::session::{self, ReplayPolicy, SessionConfig, StopReason, TcpCamera};
 use istar_core::rtde::virtual_ur3::{VirtualConfig, VirtualUr3};
 use istar_core::sim::episode::{run_episode, EpisodeConfig, ExpertPolicy};
 use istar_core::sim::tasks::{TaskSpec, Variant};
@@ -30,9 +31,10 @@ fn episode_robot(spec: TaskSpec) -> VirtualUr3 {
     VirtualUr3::start(cfg).unwrap()
 }
 
-fn run_policy(robot: &VirtualUr3, policy: &mut dyn ChunkPolicy, cfg: &SessionConfig) -> session::RunReport {
+/// Runs `policy` on `robot`, started from the task's prompt as the robot's camera serves it.
+fn run_policy(robot: &VirtualUr3, policy: &mut dyn Policy, cfg: &SessionConfig) -> session::RunReport {
     let mut camera = TcpCamera::connect(robot.camera_addr(), Duration::from_secs(2)).unwrap();
-    session::run(robot.rtde_addr(), &mut camera, policy, cfg).unwrap()
+    session::run(robot.rtde_addr(), &mut camera, policy, &robot.prompt(), cfg).unwrap()
 }
 
 /// The expert's episode, recorded in process and replayed chunk by chunk over RTDE and
@@ -58,6 +60,54 @@ fn replayed_expert_episode_solves_place_lid_closed_over_rtde() {
     }
     assert_eq!(robot.status().program, ProgramState::Hold, "the client leaves the arm held");
     assert_eq!(report.policy_latency_s.len(), n);
+}
+
+/// The policy's own errors stop the run cleanly and say why: a prompt the model cannot read
+/// stops it before any motion is sent, and a policy that fails at a later query stops it after
+/// the chunks it gave, with its message.
+#[test]
+fn a_policy_that_cannot_start_or_answer_stops_the_run_before_sending_its_motion() {
+    use burn::tensor::Device;
+    use istar_core::agent::ModelPolicy;
+    use istar_core::robot::policy::{Decision, PolicyError};
+    let spec = TaskSpec::new(Variant::PlaceLidClosed, 0);
+    let weights = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../weights/istar-small.istar");
+    let mut model = ModelPolicy::load(&weights, &Device::flex()).unwrap();
+    let robot = episode_robot(spec.clone());
+    let before = robot.status().joints;
+    let mut camera = TcpCamera::connect(robot.camera_addr(), Duration::from_secs(2)).unwrap();
+    let report = session::run(robot.rtde_addr(), &mut camera, &mut model, "fly the cube to the moon", &SessionConfig::default()).unwrap();
+    match &report.stop {
+        Some(StopReason::Policy(why)) => assert!(why.contains("fly the cube to the moon") && why.contains("fly"), "{why}"),
+        other => panic!("a prompt the model cannot read stops the run: {other:?}"),
+    }
+    assert_eq!(report.chunks, 0);
+    let moved = robot.status().joints.iter().zip(before.iter()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    assert!(moved < 1e-9, "the arm held still (moved {moved} rad): nothing of the policy's was sent");
+    drop(robot);
+
+    /// Replays two chunks, then fails.
+    struct FailsThird(ReplayPolicy, usize);
+    impl Policy for FailsThird {
+        fn reset(&mut self, prompt: &str, first: &Observation, scene: &()) -> Result<(), PolicyError> {
+            self.0.reset(prompt, first, scene)
+        }
+        fn act(&mut self, obs: &Observation, scene: &()) -> Result<Option<Decision>, PolicyError> {
+            self.1 += 1;
+            if self.1 == 3 {
+                return Err(PolicyError("the model's action chunk is not executable: NaN".into()));
+            }
+            self.0.act(obs, scene)
+        }
+    }
+    let robot = episode_robot(spec.clone());
+    let report = run_policy(&robot, &mut FailsThird(ReplayPolicy::new(expert_chunks(&spec)), 0), &SessionConfig::default());
+    assert_eq!(report.stop, Some(StopReason::Policy("the model's action chunk is not executable: NaN".into())));
+    assert_eq!(report.chunks, 2);
+    // The two chunks it gave ran (and the client's holds); nothing of a third.
+    let ran = robot.status().targets_executed;
+    let chunk = (CHUNK_LEN * SUBSTEPS) as u64;
+    assert!((2 * chunk..3 * chunk).contains(&ran), "{ran} targets");
 }
 
 /// A client that dies mid-motion (its socket closes, as when the process is killed) or
@@ -211,7 +261,7 @@ fn a_server_restart_leaves_the_client_stopped_and_a_new_run_works() {
     let worker = std::thread::spawn(move || {
         let mut cam = TcpCamera::connect(camera, Duration::from_secs(2)).unwrap();
         let cfg = SessionConfig { timeout: Duration::from_millis(500), ..Default::default() };
-        session::run(rtde, &mut cam, &mut ReplayPolicy::new(chunks), &cfg)
+        session::run(rtde, &mut cam, &mut ReplayPolicy::new(chunks), "", &cfg)
     });
     std::thread::sleep(Duration::from_millis(1500));
     let t0 = Instant::now();
@@ -250,7 +300,7 @@ fn a_network_cut_mid_chunk_stops_the_client_with_a_message_and_the_arm_within_th
     let (rtde, camera) = (robot.rtde_addr(), robot.camera_addr());
     let worker = std::thread::spawn(move || {
         let mut cam = TcpCamera::connect(camera, Duration::from_secs(2)).unwrap();
-        session::run(rtde, &mut cam, &mut ReplayPolicy::new(chunks), &SessionConfig::default())
+        session::run(rtde, &mut cam, &mut ReplayPolicy::new(chunks), "", &SessionConfig::default())
     });
     // Mid-chunk: a chunk is 125 targets at 125 Hz.
     let deadline = Instant::now() + Duration::from_secs(30);
@@ -333,14 +383,13 @@ fn the_standard_ur_rtde_client_interoperates() {
 fn shipped_istar_policy_solves_place_lid_closed_on_the_virtual_ur3() {
     use burn::tensor::Device;
     use istar_core::agent::ModelPolicy;
-    use istar_core::rtde::session::PromptedModel;
     let weights = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../weights/istar-small.istar");
-    let policy = ModelPolicy::load(&weights, &Device::flex()).unwrap();
+    let mut policy = ModelPolicy::load(&weights, &Device::flex()).unwrap();
     let seed = std::env::var("ISTAR_E2E_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(500_000);
     let robot = episode_robot(TaskSpec::new(Variant::PlaceLidClosed, seed));
     let prompt = robot.prompt();
     let cfg = SessionConfig { max_chunks: 45, stop_on_success: true, ..Default::default() };
-    let report = run_policy(&robot, &mut PromptedModel::new(policy, &prompt), &cfg);
+    let report = run_policy(&robot, &mut policy, &cfg);
     assert_eq!(report.stop, None, "{:?}", report.messages);
     assert!(robot.status().task_success, "\"{prompt}\" not done after {} chunks", report.chunks);
 }

@@ -1,11 +1,10 @@
 //! The VIMA-style suite as a user meets it: the oracle solves every task at every level it
 //! belongs to, episodes are reproducible, and the success check fails bad placements.
 use istar_core::robot::observation::Observation;
-use istar_core::sim::World;
-use istar_core::vima::episode::Progress;
-use istar_core::vima::{
-    episodes, oracle_episode, run_vima_episode, Level, OraclePolicy, PickPlace, Split, VimaInstance, VimaPolicy, VimaSpec, VimaTask,
-};
+use istar_core::robot::policy::PolicyError;
+use istar_core::vima::episode::{Progress, VimaScene};
+use istar_core::vima::prompt::MultiPrompt;
+use istar_core::vima::{episodes, oracle_episode, run_vima_episode, Level, OraclePolicy, PickPlace, Split, VimaPolicy, VimaSpec, VimaTask};
 
 /// A sample of the 100-episode measurement (`istar vima expert`): two seeded episodes of
 /// every task at each level it belongs to.
@@ -40,13 +39,13 @@ fn the_same_seed_gives_the_same_episode_bit_for_bit() {
 struct Offset(OraclePolicy, f32);
 
 impl VimaPolicy for Offset {
-    fn reset(&mut self, task: &VimaInstance, world: &World) {
-        self.0.reset(task, world)
+    fn reset(&mut self, prompt: &MultiPrompt, first: &Observation, scene: VimaScene<'_>) -> Result<(), PolicyError> {
+        self.0.reset(prompt, first, scene)
     }
-    fn act(&mut self, obs: &Observation, world: &World) -> Option<PickPlace> {
-        let mut p = self.0.act(obs, world)?;
+    fn act(&mut self, obs: &Observation, scene: VimaScene<'_>) -> Result<Option<PickPlace>, PolicyError> {
+        let Some(mut p) = self.0.act(obs, scene)? else { return Ok(None) };
         p.place.x += self.1;
-        Some(p)
+        Ok(Some(p))
     }
 }
 
@@ -54,13 +53,13 @@ impl VimaPolicy for Offset {
 struct Turned(OraclePolicy);
 
 impl VimaPolicy for Turned {
-    fn reset(&mut self, task: &VimaInstance, world: &World) {
-        self.0.reset(task, world)
+    fn reset(&mut self, prompt: &MultiPrompt, first: &Observation, scene: VimaScene<'_>) -> Result<(), PolicyError> {
+        self.0.reset(prompt, first, scene)
     }
-    fn act(&mut self, obs: &Observation, world: &World) -> Option<PickPlace> {
-        let mut p = self.0.act(obs, world)?;
+    fn act(&mut self, obs: &Observation, scene: VimaScene<'_>) -> Result<Option<PickPlace>, PolicyError> {
+        let Some(mut p) = self.0.act(obs, scene)? else { return Ok(None) };
         p.place.yaw += 40f32.to_radians();
-        Some(p)
+        Ok(Some(p))
     }
 }
 
@@ -82,34 +81,33 @@ fn a_missed_placement_is_a_failure() {
 /// A policy that does nothing fails, and a policy that follows the wrong order fails
 /// `follow_order` even though every object ends where the last image shows it.
 struct Reversed {
-    task: Option<VimaInstance>,
     k: usize,
 }
 
 impl VimaPolicy for Reversed {
-    fn reset(&mut self, task: &VimaInstance, _: &World) {
-        self.task = Some(task.clone());
+    fn reset(&mut self, _: &MultiPrompt, _: &Observation, _: VimaScene<'_>) -> Result<(), PolicyError> {
         self.k = 0;
+        Ok(())
     }
-    fn act(&mut self, _: &Observation, world: &World) -> Option<PickPlace> {
-        let task = self.task.as_ref()?;
-        let last = task.stages.last()?;
-        let goal = last.goals.iter().rev().nth(self.k)?;
+    fn act(&mut self, _: &Observation, scene: VimaScene<'_>) -> Result<Option<PickPlace>, PolicyError> {
+        let goal = scene.task.stages.last().and_then(|last| last.goals.iter().rev().nth(self.k));
         self.k += 1;
-        Some(istar_core::vima::episode::oracle_primitive(world, goal))
+        Ok(goal.map(|g| istar_core::vima::episode::oracle_primitive(scene.world, g)))
     }
 }
 
 #[test]
 fn order_matters_and_doing_nothing_fails() {
     let spec = VimaSpec::new(VimaTask::FollowOrder, Split::Train, 9);
-    let ep = run_vima_episode(&spec, &mut Reversed { task: None, k: 0 }, &mut |_| {}).unwrap();
+    let ep = run_vima_episode(&spec, &mut Reversed { k: 0 }, &mut |_| {}).unwrap();
     assert!(!ep.success && ep.progress.violated, "{:?}", ep.progress);
     struct Idle;
     impl VimaPolicy for Idle {
-        fn reset(&mut self, _: &VimaInstance, _: &World) {}
-        fn act(&mut self, _: &Observation, _: &World) -> Option<PickPlace> {
-            None
+        fn reset(&mut self, _: &MultiPrompt, _: &Observation, _: VimaScene<'_>) -> Result<(), PolicyError> {
+            Ok(())
+        }
+        fn act(&mut self, _: &Observation, _: VimaScene<'_>) -> Result<Option<PickPlace>, PolicyError> {
+            Ok(None)
         }
     }
     let ep = run_vima_episode(&VimaSpec::new(VimaTask::Rotate, Split::Train, 9), &mut Idle, &mut |_| {}).unwrap();
@@ -129,14 +127,54 @@ fn bad_specs_are_refused_with_a_message() {
     // A primitive that is not finite does nothing (and is not a success).
     struct Nan;
     impl VimaPolicy for Nan {
-        fn reset(&mut self, _: &VimaInstance, _: &World) {}
-        fn act(&mut self, _: &Observation, _: &World) -> Option<PickPlace> {
+        fn reset(&mut self, _: &MultiPrompt, _: &Observation, _: VimaScene<'_>) -> Result<(), PolicyError> {
+            Ok(())
+        }
+        fn act(&mut self, _: &Observation, _: VimaScene<'_>) -> Result<Option<PickPlace>, PolicyError> {
             let p = istar_core::vima::TablePose { x: f32::NAN, y: 0.0, yaw: 0.0 };
-            Some(PickPlace { pick: p, place: p })
+            Ok(Some(PickPlace { pick: p, place: p }))
         }
     }
     let ep = run_vima_episode(&VimaSpec::new(VimaTask::Rotate, Split::Train, 1), &mut Nan, &mut |_| {}).unwrap();
     assert!(!ep.success && ep.ticks == 0);
+}
+
+/// A policy error ends a VIMA-style episode and says so: the oracle's first primitive runs,
+/// then the policy fails; the episode is not a success and records the message, and nothing
+/// runs after it. A policy that cannot start runs nothing at all.
+#[test]
+fn a_policy_error_ends_the_episode_and_is_recorded() {
+    struct FailsSecond(OraclePolicy, usize);
+    impl VimaPolicy for FailsSecond {
+        fn reset(&mut self, prompt: &MultiPrompt, first: &Observation, scene: VimaScene<'_>) -> Result<(), PolicyError> {
+            self.0.reset(prompt, first, scene)
+        }
+        fn act(&mut self, obs: &Observation, scene: VimaScene<'_>) -> Result<Option<PickPlace>, PolicyError> {
+            self.1 += 1;
+            if self.1 == 2 {
+                return Err(PolicyError("the head gave 5 bins, expected 6".into()));
+            }
+            self.0.act(obs, scene)
+        }
+    }
+    let spec = VimaSpec::new(VimaTask::FollowOrder, Split::Train, 9);
+    let whole = oracle_episode(&spec).unwrap();
+    assert!(whole.success && whole.steps.len() > 1 && whole.error.is_none());
+    let ep = run_vima_episode(&spec, &mut FailsSecond(OraclePolicy::new(), 0), &mut |_| {}).unwrap();
+    assert_eq!((ep.success, ep.steps.len(), ep.error.as_deref()), (false, 1, Some("the head gave 5 bins, expected 6")));
+    let json = serde_json::to_value(&ep).unwrap();
+    assert_eq!(json["error"], "the head gave 5 bins, expected 6", "the record says why");
+    struct CannotStart;
+    impl VimaPolicy for CannotStart {
+        fn reset(&mut self, _: &MultiPrompt, _: &Observation, _: VimaScene<'_>) -> Result<(), PolicyError> {
+            Err(PolicyError("the task's subtask list does not fit a prompt".into()))
+        }
+        fn act(&mut self, _: &Observation, _: VimaScene<'_>) -> Result<Option<PickPlace>, PolicyError> {
+            panic!("never asked after a failed start")
+        }
+    }
+    let ep = run_vima_episode(&spec, &mut CannotStart, &mut |_| {}).unwrap();
+    assert!(!ep.success && ep.steps.is_empty() && ep.ticks == 0 && ep.error.is_some());
 }
 
 mod learned {

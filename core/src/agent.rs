@@ -12,14 +12,14 @@ use crate::model::{ActionPrediction, GraphState, IstarModel, Method, ModelError,
 use crate::prelude::*;
 use crate::robot::chunk::ActionChunk;
 use crate::robot::observation::{ObjectToken, Observation};
-use crate::sim::episode::{Decision, Policy, PolicyError};
+use crate::robot::policy::{Policy, PolicyError, Scene};
+use crate::sim::episode::Decision;
 use crate::sim::object::Shape;
 use crate::sim::prompt::Prompt;
 use crate::sim::tasks::{Task, SUBTASK_TEMPLATES};
 use crate::sim::world::World;
 use burn::tensor::{Device, Tensor};
 use core::fmt;
-use serde::{Deserialize, Serialize};
 
 /// Why the policy could not start or answer.
 #[derive(Clone, Debug, PartialEq)]
@@ -31,8 +31,6 @@ pub enum AgentError {
     NotStarted,
     /// The model's chunk is not executable (wrong length, NaN or infinity).
     Chunk(String),
-    /// Another policy behind the same face failed (the scripted expert, say).
-    Policy(String),
 }
 
 impl fmt::Display for AgentError {
@@ -43,7 +41,6 @@ impl fmt::Display for AgentError {
             AgentError::Model(e) => write!(f, "model: {e}"),
             AgentError::NotStarted => write!(f, "the policy has no prompt yet: start an episode first"),
             AgentError::Chunk(e) => write!(f, "the model's action chunk is not executable: {e}"),
-            AgentError::Policy(e) => write!(f, "the policy failed: {e}"),
         }
     }
 }
@@ -66,27 +63,7 @@ impl From<ModelError> for AgentError {
     }
 }
 
-/// What the model inferred at one query.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct Insight {
-    /// The read-back subprompt (nearest candidate of the task's subtask vocabulary), e.g.
-    /// "open the lid"; `None` for methods without a projector.
-    pub subprompt: Option<String>,
-    /// Index of that candidate in [`Insight::candidates`].
-    pub subprompt_index: Option<usize>,
-    /// Cosine similarity of the read-back.
-    pub similarity: f32,
-    /// The candidates read back against.
-    pub candidates: Vec<String>,
-    /// Node labels: one per object token ("the red cube", …), then "action".
-    pub nodes: Vec<String>,
-    /// Attribute gate per node (eq. 2), averaged over channels; empty without the graph.
-    pub attribute_gate: Vec<f32>,
-    /// Order gate per node (eq. 4), averaged over channels.
-    pub order_gate: Vec<f32>,
-    /// Attention over nodes (eq. 6), `nodes × nodes`, averaged over heads.
-    pub attention: Vec<Vec<f32>>,
-}
+pub use crate::robot::policy::Insight;
 
 /// The episode's prompt, encoded once against the first observation (object slots are stable):
 /// the goal, `subs`' canonical subtask list, and the subtask vocabulary that the read-back
@@ -497,14 +474,21 @@ impl From<AgentError> for PolicyError {
     }
 }
 
-impl Policy for ModelPolicy {
-    fn reset(&mut self, task: &Task, world: &World) -> Result<(), PolicyError> {
+/// A learned policy runs wherever it is put: it reads the prompt and the observations, never
+/// the scene.
+impl<S: Scene + ?Sized> Policy<S> for ModelPolicy {
+    /// Starts from the prompt as text ([`ModelPolicy::begin_text`]); a task's own prompt gives
+    /// what [`ModelPolicy::begin_task`] gives (tested for every variant).
+    fn reset(&mut self, prompt: &str, first: &Observation, _scene: &S) -> Result<(), PolicyError> {
         self.started = None;
-        Ok(self.begin_task(task, world)?)
+        Ok(self.begin_text(prompt, first)?)
     }
     /// A learned policy never says it is finished: it answers every query, or fails with the
     /// model's error.
-    fn act(&mut self, obs: &Observation, _world: &World) -> Result<Option<Decision>, PolicyError> {
-        Ok(Some(self.next(obs)?.0))
+    fn act(&mut self, obs: &Observation, _scene: &S) -> Result<Option<crate::robot::policy::Decision<S::Label>>, PolicyError> {
+        Ok(Some(crate::robot::policy::Decision::unlabelled(self.next(obs)?.0.chunk)))
+    }
+    fn insight(&self) -> Option<&Insight> {
+        self.last.as_ref()
     }
 }

@@ -13,7 +13,7 @@ use crate::model::tensors::to_vec;
 use crate::model::{ActionPrediction, GraphState, IstarConfig, IstarModel, Method, ModelError, PromptToken, Stage, StepExtras, StepInput};
 use crate::prelude::*;
 use crate::robot::observation::Observation;
-use crate::sim::episode::{run_episode, EpisodeConfig, ExpertPolicy, Policy};
+use crate::sim::episode::{run_episode, EpisodeConfig, ExpertPolicy, Policy, SimScene};
 use crate::sim::tasks::{Task, TaskSpec, Variant};
 use crate::sim::world::PHYSICS_SUBSTEPS;
 use crate::sim::World;
@@ -499,7 +499,7 @@ pub fn sim_speed(pour_episodes: u64, episodes: u64) -> Result<SimSpeed, String> 
 
 /// Closed-loop episodes per second of `policy` on the lid-closed Place variant (`episodes`
 /// seeded episodes from `seed`, each to the horizon unless the task succeeds first).
-pub fn policy_episodes_per_s(policy: &mut dyn Policy, seed: u64, episodes: u64) -> Result<f64, String> {
+pub fn policy_episodes_per_s(policy: &mut dyn Policy<SimScene>, seed: u64, episodes: u64) -> Result<f64, String> {
     let cfg = EpisodeConfig { stop_on_success: true, ..EpisodeConfig::default() };
     let t = Instant::now();
     for i in 0..episodes {

@@ -7,6 +7,7 @@ use std::cell::RefCell;
 use std::rc::Rc;
 
 use istar_core::agent::{Insight, ModelPolicy};
+use istar_core::robot::observation::Observation;
 use istar_core::sim::episode::{Ended, EpisodeConfig, ExpertPolicy, Phase, PolicyError, Runner};
 use istar_core::sim::tasks::{TaskSpec, Variant};
 use rapier3d::prelude::ColliderHandle;
@@ -174,8 +175,9 @@ impl Inner {
         let seed = o.seed.unwrap_or(0);
         let method = o.method.clone().unwrap_or_else(|| "istar".into());
         let spec = TaskSpec::new(variant, seed);
-        let (brain, backend) = if method == "expert" {
-            (Brain::Expert(ExpertPolicy::new()), None)
+        let is_model = method != "expert";
+        let (brain, backend) = if !is_model {
+            (Brain::Now(Box::new(ExpertPolicy::new())), None)
         } else {
             let loaded = loaded_model(&method)?;
             let want = o.backend.unwrap_or(if loaded.gpu.is_some() { Backend::Webgpu } else { Backend::Cpu });
@@ -187,10 +189,9 @@ impl Inner {
                 (Backend::Webgpu, _) if cfg!(feature = "webgpu") && loaded.gpu.is_none() => {
                     return Err("WebGPU is not in use on this page: run on the CPU".into())
                 }
-                _ => (Brain::Cpu(Box::new(ModelPolicy::new(loaded.cpu.clone()))), Some(Backend::Cpu)),
+                _ => (Brain::Now(Box::new(ModelPolicy::new(loaded.cpu.clone()))), Some(Backend::Cpu)),
             }
         };
-        let is_model = !matches!(brain, Brain::Expert(_));
         let defaults = EpisodeConfig::default();
         let cfg = EpisodeConfig {
             max_chunks: o.max_chunks.unwrap_or(defaults.max_chunks),
@@ -202,9 +203,13 @@ impl Inner {
         let run = Runner::new(&spec, &cfg).map_err(|e| e.to_string())?;
         let mut brain = brain;
         let text = o.prompt.as_deref().map(str::trim).filter(|t| !t.is_empty());
-        // A prompt the policy cannot read is refused before the episode exists.
-        brain.begin(run.task(), run.world(), text).map_err(|e| e.to_string())?;
+        if let (Some(t), false) = (text, is_model) {
+            // The expert plans from the task; a typed prompt is still checked word by word.
+            istar_core::data::vocab::Vocab::suite().parse(t, &Observation::of(run.world())).map_err(|e| e.to_string())?;
+        }
         let prompt = text.map(str::to_string).unwrap_or_else(|| run.task().prompt.text(run.world()));
+        // A prompt the policy cannot read is refused before the episode exists.
+        brain.begin(&run, &prompt)?;
         let colliders = drawn_colliders(run.world());
         let mut me = Inner {
             run,
@@ -331,7 +336,7 @@ async fn query(inner: Rc<RefCell<Inner>>) -> Result<QueryReport, String> {
         Brain::Gpu(p) => p.next(&obs).await.map(|(decision, insight)| Some(crate::policy::Answer { decision, insight: Some(insight) })),
         _ => {
             let me = inner.borrow();
-            brain.next_sync(&obs, me.run.world())
+            brain.next_sync(&obs, me.run.scene())
         }
     };
     let latency = now_ms() - t0;

@@ -2,19 +2,19 @@
 //! shipped models through `istar_core::agent::ModelPolicy` on the CPU (Flex). On WebGPU a
 //! model is run by [`GpuPolicy`]: the same model step, its outputs read back asynchronously
 //! (a browser cannot block on a GPU read-back), then the same `istar_core::agent::decide`.
-use istar_core::agent::{AgentError, Insight, ModelPolicy};
+use istar_core::agent::Insight;
+#[cfg(feature = "webgpu")]
+use istar_core::agent::{AgentError, ModelPolicy};
 use istar_core::robot::observation::Observation;
-use istar_core::sim::episode::{Decision, ExpertPolicy, Policy};
-use istar_core::sim::tasks::Task;
-use istar_core::sim::world::World;
+use istar_core::sim::episode::{Decision, Policy, Runner, SimScene};
 
 #[cfg(feature = "webgpu")]
 pub use gpu::GpuPolicy;
 
-/// The brain behind one view.
+/// The policy behind one view: one that answers at once (the scripted expert, a model on the
+/// CPU: `istar_core`'s own policies), or a model on WebGPU, whose answer is awaited.
 pub enum Brain {
-    Expert(ExpertPolicy),
-    Cpu(Box<ModelPolicy>),
+    Now(Box<dyn Policy<SimScene>>),
     #[cfg(feature = "webgpu")]
     Gpu(Box<GpuPolicy>),
 }
@@ -26,37 +26,23 @@ pub struct Answer {
 }
 
 impl Brain {
-    /// Starts an episode from the task, or from typed text against the first observation.
-    pub fn begin(&mut self, task: &Task, world: &World, text: Option<&str>) -> Result<(), AgentError> {
-        let obs = Observation::of(world);
+    /// Starts the runner's episode from `prompt` (the task's own, or one typed), refusing a
+    /// prompt the policy cannot read.
+    pub fn begin(&mut self, run: &Runner, prompt: &str) -> Result<(), String> {
         match self {
-            Brain::Expert(p) => {
-                if let Some(t) = text {
-                    // The expert plans from the task; a typed prompt is still checked word by word.
-                    istar_core::data::vocab::Vocab::suite().parse(t, &obs)?;
-                }
-                p.reset(task, world).map_err(|e| AgentError::Policy(e.0))
-            }
-            Brain::Cpu(p) => match text {
-                Some(t) => p.begin_text(t, &obs),
-                None => p.begin_task(task, world),
-            },
+            Brain::Now(p) => run.try_start(p.as_mut(), prompt).map_err(|e| e.0),
             #[cfg(feature = "webgpu")]
-            Brain::Gpu(p) => match text {
-                Some(t) => p.begin_text(t, &obs),
-                None => p.begin_task(task, world),
-            },
+            Brain::Gpu(p) => p.reset(prompt, &Observation::of(run.world())).map_err(|e| e.to_string()),
         }
     }
 
-    /// One query of a policy that answers at once (the expert, a model on the CPU);
-    /// `None` when the expert considers the task done.
-    pub fn next_sync(&mut self, obs: &Observation, world: &World) -> Result<Option<Answer>, String> {
+    /// One query of a policy that answers at once; `None` when the expert considers the task
+    /// done.
+    pub fn next_sync(&mut self, obs: &Observation, scene: &SimScene) -> Result<Option<Answer>, String> {
         match self {
-            Brain::Expert(p) => Ok(p.act(obs, world).map_err(|e| e.0)?.map(|decision| Answer { decision, insight: None })),
-            Brain::Cpu(p) => {
-                let (decision, insight) = p.next(obs).map_err(|e| e.to_string())?;
-                Ok(Some(Answer { decision, insight: Some(insight) }))
+            Brain::Now(p) => {
+                let decision = p.act(obs, scene).map_err(|e| e.0)?;
+                Ok(decision.map(|decision| Answer { decision, insight: p.insight().cloned() }))
             }
             #[cfg(feature = "webgpu")]
             Brain::Gpu(_) => Err("a WebGPU policy answers asynchronously".into()),
@@ -89,16 +75,10 @@ mod gpu {
             Self { gpu, host: ModelPolicy::new(cpu), state: None }
         }
 
-        /// As `ModelPolicy::begin_task`.
-        pub fn begin_task(&mut self, task: &Task, world: &World) -> Result<(), AgentError> {
+        /// Starts an episode from its prompt, as `ModelPolicy`'s `Policy::reset` does.
+        pub fn reset(&mut self, prompt: &str, first: &Observation) -> Result<(), AgentError> {
             self.state = None;
-            self.host.begin_task(task, world)
-        }
-
-        /// As `ModelPolicy::begin_text`.
-        pub fn begin_text(&mut self, text: &str, obs: &Observation) -> Result<(), AgentError> {
-            self.state = None;
-            self.host.begin_text(text, obs)
+            self.host.begin_text(prompt, first)
         }
 
         /// As `ModelPolicy::next`, reading the outputs back with one asynchronous transaction

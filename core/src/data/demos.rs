@@ -10,7 +10,7 @@ use crate::model::{ActionTarget, PromptToken, StepTarget};
 use crate::prelude::*;
 use crate::robot::chunk::{Action, ActionChunk, CHUNK_LEN, SUBSTEPS};
 use crate::robot::observation::Observation;
-use crate::sim::episode::{run_episode_ticks, Decision, EpisodeConfig, ExpertPolicy, Policy, PolicyError};
+use crate::sim::episode::{run_episode_ticks, Decision, EpisodeConfig, ExpertPolicy, Policy, PolicyError, SimScene};
 use crate::sim::tasks::{Subtask, Task, TaskError, TaskSpec, Variant};
 use crate::sim::world::World;
 use rand::{Rng, SeedableRng};
@@ -275,13 +275,13 @@ pub(crate) fn gaussian(rng: &mut ChaCha8Rng) -> f32 {
     libm::sqrtf(-2.0 * libm::logf(u1)) * libm::cosf(core::f32::consts::TAU * u2)
 }
 
-impl Policy for DriftingExpert {
-    fn reset(&mut self, task: &Task, world: &World) -> Result<(), PolicyError> {
+impl Policy<SimScene> for DriftingExpert {
+    fn reset(&mut self, prompt: &str, first: &Observation, scene: &SimScene) -> Result<(), PolicyError> {
         self.clean.clear();
-        self.inner.reset(task, world)
+        self.inner.reset(prompt, first, scene)
     }
-    fn act(&mut self, obs: &Observation, world: &World) -> Result<Option<Decision>, PolicyError> {
-        let Some(d) = self.inner.act(obs, world)? else { return Ok(None) };
+    fn act(&mut self, obs: &Observation, scene: &SimScene) -> Result<Option<Decision>, PolicyError> {
+        let Some(d) = self.inner.act(obs, scene)? else { return Ok(None) };
         let clean = d.chunk.actions().to_vec();
         self.clean.push(clean.clone());
         let g0 = clean[0].gripper;

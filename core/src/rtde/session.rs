@@ -15,6 +15,7 @@ use crate::prelude::*;
 use crate::robot::chunk::{ActionChunk, CONTROL_HZ};
 use crate::robot::exec::{upsample, ChunkExecutor};
 use crate::robot::observation::Observation;
+use crate::robot::policy::{Decision, Policy, PolicyError, Scene};
 use crate::robot::safety::{JointCommand, SafetyLayer, SafetyLimits, Violation};
 use crate::robot::tool::{GRIPPER_MAX_WIDTH, TOOL_LENGTH};
 use crate::robot::ur3::{Joints, Ur3};
@@ -28,12 +29,7 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread;
 use std::time::{Duration, Instant};
 
-/// A policy as the robot side sees it: an observation in, a chunk out (`None`: done).
-pub trait ChunkPolicy {
-    fn next_chunk(&mut self, obs: &Observation) -> Result<Option<ActionChunk>, String>;
-}
-
-/// Replays recorded chunks in order, then reports done.
+/// Replays recorded chunks in order, then reports done (whatever the prompt and the scene).
 pub struct ReplayPolicy {
     chunks: VecDeque<ActionChunk>,
 }
@@ -44,34 +40,12 @@ impl ReplayPolicy {
     }
 }
 
-impl ChunkPolicy for ReplayPolicy {
-    fn next_chunk(&mut self, _obs: &Observation) -> Result<Option<ActionChunk>, String> {
-        Ok(self.chunks.pop_front())
+impl<S: Scene + ?Sized> Policy<S> for ReplayPolicy {
+    fn reset(&mut self, _prompt: &str, _first: &Observation, _scene: &S) -> Result<(), PolicyError> {
+        Ok(())
     }
-}
-
-/// A learned policy started from a free-text prompt on its first observation (a robot has no
-/// simulator task to start it from).
-pub struct PromptedModel {
-    pub policy: crate::agent::ModelPolicy,
-    pub prompt: String,
-    started: bool,
-}
-
-impl PromptedModel {
-    pub fn new(policy: crate::agent::ModelPolicy, prompt: &str) -> Self {
-        Self { policy, prompt: prompt.into(), started: false }
-    }
-}
-
-impl ChunkPolicy for PromptedModel {
-    fn next_chunk(&mut self, obs: &Observation) -> Result<Option<ActionChunk>, String> {
-        if !self.started {
-            self.policy.begin_text(&self.prompt, obs).map_err(|e| format!("prompt \"{}\": {e}", self.prompt))?;
-            self.started = true;
-        }
-        let (decision, _) = self.policy.next(obs).map_err(|e| e.to_string())?;
-        Ok(Some(decision.chunk))
+    fn act(&mut self, _obs: &Observation, _scene: &S) -> Result<Option<Decision<S::Label>>, PolicyError> {
+        Ok(self.chunks.pop_front().map(Decision::unlabelled))
     }
 }
 
@@ -273,11 +247,14 @@ fn lock(m: &Mutex<Loop>) -> MutexGuard<'_, Loop> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// Connects to the controller, runs `policy` until it is done (or `max_chunks`), and stops cleanly.
+/// Connects to the controller, starts `policy` from `prompt` on the first observation, runs it
+/// until it is done (or `max_chunks`), and stops cleanly. A policy that cannot start or answer
+/// stops the run ([`StopReason::Policy`]) before anything of its is sent.
 pub fn run(
     rtde: impl ToSocketAddrs,
     camera: &mut dyn Camera,
-    policy: &mut dyn ChunkPolicy,
+    policy: &mut dyn Policy,
+    prompt: &str,
     cfg: &SessionConfig,
 ) -> Result<RunReport, ClientError> {
     let mut client = RtdeClient::connect(rtde, cfg.timeout)?;
@@ -327,7 +304,7 @@ pub fn run(
                 other => other,
             });
         }
-        for _ in 0..cfg.max_chunks {
+        for i in 0..cfg.max_chunks {
             let state = match wait(&shared, Duration::from_secs(3600), |l| l.idle) {
                 Ok(s) => s,
                 Err(s) => break 'run Some(s),
@@ -340,10 +317,15 @@ pub fn run(
             obs.joints = state.q.map(|v| v as f32);
             obs.gripper_width = state.gripper_width as f32;
             obs.tick = (state.timestamp * CONTROL_HZ).round() as u64;
-            let chunk = match policy.next_chunk(&obs) {
-                Ok(Some(c)) => c,
+            if i == 0 {
+                if let Err(e) = policy.reset(prompt, &obs, &()) {
+                    break 'run Some(StopReason::Policy(format!("prompt \"{prompt}\": {e}")));
+                }
+            }
+            let chunk = match policy.act(&obs, &()) {
+                Ok(Some(d)) => d.chunk,
                 Ok(None) => break,
-                Err(e) => break 'run Some(StopReason::Policy(e)),
+                Err(e) => break 'run Some(StopReason::Policy(e.0)),
             };
             let targets = exec.plan_chunk(&chunk);
             let mut queued = Vec::with_capacity(targets.len() * per_target);

@@ -2,7 +2,7 @@
 //! interpolated to the 125 Hz control loop and executed (whole, or its first
 //! [`EpisodeConfig::execute`] actions), then re-queried.
 use crate::prelude::*;
-use crate::robot::chunk::{interpolate_chunk, Action, ActionChunk, Setpoint, CHUNK_LEN, SUBSTEPS};
+use crate::robot::chunk::{interpolate_chunk, Action, Setpoint, CHUNK_LEN, SUBSTEPS};
 use crate::robot::observation::Observation;
 use crate::sim::expert::{Expert, StepLabel};
 use crate::sim::score::{Monitor, StagedScore};
@@ -11,37 +11,32 @@ use crate::sim::world::World;
 use alloc::collections::VecDeque;
 use serde::{Deserialize, Serialize};
 
-/// What a policy returns for one query.
-#[derive(Clone, Debug)]
-pub struct Decision {
-    pub chunk: ActionChunk,
-    /// The subtask each action belongs to, where the policy knows it.
-    pub labels: Option<Vec<StepLabel>>,
+pub use crate::robot::policy::{Policy, PolicyError};
+
+/// A simulated episode as privileged policies see it: the task and its world. The runner
+/// owns it and lends it to the policy at every call.
+pub struct SimScene {
+    task: Task,
+    world: World,
 }
 
-/// Why a policy could not start an episode or answer a query, in words for the person who
-/// reads the episode's result (a learned policy's model error, a prompt it cannot read).
-#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct PolicyError(pub String);
-
-impl core::fmt::Display for PolicyError {
-    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        f.write_str(&self.0)
+impl SimScene {
+    pub fn task(&self) -> &Task {
+        &self.task
+    }
+    pub fn world(&self) -> &World {
+        &self.world
     }
 }
 
-impl core::error::Error for PolicyError {}
-
-/// The face every policy shares: the scripted expert, iSTAR and every baseline.
-pub trait Policy {
-    /// Called once at the start of an episode; an error ends the episode before its first
-    /// query ([`Ended::PolicyError`]).
-    fn reset(&mut self, task: &Task, world: &World) -> Result<(), PolicyError>;
-    /// The next chunk; `Ok(None)` when the policy considers the task finished, an error when
-    /// it could not answer (the episode ends, and says so: it is never taken for "finished").
-    /// `world` is there for privileged policies (the expert); learned ones read `obs` only.
-    fn act(&mut self, obs: &Observation, world: &World) -> Result<Option<Decision>, PolicyError>;
+impl crate::robot::policy::Scene for SimScene {
+    /// The expert's: the subtask of its plan each action is for.
+    type Label = StepLabel;
 }
+
+/// What a policy returns for one query of a simulated episode (the expert labels its actions
+/// with its subtasks).
+pub type Decision = crate::robot::policy::Decision<StepLabel>;
 
 /// Why an episode ended.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -75,14 +70,15 @@ impl ExpertPolicy {
     }
 }
 
-impl Policy for ExpertPolicy {
-    fn reset(&mut self, task: &Task, world: &World) -> Result<(), PolicyError> {
-        self.expert = Some(Expert::new(task, world));
+/// The expert plans from the task itself, whatever the prompt says.
+impl Policy<SimScene> for ExpertPolicy {
+    fn reset(&mut self, _prompt: &str, _first: &Observation, scene: &SimScene) -> Result<(), PolicyError> {
+        self.expert = Some(Expert::new(&scene.task, &scene.world));
         Ok(())
     }
-    fn act(&mut self, _obs: &Observation, world: &World) -> Result<Option<Decision>, PolicyError> {
+    fn act(&mut self, _obs: &Observation, scene: &SimScene) -> Result<Option<Decision>, PolicyError> {
         let expert = self.expert.as_mut().ok_or_else(|| PolicyError("the expert was not reset for an episode".into()))?;
-        Ok(expert.act(world).map(|(chunk, labels)| Decision { chunk, labels: Some(labels) }))
+        Ok(expert.act(&scene.world).map(|(chunk, labels)| Decision { chunk, labels: Some(labels) }))
     }
 }
 
@@ -201,8 +197,7 @@ pub enum Tick {
 /// in the browser, after awaiting a GPU read-back.
 pub struct Runner {
     spec: TaskSpec,
-    task: Task,
-    world: World,
+    scene: SimScene,
     monitor: Monitor,
     cfg: EpisodeConfig,
     plan: Vec<String>,
@@ -230,8 +225,7 @@ impl Runner {
         let cfg = EpisodeConfig { execute: cfg.execute.clamp(1, CHUNK_LEN), ..*cfg };
         Ok(Runner {
             spec: spec.clone(),
-            task,
-            world,
+            scene: SimScene { task, world },
             monitor,
             cfg,
             plan,
@@ -247,18 +241,37 @@ impl Runner {
         })
     }
 
-    /// Resets `policy` for this episode; its error ends the episode ([`Runner::fail`]).
-    pub fn start(&mut self, policy: &mut dyn Policy) {
-        if let Err(e) = policy.reset(&self.task, &self.world) {
+    /// Resets `policy` for this episode with the task's goal prompt; its error ends the
+    /// episode ([`Runner::fail`]).
+    pub fn start(&mut self, policy: &mut dyn Policy<SimScene>) {
+        let prompt = self.scene.task.prompt.text(&self.scene.world);
+        self.start_with(policy, &prompt);
+    }
+
+    /// [`Runner::start`] with another prompt (one a person typed). The policy is started on
+    /// the exact first observation even under [`EpisodeConfig::perception`]: the prompt is
+    /// grounded on the scene itself, as the person who names its objects sees it.
+    pub fn start_with(&mut self, policy: &mut dyn Policy<SimScene>, prompt: &str) {
+        if let Err(e) = self.try_start(policy, prompt) {
             self.fail(e);
         }
     }
 
+    /// Resets `policy` for this episode (as [`Runner::start_with`]), returning its error
+    /// instead of ending the episode (the page refuses a prompt before the episode exists).
+    pub fn try_start(&self, policy: &mut dyn Policy<SimScene>, prompt: &str) -> Result<(), PolicyError> {
+        policy.reset(prompt, &Observation::of(&self.scene.world), &self.scene)
+    }
+
     pub fn task(&self) -> &Task {
-        &self.task
+        &self.scene.task
     }
     pub fn world(&self) -> &World {
-        &self.world
+        &self.scene.world
+    }
+    /// What a privileged policy reads at a query.
+    pub fn scene(&self) -> &SimScene {
+        &self.scene
     }
     pub fn monitor(&self) -> &Monitor {
         &self.monitor
@@ -310,8 +323,8 @@ impl Runner {
             return None;
         }
         let obs = match &self.cfg.perception {
-            Some(p) => Observation::perceived(&self.world, p, self.spec.seed),
-            None => Observation::of(&self.world),
+            Some(p) => Observation::perceived(&self.scene.world, p, self.spec.seed),
+            None => Observation::of(&self.scene.world),
         };
         self.awaiting = Some(obs.clone());
         Some(obs)
@@ -326,7 +339,7 @@ impl Runner {
             Ok(Some(d)) => {
                 let n = self.cfg.execute.min(self.budget() - self.executed);
                 self.executed += n;
-                let mut setpoints = interpolate_chunk(&self.world.commanded(), self.world.gripper().command, &d.chunk);
+                let mut setpoints = interpolate_chunk(&self.scene.world.commanded(), self.scene.world.gripper().command, &d.chunk);
                 setpoints.truncate(n * SUBSTEPS);
                 self.pending = setpoints.into();
                 self.chunk_ticks = 0;
@@ -349,11 +362,11 @@ impl Runner {
     /// there is nothing to run: a query is due or awaited, or the episode is done.
     pub fn tick(&mut self) -> Option<Tick> {
         if let Some(sp) = self.pending.pop_front() {
-            self.world.control_tick(&sp);
-            self.monitor.observe(&self.task, &self.world);
+            self.scene.world.control_tick(&sp);
+            self.monitor.observe(&self.scene.task, &self.scene.world);
             self.chunk_ticks += 1;
             let i = self.chunk_ticks;
-            if self.pending.is_empty() && self.cfg.stop_on_success && self.task.success(&self.world) {
+            if self.pending.is_empty() && self.cfg.stop_on_success && self.scene.task.success(&self.scene.world) {
                 self.settle(Ended::Success);
             }
             return Some(Tick::Chunk(i));
@@ -361,9 +374,9 @@ impl Runner {
         if self.phase != Phase::Settling {
             return None;
         }
-        let hold = Setpoint { pose: self.world.commanded(), gripper: self.world.gripper().command };
-        self.world.control_tick(&hold);
-        self.monitor.observe(&self.task, &self.world);
+        let hold = Setpoint { pose: self.scene.world.commanded(), gripper: self.scene.world.gripper().command };
+        self.scene.world.control_tick(&hold);
+        self.monitor.observe(&self.scene.task, &self.scene.world);
         self.settle_left -= 1;
         if self.settle_left == 0 {
             self.phase = Phase::Done;
@@ -378,25 +391,25 @@ impl Runner {
 
     /// Whether the task's success check holds now (a policy error is never a success).
     pub fn success(&self) -> bool {
-        self.error.is_none() && self.task.success(&self.world)
+        self.error.is_none() && self.scene.task.success(&self.scene.world)
     }
 
     /// The staged score so far.
     pub fn score(&self) -> StagedScore {
-        self.monitor.score(&self.task, &self.world)
+        self.monitor.score(&self.scene.task, &self.scene.world)
     }
 
     /// The episode's record, once done.
     pub fn episode(&self) -> Option<Episode> {
         (self.phase == Phase::Done).then(|| Episode {
             spec: self.spec.clone(),
-            prompt: self.task.prompt.text(&self.world),
+            prompt: self.scene.task.prompt.text(&self.scene.world),
             success: self.success(),
             score: self.score(),
             monitor: self.monitor.clone(),
             queries: self.queries.clone(),
-            ticks: self.world.tick(),
-            ik_failures: self.world.arm().ik_failures,
+            ticks: self.scene.world.tick(),
+            ik_failures: self.scene.world.arm().ik_failures,
             plan: self.plan.clone(),
             ended: self.ended,
             error: self.error.clone(),
@@ -416,13 +429,13 @@ impl Runner {
         let score = self.score();
         Episode {
             spec: self.spec,
-            prompt: self.task.prompt.text(&self.world),
+            prompt: self.scene.task.prompt.text(&self.scene.world),
             success,
             score,
             monitor: self.monitor,
             queries: self.queries,
-            ticks: self.world.tick(),
-            ik_failures: self.world.arm().ik_failures,
+            ticks: self.scene.world.tick(),
+            ik_failures: self.scene.world.arm().ik_failures,
             plan: self.plan,
             ended: self.ended,
             error: self.error,
@@ -449,7 +462,7 @@ impl Runner {
 /// Runs one episode; `on_chunk` sees the world before every query and once at the end.
 pub fn run_episode(
     spec: &TaskSpec,
-    policy: &mut dyn Policy,
+    policy: &mut dyn Policy<SimScene>,
     cfg: &EpisodeConfig,
     on_chunk: &mut dyn FnMut(&World, Option<&Decision>),
 ) -> Result<Episode, TaskError> {
@@ -462,7 +475,7 @@ pub fn run_episode(
 /// with `policy` answering every query at once.
 pub fn run_episode_ticks(
     spec: &TaskSpec,
-    policy: &mut dyn Policy,
+    policy: &mut dyn Policy<SimScene>,
     cfg: &EpisodeConfig,
     on_chunk: &mut dyn FnMut(&World, Option<&Decision>),
     on_tick: &mut dyn FnMut(&World, usize),
@@ -471,15 +484,15 @@ pub fn run_episode_ticks(
     run.start(policy);
     while run.phase() != Phase::Done {
         if let Some(obs) = run.next_query() {
-            let answer = policy.act(&obs, &run.world);
+            let answer = policy.act(&obs, &run.scene);
             if let Ok(Some(d)) = &answer {
-                on_chunk(&run.world, Some(d));
+                on_chunk(&run.scene.world, Some(d));
             }
             run.answer(answer);
         } else if let Some(Tick::Chunk(i)) = run.tick() {
-            on_tick(&run.world, i);
+            on_tick(&run.scene.world, i);
         }
     }
-    on_chunk(&run.world, None);
+    on_chunk(&run.scene.world, None);
     Ok(run.record())
 }

@@ -9,10 +9,9 @@ use crate::data::vocab::Vocab;
 use crate::prelude::*;
 use crate::robot::chunk::Action;
 use crate::robot::observation::Observation;
-use crate::sim::episode::{run_episode, Decision, EpisodeConfig, ExpertPolicy, Policy, PolicyError};
+use crate::sim::episode::{run_episode, Decision, EpisodeConfig, ExpertPolicy, Policy, PolicyError, SimScene};
 use crate::sim::expert::Relabeller;
 use crate::sim::tasks::{Subtask, Task, TaskSpec, Variant};
-use crate::sim::world::World;
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 
@@ -56,19 +55,19 @@ struct Labelled {
     queries: Vec<LabelledQuery>,
 }
 
-impl Policy for Labelled {
-    fn reset(&mut self, task: &Task, world: &World) -> Result<(), PolicyError> {
-        self.relabeller = Some(Relabeller::new(task, world));
-        self.vocabulary = task.vocabulary();
+impl Policy<SimScene> for Labelled {
+    fn reset(&mut self, prompt: &str, first: &Observation, scene: &SimScene) -> Result<(), PolicyError> {
+        self.relabeller = Some(Relabeller::new(scene.task(), scene.world()));
+        self.vocabulary = scene.task().vocabulary();
         self.queries.clear();
-        self.policy.reset(task, world)
+        self.policy.reset(prompt, first, scene)
     }
-    fn act(&mut self, obs: &Observation, world: &World) -> Result<Option<Decision>, PolicyError> {
+    fn act(&mut self, obs: &Observation, scene: &SimScene) -> Result<Option<Decision>, PolicyError> {
         let relabeller = self.relabeller.as_mut().ok_or_else(|| PolicyError("the labeller was not reset for an episode".into()))?;
-        let (chunk, subtask) = relabeller.label(world);
+        let (chunk, subtask) = relabeller.label(scene.world());
         let index = self.vocabulary.iter().position(|v| v.prompt == subtask.prompt).unwrap_or(0);
         self.queries.push(LabelledQuery { observation: obs.clone(), actions: chunk.actions().to_vec(), subtask: index });
-        self.policy.act(obs, world)
+        self.policy.act(obs, scene)
     }
 }
 

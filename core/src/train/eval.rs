@@ -6,7 +6,7 @@ use crate::model::weights;
 use crate::model::Method;
 use crate::prelude::*;
 use crate::robot::observation::Observation;
-use crate::sim::episode::{run_episode, Decision, EpisodeConfig, ExpertPolicy, Policy, PolicyError};
+use crate::sim::episode::{run_episode, Decision, EpisodeConfig, ExpertPolicy, Policy, PolicyError, SimScene};
 use crate::sim::tasks::{Subtask, Task, TaskSpec, Variant};
 use crate::sim::world::World;
 use burn::tensor::Device;
@@ -86,7 +86,6 @@ pub struct EpisodeResult {
 /// Wraps a model policy and scores its read-back against the subtask the scene needs next.
 struct Scored {
     inner: ModelPolicy,
-    task: Option<Task>,
     plan: Vec<Subtask>,
     texts: Vec<String>,
     correct: u32,
@@ -119,24 +118,23 @@ pub fn fill_prompt(template: &str, task: &Task, world: &World) -> Result<String,
     Ok(out)
 }
 
-impl Policy for Scored {
-    fn reset(&mut self, task: &Task, world: &World) -> Result<(), PolicyError> {
+impl Policy<SimScene> for Scored {
+    fn reset(&mut self, prompt: &str, first: &Observation, scene: &SimScene) -> Result<(), PolicyError> {
+        let (task, world) = (scene.task(), scene.world());
         self.plan = task.plan(world);
         self.texts = self.plan.iter().map(|s| s.prompt.text(world)).collect();
-        self.task = Some(task.clone());
         match &self.prompt {
             Some(template) => {
                 let text = fill_prompt(template, task, world).map_err(PolicyError)?;
-                Ok(self.inner.begin_text(&text, &Observation::of(world))?)
+                self.inner.reset(&text, first, scene)
             }
-            None => self.inner.reset(task, world),
+            None => self.inner.reset(prompt, first, scene),
         }
     }
-    fn act(&mut self, obs: &Observation, world: &World) -> Result<Option<Decision>, PolicyError> {
-        let truth = self.task.as_ref().and_then(|task| {
-            let next = self.plan.iter().position(|s| !task.subtask_done(world, s));
-            next.or(self.plan.len().checked_sub(1)).map(|i| self.texts[i].clone())
-        });
+    fn act(&mut self, obs: &Observation, scene: &SimScene) -> Result<Option<Decision>, PolicyError> {
+        let (task, world) = (scene.task(), scene.world());
+        let next = self.plan.iter().position(|s| !task.subtask_done(world, s));
+        let truth = next.or(self.plan.len().checked_sub(1)).map(|i| self.texts[i].clone());
         if self.oracle {
             let tokens = self
                 .inner
@@ -144,7 +142,7 @@ impl Policy for Scored {
                 .and_then(|p| p.candidates.iter().find(|(_, t)| Some(t) == truth.as_ref()).map(|(k, _)| k.clone()));
             self.inner.set_oracle_subprompt(tokens);
         }
-        let d = self.inner.act(obs, world)?;
+        let d = self.inner.act(obs, scene)?;
         if let Some(insight) = self.inner.last_insight() {
             if let Some(said) = &insight.subprompt {
                 self.total += 1;
@@ -182,7 +180,6 @@ pub fn evaluate(weights_bytes: &[u8], cfg: &EvalConfig, progress: &(dyn Fn(usize
                 let mut policy = match ModelPolicy::from_bytes(weights_bytes, &device) {
                     Ok(p) => Scored {
                         inner: p,
-                        task: None,
                         plan: vec![],
                         texts: vec![],
                         correct: 0,

@@ -7,11 +7,10 @@ use crate::agent::ModelPolicy;
 use crate::prelude::*;
 use crate::robot::chunk::Action;
 use crate::robot::observation::Observation;
-use crate::sim::episode::{run_episode, Decision, Ended, EpisodeConfig, Policy, PolicyError};
+use crate::sim::episode::{run_episode, Decision, Ended, EpisodeConfig, Policy, PolicyError, SimScene};
 use crate::sim::expert::Relabeller;
 use crate::sim::score::StagedScore;
-use crate::sim::tasks::{Task, TaskSpec};
-use crate::sim::world::World;
+use crate::sim::tasks::TaskSpec;
 use serde::{Deserialize, Serialize};
 
 /// A chunk's whole motion: the translation (metres) and rotation vector (radians) summed over
@@ -86,13 +85,14 @@ struct Traced<'a> {
     rows: Vec<TraceRow>,
 }
 
-impl Policy for Traced<'_> {
-    fn reset(&mut self, task: &Task, world: &World) -> Result<(), PolicyError> {
-        self.relabeller = Some(Relabeller::new(task, world));
+impl Policy<SimScene> for Traced<'_> {
+    fn reset(&mut self, prompt: &str, first: &Observation, scene: &SimScene) -> Result<(), PolicyError> {
+        self.relabeller = Some(Relabeller::new(scene.task(), scene.world()));
         self.rows.clear();
-        self.policy.reset(task, world)
+        self.policy.reset(prompt, first, scene)
     }
-    fn act(&mut self, obs: &Observation, world: &World) -> Result<Option<Decision>, PolicyError> {
+    fn act(&mut self, obs: &Observation, scene: &SimScene) -> Result<Option<Decision>, PolicyError> {
+        let world = scene.world();
         let relabeller = self.relabeller.as_mut().ok_or_else(|| PolicyError("the trace was not reset for an episode".into()))?;
         let (chunk, subtask) = relabeller.label(world);
         let tcp = world.tcp();

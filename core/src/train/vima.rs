@@ -7,13 +7,14 @@ use crate::data::vocab::Vocab;
 use crate::model::{ActionTarget, Method, ProjectorKind};
 use crate::prelude::*;
 use crate::robot::observation::Observation;
-use crate::sim::world::World;
+use crate::robot::policy::PolicyError;
 use crate::train::eval::Rate;
 use crate::train::{Suite, TrainConfig, Trainer, FINAL_WEIGHTS};
-use crate::vima::episode::{run_vima_episode, OraclePolicy, VimaPolicy};
+use crate::vima::episode::{run_vima_episode, OraclePolicy, VimaPolicy, VimaScene};
 use crate::vima::input::{encode, goal_subprompt, primitive_bins, slot_of, subtask_list, vima_config, vima_vocab};
 use crate::vima::levels::{Level, Split};
 use crate::vima::primitive::PickPlace;
+use crate::vima::prompt::MultiPrompt;
 use crate::vima::tasks::episodes;
 use crate::vima::tasks::{Goal, VimaInstance, VimaSpec, VimaTask};
 use crate::vima::ModelVimaPolicy;
@@ -31,14 +32,15 @@ struct Recorder {
 }
 
 impl VimaPolicy for Recorder {
-    fn reset(&mut self, task: &VimaInstance, world: &World) {
-        self.oracle.reset(task, world);
+    fn reset(&mut self, prompt: &MultiPrompt, first: &Observation, scene: VimaScene<'_>) -> Result<(), PolicyError> {
         self.goals.clear();
+        self.oracle.reset(prompt, first, scene)
     }
-    fn act(&mut self, obs: &Observation, world: &World) -> Option<PickPlace> {
-        let p = self.oracle.act(obs, world)?;
-        self.goals.push(self.oracle.last_goal.clone()?);
-        Some(p)
+    fn act(&mut self, obs: &Observation, scene: VimaScene<'_>) -> Result<Option<PickPlace>, PolicyError> {
+        let Some(p) = self.oracle.act(obs, scene)? else { return Ok(None) };
+        let Some(goal) = self.oracle.last_goal.clone() else { return Ok(None) };
+        self.goals.push(goal);
+        Ok(Some(p))
     }
 }
 
@@ -169,32 +171,33 @@ struct Scored {
     policy: ModelVimaPolicy,
     oracle: OraclePolicy,
     vocab: Vocab,
-    task: Option<VimaInstance>,
+    /// The stages of the episode's task.
+    stages: usize,
     teacher: bool,
     correct: usize,
     total: usize,
 }
 
 impl VimaPolicy for Scored {
-    fn reset(&mut self, task: &VimaInstance, world: &World) {
-        self.policy.reset(task, world);
-        self.oracle.reset(task, world);
-        self.task = Some(task.clone());
+    fn reset(&mut self, prompt: &MultiPrompt, first: &Observation, scene: VimaScene<'_>) -> Result<(), PolicyError> {
+        self.stages = scene.task.stages.len();
         (self.correct, self.total) = (0, 0);
+        self.oracle.reset(prompt, first, scene)?;
+        self.policy.reset(prompt, first, scene)
     }
-    fn act(&mut self, obs: &Observation, world: &World) -> Option<PickPlace> {
+    fn act(&mut self, obs: &Observation, scene: VimaScene<'_>) -> Result<Option<PickPlace>, PolicyError> {
         self.oracle.last_goal = None;
-        self.oracle.act(obs, world);
+        self.oracle.act(obs, scene)?;
         let next = self.oracle.last_goal.clone();
         if self.teacher {
-            self.policy.teacher = next.as_ref().zip(self.task.as_ref()).and_then(|(g, t)| goal_subprompt(&self.vocab, t, g, obs));
+            self.policy.teacher = next.as_ref().and_then(|g| goal_subprompt(&self.vocab, scene.task, g, obs));
         }
-        let p = self.policy.act(obs, world)?;
+        let p = self.policy.act(obs, scene)?;
         if let Some(said) = &self.policy.read_back {
             self.total += 1;
             self.correct += (next.as_ref() == Some(said)) as usize;
         }
-        Some(p)
+        Ok(p)
     }
 }
 
@@ -226,7 +229,7 @@ pub fn evaluate(
     // One policy per worker, reset at every episode (the weights are parsed once per worker).
     let init = || -> Result<Scored, String> {
         let policy = ModelVimaPolicy::from_bytes(weights, &device)?;
-        Ok(Scored { policy, oracle: OraclePolicy::new(), vocab: vima_vocab(), task: None, teacher, correct: 0, total: 0 })
+        Ok(Scored { policy, oracle: OraclePolicy::new(), vocab: vima_vocab(), stages: 0, teacher, correct: 0, total: 0 })
     };
     let one = |scored: &mut Result<Scored, String>, (level, spec): &(Level, VimaSpec)| -> Result<VimaResult, String> {
         let scored = scored.as_mut().map_err(|e| e.clone())?;
@@ -240,8 +243,8 @@ pub fn evaluate(
             steps: ep.steps.len(),
             horizon: ep.horizon,
             reached: ep.progress.reached,
-            stages: scored.task.as_ref().map_or(0, |t| t.stages.len()),
-            error: scored.policy.error.clone(),
+            stages: scored.stages,
+            error: ep.error.clone(),
             empty_picks: ep.steps.iter().filter(|s| s.picked.is_none()).count(),
             subtask_correct: (scored.total > 0).then_some((scored.correct, scored.total)),
         })

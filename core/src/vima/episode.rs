@@ -3,6 +3,7 @@
 //! every primitive and the episode ends at success (VIMA-Bench's `done`).
 use crate::prelude::*;
 use crate::robot::observation::Observation;
+use crate::robot::policy::PolicyError;
 use crate::sim::world::World;
 use crate::vima::objects::{grasp_yaw_offset, symmetry};
 use crate::vima::primitive::{execute, waypoints, PickPlace, TablePose};
@@ -11,13 +12,24 @@ use crate::vima::tasks::{yaw_of, Goal, VimaError, VimaInstance, VimaSpec};
 use core::f32::consts::{FRAC_PI_2, PI};
 use serde::{Deserialize, Serialize};
 
-/// The face of a VIMA-style policy: one primitive per query.
+/// A VIMA-style episode as privileged policies see it: the task instance and its world.
+#[derive(Clone, Copy)]
+pub struct VimaScene<'a> {
+    pub task: &'a VimaInstance,
+    pub world: &'a World,
+}
+
+/// The face of every VIMA-style policy, one primitive per query, with the verbs of the chunk
+/// policies' face ([`crate::robot::policy::Policy`]): the oracle and every trained model.
 pub trait VimaPolicy {
-    /// Called once at the start of an episode.
-    fn reset(&mut self, task: &VimaInstance, world: &World);
-    /// The next primitive, or `None` when the policy considers the task finished. `world` is
-    /// there for privileged policies (the oracle); learned ones read `obs` (and the prompt).
-    fn act(&mut self, obs: &Observation, world: &World) -> Option<PickPlace>;
+    /// Starts an episode from its multimodal prompt and first observation; an error ends the
+    /// episode before its first primitive. `scene` is there for privileged policies (the
+    /// oracle) and for what the evaluation reads back against.
+    fn reset(&mut self, prompt: &MultiPrompt, first: &Observation, scene: VimaScene<'_>) -> Result<(), PolicyError>;
+    /// The next primitive, `Ok(None)` when the policy considers the task finished, or an error
+    /// that ends the episode (recorded in [`VimaEpisode::error`], never a success). Learned
+    /// policies read `obs` (and the prompt).
+    fn act(&mut self, obs: &Observation, scene: VimaScene<'_>) -> Result<Option<PickPlace>, PolicyError>;
 }
 
 /// How far an episode has got through its goal stages.
@@ -65,20 +77,22 @@ impl OraclePolicy {
 }
 
 impl VimaPolicy for OraclePolicy {
-    fn reset(&mut self, task: &VimaInstance, _world: &World) {
-        self.task = Some(task.clone());
+    fn reset(&mut self, _prompt: &MultiPrompt, _first: &Observation, scene: VimaScene<'_>) -> Result<(), PolicyError> {
+        self.task = Some(scene.task.clone());
         self.progress = Progress::default();
+        Ok(())
     }
 
-    fn act(&mut self, _obs: &Observation, w: &World) -> Option<PickPlace> {
-        let task = self.task.as_ref()?;
+    fn act(&mut self, _obs: &Observation, scene: VimaScene<'_>) -> Result<Option<PickPlace>, PolicyError> {
+        let w = scene.world;
+        let task = self.task.as_ref().ok_or_else(|| PolicyError("the oracle was not reset for an episode".into()))?;
         if w.tick() > 0 {
             self.progress.update(task, w);
         }
-        let stage = task.stages.get(self.progress.reached)?;
-        let goal = stage.goals.iter().find(|g| !g.holds(w))?;
+        let Some(stage) = task.stages.get(self.progress.reached) else { return Ok(None) };
+        let Some(goal) = stage.goals.iter().find(|g| !g.holds(w)) else { return Ok(None) };
         self.last_goal = Some(goal.clone());
-        Some(oracle_primitive(w, goal))
+        Ok(Some(oracle_primitive(w, goal)))
     }
 }
 
@@ -184,18 +198,31 @@ pub struct VimaEpisode {
     pub ik_failures: u32,
     /// Every object's pose at the end: x, y, z of its origin and its heading.
     pub final_poses: Vec<[f32; 4]>,
+    /// The policy's error, when one ended the episode (then never a success).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
 }
 
 /// Runs one episode; `on_chunk` sees the world before every chunk of motion.
 pub fn run_vima_episode(spec: &VimaSpec, policy: &mut dyn VimaPolicy, on_chunk: &mut dyn FnMut(&World)) -> Result<VimaEpisode, VimaError> {
     let task = VimaInstance::new(spec)?;
     let mut world = task.build()?;
-    policy.reset(&task, &world);
+    let mut error = policy.reset(&task.prompt, &Observation::of(&world), VimaScene { task: &task, world: &world }).err();
     let mut progress = Progress::default();
     let mut steps = Vec::new();
     for _ in 0..task.horizon() {
+        if error.is_some() {
+            break;
+        }
         let obs = Observation::of(&world);
-        let Some(primitive) = policy.act(&obs, &world) else { break };
+        let primitive = match policy.act(&obs, VimaScene { task: &task, world: &world }) {
+            Ok(Some(p)) => p,
+            Ok(None) => break,
+            Err(e) => {
+                error = Some(e);
+                break;
+            }
+        };
         let exec = execute(&mut world, &primitive, on_chunk);
         progress.update(&task, &world);
         steps.push(Step { observation: obs, primitive, picked: exec.picked.map(|id| id.0), reached: progress.reached });
@@ -207,7 +234,7 @@ pub fn run_vima_episode(spec: &VimaSpec, policy: &mut dyn VimaPolicy, on_chunk: 
         spec: spec.clone(),
         prompt_text: task.prompt.text(&world),
         prompt: task.prompt.clone(),
-        success: progress.success(&task),
+        success: error.is_none() && progress.success(&task),
         progress,
         steps,
         horizon: task.horizon(),
@@ -221,6 +248,7 @@ pub fn run_vima_episode(spec: &VimaSpec, policy: &mut dyn VimaPolicy, on_chunk: 
                 [p.translation.x, p.translation.y, p.translation.z, yaw_of(&p)]
             })
             .collect(),
+        error: error.map(|e| e.0),
     })
 }
 

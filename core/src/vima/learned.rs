@@ -5,12 +5,12 @@ use crate::model::weights::{self, WeightsError};
 use crate::model::{ActionPrediction, GraphState, HeadKind, IstarModel, Method, PromptToken, StepExtras};
 use crate::prelude::*;
 use crate::robot::observation::Observation;
-use crate::sim::world::World;
-use crate::vima::episode::VimaPolicy;
+use crate::robot::policy::PolicyError;
+use crate::vima::episode::{VimaPolicy, VimaScene};
 use crate::vima::input::{encode, goal_subprompt, primitive_of_bins, subtask_list, vima_vocab, VIMA_FEAT_DIM};
 use crate::vima::primitive::PickPlace;
 use crate::vima::prompt::MultiPrompt;
-use crate::vima::tasks::{Goal, VimaInstance};
+use crate::vima::tasks::Goal;
 use burn::tensor::Device;
 
 /// A model acting on the VIMA-style suite.
@@ -26,8 +26,6 @@ pub struct ModelVimaPolicy {
     /// The goal whose subtask the projected subprompt reads back as, at the last query
     /// (methods with a projector).
     pub read_back: Option<Goal>,
-    /// Why the last episode stopped early, if it did (an input the model refused).
-    pub error: Option<String>,
     /// A diagnostic: the true subprompt of the next query, fed to an Enc-Dec projector as
     /// teacher forcing (as in training) instead of letting it generate its tokens.
     pub teacher: Option<Vec<PromptToken>>,
@@ -54,7 +52,6 @@ impl ModelVimaPolicy {
             goals: Vec::new(),
             candidates: Vec::new(),
             read_back: None,
-            error: None,
             teacher: None,
         })
     }
@@ -88,38 +85,31 @@ impl ModelVimaPolicy {
 }
 
 impl VimaPolicy for ModelVimaPolicy {
-    fn reset(&mut self, task: &VimaInstance, world: &World) {
-        self.prompt = task.prompt.clone();
+    /// The read-back's candidates (the task's goals) and `subs`' subtask list come from the
+    /// task, as the prompt's structure would give them.
+    fn reset(&mut self, prompt: &MultiPrompt, first: &Observation, scene: VimaScene<'_>) -> Result<(), PolicyError> {
+        let task = scene.task;
+        self.prompt = prompt.clone();
         self.state = None;
-        self.error = None;
         self.subtasks = None;
         self.read_back = None;
         self.teacher = None;
-        let obs = Observation::of(world);
         (self.goals, self.candidates) = task
             .stages
             .iter()
             .flat_map(|s| s.goals.iter())
-            .filter_map(|g| Some((g.clone(), goal_subprompt(&self.vocab, task, g, &obs)?)))
+            .filter_map(|g| Some((g.clone(), goal_subprompt(&self.vocab, task, g, first)?)))
             .unzip();
         if self.model.cfg.method == Method::Subs {
-            self.subtasks = subtask_list(&self.vocab, task, &obs);
+            self.subtasks = subtask_list(&self.vocab, task, first);
             if self.subtasks.is_none() {
-                self.error = Some("the task's subtask list does not fit a prompt".into());
+                return Err(PolicyError("the task's subtask list does not fit a prompt".into()));
             }
         }
+        Ok(())
     }
 
-    fn act(&mut self, obs: &Observation, _world: &World) -> Option<PickPlace> {
-        if self.error.is_some() {
-            return None;
-        }
-        match self.query(obs) {
-            Ok(p) => Some(p),
-            Err(e) => {
-                self.error = Some(e);
-                None
-            }
-        }
+    fn act(&mut self, obs: &Observation, _scene: VimaScene<'_>) -> Result<Option<PickPlace>, PolicyError> {
+        self.query(obs).map(Some).map_err(PolicyError)
     }
 }

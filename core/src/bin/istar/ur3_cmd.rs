@@ -4,7 +4,8 @@ use burn::tensor::Device;
 use clap::{Args, Subcommand};
 use istar_core::agent::ModelPolicy;
 use istar_core::robot::chunk::ActionChunk;
-use istar_core::rtde::session::{self, ChunkPolicy, PromptedModel, ReplayPolicy, RunReport, SessionConfig, TcpCamera};
+use istar_core::robot::policy::Policy;
+use istar_core::rtde::session::{self, ReplayPolicy, RunReport, SessionConfig, TcpCamera};
 use istar_core::rtde::virtual_ur3::{VirtualConfig, VirtualUr3};
 use istar_core::sim::episode::{run_episode, EpisodeConfig, ExpertPolicy};
 use istar_core::sim::tasks::{TaskSpec, Variant};
@@ -210,16 +211,18 @@ fn task_of_camera(cam: &mut TcpCamera) -> Result<TaskSpec, String> {
         .map_err(|e| format!("camera task has no task spec ({e}): a real robot's camera cannot give the expert's task"))
 }
 
-fn policy_for(a: &RunArgs, cam: &mut TcpCamera) -> Result<Box<dyn ChunkPolicy>, String> {
+/// The policy to run and the prompt it starts from.
+fn policy_for(a: &RunArgs, cam: &mut TcpCamera) -> Result<(Box<dyn Policy>, String), String> {
     match a.policy.as_str() {
-        "expert-replay" => Ok(Box::new(ReplayPolicy::new(expert_chunks(&task_of_camera(cam)?)?))),
+        // A replay reads no prompt.
+        "expert-replay" => Ok((Box::new(ReplayPolicy::new(expert_chunks(&task_of_camera(cam)?)?)), a.prompt.clone().unwrap_or_default())),
         "model" => {
             let policy = ModelPolicy::load(&a.weights, &Device::flex()).map_err(|e| format!("{}: {e}", a.weights.display()))?;
             let prompt = match &a.prompt {
                 Some(p) => p.clone(),
                 None => cam.prompt().map_err(|e| format!("no --prompt given and the camera has no task prompt: {e}"))?,
             };
-            Ok(Box::new(PromptedModel::new(policy, &prompt)))
+            Ok((Box::new(policy), prompt))
         }
         other => Err(format!("unknown policy '{other}' (known: model, expert-replay)")),
     }
@@ -232,9 +235,9 @@ fn run_policy(a: RunArgs) -> Result<(), String> {
     let timeout = Duration::from_secs_f64(a.timeout);
     let camera = SocketAddr::new(a.host, a.camera_port);
     let mut cam = TcpCamera::connect(camera, timeout)?;
-    let mut policy = policy_for(&a, &mut cam)?;
+    let (mut policy, prompt) = policy_for(&a, &mut cam)?;
     let cfg = SessionConfig { timeout, max_chunks: a.max_chunks, stop_on_success: a.stop_on_success, ..Default::default() };
-    let report = session::run(SocketAddr::new(a.host, a.port), &mut cam, policy.as_mut(), &cfg).map_err(|e| e.to_string())?;
+    let report = session::run(SocketAddr::new(a.host, a.port), &mut cam, policy.as_mut(), &prompt, &cfg).map_err(|e| e.to_string())?;
     let success = cam.status_success().ok();
     let stop = report.stop.as_ref().map(|s| s.to_string());
     if a.json {
@@ -290,16 +293,14 @@ fn bench(a: BenchArgs) -> Result<(), String> {
         let mut cam = TcpCamera::connect(robot.camera_addr(), Duration::from_secs(2))?;
         let take: Vec<ActionChunk> = chunks.iter().take(a.chunks).cloned().collect();
         let n = take.len();
-        let mut policy: Box<dyn ChunkPolicy> = match &a.weights {
-            Some(w) => {
-                let m = ModelPolicy::load(w, &Device::flex()).map_err(|e| format!("{}: {e}", w.display()))?;
-                Box::new(PromptedModel::new(m, &robot.prompt()))
-            }
+        let mut policy: Box<dyn Policy> = match &a.weights {
+            Some(w) => Box::new(ModelPolicy::load(w, &Device::flex()).map_err(|e| format!("{}: {e}", w.display()))?),
             None => Box::new(ReplayPolicy::new(take)),
         };
         let n = if a.weights.is_some() { a.chunks } else { n };
         let cfg = SessionConfig { max_chunks: n, settle_cycles: 10, ..Default::default() };
-        let report: RunReport = session::run(robot.rtde_addr(), &mut cam, policy.as_mut(), &cfg).map_err(|e| e.to_string())?;
+        let report: RunReport =
+            session::run(robot.rtde_addr(), &mut cam, policy.as_mut(), &robot.prompt(), &cfg).map_err(|e| e.to_string())?;
         let status = robot.status();
         robot.shutdown();
         let stop = report.stop.as_ref().map(|s| match &status.stop_reason {

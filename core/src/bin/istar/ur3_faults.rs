@@ -10,10 +10,10 @@ use super::ur3_cmd::{expert_chunks, percentiles, watchdog_window};
 use burn::tensor::Device;
 use clap::Args;
 use istar_core::agent::ModelPolicy;
-use istar_core::robot::chunk::ActionChunk;
 use istar_core::robot::observation::Observation;
+use istar_core::robot::policy::{Decision, Policy, PolicyError};
 use istar_core::rtde::registers::{self, ProgramState};
-use istar_core::rtde::session::{self, ChunkPolicy, PromptedModel, ReplayPolicy, RunReport, SessionConfig, StopReason, TcpCamera};
+use istar_core::rtde::session::{self, ReplayPolicy, RunReport, SessionConfig, StopReason, TcpCamera};
 use istar_core::rtde::virtual_ur3::{cycles_per_physics_step, RobotStatus, VirtualConfig, VirtualUr3};
 use istar_core::sim::tasks::{TaskSpec, Variant};
 use rand::{Rng, SeedableRng};
@@ -157,10 +157,9 @@ pub fn soak(a: SoakArgs) -> Result<(), String> {
         let robot = virtual_ur3(spec, a.hz, watchdog)?;
         let outcome = (|| -> Result<(RunReport, RobotStatus), String> {
             let mut cam = TcpCamera::connect(robot.camera_addr(), Duration::from_secs(2))?;
-            let policy = ModelPolicy::from_bytes(&bytes, &Device::flex()).map_err(|e| e.to_string())?;
-            let mut policy = PromptedModel::new(policy, &robot.prompt());
+            let mut policy = ModelPolicy::from_bytes(&bytes, &Device::flex()).map_err(|e| e.to_string())?;
             let cfg = SessionConfig { max_chunks: a.max_chunks, stop_on_success: true, ..Default::default() };
-            let report = session::run(robot.rtde_addr(), &mut cam, &mut policy, &cfg).map_err(|e| e.to_string())?;
+            let report = session::run(robot.rtde_addr(), &mut cam, &mut policy, &robot.prompt(), &cfg).map_err(|e| e.to_string())?;
             Ok((report, robot.status()))
         })();
         robot.shutdown();
@@ -263,13 +262,16 @@ struct Stalled {
     queries: usize,
 }
 
-impl ChunkPolicy for Stalled {
-    fn next_chunk(&mut self, obs: &Observation) -> Result<Option<ActionChunk>, String> {
+impl Policy for Stalled {
+    fn reset(&mut self, prompt: &str, first: &Observation, scene: &()) -> Result<(), PolicyError> {
+        self.inner.reset(prompt, first, scene)
+    }
+    fn act(&mut self, obs: &Observation, scene: &()) -> Result<Option<Decision>, PolicyError> {
         if self.queries == self.at {
             std::thread::sleep(self.delay);
         }
         self.queries += 1;
-        self.inner.next_chunk(obs)
+        self.inner.act(obs, scene)
     }
 }
 
@@ -340,7 +342,7 @@ pub fn faults(a: FaultsArgs) -> Result<(), String> {
             let client = std::thread::spawn(move || -> Result<RunReport, String> {
                 let mut cam = TcpCamera::connect(camera, Duration::from_secs(2))?;
                 let mut p = ReplayPolicy::new(replay);
-                session::run(rtde, &mut cam, &mut p, &SessionConfig::default()).map_err(|e| e.to_string())
+                session::run(rtde, &mut cam, &mut p, "", &SessionConfig::default()).map_err(|e| e.to_string())
             });
             let at = rng.random_range(per_chunk / 2..per_chunk * 4);
             let reached = wait_for(&robot, Duration::from_secs(60), |s| s.targets_executed >= at || s.program.stopped());
@@ -381,7 +383,7 @@ pub fn faults(a: FaultsArgs) -> Result<(), String> {
             let mut cam = TcpCamera::connect(robot.camera_addr(), Duration::from_secs(2))?;
             let at = rng.random_range(1..4usize);
             let mut p = Stalled { inner: ReplayPolicy::new(chunks.iter().take(6).cloned().collect()), at, delay, queries: 0 };
-            let report = session::run(robot.rtde_addr(), &mut cam, &mut p, &SessionConfig { settle_cycles: 10, ..Default::default() })
+            let report = session::run(robot.rtde_addr(), &mut cam, &mut p, "", &SessionConfig { settle_cycles: 10, ..Default::default() })
                 .map_err(|e| e.to_string());
             let s = robot.status();
             robot.shutdown();
@@ -439,7 +441,8 @@ pub fn faults(a: FaultsArgs) -> Result<(), String> {
                     let robot = virtual_ur3(spec.clone(), hz, window)?;
                     let mut cam = TcpCamera::connect(robot.camera_addr(), Duration::from_secs(2))?;
                     let mut p = ReplayPolicy::new(chunks.iter().take(4).cloned().collect());
-                    let r = session::run(robot.rtde_addr(), &mut cam, &mut p, &SessionConfig { settle_cycles: 10, ..Default::default() });
+                    let r =
+                        session::run(robot.rtde_addr(), &mut cam, &mut p, "", &SessionConfig { settle_cycles: 10, ..Default::default() });
                     let s = robot.status();
                     robot.shutdown();
                     trips += usize::from(s.program == ProgramState::WatchdogStop);
