@@ -245,20 +245,16 @@ impl Runner {
     /// episode ([`Runner::fail`]).
     pub fn start(&mut self, policy: &mut dyn Policy<SimScene>) {
         let prompt = self.scene.task.prompt.text(&self.scene.world);
-        self.start_with(policy, &prompt);
-    }
-
-    /// [`Runner::start`] with another prompt (one a person typed). The policy is started on
-    /// the exact first observation even under [`EpisodeConfig::perception`]: the prompt is
-    /// grounded on the scene itself, as the person who names its objects sees it.
-    pub fn start_with(&mut self, policy: &mut dyn Policy<SimScene>, prompt: &str) {
-        if let Err(e) = self.try_start(policy, prompt) {
+        if let Err(e) = self.try_start(policy, &prompt) {
             self.fail(e);
         }
     }
 
-    /// Resets `policy` for this episode (as [`Runner::start_with`]), returning its error
-    /// instead of ending the episode (the page refuses a prompt before the episode exists).
+    /// Resets `policy` for this episode from `prompt` (the task's own, or one a person typed),
+    /// returning its error instead of ending the episode (the page refuses a prompt before the
+    /// episode exists). The policy is started on the exact first observation even under
+    /// [`EpisodeConfig::perception`]: the prompt is grounded on the scene itself, as the person
+    /// who names its objects sees it.
     pub fn try_start(&self, policy: &mut dyn Policy<SimScene>, prompt: &str) -> Result<(), PolicyError> {
         policy.reset(prompt, &Observation::of(&self.scene.world), &self.scene)
     }
