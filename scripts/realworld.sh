@@ -137,8 +137,8 @@ case "${1:-}" in
     ;;
   ship | ship-phases5)
     # The shipped weights are the seed-0 runs: resuming a finished run only writes its copy.
-    # ship-phases5 ships the earlier recipe's run instead (what a method ships until its run
-    # of the recipe is trained; the README says which file came from which).
+    # ship-phases5 ships the earlier recipe's run instead (how the files shipped before
+    # 2026-12-24 were made; every shipped file is of the recipe since).
     from="$TABLE" flags=()
     [ "$1" = ship-phases5 ] && from="$RUNS" flags=($P5)
     shift
