@@ -56,9 +56,11 @@ if ! rustup target list --installed | grep -qx wasm32-unknown-unknown; then
   rustup target add wasm32-unknown-unknown
 fi
 
-# wasm-bindgen-cli at exactly the wasm-bindgen version of web/Cargo.lock (about 6 min once).
+# wasm-bindgen-cli at exactly the wasm-bindgen version of web/Cargo.lock (about 6 min once):
+# wasm-bindgen for the page's builds, wasm-bindgen-test-runner for web/tests (scripts/test.sh).
 WB_VERSION="$(awk '/^name = "wasm-bindgen"$/ {getline; gsub(/version = |"/, ""); print; exit}' "$ROOT/web/Cargo.lock")"
-if [ "$("$TOOLS/bin/wasm-bindgen" --version 2>/dev/null | awk '{print $2}')" != "$WB_VERSION" ]; then
+if [ "$("$TOOLS/bin/wasm-bindgen" --version 2>/dev/null | awk '{print $2}')" != "$WB_VERSION" ] || \
+   [ "$("$TOOLS/bin/wasm-bindgen-test-runner" --version 2>/dev/null | awk '{print $2}')" != "$WB_VERSION" ]; then
   # Not --locked: its own lockfile pins a webpki-roots version the registry does not serve.
   cargo install wasm-bindgen-cli --version "$WB_VERSION" --root "$TOOLS" --force
 fi
