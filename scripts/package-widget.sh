@@ -43,7 +43,7 @@ PATH="$TOOLS/bin:$PATH" CARGO_TARGET_DIR="$TARGET_DIR" \
 # wasm-pack's .gitignore would keep the folder out of a repository the package is copied into.
 rm -f "$OUT/.gitignore"
 
-cp "$ROOT"/www/{istar-demo.js,istar-demo.d.ts,runtime.js,player.js,panels.js,view.js} "$OUT/"
+cp "$ROOT"/www/{istar-demo.js,istar-demo.d.ts,runtime.js,worker.js,player.js,panels.js,view.js} "$OUT/"
 mkdir -p "$OUT/three" "$OUT/weights"
 cp "$three"/build/three.module.js "$three"/build/three.core.js "$three"/LICENSE "$OUT/three/"
 cp "$ROOT"/weights/*.istar "$OUT/weights/"
@@ -66,7 +66,7 @@ const field = (k) => (fs.readFileSync(toml, 'utf8').match(new RegExp(`^${k} = "(
 const file = path.join(out, 'package.json');
 const base = fs.existsSync(file) ? JSON.parse(fs.readFileSync(file, 'utf8')) : {};
 const files = [...new Set([...(base.files ?? []), 'istar_web.js', 'istar_web.d.ts', 'istar_web_bg.wasm', 'istar_web_bg.wasm.d.ts',
-  'istar-demo.js', 'istar-demo.d.ts', 'runtime.js', 'player.js', 'panels.js', 'view.js', 'three/', 'weights/', 'README.md'])];
+  'istar-demo.js', 'istar-demo.d.ts', 'runtime.js', 'worker.js', 'player.js', 'panels.js', 'view.js', 'three/', 'weights/', 'README.md'])];
 for (const f of files) if (!fs.existsSync(path.join(out, f))) throw new Error(`package-widget.sh: ${f} is missing in ${out}`);
 const pkg = {
   name: base.name ?? field('name'), version: base.version ?? field('version'),

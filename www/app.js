@@ -49,7 +49,8 @@ class ViewPanel {
     else this.graph.clear(this.method === 'expert' ? 'the scripted expert plans from the true state: no concept graph' : undefined);
     this.meter.add(r.latency_ms);
   }
-  reset(options) {
+  /** Starts the view's episode (a Promise; rejects with the wasm's message). */
+  async reset(options) {
     this.summary = null;
     delete this.node.dataset.done;
     this.timeline.clear();
@@ -58,15 +59,20 @@ class ViewPanel {
     scoreCard(this.node.querySelector('.score'), null);
     this.node.querySelector('.subprompt').textContent = '—';
     this.node.querySelector('.similarity').textContent = '';
-    this.player.reset({ ...options, method: this.method });
+    await this.player.reset({ ...options, method: this.method });
     const backend = this.method === 'expert' ? 'no model' : (options.backend ?? this.player.rt.backend.backend);
     this.node.querySelector('.view-title').textContent = `${METHOD_LABELS[this.method] ?? this.method} · ${backend === 'webgpu' ? 'WebGPU' : backend === 'cpu' ? 'CPU' : backend}`;
   }
   remove() { this.player.pause(); this.node.remove(); }
 }
 
-const state = { rt: null, panels: [], fps: 0, report: null, evaluating: null };
+const state = { rt: null, panels: [], fps: 0, report: null, evaluating: null, settled: Promise.resolve(true) };
 window.istar = state;
+/** Resolves once the views show what the controls say (the last reset, and any it led to). */
+state.idle = async () => {
+  let p;
+  do { p = state.settled; await p; } while (p !== state.settled);
+};
 
 /** The first validation seed: the page's default scene and the evaluation mode's seeds. */
 const VALIDATION_SEED = 500000;
@@ -87,13 +93,13 @@ function reported(method, variant) {
   return row?.success?.find(([v]) => v === variant)?.[1] ?? null;
 }
 
-function variantNow() {
-  try { return state.rt.wasm.variantOf({ task: $('task').value, lid: $('lid').value }); } catch { return null; }
+async function variantNow() {
+  try { return await state.rt.wasm.variantOf({ task: $('task').value, lid: $('lid').value }); } catch { return null; }
 }
 
 /** Beside the task menu: each model's measured success on this task, from the report. */
-function showExpected() {
-  const v = variantNow();
+async function showExpected() {
+  const v = await variantNow();
   const rows = methodsOf(state.rt).filter((m) => m !== 'expert').map((m) => [m, v && reported(m, v)]).filter(([, r]) => r);
   const seeds = state.report?.seed_range ? ` ${state.report.seed_range} seeds` : '';
   $('expected').textContent = rows.length
@@ -101,17 +107,15 @@ function showExpected() {
     : '';
 }
 
-/** Plays an episode to its end without drawing, letting the page answer between chunks. */
+/** Plays an episode (in the worker) to its end without drawing, a worker message per chunk. */
 async function playHeadless(ep, job) {
   while (!ep.done()) {
     if (job.stop) return null;
     if (ep.needsQuery()) await ep.query();
-    else if (ep.pendingTicks() > 0 || ep.phase() === 'settling') {
-      ep.tick(ep.pendingTicks() || 125);
-      await new Promise((r) => setTimeout(r, 0));
-    } else throw new Error(`the episode cannot go on (phase ${ep.phase()})`);
+    else if (ep.pendingTicks() > 0 || ep.phase() === 'settling') await ep.tick(ep.pendingTicks() || 125);
+    else throw new Error(`the episode cannot go on (phase ${ep.phase()})`);
   }
-  return JSON.parse(JSON.stringify(ep.summary()));
+  return ep.summary();
 }
 
 function showEvaluation(job) {
@@ -144,18 +148,19 @@ async function evaluate(n = Number(params.get('eval_seeds') ?? 20)) {
   const typed = $('prompt').value.trim();
   if (typed && typed !== state.taskPrompt) base.prompt = typed;
   const methods = [...new Set([$('method').value, $('compare').value].filter(Boolean))];
-  const job = { stop: false, done: false, variant: state.rt.wasm.variantOf(base), seeds: n, rows: methods.map((m) => ({ method: m, k: 0, n: 0, episodes: [] })) };
+  const job = { stop: false, done: false, variant: null, seeds: n, rows: methods.map((m) => ({ method: m, k: 0, n: 0, episodes: [] })) };
   state.evaluating = job;
   state.lastEvaluation = job;
   $('evaluate').textContent = 'stop the evaluation';
-  showEvaluation(job);
   job.promise = (async () => {
     try {
+      try { job.variant = await state.rt.wasm.variantOf(base); } catch (e) { job.variant = messageOf(e); }
+      showEvaluation(job);
       for (let i = 0; i < n && !job.stop; i++) {
         const seed = VALIDATION_SEED + i;
         // The expert's chunks on this seed set the horizon, as in `istar eval`.
         const { prompt: _typed, ...scene } = base;
-        const expertEp = new state.rt.wasm.Episode({ ...scene, seed, method: 'expert' });
+        const expertEp = await state.rt.open({ ...scene, seed, method: 'expert' });
         const expert = await playHeadless(expertEp, job).finally(() => expertEp.free());
         if (!expert) break;
         for (const row of job.rows) {
@@ -163,7 +168,7 @@ async function evaluate(n = Number(params.get('eval_seeds') ?? 20)) {
           if (row.method !== 'expert') {
             let ep;
             try {
-              ep = new state.rt.wasm.Episode({ ...base, seed, method: row.method, backend: state.rt.backend.backend, max_chunks: expert.chunks + 8, stop_on_success: true });
+              ep = await state.rt.open({ ...base, seed, method: row.method, backend: state.rt.backend.backend, max_chunks: expert.chunks + 8, stop_on_success: true });
               s = await playHeadless(ep, job);
             } catch (e) {
               s = { seed, success: false, chunks: 0, error: messageOf(e) };
@@ -216,7 +221,7 @@ function syncLid() {
 
 /** The scene's objects by the names the prompt box accepts; a click types one into it. */
 function listObjects(episode) {
-  const names = [...new Set(JSON.parse(JSON.stringify(episode.scene())).parts.filter((p) => p.role === 'object' && p.name).map((p) => p.name))];
+  const names = [...new Set(episode.scene().parts.filter((p) => p.role === 'object' && p.name).map((p) => p.name))];
   const box = $('objects');
   box.replaceChildren(document.createTextNode('objects in this scene (click to type one): '));
   for (const n of names) {
@@ -242,9 +247,16 @@ function listObjects(episode) {
  * prompt to the new task's own; 'scene' (lid, seed, method) keeps a typed prompt where it fits
  * the new scene and otherwise plays the task's own, saying so; 'prompt' (Enter, reset) refuses
  * a prompt that does not fit and leaves the episode as it was. The views never keep an episode
- * whose task, lid or seed differ from the controls'.
+ * whose task, lid or seed differ from the controls'. A Promise of whether the views started
+ * (false where it was refused, or superseded by a later reset); `state.idle()` awaits the last.
  */
 function reset(why = 'prompt') {
+  const done = resetNow(why);
+  state.settled = done;
+  return done;
+}
+
+async function resetNow(why) {
   const gen = (state.loads = (state.loads ?? 0) + 1); // a later reset supersedes a pending one
   unsay('prompt');
   unsay('seed');
@@ -254,6 +266,8 @@ function reset(why = 'prompt') {
   if (why === 'task') { state.taskPrompt = null; $('prompt').value = ''; }
   syncLid();
   const o = options();
+  // What the prompt box held when this reset began: typing meanwhile is never overwritten.
+  const box = $('prompt').value;
   if (o.seed === null) {
     $('seed').classList.add('bad');
     say(`the seed must be a whole number of 0 or more (not "${$('seed').value}"); the scene was not changed`, 'error', 'seed');
@@ -266,22 +280,23 @@ function reset(why = 'prompt') {
   const missing = methods.filter((m) => !modelReady(state.rt, m));
   if (missing.length) {
     say(`loading the weights of ${missing.map((m) => METHOD_LABELS[m] ?? m).join(' and ')}…`, 'info', 'loading');
-    Promise.allSettled(missing.map((m) => ensureModel(state.rt, m))).then((done) => {
+    return Promise.allSettled(missing.map((m) => ensureModel(state.rt, m))).then((done) => {
       if (sayFailedLoads(done, missing)) setMethods(state.rt);
-      if (gen === state.loads) reset(why);
+      return gen === state.loads ? reset(why) : false;
     });
-    return false;
   }
   // Validate on the first view before touching the others: a bad prompt changes nothing.
-  const tryStart = (opts) => {
-    const probe = new state.rt.wasm.Episode({ ...opts, method: methods[0] });
-    if (!opts.prompt) { state.taskPrompt = probe.prompt(); $('prompt').value = state.taskPrompt; }
-    listObjects(probe);
+  const tryStart = async (opts) => {
+    const probe = await state.rt.open({ ...opts, method: methods[0] });
     probe.free();
+    return probe;
   };
+  let probe;
+  let note = null;
   try {
-    tryStart(o);
+    probe = await tryStart(o);
   } catch (e) {
+    if (gen !== state.loads) return false;
     const msg = messageOf(e);
     if (!o.prompt) { say(`cannot start this episode: ${msg}`, 'error', 'prompt'); return false; }
     $('prompt').classList.add('bad');
@@ -290,9 +305,19 @@ function reset(why = 'prompt') {
     // task's own prompt, and the reason.
     const typed = o.prompt;
     delete o.prompt;
-    try { tryStart(o); } catch (e2) { say(`cannot start this episode: ${messageOf(e2)}`, 'error', 'prompt'); return false; }
-    say(`the typed prompt "${typed}" does not fit this scene (${msg}); playing the task's own prompt`, 'info', 'prompt');
+    try { probe = await tryStart(o); } catch (e2) {
+      if (gen === state.loads) say(`cannot start this episode: ${messageOf(e2)}`, 'error', 'prompt');
+      return false;
+    }
+    note = `the typed prompt "${typed}" does not fit this scene (${msg}); playing the task's own prompt`;
   }
+  if (gen !== state.loads) return false;
+  if (note) say(note, 'info', 'prompt');
+  if (!o.prompt) {
+    state.taskPrompt = probe.prompt();
+    if ($('prompt').value === box) $('prompt').value = state.taskPrompt;
+  }
+  listObjects(probe);
   while (state.panels.length > methods.length) state.panels.pop().remove();
   methods.forEach((m, i) => {
     if (state.panels[i] && state.panels[i].method !== m) { state.panels[i].remove(); state.panels[i] = null; }
@@ -300,9 +325,10 @@ function reset(why = 'prompt') {
   });
   // Keep DOM order = method order.
   for (const p of state.panels) $('views').append(p.node);
-  for (const p of state.panels) {
-    try { p.reset(o); } catch (e) { say(`${METHOD_LABELS[p.method]}: ${messageOf(e)}`, 'error', 'prompt'); return false; }
-  }
+  const started = await Promise.allSettled(state.panels.map((p) => p.reset(o)));
+  if (gen !== state.loads) return false;
+  const failed = started.findIndex((r) => r.status === 'rejected');
+  if (failed >= 0) { say(`${METHOD_LABELS[state.panels[failed].method]}: ${messageOf(started[failed].reason)}`, 'error', 'prompt'); return false; }
   state.options = o;
   return true;
 }
@@ -359,7 +385,7 @@ async function main() {
   }
   for (const e of rt.errors) say(`${e.message} — the other methods keep working`, 'error', e.what);
   state.ensureModel = (m) => ensureModel(rt, m);
-  $('vocab').textContent = `words the models know: ${rt.wasm.vocabulary().join(' ')} (objects: "the <colour> <shape>", "the container", "the lid"). ` +
+  $('vocab').textContent = `words the models know: ${(await rt.wasm.vocabulary()).join(' ')} (objects: "the <colour> <shape>", "the container", "the lid"). ` +
     'Typed the usual ways too: place/move → put, in/inside/to → into, box/bin → container, block → a cube or brick, ' +
     'mug → cup, shut → close, "put X on Y" → stack, "pour X into Y", "it"/"both" → them; an unknown word is named with the nearest known one.';
   setMethods(rt);
@@ -372,8 +398,8 @@ async function main() {
     sayFailedLoads(done, need);
     setMethods(rt);
   }
-  state.variants = JSON.parse(JSON.stringify(rt.wasm.variants()));
-  reset(params.get('prompt') ? 'prompt' : 'scene');
+  state.variants = await rt.wasm.variants();
+  await reset(params.get('prompt') ? 'prompt' : 'scene');
   try {
     const res = await fetch('results/realworld.json');
     if (res.ok) state.report = await res.json();

@@ -101,7 +101,7 @@ class IstarDemo extends HTMLElement {
       this.error(messageOf(e));
       return;
     }
-    if (!this.reset()) return;
+    if (!(await this.reset())) return;
     this.dataset.ready = '1';
     let last = performance.now();
     const loop = (t) => {
@@ -116,7 +116,8 @@ class IstarDemo extends HTMLElement {
     if (this.hasAttribute('autoplay')) this.player.play();
   }
 
-  reset() {
+  /** Starts the widget's episode from its attributes; a Promise of whether it started. */
+  async reset() {
     this.error('');
     delete this.dataset.error;
     delete this.dataset.done;
@@ -131,13 +132,12 @@ class IstarDemo extends HTMLElement {
     if (!modelReady(this.rt, o.method)) {
       // Another method's weights, asked for by an attribute: the episode starts when they are in.
       this.root.querySelector('.result').textContent = ` · loading the weights of ${METHOD_LABELS[o.method] ?? o.method}…`;
-      ensureModel(this.rt, o.method).then(() => { if (gen === this.loads) this.reset(); }, (e) => { if (gen === this.loads) this.error(messageOf(e)); });
-      return false;
+      return ensureModel(this.rt, o.method).then(() => (gen === this.loads ? this.reset() : false), (e) => { if (gen === this.loads) this.error(messageOf(e)); return false; });
     }
     try {
-      this.player.reset(o);
+      if (!(await this.player.reset(o)) || gen !== this.loads) return false;
     } catch (e) {
-      this.error(messageOf(e));
+      if (gen === this.loads) this.error(messageOf(e));
       return false;
     }
     this.timeline.clear();

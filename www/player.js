@@ -1,5 +1,6 @@
 // Drives one episode in real time: the policy is queried when a chunk ends, and the chunk's
-// 125 Hz setpoints are executed tick by tick at the chosen speed, drawn every frame.
+// 125 Hz setpoints are executed at the chosen speed. Both run in the runtime's worker; this
+// side only asks for them and draws the frames that come back.
 import { TableView } from './view.js';
 import { messageOf } from './runtime.js';
 
@@ -23,22 +24,29 @@ export class Player {
     this.reports = [];
     this.generation = 0;
     this.inflight = null; // the promise of the policy query now running
+    this.ticking = null; // the promise of the ticks the worker is running
     this.run = null; // the promise of the "run to end" now running
     this.stopRun = false;
   }
 
-  /** Resets a seeded scene; throws the wasm's message on bad options (unknown word, ...). */
-  reset(options) {
+  /**
+   * Resets a seeded scene; rejects with the wasm's message on bad options (unknown word, ...),
+   * leaving the episode before as it was. A later reset supersedes one still starting.
+   */
+  async reset(options) {
     // A model runs on the backend the runtime chose (by measurement, where it measured).
     const opts = { ...options };
     if (opts.method !== 'expert' && !opts.backend && this.rt.backend?.backend) opts.backend = this.rt.backend.backend;
-    const ep = new this.rt.wasm.Episode(opts);
+    const asked = (this.asked = (this.asked ?? 0) + 1);
+    const ep = await this.rt.open(opts);
+    if (asked !== this.asked) { ep.free(); return null; }
     this.episode?.free?.();
     this.episode = ep;
     this.generation += 1;
     this.options = options;
     this.reports = [];
     this.inflight = null;
+    this.ticking = null;
     this.run = null;
     this.stopRun = false;
     this.failed = null;
@@ -57,20 +65,43 @@ export class Player {
   /** Stops playing, and stops a "run to end" after the query it may be waiting for. */
   pause() { this.playing = false; if (this.run) this.stopRun = true; }
 
-  /** Advances by `dt` seconds of wall time (called every animation frame). */
+  /**
+   * Advances by `dt` seconds of wall time (called every animation frame): asks the worker for
+   * the ticks due, one request at a time, and draws the frame it sends back; never waits.
+   */
   advance(dt) {
     const ep = this.episode;
-    if (!ep || !this.playing || this.busy || this.run) return;
+    if (!ep || !this.playing || this.busy || this.ticking || this.run) return;
     if (ep.done()) { this.playing = false; return; }
     if (ep.needsQuery()) { this.query(); return; }
     this.acc += dt * CONTROL_HZ * this.speed;
     const n = Math.min(Math.floor(this.acc), 250);
     if (n <= 0) return;
     this.acc -= n;
-    this.frame = ep.tick(n);
-    this.view.setFrame(this.frame);
-    this.hooks.onFrame?.(this.frame);
-    if (ep.done()) this.finish();
+    this.tickEpisode(n, () => { this.hooks.onFrame?.(this.frame); if (ep.done()) this.finish(); });
+  }
+
+  /**
+   * `n` ticks of the episode in the worker, once the one running (if any) is over; the frame is
+   * drawn when it comes, unless a reset came first. Resolves when done (never rejects: a
+   * failure is reported and stops playing).
+   */
+  tickEpisode(n, then) {
+    const ep = this.episode;
+    const gen = this.generation;
+    const t = (this.ticking ?? Promise.resolve()).then(() => (gen === this.generation ? ep.tick(n) : null)).then((frame) => {
+      if (gen !== this.generation || !frame) return;
+      this.frame = frame;
+      this.view.setFrame(frame);
+      then?.();
+    }).catch((e) => {
+      if (gen !== this.generation) return;
+      this.playing = false;
+      this.failed = messageOf(e);
+      this.hooks.onError?.(this.failed);
+    }).finally(() => { if (this.ticking === t) this.ticking = null; });
+    this.ticking = t;
+    return t;
   }
 
   /** One policy query; while one runs, the same promise (a second never starts). */
@@ -105,11 +136,14 @@ export class Player {
   async step() {
     const ep = this.episode;
     if (!ep || this.busy || this.run || ep.done()) return;
+    if (this.ticking) await this.ticking;
+    if (this.episode !== ep || this.busy || this.run || ep.done()) return;
     if (ep.needsQuery()) await this.query();
+    if (this.episode !== ep || this.failed) return;
+    await this.tickEpisode(ep.pendingTicks() || 1);
     if (this.episode !== ep) return;
-    this.frame = ep.tick(ep.pendingTicks() || 1);
-    if (ep.phase() === 'settling' && ep.pendingTicks() === 0) this.frame = ep.tick(1000);
-    this.view.setFrame(this.frame);
+    if (ep.phase() === 'settling' && ep.pendingTicks() === 0) await this.tickEpisode(1000);
+    if (this.episode !== ep) return;
     this.view.render();
     if (ep.done()) this.finish();
   }
@@ -144,14 +178,13 @@ export class Player {
     while (!stopped() && !ep.done()) {
       if (this.inflight) {
         await this.inflight;
+      } else if (this.ticking) {
+        await this.ticking;
       } else if (ep.needsQuery()) {
         await this.query();
       } else if (ep.pendingTicks() > 0 || ep.phase() === 'settling') {
-        this.frame = ep.tick(ep.pendingTicks() || CONTROL_HZ);
-        // Draw the chunk's end and let the page answer (pause, reset) before the next query.
-        this.view.setFrame(this.frame);
-        this.hooks.onFrame?.(this.frame);
-        await new Promise((r) => setTimeout(r, 0));
+        // The chunk's ticks in the worker; its end is drawn when it comes (tickEpisode).
+        await this.tickEpisode(ep.pendingTicks() || CONTROL_HZ, () => this.hooks.onFrame?.(this.frame));
       } else {
         // Acting, nothing to execute and no query possible: never spin on it.
         this.failed = `the episode cannot go on (phase ${ep.phase()}, no query possible)`;

@@ -1,7 +1,8 @@
-// The one wasm runtime a page shares between its views and widgets: loads the wasm module,
-// picks the backend (WebGPU, or the CPU with the reason), and fetches a method's shipped
-// weights when a view first needs them (ensureModel), once per page. Every failure becomes a
-// message; what did load keeps working.
+// The one runtime a page shares between its views and widgets: a Web Worker (worker.js) that
+// holds the wasm module, the weights and every episode, so that the model and the physics never
+// run on the thread that draws; the backend it picks (WebGPU, or the CPU with the reason); and a
+// method's shipped weights, fetched when a view first needs them (ensureModel), once per page.
+// Every failure becomes a message; what did load keeps working.
 const here = new URL('.', import.meta.url);
 // In the npm package (scripts/package-widget.sh, which sets this to true) the one wasm build
 // sits beside this file; on the page (www/) there are two, in pkg-cpu/ and pkg/.
@@ -39,6 +40,101 @@ async function pickBuild(prefer, adapter, before) {
 
 let started = null;
 
+/**
+ * The page's side of the worker: `call(op, args)` posts one message and resolves with its
+ * answer, or rejects with the worker's message. A worker that cannot start (its script or the
+ * wasm fails to load) rejects every call waiting and every later one.
+ */
+function connect(worker) {
+  const waiting = new Map();
+  let next = 1;
+  let broken = null;
+  worker.onmessage = (e) => {
+    const { id, ok, value, error } = e.data;
+    const w = waiting.get(id);
+    if (!w) return;
+    waiting.delete(id);
+    if (ok) w.resolve(value); else w.reject(new Error(error));
+  };
+  const breakAll = (message) => {
+    broken = message;
+    for (const w of waiting.values()) w.reject(new Error(message));
+    waiting.clear();
+  };
+  worker.onerror = (e) => { e.preventDefault?.(); breakAll(`the simulator's worker stopped: ${e.message || 'its script did not load'}`); };
+  worker.onmessageerror = () => breakAll("the simulator's worker sent a message the page cannot read");
+  return (op, args, transfer) => {
+    if (broken) return Promise.reject(new Error(broken));
+    const id = next++;
+    return new Promise((resolve, reject) => {
+      waiting.set(id, { resolve, reject });
+      worker.postMessage({ id, op, args }, transfer ?? []);
+    });
+  };
+}
+
+/** The wasm module's functions as the worker offers them, each returning a Promise. */
+function wasmOf(call) {
+  const fn = (name) => (...args) => call('call', { fn: name, args });
+  return Object.fromEntries(['init', 'hasWebgpuBackend', 'backendInfo', 'loadWeights', 'loadedModels', 'variants', 'variantOf', 'vocabulary', 'probe']
+    .map((name) => [name, fn(name)]));
+}
+
+/**
+ * One episode in the worker, as the page sees it: what does not change (scene, prompt, plan)
+ * and the last frame and state the worker sent are read at once (`frame()`, `done()`,
+ * `needsQuery()`, `pendingTicks()`, `phase()`, `summary()`); `tick(n)` and `query()` ask the
+ * worker and resolve when it answered. `free()` closes it in the worker.
+ */
+export class RemoteEpisode {
+  static async open(rt, options) { return new RemoteEpisode(rt, await rt.call('open', { options })); }
+
+  constructor(rt, opened) {
+    this.rt = rt;
+    this.id = opened.id;
+    this.sceneInfo = opened.scene;
+    this.last = opened.frame;
+    this.promptText = opened.prompt;
+    this.planned = opened.plan;
+    this.state = opened.state;
+    this.closed = false;
+  }
+
+  scene() { return this.sceneInfo; }
+  frame() { return this.last; }
+  prompt() { return this.promptText; }
+  plan() { return this.planned; }
+  done() { return this.state.done; }
+  needsQuery() { return this.state.needsQuery; }
+  pendingTicks() { return this.state.pendingTicks; }
+  phase() { return this.state.phase; }
+  summary() { return this.state.summary; }
+
+  /** Runs up to `n` control ticks; resolves to the frame after them. */
+  async tick(n) {
+    const { frame, state } = await this.rt.call('tick', { id: this.id, n });
+    this.last = frame;
+    this.state = state;
+    return frame;
+  }
+
+  /** One policy query; resolves to its report. */
+  async query() {
+    const { report, state } = await this.rt.call('query', { id: this.id });
+    if (state) this.state = state;
+    return report;
+  }
+
+  /** The subtask timeline so far. */
+  timeline() { return this.rt.call('timeline', { id: this.id }); }
+
+  free() {
+    if (this.closed) return;
+    this.closed = true;
+    this.rt.call('close', { id: this.id }).catch(() => { /* the worker is gone: nothing to free */ });
+  }
+}
+
 /** Adapter names of software renderers: WebGPU there is far slower than the wasm CPU backend. */
 const SOFTWARE = /swiftshader|llvmpipe|lavapipe|softpipe|basic render|software/i;
 const CACHE_KEY = 'istar-backend';
@@ -62,20 +158,6 @@ async function adapterCheck() {
   return { usable: true, name, reason: '' };
 }
 
-/** Milliseconds of one warm policy query of `method` on `backend` (a first query warms it up). */
-async function timeQuery(wasm, method, backend) {
-  const make = () => new wasm.Episode({ variant: 'place-lid-closed', seed: 500000, method, backend, stop_on_success: false });
-  let ep = make();
-  await ep.query();
-  ep.free();
-  ep = make();
-  const t0 = performance.now();
-  await ep.query();
-  const ms = performance.now() - t0;
-  ep.free();
-  return ms;
-}
-
 const ms = (x) => `${Math.round(x).toLocaleString('en-US')} ms`;
 
 function cached(key) {
@@ -96,7 +178,9 @@ export function remeasureBackend() {
  * WebGPU adapter means the CPU; otherwise one warm query is timed on WebGPU and on the CPU and
  * the faster is used, a choice this browser remembers), "webgpu" (WebGPU whatever it costs,
  * falling back to the CPU only where it cannot start) or "cpu".
- * Resolves to { wasm, backend, models, errors, ... }: `models` holds the methods loaded so far
+ * Resolves to { wasm, call, open, backend, models, errors, ... }: `wasm` holds the module's
+ * functions (each a Promise, run in the worker), `open(options)` starts an episode there (a
+ * RemoteEpisode), `models` holds the methods loaded so far
  * (ensureModel loads one; the measurement loads the first that is there), `errors` what failed,
  * e.g. a weight file that is missing or corrupted; `backend.measured` holds the two timings
  * when they decided.
@@ -111,13 +195,15 @@ export function loadRuntime({ prefer = 'auto', weights = WEIGHTS } = {}) {
     const key = adapter ? `${adapter.name} | ${navigator.userAgent}` : '';
     const before = adapter?.usable ? cached(key) : null;
     const build = await pickBuild(prefer, adapter, before);
-    const wasm = await import(new URL(`${build}/istar_web.js`, here).href);
-    await wasm.default({ module_or_path: new URL(`${build}/istar_web_bg.wasm`, here) });
+    const worker = new Worker(new URL('worker.js', here), { type: 'module' });
+    const call = connect(worker);
+    await call('load', { base: new URL(`${build}/`, here).href });
+    const wasm = wasmOf(call);
     const wasmMs = performance.now() - t0;
     let backend;
     let measure = null;
     if (prefer === 'auto') {
-      if (!adapter.usable || !wasm.hasWebgpuBackend() || before?.backend === 'cpu') {
+      if (!adapter.usable || !(await wasm.hasWebgpuBackend()) || before?.backend === 'cpu') {
         // WebGPU unusable here, not in this build, or measured slower before: the CPU.
         const reason = !adapter.usable ? adapter.reason
           : before ? `${before.sentence} (measured before in this browser)`
@@ -136,7 +222,8 @@ export function loadRuntime({ prefer = 'auto', weights = WEIGHTS } = {}) {
       // "webgpu" on a CPU-only build says so itself ("this build is the CPU-only one").
       backend = await wasm.init(prefer);
     }
-    const rt = { wasm, backend, models: {}, errors: [], wasmMs, build, weights, failed: new Set(), loading: {} };
+    const rt = { wasm, call, worker, backend, models: {}, errors: [], wasmMs, build, weights, failed: new Set(), loading: {} };
+    rt.open = (options) => RemoteEpisode.open(rt, options);
     // Which weight files are there is asked without their bytes: a missing file is reported
     // now and its method not offered; the bytes come when a view first needs the method.
     await Promise.all(Object.entries(weights).map(async ([name, path]) => {
@@ -154,8 +241,8 @@ export function loadRuntime({ prefer = 'auto', weights = WEIGHTS } = {}) {
       }
       if (method) {
         try {
-          const cpu = await timeQuery(wasm, method, 'cpu');
-          const gpu = await timeQuery(wasm, method, 'webgpu');
+          const cpu = await call('timeQuery', { method, backend: 'cpu' });
+          const gpu = await call('timeQuery', { method, backend: 'webgpu' });
           const pick = gpu < cpu ? 'webgpu' : 'cpu';
           const sentence = `CPU ${ms(cpu)}, WebGPU ${ms(gpu)}: using ${pick === 'cpu' ? 'the CPU' : 'WebGPU'}`;
           const measured = { key: measure, backend: pick, cpu_ms: cpu, webgpu_ms: gpu, sentence };
@@ -196,7 +283,7 @@ export function ensureModel(rt, name) {
         const res = await fetch(new URL(path, here));
         if (!res.ok) throw new Error(`${path} answered ${res.status} ${res.statusText}`.trim());
         bytes = new Uint8Array(await res.arrayBuffer());
-        rt.models[name] = rt.wasm.loadWeights(name, bytes);
+        rt.models[name] = await rt.wasm.loadWeights(name, bytes);
         return rt.models[name];
       } catch (e) {
         throw fail(rt, name, `weights '${name}' did not load: ${messageOf(e)}`);

@@ -5,13 +5,45 @@ import * as THREE from './node_modules/three/build/three.module.js';
 
 const rgb = ([r, g, b]) => new THREE.Color(r / 255, g / 255, b / 255);
 
+/** Renderer names of software rasterisers (SwiftShader, llvmpipe, ...), where every pixel costs CPU time. */
+const SOFTWARE = /swiftshader|llvmpipe|lavapipe|softpipe|basic render|software/i;
+let glInfo = null;
+
+/** The browser's WebGL renderer, asked once per page: `{ name, software }`. */
+export function webglRenderer() {
+  if (glInfo) return glInfo;
+  let name = '';
+  try {
+    const gl = document.createElement('canvas').getContext('webgl2') ?? document.createElement('canvas').getContext('webgl');
+    if (gl) {
+      const ext = gl.getExtension('WEBGL_debug_renderer_info');
+      name = String(gl.getParameter(ext ? ext.UNMASKED_RENDERER_WEBGL : gl.RENDERER) ?? '');
+      gl.getExtension('WEBGL_lose_context')?.loseContext();
+    }
+  } catch { name = ''; }
+  glInfo = { name, software: SOFTWARE.test(name) };
+  return glInfo;
+}
+
+/**
+ * How a view draws: "full" (antialiasing, shadows, the screen's pixel ratio) or "light" (none
+ * of them, for software renderers, where they cost most of each frame). "auto" (the default,
+ * or `?quality=` in the page's address) is light on a software renderer and full elsewhere.
+ */
+export function drawingQuality(asked = new URLSearchParams(location.search).get('quality') ?? 'auto') {
+  if (asked === 'full' || asked === 'light') return asked;
+  return webglRenderer().software ? 'light' : 'full';
+}
+
 export class TableView {
-  constructor(container, { width = 640, height = 420 } = {}) {
+  constructor(container, { width = 640, height = 420, quality } = {}) {
     this.container = container;
-    this.renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
-    this.renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
+    this.quality = drawingQuality(quality);
+    const full = this.quality === 'full';
+    this.renderer = new THREE.WebGLRenderer({ antialias: full, preserveDrawingBuffer: true });
+    this.renderer.setPixelRatio(full ? Math.min(window.devicePixelRatio || 1, 2) : 1);
     this.renderer.setSize(width, height);
-    this.renderer.shadowMap.enabled = true;
+    this.renderer.shadowMap.enabled = full;
     container.appendChild(this.renderer.domElement);
     this.scene = new THREE.Scene();
     this.scene.background = new THREE.Color(0xeef1f5);

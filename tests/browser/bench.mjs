@@ -85,7 +85,7 @@ try {
   if (WEIGHTS) {
     const info = await page.evaluate(async ({ file, name }) => {
       const bytes = new Uint8Array(await (await fetch(`/__test/${file}`)).arrayBuffer());
-      const info = window.istar.rt.wasm.loadWeights(name, bytes);
+      const info = await window.istar.rt.wasm.loadWeights(name, bytes);
       window.istar.rt.models[name] = info;
       return info;
     }, { file: path.basename(WEIGHTS), name: METHOD });
@@ -100,8 +100,7 @@ try {
   }
   for (const backend of rt.backend.backend === 'webgpu' ? ['webgpu', 'cpu'] : ['cpu']) {
     const r = await page.evaluate(async ({ backend, n, method }) => {
-      const w = window.istar.rt.wasm;
-      const ep = new w.Episode({ task: 'place', lid: 'closed', seed: 0, method, backend, stop_on_success: false });
+      const ep = await window.istar.rt.open({ task: 'place', lid: 'closed', seed: 0, method, backend, stop_on_success: false });
       const lat = [], wall = [], physics = [];
       for (let i = 0; i < n && !ep.done(); i++) {
         const t0 = performance.now();
@@ -110,7 +109,7 @@ try {
         if (rep.ended) break;
         lat.push(rep.latency_ms);
         const t1 = performance.now();
-        ep.tick(ep.pendingTicks());
+        await ep.tick(ep.pendingTicks());
         physics.push(performance.now() - t1);
       }
       ep.free();
@@ -130,21 +129,62 @@ try {
     };
   }
   // Drawing: the page plays two views at 1x (iSTAR and the goal baseline where shipped;
-  // otherwise the expert twice: the drawing cost is the same).
+  // otherwise the expert twice: the drawing cost is the same), models on the CPU (the page's
+  // choice here), at the drawing quality the page picks (light on a software renderer) and at
+  // full quality; then the same two views drawing an empty scene every frame, which is what
+  // the renderer reaches with nothing to draw. Input latency: how long a message posted to the
+  // page's thread waits before it is handled (every 50 ms while the views play), which is
+  // what a click or key waits.
   const shipped = fs.existsSync(path.join(ROOT, `www/weights/${METHOD}-small.istar`));
   const cmp = shipped && fs.existsSync(path.join(ROOT, 'www/weights/goal-small.istar')) ? 'goal' : 'expert';
-  await page.goto(`${server.url}/index.html?method=${shipped ? METHOD : 'expert'}&compare=${cmp}&task=place&lid=closed&seed=0&autoplay`);
-  await waitReady(page);
-  await page.waitForTimeout(2000);
-  const f = await page.evaluate(async (seconds) => {
-    const t0 = performance.now(); let frames = 0;
-    await new Promise((res) => { const loop = (t) => { frames++; if (t - t0 < seconds * 1000) requestAnimationFrame(loop); else res(); }; requestAnimationFrame(loop); });
-    const ticks = window.istar.panels.map((p) => p.player.frame.tick);
-    return { fps: frames / ((performance.now() - t0) / 1000), views: window.istar.panels.length, ticks };
-  }, SECONDS);
-  report.page.frames_per_second = f.fps;
-  report.page.views = f.views;
-  report.page.note = 'frame rate of the whole page (3D views rendered by WebGL on SwiftShader, policy and physics in the same thread)';
+  const drawing = async (quality) => {
+    await page.goto(`${server.url}/index.html?method=${shipped ? METHOD : 'expert'}&compare=${cmp}&task=place&lid=closed&seed=0&backend=cpu&quality=${quality}&autoplay`);
+    await waitReady(page);
+    await page.waitForTimeout(2000);
+    return page.evaluate(async (seconds) => {
+      const views = window.istar.panels.map((p) => p.player.view);
+      const run = async (each) => {
+        const d0 = views.map((v) => v.draws);
+        const lat = [];
+        let stop = false;
+        const probe = () => {
+          if (stop) return;
+          const ch = new MessageChannel();
+          const t = performance.now();
+          ch.port1.onmessage = () => { lat.push(performance.now() - t); setTimeout(probe, 50); };
+          ch.port2.postMessage(0);
+        };
+        probe();
+        const t0 = performance.now();
+        let loops = 0;
+        await new Promise((res) => { const loop = (t) => { loops++; each?.(); if (t - t0 < seconds * 1000) requestAnimationFrame(loop); else res(); }; requestAnimationFrame(loop); });
+        stop = true;
+        const secs = (performance.now() - t0) / 1000;
+        lat.sort((a, b) => a - b);
+        const q = (f) => (lat.length ? lat[Math.min(lat.length - 1, Math.floor(f * lat.length))] : null);
+        const draws = views.map((v, i) => (v.draws - d0[i]) / secs);
+        return { draws_per_second: draws, frames_per_second: draws.reduce((a, b) => a + b, 0) / draws.length, loop_per_second: loops / secs,
+          input_latency_ms: { median: q(0.5), p95: q(0.95), max: lat.length ? lat[lat.length - 1] : null, samples: lat.length } };
+      };
+      const playing = await run();
+      const ticks = window.istar.panels.map((p) => p.player.frame.tick);
+      // The same views with nothing in them, drawn every frame.
+      for (const p of window.istar.panels) p.player.pause();
+      for (const v of views) for (const m of [...v.parts, ...v.armMeshes, v.table]) m.visible = false;
+      const empty = await run(() => { for (const v of views) v.dirty = true; });
+      return { quality: views[0].quality, views: views.length, ticks, playing, empty };
+    }, SECONDS);
+  };
+  const light = await drawing('auto');
+  const full = await drawing('full');
+  const renderer = await page.evaluate(async () => (await import('./view.js')).webglRenderer());
+  report.page.renderer = renderer;
+  report.page.views = light.views;
+  report.page.quality = light.quality;
+  report.page.frames_per_second = light.playing.frames_per_second;
+  report.page.input_latency_ms = light.playing.input_latency_ms;
+  report.page.drawing = { [light.quality === 'full' ? 'auto_full' : 'auto_light']: light, full };
+  report.page.note = 'frames drawn per second and view while two views play at 1x (WebGL on the renderer named; policy and physics in the page\'s worker, models on the CPU); empty: the same views drawing nothing but the background every frame';
 } finally {
   await b.close();
   await server.close();
@@ -171,7 +211,8 @@ else {
   for (const [k, v] of Object.entries(report.backends)) {
     console.log(`${k.padEnd(7)} ${METHOD}: first query ${f(v.first_query_ms)} ms; steady latency median ${f(v.latency_ms_median)} ms (min ${f(v.latency_ms_min)}, max ${f(v.latency_ms_max)}, ${v.queries - 1} queries) = ${f(v.query_rate_hz)} Hz; physics ${f(v.physics_ms_per_chunk_median)} ms per 1 s chunk`);
   }
-  console.log(`page: ${f(report.page.frames_per_second)} frames/s with ${report.page.views} view(s) playing at 1x; wasm init ${f(report.page.wasm_init_ms, 0)} ms`);
+  console.log(`page: ${f(report.page.frames_per_second)} frames/s per view with ${report.page.views} view(s) playing at 1x (${report.page.quality} drawing on ${report.page.renderer.name || 'an unnamed renderer'}); input latency median ${f(report.page.input_latency_ms.median)} ms, p95 ${f(report.page.input_latency_ms.p95)} ms; wasm init ${f(report.page.wasm_init_ms, 0)} ms`);
+  for (const [k, d] of Object.entries(report.page.drawing)) console.log(`  ${k}: ${f(d.playing.frames_per_second)} frames/s playing, ${f(d.empty.frames_per_second)} with an empty scene; input latency median ${f(d.playing.input_latency_ms.median)} ms`);
   const fl = report.first_load;
   console.log(`first load: ${(fl.wire_bytes / 1e6).toFixed(2)} MB in ${fl.requests} requests before the first episode can start (${fl.ready_ms} ms; build ${fl.build}, backend ${fl.backend}: ${fl.reason})`);
   console.log(`  served by ${fl.server}; weights loaded: ${fl.models_loaded.join(', ') || 'none'}`);

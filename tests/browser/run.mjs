@@ -181,22 +181,24 @@ const TESTS = {
             if (k % 3 === 0) {
               const bad = ['-5', '1.5', 'abc', ''][k % 4];
               await changeSeed(bad);
+              await page.evaluate(() => window.istar.idle());
               const msg = await page.textContent('#messages');
               check(/whole number of 0 or more/.test(msg), `seed "${bad}" must be refused in plain words: "${msg}"`);
               seen.refused_seeds += 1;
             }
             await changeSeed(String(500000 + (k % 7)));
           } else {
-            const own = await page.evaluate(() => window.istar.panels[0].player.episode.prompt());
+            const own = await page.evaluate(async () => { await window.istar.idle(); return window.istar.panels[0].player.episode.prompt(); });
             typed = paraphrase(own);
             await page.fill('#prompt', typed);
             await page.press('#prompt', 'Enter');
           }
-          const st = await page.evaluate(() => {
+          const st = await page.evaluate(async () => {
             const s = window.istar;
+            await s.idle();
             const ep = s.panels[0].player.episode;
             const $ = (id) => document.getElementById(id);
-            const fresh = new s.rt.wasm.Episode({ task: $('task').value, lid: $('lid').value, seed: Number($('seed').value), method: 'expert' });
+            const fresh = await s.rt.open({ task: $('task').value, lid: $('lid').value, seed: Number($('seed').value), method: 'expert' });
             const out = {
               same: JSON.stringify(fresh.frame().poses) === JSON.stringify(ep.frame().poses),
               own: fresh.prompt(), prompt: ep.prompt(), box: $('prompt').value.trim(), bad: $('prompt').classList.contains('bad'),
@@ -232,8 +234,8 @@ const TESTS = {
 
   async random_clicks(server) {
     // 60 s of the controls clicked at random (a fixed seed; two views, models on the CPU): the
-    // page keeps answering, with no page error. (On SwiftShader's WebGPU a query holds the
-    // drawing thread for seconds, so clicks time out there until inference leaves that thread.)
+    // page keeps answering, with no page error. (On SwiftShader's WebGPU a query keeps the GPU
+    // process, which also draws the page, busy for seconds, worker or not, so clicks time out.)
     const b = await launch({ webgpu: false });
     try {
       const { page, problems } = await open(b.ctx, `${server.url}/index.html?task=place&lid=closed&seed=${SEED}&method=istar&compare=goal`);
@@ -298,6 +300,75 @@ const TESTS = {
       check(steps > after.queries, `stepping after the run stopped must query again: ${after.queries} queries before, ${steps} after`);
       check(problems.length === 0, `page errors: ${problems.join(' | ')}`);
       return { queries_before_pause: after.queries, queries_after_two_steps: steps };
+    } finally { await b.close(); }
+  },
+
+  async drawing_goes_on_during_a_query(server) {
+    // The model and the physics run in the page's worker, so a policy query never holds the
+    // thread that draws. On the CPU backend (SwiftShader's WebGPU runs in the GPU process that
+    // also draws the page's WebGL, so there nothing can draw while it computes; docs/results/web.md):
+    // (1) with nothing playing, the page's thread answers a 0-delay timer throughout each query
+    // (the longest gap, against the query's time; a query on the page's thread leaves one gap as
+    // long as the query); (2) with iSTAR and the scripted expert playing at 1x, the animation
+    // frames the page draws during iSTAR's queries are counted (a query on the page's thread
+    // allows none).
+    const b = await launch({ webgpu: false });
+    try {
+      const { page, problems } = await open(b.ctx, `${server.url}/index.html?task=place&lid=closed&seed=${SEED}&method=istar&compare=expert`);
+      await waitReady(page);
+      const r = await page.evaluate(async () => {
+        const [model, expert] = window.istar.panels.map((p) => p.player);
+        // (1) Timer gaps during queries, nothing playing.
+        const answered = [];
+        for (let i = 0; i < 8 && !model.episode.done(); i++) {
+          if (!model.episode.needsQuery()) { await model.step(); continue; }
+          let last = performance.now(), longest = 0, running = true;
+          const beat = () => { const t = performance.now(); longest = Math.max(longest, t - last); last = t; if (running) setTimeout(beat, 0); };
+          setTimeout(beat, 0);
+          const t0 = performance.now();
+          await model.query();
+          const ms = performance.now() - t0;
+          running = false;
+          longest = Math.max(longest, performance.now() - last);
+          answered.push({ query_ms: ms, longest_gap_ms: longest });
+          await model.step();
+        }
+        // (2) Animation frames during queries, both views playing.
+        const playing = { query_ms: 0, frames: 0, expert_draws: 0, queries: 0 };
+        let inQuery = false;
+        let running = true;
+        const raf = () => { if (inQuery) playing.frames += 1; if (running) requestAnimationFrame(raf); };
+        requestAnimationFrame(raf);
+        model.play();
+        expert.play();
+        const wait = (f) => new Promise((res) => { const c = () => (f() ? res() : setTimeout(c, 1)); c(); });
+        const t1 = performance.now();
+        while (playing.queries < 12 && !model.episode.done() && !expert.episode.done() && performance.now() - t1 < 60000) {
+          await wait(() => model.inflight !== null || model.episode.done() || expert.episode.done());
+          if (!model.inflight) break;
+          const t0 = performance.now(), d0 = expert.view.draws;
+          inQuery = true;
+          await model.inflight;
+          inQuery = false;
+          playing.query_ms += performance.now() - t0;
+          playing.expert_draws += expert.view.draws - d0;
+          playing.queries += 1;
+        }
+        running = false;
+        model.pause();
+        expert.pause();
+        return { answered, playing };
+      });
+      const ratios = r.answered.map((q) => q.longest_gap_ms / q.query_ms).sort((x, y) => x - y);
+      const median = ratios[Math.floor(ratios.length / 2)];
+      check(r.answered.length >= 4, `at least four queries measured: ${JSON.stringify(r.answered)}`);
+      check(median < 0.5, `the page's thread must answer during a query: the longest gap is ${(100 * median).toFixed(0)}% of the query's time (median over ${ratios.length}): ${JSON.stringify(r.answered)}`);
+      const fps = (1000 * r.playing.frames) / r.playing.query_ms;
+      // Reported, not asserted: SwiftShader's WebGL takes about as long to draw a frame as the
+      // CPU takes for a query, so frames during queries are few either way.
+      check(r.playing.queries >= 3, `at least three queries while playing: ${JSON.stringify(r.playing)}`);
+      check(problems.length === 0, `page errors: ${problems.join(' | ')}`);
+      return { answered: r.answered, gap_to_query_median: median, playing: { ...r.playing, frames_per_second_during_queries: fps } };
     } finally { await b.close(); }
   },
 
@@ -397,6 +468,7 @@ const TESTS = {
       words[words.length - 1] = 'fridge';
       await page.fill('#prompt', words.join(' '));
       await page.press('#prompt', 'Enter');
+      await page.evaluate(() => window.istar.idle());
       msg = await page.textContent('#messages');
       check(msg.includes(`unknown word 'fridge' at position ${words.length}`), `an unknown word must be named with its position; messages: "${msg}"`);
       const bad = await page.getAttribute('#prompt', 'class');
@@ -407,6 +479,7 @@ const TESTS = {
       // The page keeps working: the task's own prompt, one step.
       await page.fill('#prompt', '');
       await page.press('#prompt', 'Enter');
+      await page.evaluate(() => window.istar.idle());
       await page.click('#step');
       await page.waitForFunction(() => window.istar.panels[0].player.reports.length > 0, null, { timeout: 120000 });
       const shown = await shownTimeline(page);
@@ -570,7 +643,7 @@ const TESTS = {
         const got = await page.evaluate(async (c) => {
           const bytes = new Uint8Array(await (await fetch(`/__test/${c.weights}`)).arrayBuffer());
           const w = window.istar.rt.wasm;
-          w.loadWeights(c.name, bytes);
+          await w.loadWeights(c.name, bytes);
           const res = {};
           for (const backend of ['webgpu', 'cpu']) res[backend] = await w.probe(c.name, c.variant, BigInt(c.seed), backend);
           return res;
