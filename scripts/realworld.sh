@@ -30,6 +30,10 @@
 #                                               precision and in int8; validation seeds (10 per
 #                                               variant, the seeds of the shipped files' earlier
 #                                               figures in docs/results/int8-validation-f16.md)
+#   bash scripts/realworld.sh int8              does int8 cost the shipped files anything? Each
+#                                               against its int8 conversion, validation seeds
+#                                               500,020-500,059 per variant, paired comparison
+#                                               (docs/results/int8-paired.md); ISTAR_THREADS=1
 #   bash scripts/realworld.sh rotscale          the rotation-scale experiment: `goal` on Place
 #                                               (lid open), Stack and the two pours, 2,500 steps,
 #                                               no DAgger, seeds 0 and 1, at three scale/weight
@@ -164,6 +168,27 @@ case "${1:-}" in
     done
     "$ISTAR" eval --weights "${weights[@]}" --seed 500000 --episodes 10 --report docs/results/ship-check \
       $(notes docs/results/ship-check-notes.md) --command "bash scripts/realworld.sh ship-check"
+    ;;
+  int8)
+    # Does int8 cost the shipped files anything? Each shipped half-precision file (weights/)
+    # against its int8 conversion (one scale per 32, `istar model convert`), on validation seeds
+    # that no choice used before (500,020–500,059 per variant, 400 episodes a file), compared
+    # pair by pair (scripts/paired.py). The rule, set before they were played: a method ships
+    # in int8 where the upper end of the paired 95% interval of (half precision − int8) is
+    # below 3 points.
+    out="$TABLE/int8-check"
+    mkdir -p "$out"
+    weights=() pairs=()
+    for m in istar goal subs; do
+      f="weights/$m-small.istar"
+      [ -f "$f" ] || continue
+      "$ISTAR" model convert --weights "$f" --out "$out/$m-int8.istar" --to int8-block32 > /dev/null
+      weights+=("$m=$f" "$m[int8]=$out/$m-int8.istar")
+      pairs+=("$m:$m[int8]")
+    done
+    "$ISTAR" eval --weights "${weights[@]}" --seed 500020 --episodes 40 --threads "${ISTAR_THREADS:-1}" \
+      --report docs/results/int8-check $(notes docs/results/int8-check-notes.md) --command "bash scripts/realworld.sh int8"
+    python3 scripts/paired.py docs/results/int8-check.json "${pairs[@]}" --out docs/results/int8-paired
     ;;
   rotscale)
     # Does the size of what the head regresses (--rot-scale) or the cost of a rotation error

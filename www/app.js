@@ -63,6 +63,11 @@ class ViewPanel {
     const backend = this.method === 'expert' ? 'no model' : (options.backend ?? this.player.rt.backend.backend);
     this.node.querySelector('.view-title').textContent = `${METHOD_LABELS[this.method] ?? this.method} · ${backend === 'webgpu' ? 'WebGPU' : backend === 'cpu' ? 'CPU' : backend}`;
   }
+  /** Says that the view waits for its method's weights. */
+  loading() {
+    this.node.querySelector('.subprompt').textContent = `loading the weights of ${METHOD_LABELS[this.method] ?? this.method}…`;
+    this.node.querySelector('.view-title').textContent = METHOD_LABELS[this.method] ?? this.method;
+  }
   remove() { this.player.pause(); this.node.remove(); }
 }
 
@@ -155,6 +160,8 @@ async function evaluate(n = Number(params.get('eval_seeds') ?? 20)) {
   job.promise = (async () => {
     try {
       try { job.variant = await state.rt.wasm.variantOf(base); } catch (e) { job.variant = messageOf(e); }
+      // A method whose weights are still coming is waited for (one that fails is each row's error).
+      await Promise.allSettled(methods.map((m) => ensureModel(state.rt, m)));
       showEvaluation(job);
       for (let i = 0; i < n && !job.stop; i++) {
         const seed = VALIDATION_SEED + i;
@@ -251,12 +258,13 @@ function listObjects(episode) {
  * (false where it was refused, or superseded by a later reset); `state.idle()` awaits the last.
  */
 function reset(why = 'prompt') {
-  const done = resetNow(why);
-  state.settled = done;
-  return done;
+  const late = [];
+  const started = resetNow(why, late);
+  state.settled = started.then(async (ok) => { await Promise.allSettled(late); return ok; });
+  return started;
 }
 
-async function resetNow(why) {
+async function resetNow(why, late) {
   const gen = (state.loads = (state.loads ?? 0) + 1); // a later reset supersedes a pending one
   unsay('prompt');
   unsay('seed');
@@ -274,10 +282,11 @@ async function resetNow(why) {
     return false;
   }
   const methods = [$('method').value, $('compare').value].filter(Boolean);
-  // A method's weights arrive when a view first needs them: the views start once they are in
-  // (unless the controls changed again meanwhile); a file that fails is reported and its
-  // method leaves the menus.
-  const missing = methods.filter((m) => !modelReady(state.rt, m));
+  // A method's weights arrive when a view first needs them: the first view starts once its
+  // are in (unless the controls changed again meanwhile), and the second's are fetched after
+  // that, the view starting when they arrive; a file that fails is reported and its method
+  // leaves the menus.
+  const missing = methods.slice(0, 1).filter((m) => !modelReady(state.rt, m));
   if (missing.length) {
     say(`loading the weights of ${missing.map((m) => METHOD_LABELS[m] ?? m).join(' and ')}…`, 'info', 'loading');
     return Promise.allSettled(missing.map((m) => ensureModel(state.rt, m))).then((done) => {
@@ -325,12 +334,46 @@ async function resetNow(why) {
   });
   // Keep DOM order = method order.
   for (const p of state.panels) $('views').append(p.node);
-  const started = await Promise.allSettled(state.panels.map((p) => p.reset(o)));
+  const now = state.panels.filter((p) => modelReady(state.rt, p.method));
+  const waiting = state.panels.filter((p) => !now.includes(p));
+  for (const p of waiting) p.loading();
+  const started = await Promise.allSettled(now.map((p) => p.reset(o)));
   if (gen !== state.loads) return false;
   const failed = started.findIndex((r) => r.status === 'rejected');
-  if (failed >= 0) { say(`${METHOD_LABELS[state.panels[failed].method]}: ${messageOf(started[failed].reason)}`, 'error', 'prompt'); return false; }
+  if (failed >= 0) { say(`${METHOD_LABELS[now[failed].method]}: ${messageOf(started[failed].reason)}`, 'error', 'prompt'); return false; }
   state.options = o;
+  if (waiting.length) {
+    say(`loading the weights of ${waiting.map((p) => METHOD_LABELS[p.method] ?? p.method).join(' and ')}…`, 'info', 'loading');
+    for (const p of waiting) late.push(startWhenLoaded(p, o, gen));
+  }
   return true;
+}
+
+/**
+ * Starts a view whose method's weights are still to come once they arrive, playing if the
+ * first view plays, unless the controls changed meanwhile; a file that fails is reported, its
+ * method leaves the menus and the views are started again from them.
+ */
+async function startWhenLoaded(panel, o, gen) {
+  try {
+    await ensureModel(state.rt, panel.method);
+  } catch (e) {
+    say(`${messageOf(e)} — the other methods keep working`, 'error', `weights:${panel.method}`);
+    if (gen !== state.loads) return;
+    unsay('loading');
+    setMethods(state.rt);
+    await reset('scene');
+    return;
+  }
+  if (gen !== state.loads || !state.panels.includes(panel)) return;
+  if (!state.panels.some((p) => p !== panel && !modelReady(state.rt, p.method))) unsay('loading');
+  try {
+    await panel.reset(o);
+  } catch (e) {
+    if (gen === state.loads) say(`${METHOD_LABELS[panel.method]}: ${messageOf(e)}`, 'error', 'prompt');
+    return;
+  }
+  if (gen === state.loads && state.panels[0]?.player.playing) panel.player.play();
 }
 
 /** Says which of `methods`' weight loads (`Promise.allSettled` results) failed; whether any did. */
@@ -389,10 +432,10 @@ async function main() {
     'Typed the usual ways too: place/move → put, in/inside/to → into, box/bin → container, block → a cube or brick, ' +
     'mug → cup, shut → close, "put X on Y" → stack, "pour X into Y", "it"/"both" → them; an unknown word is named with the nearest known one.';
   setMethods(rt);
-  // The first views' weights, before the first episode (a method that fails leaves the menus
-  // and the next one offered takes its place).
+  // The first view's weights, before the first episode (a method that fails leaves the menus
+  // and the next one offered takes its place); the second view's come after it started.
   for (;;) {
-    const need = [$('method').value, $('compare').value].filter((m) => m && !modelReady(rt, m));
+    const need = [$('method').value].filter((m) => m && !modelReady(rt, m));
     if (!need.length) break;
     const done = await Promise.allSettled(need.map((m) => ensureModel(rt, m)));
     sayFailedLoads(done, need);

@@ -50,27 +50,33 @@ const b = await launch({ webgpu: true });
 const report = { browser: 'headless Chromium, WebGPU adapter: SwiftShader (software)', method: METHOD, backends: {}, page: {}, wasm: {}, first_load: {} };
 try {
   // The first load as a visitor gets it: the page's defaults (iSTAR beside goal only, the
-  // backend by the page's own choice), every response until the first episode can start.
+  // backend by the page's own choice), every response finished before the first episode can
+  // start (the first view's weights in); then what follows until the second view starts.
   {
     const visitor = await visitorServer();
     const fresh = await b.ctx.newPage();
-    const files = [];
-    fresh.on('requestfinished', async (req) => {
-      const sizes = await req.sizes().catch(() => null);
-      const url = new URL(req.url());
-      files.push({ path: url.pathname, wire_bytes: sizes ? sizes.responseBodySize + sizes.responseHeadersSize : null, body_bytes: sizes?.responseBodySize ?? null });
-    });
+    const finished = [];
+    fresh.on('requestfinished', (req) => finished.push({ req, at: Date.now() }));
     const t0 = Date.now();
     await fresh.goto(`${(visitor ?? server).url}/index.html`);
-    await waitReady(fresh);
-    const readyMs = Date.now() - t0;
+    await waitReady(fresh, { firstView: true });
+    const readyAt = Date.now();
     const rtInfo = await fresh.evaluate(() => ({ backend: window.istar.rt.backend, build: window.istar.rt.build, models: Object.keys(window.istar.rt.models) }));
+    await fresh.evaluate(() => window.istar.idle());
+    const allAt = Date.now();
+    const sized = await Promise.all(finished.map(async ({ req, at }) => {
+      const sizes = await req.sizes().catch(() => null);
+      return { path: new URL(req.url()).pathname, wire_bytes: sizes ? sizes.responseBodySize + sizes.responseHeadersSize : null, body_bytes: sizes?.responseBodySize ?? null, at };
+    }));
     await fresh.close();
     visitor?.close();
-    files.sort((x, y) => (y.wire_bytes ?? 0) - (x.wire_bytes ?? 0));
+    const strip = ({ at, ...f }) => f;
+    const files = sized.filter((f) => f.at <= readyAt).map(strip).sort((x, y) => (y.wire_bytes ?? 0) - (x.wire_bytes ?? 0));
+    const after = sized.filter((f) => f.at > readyAt).map(strip).sort((x, y) => (y.wire_bytes ?? 0) - (x.wire_bytes ?? 0));
     report.first_load = {
-      url: '/index.html (the page\'s defaults)', ready_ms: readyMs, build: rtInfo.build, backend: rtInfo.backend.backend, reason: rtInfo.backend.reason,
+      url: '/index.html (the page\'s defaults)', ready_ms: readyAt - t0, build: rtInfo.build, backend: rtInfo.backend.backend, reason: rtInfo.backend.reason,
       requests: files.length, wire_bytes: files.reduce((n, f) => n + (f.wire_bytes ?? 0), 0), models_loaded: rtInfo.models, files,
+      all_views_ms: allAt - t0, after_ready: { requests: after.length, wire_bytes: after.reduce((n, f) => n + (f.wire_bytes ?? 0), 0), files: after },
       server: visitor ? `istar-serve (${path.relative(ROOT, visitor.bin).startsWith('..') ? visitor.bin : path.relative(ROOT, visitor.bin)}): the page as scripts/demo.sh serves it, gzip/brotli copies where build-web.sh wrote them`
         : 'this bench\'s own server (no compression): istar-serve\'s release binary is not built',
     };
@@ -217,6 +223,7 @@ else {
   console.log(`first load: ${(fl.wire_bytes / 1e6).toFixed(2)} MB in ${fl.requests} requests before the first episode can start (${fl.ready_ms} ms; build ${fl.build}, backend ${fl.backend}: ${fl.reason})`);
   console.log(`  served by ${fl.server}; weights loaded: ${fl.models_loaded.join(', ') || 'none'}`);
   for (const x of fl.files.slice(0, 8)) console.log(`  ${(x.wire_bytes / 1e6).toFixed(3).padStart(7)} MB  ${x.path}`);
+  console.log(`then ${(fl.after_ready.wire_bytes / 1e6).toFixed(2)} MB in ${fl.after_ready.requests} requests until every view started (${fl.all_views_ms} ms): ${fl.after_ready.files.map((x) => x.path).join(', ')}`);
   if (report.wasm.bytes) console.log(`wasm: ${(report.wasm.bytes / 1e6).toFixed(2)} MB raw, ${(report.wasm.gzip9_bytes / 1e6).toFixed(2)} MB gzip -9, ${(report.wasm.brotli_bytes / 1e6).toFixed(2)} MB brotli (${report.wasm.path})`);
   if (report.wasm_cpu_only) console.log(`wasm (CPU only): ${(report.wasm_cpu_only.bytes / 1e6).toFixed(2)} MB raw, ${(report.wasm_cpu_only.gzip9_bytes / 1e6).toFixed(2)} MB gzip -9`);
 }

@@ -72,8 +72,13 @@ export async function open(ctx, url) {
   return { page, problems };
 }
 
-export async function waitReady(page, timeout = 180000) {
+/**
+ * Waits until the page is ready: its first view can start (`firstView: true`, what a visitor
+ * waits for), or (the default) every view shows its episode, the second view's weights in too.
+ */
+export async function waitReady(page, { timeout = 180000, firstView = false } = {}) {
   await page.waitForFunction(() => document.documentElement.dataset.ready, null, { timeout, polling: 200 });
   const ready = await page.evaluate(() => document.documentElement.dataset.ready);
   if (ready !== '1') throw new Error(`page did not start: ${await page.textContent('#messages')}`);
+  if (!firstView) await page.evaluate(() => window.istar.idle());
 }

@@ -102,6 +102,49 @@ const TESTS = {
     } finally { await b.close(); }
   },
 
+  async first_view_starts_before_the_second_views_weights(server) {
+    // The first view's episode can start as soon as its weights are in; the second view's
+    // weights are fetched after that (held back here until the test lets them through), the
+    // view says it waits for them, and starts, on the same scene, when they arrive.
+    const b = await launch({ webgpu: false });
+    try {
+      const { page, problems } = await open(b.ctx, 'about:blank');
+      let release;
+      const held = new Promise((r) => { release = r; });
+      const order = [];
+      page.on('request', (r) => { if (r.url().includes('/weights/') && r.method() === 'GET') order.push(new URL(r.url()).pathname); });
+      await page.route('**/weights/goal-small.istar', async (route) => {
+        if (route.request().method() !== 'GET') return route.continue();
+        await held;
+        return route.continue();
+      });
+      await page.goto(`${server.url}/index.html?task=place&lid=closed&seed=${SEED}&method=istar&compare=goal`);
+      await waitReady(page, { firstView: true });
+      await page.waitForTimeout(500);
+      const before = await page.evaluate(() => ({
+        first: !!window.istar.panels[0]?.player.episode, second: !!window.istar.panels[1]?.player.episode,
+        waiting: document.querySelectorAll('.view')[1]?.querySelector('.subprompt').textContent, messages: document.getElementById('messages').textContent,
+      }));
+      check(before.first && !before.second, `the first view starts while the second's weights are held back: ${JSON.stringify(before)}`);
+      check(/loading the weights of goal only/.test(before.waiting) && /loading the weights of goal only/.test(before.messages), `the second view says it waits for its weights: ${JSON.stringify(before)}`);
+      check(order[0]?.endsWith('/istar-small.istar'), `the first view's weights are fetched first: ${order.join(', ')}`);
+      // The first view plays meanwhile; the second joins it when its weights are in.
+      await page.click('#play');
+      release();
+      await page.waitForFunction(() => !!window.istar.panels[1]?.player.episode, null, { timeout: 60000 });
+      await page.evaluate(() => window.istar.idle());
+      const after = await page.evaluate(() => {
+        const [a, c] = window.istar.panels.map((p) => p.player);
+        return { playing: c.playing, same: a.episode.prompt() === c.episode.prompt(), messages: document.getElementById('messages').textContent,
+          title: document.querySelectorAll('.view')[1].querySelector('.view-title').textContent };
+      });
+      check(after.same && after.playing, `the second view starts on the same scene and plays as the first does: ${JSON.stringify(after)}`);
+      check(!/loading the weights/.test(after.messages), `the loading message goes once the weights are in: ${after.messages}`);
+      check(problems.length === 0, `page errors: ${problems.join(' | ')}`);
+      return { fetched: order, second_view: after.title };
+    } finally { await b.close(); }
+  },
+
   async idle_page_draws_nothing(server) {
     // Nothing is drawn while nothing moves; playing draws again.
     const b = await launch({ webgpu: false });
