@@ -39,6 +39,15 @@ bindgen=(--target web --out-dir "$OUT" --out-name istar_web)
 [ "$PROFILE" = release ] && bindgen+=(--remove-name-section)
 "$WB" "${bindgen[@]}" "$WASM"
 
+# brotli FILE...: FILE.br (quality 11, node's zlib) beside each, which istar-serve answers to
+# browsers that accept it (all current ones), before the gzip copy.
+brotli() {
+  node -e 'const z = require("zlib"), fs = require("fs");
+    for (const f of process.argv.slice(1)) { const b = fs.readFileSync(f);
+      fs.writeFileSync(f + ".br", z.brotliCompressSync(b, { params: { [z.constants.BROTLI_PARAM_QUALITY]: 11,
+        [z.constants.BROTLI_PARAM_LGWIN]: 24, [z.constants.BROTLI_PARAM_SIZE_HINT]: b.length } })); }' "$@"
+}
+
 if [ "${ISTAR_WASM_OPT:-0}" = 1 ]; then
   # Debian's binaryen 108 breaks this module; binaryen 132 (npm) works. See TOOLCHAIN.md.
   node "$ROOT/www/node_modules/binaryen/bin/wasm-opt" -O --enable-bulk-memory --enable-nontrapping-float-to-int \
@@ -46,11 +55,13 @@ if [ "${ISTAR_WASM_OPT:-0}" = 1 ]; then
     "$OUT/istar_web_bg.wasm" -o "$OUT/istar_web_bg.opt.wasm"
   mv "$OUT/istar_web_bg.opt.wasm" "$OUT/istar_web_bg.wasm"
   gzip -9 -k -f "$OUT/istar_web_bg.wasm"
-  # Brotli (quality 11) with node's zlib: what a browser downloads from `istar demo`.
-  node -e 'const z = require("zlib"), fs = require("fs"), f = process.argv[1], b = fs.readFileSync(f);
-    fs.writeFileSync(f + ".br", z.brotliCompressSync(b, { params: { [z.constants.BROTLI_PARAM_QUALITY]: 11,
-      [z.constants.BROTLI_PARAM_LGWIN]: 24, [z.constants.BROTLI_PARAM_SIZE_HINT]: b.length } }));' "$OUT/istar_web_bg.wasm"
+  brotli "$OUT/istar_web_bg.wasm"
   ls -l "$OUT"/istar_web_bg.wasm* >&2
+elif [ "$PROFILE" = release ]; then
+  # A release build is what visitors download: gzip and brotli copies (the CPU-only one:
+  # 4.9 MB raw, 1.4 MB gzip, 1.0 MB brotli).
+  gzip -9 -k -f "$OUT/istar_web_bg.wasm"
+  brotli "$OUT/istar_web_bg.wasm"
 else
   # A gzip copy (seconds) for istar-serve to answer browsers that accept it: 7.7 MB of the dev
   # CPU-only wasm go over the wire as 1.9 MB.
@@ -59,14 +70,25 @@ else
 fi
 
 mkdir -p "$ROOT/www/weights"
-rm -f "$ROOT"/www/weights/*.istar "$ROOT"/www/weights/*.istar.gz
-if compgen -G "$ROOT/weights/*.istar" >/dev/null; then
-  cp -f "$ROOT"/weights/*.istar "$ROOT/www/weights/"
-  # Half-precision weights gain 8% from gzip; three.js, which every page loads, 75%.
-  gzip -9 -k -f "$ROOT"/www/weights/*.istar
-fi
+# fresh FILE: gzip and brotli copies of FILE unless both are newer than it (minutes of brotli
+# for the weights, which change rarely).
+fresh() {
+  [ "$1.gz" -nt "$1" ] || gzip -9 -c "$1" > "$1.gz"
+  [ "$1.br" -nt "$1" ] || brotli "$1"
+}
+# The shipped weights, copied where they changed (a file gone from weights/ goes here too).
+for f in "$ROOT"/www/weights/*.istar; do
+  [ -e "$f" ] && [ ! -e "$ROOT/weights/$(basename "$f")" ] && rm -f "$f" "$f.gz" "$f.br"
+done
+for f in "$ROOT"/weights/*.istar; do
+  [ -e "$f" ] || continue
+  dest="$ROOT/www/weights/$(basename "$f")"
+  cmp -s "$f" "$dest" || { cp -f "$f" "$dest"; rm -f "$dest.gz" "$dest.br"; }
+  # Weights gain 3-13% from compression; three.js, which every page loads, 75-85%.
+  fresh "$dest"
+done
 for f in "$ROOT"/www/node_modules/three/build/three.module.js "$ROOT"/www/node_modules/three/build/three.core.js; do
-  [ -f "$f" ] && gzip -9 -k -f "$f"
+  [ -f "$f" ] && fresh "$f"
 done
 # The page's measured figures per task: the test episodes of the shipped weights, which are the
 # seed-0 runs (docs/results/realworld-runs/<method>-s0.json; the report pools every seed), their

@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
-# The main job: the browser demo. Installs what it needs, builds the CPU-only wasm (web/ →
-# www/pkg-cpu/, scripts/build-web.sh), serves www/ on 127.0.0.1 with istar-serve (serve/: a
-# small file server that compiles without the training stack), printing the URL, and builds the
-# WebGPU wasm (www/pkg/) behind it; Ctrl-C stops both.
+# The main job: the browser demo. Installs what it needs, builds the CPU-only wasm in release
+# (web/ → www/pkg-cpu/, scripts/build-web.sh: what visitors download first, 1.0 MB brotli),
+# serves www/ on 127.0.0.1 with istar-serve (serve/: a small file server that compiles without
+# the training stack), printing the URL, and builds the WebGPU wasm (www/pkg/, dev profile)
+# behind it; Ctrl-C stops both.
 # `istar demo` does the same from the full command line.
 #   ISTAR_DEMO_ADDR=127.0.0.1:8000   where to serve
-#   ISTAR_DEMO_RELEASE=1             the optimised wasm (release + wasm-opt + gzip/brotli; ~30 min clean on 2 cores)
+#   ISTAR_DEMO_RELEASE=1             both builds optimised (release + wasm-opt + gzip/brotli; ~30 min clean on 2 cores)
 # Arguments: --release (as ISTAR_DEMO_RELEASE=1) and --no-build (serve what www/pkg/ holds), as
 # `istar demo` takes them; the others go to istar-serve (e.g. --root DIR).
 # The pictures of an expert episode that this command used to write: `istar sim render`.
@@ -27,9 +28,10 @@ if [ "$build" = 1 ]; then
     ISTAR_WEB_PROFILE=release ISTAR_WASM_OPT=1 bash scripts/build-web.sh
   else
     # What the page needs first: the CPU-only wasm (www/pkg-cpu/, the page's choice wherever
-    # WebGPU is missing or a software renderer). The WebGPU build (www/pkg/) follows while the
-    # page is served; until it is there, the page runs on the CPU and says so.
-    ISTAR_WEB_FEATURES=cpu bash scripts/build-web.sh
+    # WebGPU is missing or a software renderer), in release: 1.0 MB over the wire instead of
+    # the dev build's 1.9. The WebGPU build (www/pkg/) follows while the page is served; until
+    # it is there, the page runs on the CPU and says so.
+    ISTAR_WEB_FEATURES=cpu ISTAR_WEB_PROFILE=release bash scripts/build-web.sh
     mkdir -p out
     echo "building the WebGPU wasm behind the served page (log: out/webgpu-build.log)" >&2
     bash scripts/build-web.sh > out/webgpu-build.log 2>&1 &

@@ -259,7 +259,8 @@ function listObjects(episode) {
  */
 function reset(why = 'prompt') {
   const late = [];
-  const started = resetNow(why, late);
+  // Anything unforeseen (the worker gone) is said, never left as an unhandled rejection.
+  const started = resetNow(why, late).catch((e) => { say(`cannot start this episode: ${messageOf(e)}`, 'error', 'prompt'); return false; });
   state.settled = started.then(async (ok) => { await Promise.allSettled(late); return ok; });
   return started;
 }

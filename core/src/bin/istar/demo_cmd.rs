@@ -30,12 +30,15 @@ pub fn demo(a: DemoArgs) -> Result<(), String> {
     let root = a.root.clone().unwrap_or_else(|| repo_root().join("www"));
     if !a.no_build {
         // The CPU-only build (www/pkg-cpu/, what the page loads where WebGPU is missing or a
-        // software renderer), then the WebGPU one (www/pkg/).
+        // software renderer; in release, as scripts/demo.sh builds it: what visitors download
+        // first), then the WebGPU one (www/pkg/).
         for features in ["cpu", "webgpu"] {
             let mut cmd = Command::new("bash");
             cmd.arg(repo_root().join("scripts/build-web.sh")).env("ISTAR_WEB_FEATURES", features);
             if a.release {
                 cmd.env("ISTAR_WEB_PROFILE", "release").env("ISTAR_WASM_OPT", "1");
+            } else if features == "cpu" {
+                cmd.env("ISTAR_WEB_PROFILE", "release");
             }
             let status = cmd.status().map_err(|e| format!("cannot run scripts/build-web.sh: {e}"))?;
             if !status.success() {
