@@ -1,11 +1,15 @@
 // Benchmark of the browser demo (a command that prints figures; not a test):
 //   node tests/browser/bench.mjs [--queries 12] [--seconds 8] [--json] [--out docs/results/web.json]
+//     [--fresh-clone out/time-to-page.json]
 // In headless Chromium (SwiftShader's WebGPU on a machine without a GPU: a software GPU),
 // per backend (WebGPU, CPU): the policy latency of iSTAR per query (the first, which compiles
 // the shaders, apart), the physics time of one 1 s chunk (125 control ticks), then the page's
 // drawing frame rate while an episode plays, the size of the wasm in www/pkg (raw, gzip), and
-// the bytes a visitor's first load takes before the first episode can start, by file.
-// Build first: bash scripts/build-web.sh (ISTAR_WEB_PROFILE=release ISTAR_WASM_OPT=1 for the served build).
+// the bytes a visitor's first load takes before the first episode can start, by file;
+// --fresh-clone adds the time from a fresh clone to a playable page that
+// scripts/time-to-page.sh measured.
+// Build first: bash scripts/build-web.sh (ISTAR_WEB_FEATURES=cpu ISTAR_WEB_PROFILE=release for the
+// CPU-only build that scripts/demo.sh serves, which the first load counts).
 import fs from 'node:fs';
 import path from 'node:path';
 import zlib from 'node:zlib';
@@ -205,6 +209,8 @@ for (const extra of ['www/pkg-cpu/istar_web_bg.wasm']) {
   const p = path.join(ROOT, extra);
   if (fs.existsSync(p)) { const buf = fs.readFileSync(p); report.wasm_cpu_only = { path: extra, bytes: buf.length, gzip9_bytes: zlib.gzipSync(buf, { level: 9 }).length }; }
 }
+const FRESH = arg('fresh-clone', null);
+if (FRESH) report.fresh_clone = JSON.parse(fs.readFileSync(FRESH, 'utf8'));
 report.measured_at = new Date().toISOString();
 report.command = `node tests/browser/bench.mjs ${process.argv.slice(2).join(' ')}`.trim();
 const OUT = arg('out', null);
@@ -226,4 +232,5 @@ else {
   console.log(`then ${(fl.after_ready.wire_bytes / 1e6).toFixed(2)} MB in ${fl.after_ready.requests} requests until every view started (${fl.all_views_ms} ms): ${fl.after_ready.files.map((x) => x.path).join(', ')}`);
   if (report.wasm.bytes) console.log(`wasm: ${(report.wasm.bytes / 1e6).toFixed(2)} MB raw, ${(report.wasm.gzip9_bytes / 1e6).toFixed(2)} MB gzip -9, ${(report.wasm.brotli_bytes / 1e6).toFixed(2)} MB brotli (${report.wasm.path})`);
   if (report.wasm_cpu_only) console.log(`wasm (CPU only): ${(report.wasm_cpu_only.bytes / 1e6).toFixed(2)} MB raw, ${(report.wasm_cpu_only.gzip9_bytes / 1e6).toFixed(2)} MB gzip -9`);
+  if (report.fresh_clone) console.log(`fresh clone to a served page: ${report.fresh_clone.seconds_to_served} s, to the first query answered in it: ${report.fresh_clone.seconds_to_first_query} s (${report.fresh_clone.command}, ${report.fresh_clone.measured_at})`);
 }
