@@ -22,8 +22,9 @@
 #   bash scripts/realworld.sh validate          evaluate every finished run on validation seeds
 #                                               (from 500,000; 10 per variant), where choices are made
 #   bash scripts/realworld.sh ship [METHOD...]  the seed-0 runs of these methods (default istar goal
-#                                               subs), in half precision, into weights/ (training
-#                                               what is missing first)
+#                                               subs) into weights/ (training what is missing
+#                                               first): iSTAR in half precision, goal and subs in
+#                                               int8 (docs/results/int8-paired.md)
 #   bash scripts/realworld.sh ship-phases5 [METHOD...]
 #                                               the same from the earlier recipe's runs
 #   bash scripts/realworld.sh ship-check        which files to ship: the recipe's seed-0 runs in half
@@ -143,13 +144,20 @@ case "${1:-}" in
     # The shipped weights are the seed-0 runs: resuming a finished run only writes its copy.
     # ship-phases5 ships the earlier recipe's run instead (how the files shipped before
     # 2026-12-24 were made; every shipped file is of the recipe since).
-    from="$TABLE" flags=()
-    [ "$1" = ship-phases5 ] && from="$RUNS" flags=($P5)
+    from="$TABLE" flags=() what=$1
+    [ "$what" = ship-phases5 ] && from="$RUNS" flags=($P5)
     shift
     methods=("${@:-istar goal subs}")
     for m in ${methods[*]}; do
       run "$from" $m 0 "${flags[@]}"
       RAYON_NUM_THREADS=1 "$ISTAR" train --method $m --seed 0 --out "$from" --demo-cache "$RUNS/demos" "${flags[@]}" --resume --ship weights --json > /dev/null
+      # goal and subs ship in int8, converted from the half-precision file (the file
+      # docs/results/int8-paired.md measured: int8 cost them nothing there); iSTAR stays in half
+      # precision (the upper end of its interval, 3.4 points, was over the rule's 3).
+      if [ "$what" = ship ] && { [ $m = goal ] || [ $m = subs ]; }; then
+        "$ISTAR" model convert --weights weights/$m-small.istar --out weights/$m-small.int8.tmp --to int8-block32 > /dev/null
+        mv weights/$m-small.int8.tmp weights/$m-small.istar
+      fi
     done
     ;;
   ship-check)

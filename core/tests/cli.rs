@@ -223,15 +223,16 @@ fn model_info_counts_parameters_in_every_layout() {
 fn model_convert_writes_a_smaller_file_that_loads_and_refuses_bad_requests() {
     let dir = std::env::temp_dir().join(format!("istar-convert-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/../weights/goal-small.istar");
-    let int8 = dir.join("goal-int8.istar");
+    // The shipped iSTAR is in half precision (goal and subs ship in int8 already).
+    let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/../weights/istar-small.istar");
+    let int8 = dir.join("istar-int8.istar");
     let out = istar(&["model", "convert", "--weights", shipped, "--out", int8.to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let (before, after) = (std::fs::metadata(shipped).unwrap().len(), std::fs::metadata(&int8).unwrap().len());
     assert!(after * 100 < before * 60, "int8 {after} bytes from {before}");
     assert!(String::from_utf8_lossy(&out.stdout).contains("int8-block32"));
     let cfg = istar_core::model::weights::read_config(&std::fs::read(&int8).unwrap()).unwrap();
-    assert_eq!(cfg.method.name(), "goal");
+    assert_eq!(cfg.method.name(), "istar");
     // Unknown precisions, a missing file and writing over the input are refused, and nothing
     // is written.
     for (args, says) in [

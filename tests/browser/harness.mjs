@@ -80,5 +80,5 @@ export async function waitReady(page, { timeout = 180000, firstView = false } = 
   await page.waitForFunction(() => document.documentElement.dataset.ready, null, { timeout, polling: 200 });
   const ready = await page.evaluate(() => document.documentElement.dataset.ready);
   if (ready !== '1') throw new Error(`page did not start: ${await page.textContent('#messages')}`);
-  if (!firstView) await page.evaluate(() => window.istar.idle());
+  if (!firstView) await page.evaluate(() => window.istar?.idle?.());
 }
