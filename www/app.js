@@ -343,6 +343,8 @@ async function resetNow(why, late) {
   const failed = started.findIndex((r) => r.status === 'rejected');
   if (failed >= 0) { say(`${METHOD_LABELS[now[failed].method]}: ${messageOf(started[failed].reason)}`, 'error', 'prompt'); return false; }
   state.options = o;
+  // When the first episode could first start (wall clock, ms): the bench counts the bytes before it.
+  state.firstViewAt ??= performance.timeOrigin + performance.now();
   if (waiting.length) {
     say(`loading the weights of ${waiting.map((p) => METHOD_LABELS[p.method] ?? p.method).join(' and ')}…`, 'info', 'loading');
     for (const p of waiting) late.push(startWhenLoaded(p, o, gen));

@@ -55,16 +55,21 @@ const report = { browser: 'headless Chromium, WebGPU adapter: SwiftShader (softw
 try {
   // The first load as a visitor gets it: the page's defaults (iSTAR beside goal only, the
   // backend by the page's own choice), every response finished before the first episode can
-  // start (the first view's weights in); then what follows until the second view starts.
+  // start (asked for before the page's first view started); then what follows until the second
+  // view starts.
   {
     const visitor = await visitorServer();
     const fresh = await b.ctx.newPage();
+    // Every request with the wall-clock time it was asked for; the page says when its first
+    // episode could first start (state.firstViewAt), and what was asked for before is counted.
     const finished = [];
-    fresh.on('requestfinished', (req) => finished.push({ req, at: Date.now() }));
+    const asked = new Map();
+    fresh.on('request', (req) => asked.set(req, Date.now()));
+    fresh.on('requestfinished', (req) => finished.push({ req, at: asked.get(req) ?? Date.now() }));
     const t0 = Date.now();
     await fresh.goto(`${(visitor ?? server).url}/index.html`);
     await waitReady(fresh, { firstView: true });
-    const readyAt = Date.now();
+    const readyAt = await fresh.evaluate(() => window.istar.firstViewAt);
     const rtInfo = await fresh.evaluate(() => ({ backend: window.istar.rt.backend, build: window.istar.rt.build, models: Object.keys(window.istar.rt.models) }));
     await fresh.evaluate(() => window.istar.idle());
     const allAt = Date.now();
@@ -78,7 +83,7 @@ try {
     const files = sized.filter((f) => f.at <= readyAt).map(strip).sort((x, y) => (y.wire_bytes ?? 0) - (x.wire_bytes ?? 0));
     const after = sized.filter((f) => f.at > readyAt).map(strip).sort((x, y) => (y.wire_bytes ?? 0) - (x.wire_bytes ?? 0));
     report.first_load = {
-      url: '/index.html (the page\'s defaults)', ready_ms: readyAt - t0, build: rtInfo.build, backend: rtInfo.backend.backend, reason: rtInfo.backend.reason,
+      url: '/index.html (the page\'s defaults)', ready_ms: Math.round(readyAt - t0), build: rtInfo.build, backend: rtInfo.backend.backend, reason: rtInfo.backend.reason,
       requests: files.length, wire_bytes: files.reduce((n, f) => n + (f.wire_bytes ?? 0), 0), models_loaded: rtInfo.models, files,
       all_views_ms: allAt - t0, after_ready: { requests: after.length, wire_bytes: after.reduce((n, f) => n + (f.wire_bytes ?? 0), 0), files: after },
       server: visitor ? `istar-serve (${path.relative(ROOT, visitor.bin).startsWith('..') ? visitor.bin : path.relative(ROOT, visitor.bin)}): the page as scripts/demo.sh serves it, gzip/brotli copies where build-web.sh wrote them`
