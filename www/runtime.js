@@ -73,11 +73,9 @@ function connect(worker) {
   };
 }
 
-/** The wasm module's functions as the worker offers them, each returning a Promise. */
-function wasmOf(call) {
-  const fn = (name) => (...args) => call('call', { fn: name, args });
-  return Object.fromEntries(['init', 'hasWebgpuBackend', 'backendInfo', 'loadWeights', 'loadedModels', 'variants', 'variantOf', 'vocabulary', 'probe']
-    .map((name) => [name, fn(name)]));
+/** The wasm module's functions that the worker offers (`exports`), each returning a Promise. */
+function wasmOf(call, exports) {
+  return Object.fromEntries(exports.map((name) => [name, (...args) => call('call', { fn: name, args })]));
 }
 
 /**
@@ -197,8 +195,8 @@ export function loadRuntime({ prefer = 'auto', weights = WEIGHTS } = {}) {
     const build = await pickBuild(prefer, adapter, before);
     const worker = new Worker(new URL('worker.js', here), { type: 'module' });
     const call = connect(worker);
-    await call('load', { base: new URL(`${build}/`, here).href });
-    const wasm = wasmOf(call);
+    const { exports } = await call('load', { base: new URL(`${build}/`, here).href });
+    const wasm = wasmOf(call, exports);
     const wasmMs = performance.now() - t0;
     let backend;
     let measure = null;

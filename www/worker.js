@@ -30,13 +30,14 @@ function stateOf(ep) {
 }
 
 const OPS = {
-  /** Loads the wasm build at `base` (a URL of its folder). */
+  /** Loads the wasm build at `base` (a URL of its folder); the functions the page may call. */
   async load({ base }) {
-    if (wasm) return { webgpu: wasm.hasWebgpuBackend() };
-    const mod = await import(new URL('istar_web.js', base).href);
-    await mod.default({ module_or_path: new URL('istar_web_bg.wasm', base) });
-    wasm = mod;
-    return { webgpu: wasm.hasWebgpuBackend() };
+    if (!wasm) {
+      const mod = await import(new URL('istar_web.js', base).href);
+      await mod.default({ module_or_path: new URL('istar_web_bg.wasm', base) });
+      wasm = mod;
+    }
+    return { exports: EXPORTS };
   },
   async call({ fn, args }) {
     if (!wasm) throw new Error('the wasm module is not loaded');
