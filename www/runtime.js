@@ -63,12 +63,12 @@ function connect(worker) {
   };
   worker.onerror = (e) => { e.preventDefault?.(); breakAll(`the simulator's worker stopped: ${e.message || 'its script did not load'}`); };
   worker.onmessageerror = () => breakAll("the simulator's worker sent a message the page cannot read");
-  return (op, args, transfer) => {
+  return (op, args) => {
     if (broken) return Promise.reject(new Error(broken));
     const id = next++;
     return new Promise((resolve, reject) => {
       waiting.set(id, { resolve, reject });
-      worker.postMessage({ id, op, args }, transfer ?? []);
+      worker.postMessage({ id, op, args });
     });
   };
 }
@@ -79,7 +79,7 @@ function wasmOf(call, exports) {
 }
 
 /**
- * One episode in the worker, as the page sees it: what does not change (scene, prompt, plan)
+ * One episode in the worker, as the page sees it: what does not change (scene, prompt)
  * and the last frame and state the worker sent are read at once (`frame()`, `done()`,
  * `needsQuery()`, `pendingTicks()`, `phase()`, `summary()`); `tick(n)` and `query()` ask the
  * worker and resolve when it answered. `free()` closes it in the worker.
@@ -93,7 +93,6 @@ export class RemoteEpisode {
     this.sceneInfo = opened.scene;
     this.last = opened.frame;
     this.promptText = opened.prompt;
-    this.planned = opened.plan;
     this.state = opened.state;
     this.closed = false;
   }
@@ -101,7 +100,6 @@ export class RemoteEpisode {
   scene() { return this.sceneInfo; }
   frame() { return this.last; }
   prompt() { return this.promptText; }
-  plan() { return this.planned; }
   done() { return this.state.done; }
   needsQuery() { return this.state.needsQuery; }
   pendingTicks() { return this.state.pendingTicks; }
@@ -123,9 +121,6 @@ export class RemoteEpisode {
     return report;
   }
 
-  /** The subtask timeline so far. */
-  timeline() { return this.rt.call('timeline', { id: this.id }); }
-
   free() {
     if (this.closed) return;
     this.closed = true;
@@ -133,8 +128,11 @@ export class RemoteEpisode {
   }
 }
 
-/** Adapter names of software renderers: WebGPU there is far slower than the wasm CPU backend. */
-const SOFTWARE = /swiftshader|llvmpipe|lavapipe|softpipe|basic render|software/i;
+/**
+ * Names of software renderers (an adapter's or WebGL's): WebGPU there is far slower than the
+ * wasm CPU backend, and every pixel drawn costs CPU time.
+ */
+export const SOFTWARE = /swiftshader|llvmpipe|lavapipe|softpipe|basic render|software/i;
 const CACHE_KEY = 'istar-backend';
 
 /**

@@ -2,11 +2,10 @@
 // container, gripper, drops) posed every frame, and the arm drawn as capsules between its
 // joint frames. No physics here: poses come from the wasm simulator.
 import * as THREE from './node_modules/three/build/three.module.js';
+import { SOFTWARE } from './runtime.js';
 
 const rgb = ([r, g, b]) => new THREE.Color(r / 255, g / 255, b / 255);
 
-/** Renderer names of software rasterisers (SwiftShader, llvmpipe, ...), where every pixel costs CPU time. */
-const SOFTWARE = /swiftshader|llvmpipe|lavapipe|softpipe|basic render|software/i;
 let glInfo = null;
 
 /** The browser's WebGL renderer, asked once per page: `{ name, software }`. */

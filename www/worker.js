@@ -44,13 +44,13 @@ const OPS = {
     if (!EXPORTS.includes(fn)) throw new Error(`no wasm function '${fn}' is offered to the page`);
     return await wasm[fn](...args);
   },
-  /** A new episode: its id, the scene to draw, the first frame, the prompt, the plan, its state. */
+  /** A new episode: its id, the scene to draw, the first frame, the prompt, its state. */
   open({ options }) {
     if (!wasm) throw new Error('the wasm module is not loaded');
     const ep = new wasm.Episode(options);
     const id = nextId++;
     episodes.set(id, ep);
-    return { id, scene: ep.scene(), frame: ep.frame(), prompt: ep.prompt(), plan: ep.plan(), state: stateOf(ep) };
+    return { id, scene: ep.scene(), frame: ep.frame(), prompt: ep.prompt(), state: stateOf(ep) };
   },
   tick({ id, n }) {
     const ep = episode(id);
@@ -63,11 +63,6 @@ const OPS = {
     // Closed while the query ran (a reset): the report still comes back, the state is the last.
     return { report, state: episodes.has(id) ? stateOf(ep) : null };
   },
-  frame({ id }) {
-    const ep = episode(id);
-    return { frame: ep.frame(), state: stateOf(ep) };
-  },
-  timeline({ id }) { return episode(id).timeline(); },
   close({ id }) {
     const ep = episodes.get(id);
     episodes.delete(id);
