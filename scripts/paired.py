@@ -2,11 +2,12 @@
 """Paired comparison of two rows of one `istar eval` report: the same seeds played by both, so
 each episode is a pair (did A solve it, did B). Prints, and writes as markdown + JSON, per pair
 of rows: both solved, only A, only B, neither; the difference in success with a 95% interval
-for paired proportions (Newcombe's method 10, from the Wilson intervals of each rate); and the
-exact two-sided McNemar test on the discordant pairs. A difference is called only where the
-interval excludes 0.
+(or the --level asked for) for paired proportions (Newcombe's method 10, from the Wilson
+intervals of each rate); and the exact two-sided McNemar test on the discordant pairs. A
+difference is called only where the interval excludes 0. `--also` pools the same rows of
+further reports, played on other seeds (an episode played twice is refused).
 
-    python3 scripts/paired.py REPORT.json A:B [A:B ...] --out docs/results/NAME
+    python3 scripts/paired.py REPORT.json A:B [A:B ...] [--also MORE.json ...] [--level 0.975] --out docs/results/NAME
 
 e.g. `istar=f16 rows` against `istar[int8]`: `python3 scripts/paired.py docs/results/int8-check.json
 istar:istar[int8] goal:goal[int8] --out docs/results/int8-paired`.
@@ -15,8 +16,15 @@ import argparse
 import json
 import math
 import sys
+from statistics import NormalDist
 
-Z = 1.959963984540054
+
+def z_of(level):
+    """The two-sided normal quantile of a confidence level (1.96 for 0.95)."""
+    return NormalDist().inv_cdf(0.5 + level / 2)
+
+
+Z = z_of(0.95)
 
 
 def wilson(k, n):
@@ -30,7 +38,7 @@ def wilson(k, n):
 
 
 def newcombe_paired(both, only_a, only_b, neither):
-    """95% interval of p_A - p_B for paired proportions (Newcombe 1998, method 10)."""
+    """Interval (at the level of Z) of p_A - p_B for paired proportions (Newcombe 1998, method 10)."""
     n = both + only_a + only_b + neither
     a, b = both + only_a, both + only_b
     pa, pb = a / n, b / n
@@ -59,20 +67,24 @@ def mcnemar_exact(only_a, only_b):
     return min(1.0, 2 * tail)
 
 
-def episodes_of(report, label):
-    rows = [e for e in report["episodes"] if e["label"] == label]
-    if not rows:
-        labels = sorted({e["label"] for e in report["episodes"]})
-        sys.exit(f"paired.py: no row '{label}' in the report (rows: {', '.join(labels)})")
+def episodes_of(reports, label):
     out = {}
-    for run_i, run in enumerate(rows[0]["runs"]):
-        for ep in run:
-            out[(run_i, ep["variant"], ep["seed"])] = bool(ep["success"])
+    for name, report in reports:
+        rows = [e for e in report["episodes"] if e["label"] == label]
+        if not rows:
+            labels = sorted({e["label"] for e in report["episodes"]})
+            sys.exit(f"paired.py: no row '{label}' in {name} (rows: {', '.join(labels)})")
+        for run_i, run in enumerate(rows[0]["runs"]):
+            for ep in run:
+                key = (run_i, ep["variant"], ep["seed"])
+                if key in out:
+                    sys.exit(f"paired.py: row '{label}' played {ep['variant']} seed {ep['seed']} in more than one report")
+                out[key] = bool(ep["success"])
     return out
 
 
-def compare(report, a, b):
-    ea, eb = episodes_of(report, a), episodes_of(report, b)
+def compare(reports, a, b):
+    ea, eb = episodes_of(reports, a), episodes_of(reports, b)
     if ea.keys() != eb.keys():
         sys.exit(f"paired.py: rows '{a}' and '{b}' did not play the same episodes")
     counts = {"both": 0, "only_a": 0, "only_b": 0, "neither": 0}
@@ -96,35 +108,52 @@ def compare(report, a, b):
 
 
 def main():
+    global Z
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("report", help="the JSON that `istar eval --report` wrote")
     ap.add_argument("pairs", nargs="+", help="A:B, two row labels of the report")
+    ap.add_argument("--also", action="append", default=[], metavar="REPORT", help="pool the same rows of this report too (other seeds)")
+    ap.add_argument("--level", type=float, default=0.95, help="the intervals' confidence level (default 0.95)")
     ap.add_argument("--out", help="write OUT.md and OUT.json")
     args = ap.parse_args()
-    with open(args.report) as f:
-        report = json.load(f)
+    if not 0 < args.level < 1:
+        sys.exit(f"paired.py: --level {args.level} is not between 0 and 1")
+    Z = z_of(args.level)
+    reports = []
+    for name in [args.report, *args.also]:
+        with open(name) as f:
+            reports.append((name, json.load(f)))
     results = []
     for pair in args.pairs:
         if ":" not in pair:
             sys.exit(f"paired.py: '{pair}' is not A:B")
         a, b = pair.split(":", 1)
-        results.append(compare(report, a, b))
+        results.append(compare(reports, a, b))
     pct = lambda x: f"{100 * x:.1f}"
+    level = f"{100 * args.level:g}%"
+    def seeds(r):
+        s = [ep["seed"] for e in r["episodes"] for run in e["runs"] for ep in run]
+        return f"{min(s):,}-{max(s):,}" if s else "none"
+
+    sources = "; ".join(f"`{n}` ({r.get('seed_range', '?')} seeds {seeds(r)} per variant; {r.get('invocation') or r.get('command', '')})" for n, r in reports)
+    command = ["python3 scripts/paired.py", args.report, *[f"'{p}'" if "[" in p else p for p in args.pairs]]
+    command += [f"--also {n}" for n in args.also] + ([f"--level {args.level:g}"] if args.level != 0.95 else [])
+    command += [f"--out {args.out}"] if args.out else []
     lines = [
         f"# Paired comparison: {', '.join(args.pairs)}",
         "",
-        f"From `{args.report}` ({report.get('seed_range', '?')} seeds; {report.get('command', '')}), by",
+        f"From {sources}" + (", pooled" if args.also else "") + ", by",
         "",
         "```",
-        "python3 scripts/paired.py " + " ".join([args.report, *args.pairs]) + (f" --out {args.out}" if args.out else ""),
+        " ".join(command),
         "```",
         "",
         "Each episode is played by both rows on the same seed, so the rows are compared pair by pair:",
-        "the difference in success has a 95% interval for paired proportions (Newcombe's method 10),",
+        f"the difference in success has a {level} interval for paired proportions (Newcombe's method 10),",
         "and the exact McNemar test counts the episodes only one of the two solved. A difference is",
         "called only where its interval excludes 0.",
         "",
-        "| A | B | episodes | both | only A | only B | neither | A % | B % | A − B (pp) [95%] | McNemar p | called |",
+        f"| A | B | episodes | both | only A | only B | neither | A % | B % | A − B (pp) [{level}] | McNemar p | called |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
@@ -144,7 +173,7 @@ def main():
         with open(args.out + ".md", "w") as f:
             f.write(md)
         with open(args.out + ".json", "w") as f:
-            json.dump({"report": args.report, "seed_range": report.get("seed_range"), "pairs": results}, f, indent=2)
+            json.dump({"reports": [n for n, _ in reports], "seed_range": reports[0][1].get("seed_range"), "level": args.level, "pairs": results}, f, indent=2)
             f.write("\n")
 
 

@@ -35,6 +35,9 @@
 #                                               against its int8 conversion, validation seeds
 #                                               500,020-500,059 per variant, paired comparison
 #                                               (docs/results/int8-paired.md); ISTAR_THREADS=1
+#   bash scripts/realworld.sh int8-second       iSTAR's second look (800 new validation episodes,
+#                                               500,060-500,139 per variant, pooled with the first,
+#                                               97.5% interval; docs/results/int8-pooled.md)
 #   bash scripts/realworld.sh rotscale          the rotation-scale experiment: `goal` on Place
 #                                               (lid open), Stack and the two pours, 2,500 steps,
 #                                               no DAgger, seeds 0 and 1, at three scale/weight
@@ -197,6 +200,21 @@ case "${1:-}" in
     "$ISTAR" eval --weights "${weights[@]}" --seed 500020 --episodes 40 --threads "${ISTAR_THREADS:-1}" \
       --report docs/results/int8-check $(notes docs/results/int8-check-notes.md) --command "bash scripts/realworld.sh int8"
     python3 scripts/paired.py docs/results/int8-check.json "${pairs[@]}" --out docs/results/int8-paired
+    ;;
+  int8-second)
+    # The second look, for iSTAR, the one method whose first look missed the rule (upper end 3.4
+    # points). Its rule, set on 2026-12-24 before any of these episodes was played: 800 new
+    # paired episodes (validation seeds 500,060-500,139 per variant), pooled with the first
+    # look's 400; iSTAR ships in int8 where the upper end of the pooled paired 97.5% interval of
+    # (half precision - int8) is below 3 points. Bonferroni over the two looks: the chance of
+    # shipping a file that truly loses 3 points or more stays below 2.5% + 1.25%.
+    out="$TABLE/int8-check"
+    mkdir -p "$out"
+    "$ISTAR" model convert --weights weights/istar-small.istar --out "$out/istar-int8.istar" --to int8-block32 > /dev/null
+    "$ISTAR" eval --weights istar=weights/istar-small.istar "istar[int8]=$out/istar-int8.istar" --seed 500060 --episodes 80 \
+      --threads "${ISTAR_THREADS:-1}" --report docs/results/int8-second --command "bash scripts/realworld.sh int8-second"
+    python3 scripts/paired.py docs/results/int8-check.json 'istar:istar[int8]' --also docs/results/int8-second.json \
+      --level 0.975 --out docs/results/int8-pooled
     ;;
   rotscale)
     # Does the size of what the head regresses (--rot-scale) or the cost of a rotation error
