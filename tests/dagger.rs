@@ -133,6 +133,24 @@ fn expert_replans_past_the_subtasks_already_done() {
     assert!(matches!(plan[0], SubtaskKind::CloseLid), "{plan:?}");
 }
 
+#[test]
+fn expert_replans_a_horizon_task_with_one_object_in_and_the_next_dropped() {
+    // horizon-4 puts two to four objects in: the first is in, the second falls while carried.
+    let second_carried = |t: &Task, w: &World| {
+        let (a, b) = (t.placed[0], t.placed[1]);
+        pred::in_container(w, a) && w.grasped() == Some(b) && pred::lift(w, b) > 0.08 && !pred::in_container(w, b)
+    };
+    for seed in [0, 1] {
+        let task = Task::new(&TaskSpec::new(Variant::Horizon4, seed)).unwrap();
+        let shape = task.horizon.unwrap();
+        let plan = hand_over(Variant::Horizon4, seed, second_carried, Some(let_go));
+        let puts: Vec<_> = plan.iter().filter_map(|k| if let SubtaskKind::Place { object } = k { Some(*object) } else { None }).collect();
+        assert_eq!(puts, task.placed[1..].to_vec(), "seed {seed}: {plan:?}");
+        assert_eq!(plan.last().is_some_and(|k| matches!(k, SubtaskKind::CloseLid)), shape.close, "seed {seed}: {plan:?}");
+        assert!(!plan.iter().any(|k| matches!(k, SubtaskKind::OpenLid)), "seed {seed}: the lid is open by then: {plan:?}");
+    }
+}
+
 /// A policy's rollout is labelled with the expert's chunks from the states the policy
 /// reached, not with what the policy did, and becomes one training episode.
 #[test]

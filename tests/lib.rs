@@ -5,7 +5,7 @@ use istar_core::sim::tasks::TaskSpec;
 /// Runs the scripted expert on one seeded episode.
 pub fn expert_episode(spec: &TaskSpec) -> Episode {
     let mut policy = ExpertPolicy::new();
-    match run_episode(spec, &mut policy, &EpisodeConfig::default(), &mut |_, _| {}) {
+    match run_episode(spec, &mut policy, &EpisodeConfig::for_variant(spec.variant), &mut |_, _| {}) {
         Ok(ep) => ep,
         Err(e) => panic!("episode {:?} seed {} refused: {e}", spec.variant, spec.seed),
     }

@@ -263,6 +263,8 @@ fn paraphrases(v: Variant) -> &'static [&'static str] {
         Variant::PlaceLidClosed | Variant::PlaceLidOpen => PLACE,
         Variant::PlaceAndClose => PLACE_AND_CLOSE,
         Variant::StackPlaceLidClosed | Variant::StackPlaceLidOpen => STACK_PLACE,
+        // Not part of the suite: its prompts are checked in `horizon_prompts_read_as_typed`.
+        v => panic!("{v} has no paraphrase list"),
     }
 }
 
@@ -418,4 +420,30 @@ fn what_visitors_typed_is_understood() {
         return;
     }
     panic!("no red cube to place among 40 validation scenes");
+}
+
+/// The horizon family's goals ("put A and B into the container and close the lid"), typed as
+/// the task writes them or as people type them, start the policy as the task's own prompt:
+/// the same goal tokens, `subs`' list with one "put" per object in the prompt's order, and the
+/// same read-back candidates. Every word is the suite's, so the shipped models read them.
+#[test]
+fn horizon_prompts_read_as_typed() {
+    let vocab = Vocab::suite();
+    for v in Variant::HORIZON {
+        for seed in [500_000, 500_001, 500_002, 500_003] {
+            let (task, world, obs) = scene(v, seed);
+            let own = EpisodePrompt::of_task(&vocab, &task, &world).unwrap();
+            let text = task.prompt.text(&world);
+            let people = text.replacen("put ", "place ", 1).replace(" into the container", " in the box");
+            for typed in [text.clone(), people] {
+                let got = EpisodePrompt::of_text(&vocab, &typed, &obs).unwrap_or_else(|e| panic!("{v} seed {seed}: \"{typed}\": {e}"));
+                assert_eq!(got.goal, own.goal, "{v} seed {seed}: \"{typed}\"");
+                assert_eq!(got.subtasks, own.subtasks, "{v} seed {seed}: \"{typed}\": subtask list");
+                assert_eq!(got.candidates, own.candidates, "{v} seed {seed}: \"{typed}\": read-back candidates");
+            }
+            // One "put" per object named, after the "open" that `subs` is always given.
+            let puts = own.candidates.iter().filter(|(_, t)| t.starts_with("put ")).count();
+            assert_eq!(puts, task.placed.len(), "{v} seed {seed}: \"{text}\"");
+        }
+    }
 }

@@ -3,7 +3,7 @@ use istar_core::robot::chunk::{CHUNK_LEN, SUBSTEPS};
 use istar_core::robot::observation::Observation;
 use istar_core::robot::policy::Scene;
 use istar_core::sim::episode::{run_episode, Ended, EpisodeConfig, ExpertPolicy, PolicyError, SimScene};
-use istar_core::sim::tasks::{ObjectName, Task, TaskError, TaskSpec, Variant};
+use istar_core::sim::tasks::{HorizonShape, ObjectName, SubtaskKind, Task, TaskError, TaskSpec, Variant};
 use istar_core::sim::Shape;
 use istar_tests::expert_episode;
 
@@ -21,6 +21,42 @@ fn expert_solves_every_variant_on_a_sample_of_seeds() {
         }
     }
     assert!(failures.is_empty(), "expert failed: {failures:#?}");
+}
+
+/// The horizon family (Proposition 1's sweep): `horizon-T` needs exactly T subtasks; its
+/// prompt names the objects and the closing but never the opening, which the lid decides; every
+/// make-up of T is drawn; and the expert solves it, several objects sharing the container.
+#[test]
+fn horizon_tasks_need_t_subtasks_and_the_expert_solves_them() {
+    let mut failures = Vec::new();
+    for (i, v) in Variant::HORIZON.iter().copied().enumerate() {
+        let t = i + 1;
+        assert_eq!(v.horizon(), Some(t));
+        assert_eq!(v.name().parse::<Variant>(), Ok(v));
+        let mut drawn = std::collections::BTreeSet::new();
+        for seed in 0..40 {
+            let task = Task::new(&TaskSpec::new(v, seed)).unwrap();
+            let world = task.build().unwrap();
+            let shape = task.horizon.expect("a horizon task knows its make-up");
+            drawn.insert((shape.lid_closed, shape.objects, shape.close));
+            assert_eq!((shape.subtasks(), task.plan(&world).len(), task.placed.len()), (t, t, shape.objects), "{v} seed {seed}");
+            let prompt = task.prompt.text(&world);
+            assert!(prompt.starts_with("put the ") && !prompt.contains("open"), "{v} seed {seed}: {prompt}");
+            assert_eq!(prompt.contains("and close the lid"), shape.close, "{v} seed {seed}: {prompt}");
+            assert_eq!(task.plan(&world).first().map(|s| s.kind) == Some(SubtaskKind::OpenLid), shape.lid_closed);
+        }
+        assert_eq!(drawn.len(), HorizonShape::all_of(t).len(), "{v}: make-ups drawn {drawn:?}");
+        for seed in [1000, 1001] {
+            let ep = expert_episode(&TaskSpec::new(v, seed));
+            if !ep.success {
+                failures.push(format!("{v} seed {seed}: plan {:?}", ep.plan));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "expert failed: {failures:#?}");
+    let mut named = TaskSpec::new(Variant::Horizon3, 0);
+    named.object = Some("red cube".parse().unwrap());
+    assert!(matches!(Task::new(&named), Err(TaskError::Unsatisfiable(m)) if m.contains("takes no object names")));
 }
 
 #[test]

@@ -158,12 +158,16 @@ impl EpisodePrompt {
                 candidates.push(stack.clone());
                 plan.push(stack);
             }
-            ("put", [x, ..]) => {
+            ("put", [_, ..]) => {
+                // Every object named ("put A and B into the container", the horizon family's
+                // form) goes in, in the prompt's order.
                 if let Some(c) = container {
-                    let place = inst(4, &[*x, c]);
-                    candidates.push(place.clone());
                     plan.extend(open.clone());
-                    plan.push(place);
+                    for x in &movable {
+                        let place = inst(4, &[*x, c]);
+                        candidates.push(place.clone());
+                        plan.push(place);
+                    }
                     if says_close {
                         plan.extend(close.clone());
                     }

@@ -349,7 +349,7 @@ pub fn record_with(spec: &TaskSpec, noise: f32, drift_share: f64) -> Result<(Dem
     let mut fact_log: Vec<Facts> = Vec::new();
     let mut final_obs = None;
     let substeps = core::cell::RefCell::new(Vec::<Observation>::new());
-    let cfg = EpisodeConfig::default();
+    let cfg = EpisodeConfig::for_variant(spec.variant);
     let stride_ticks = PHASE_STRIDE * SUBSTEPS;
     let ep = run_episode_ticks(
         spec,

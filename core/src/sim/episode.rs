@@ -6,7 +6,7 @@ use crate::robot::chunk::{interpolate_chunk, Action, Setpoint, CHUNK_LEN, SUBSTE
 use crate::robot::observation::Observation;
 use crate::sim::expert::{Expert, StepLabel};
 use crate::sim::score::{Monitor, StagedScore};
-use crate::sim::tasks::{Task, TaskError, TaskSpec};
+use crate::sim::tasks::{Task, TaskError, TaskSpec, Variant};
 use crate::sim::world::World;
 use alloc::collections::VecDeque;
 use serde::{Deserialize, Serialize};
@@ -118,7 +118,18 @@ impl Default for EpisodeConfig {
     }
 }
 
+/// Seconds of actions the expert gets per subtask of a horizon task (its 45 s would cut
+/// `horizon-5` and `horizon-6` short: a put takes it 8–11 s, with a retry more).
+pub const HORIZON_CHUNKS_PER_SUBTASK: usize = 15;
+
 impl EpisodeConfig {
+    /// The default limits, with the horizon family's longer ones: [`HORIZON_CHUNKS_PER_SUBTASK`]
+    /// per subtask where that exceeds the default 45 chunks. What the expert is run with.
+    pub fn for_variant(v: Variant) -> EpisodeConfig {
+        let d = EpisodeConfig::default();
+        EpisodeConfig { max_chunks: v.horizon().map_or(d.max_chunks, |t| (t * HORIZON_CHUNKS_PER_SUBTASK).max(d.max_chunks)), ..d }
+    }
+
     /// Refuses an `execute` outside 1..=[`CHUNK_LEN`].
     pub fn check(&self) -> Result<(), String> {
         if !(1..=CHUNK_LEN).contains(&self.execute) {

@@ -9,6 +9,7 @@
 use crate::prelude::*;
 use crate::robot::chunk::{action_between, Action, ActionChunk, EePose, CHUNK_LEN, POLICY_HZ};
 use crate::sim::object::{ObjectId, Shape};
+use crate::sim::predicates as pred;
 use crate::sim::tasks::{Subtask, SubtaskKind, Task};
 use crate::sim::world::{down_rotation, World, HANDLE_INSET, HANDLE_RISE};
 use alloc::collections::VecDeque;
@@ -155,8 +156,7 @@ impl Expert {
             }
             SubtaskKind::Place { object } => {
                 let offset = pick(w, &mut q, object);
-                if let Some(c) = self.task.container {
-                    let (xy, _) = centre_of(w, c);
+                if let Some(xy) = drop_point(&self.task, w, object) {
                     release(&mut q, xy, 0.006 + offset + 0.01, 0.0);
                 }
             }
@@ -300,6 +300,35 @@ fn grasp_height(w: &World, obj: ObjectId) -> f64 {
         Shape::Cup => h - 0.022,
         _ => (h / 2.0).max(0.016),
     }
+}
+
+/// Slot centres of the container, in its frame (x towards the hinge), metres: where a task that
+/// puts several objects in lets go of each.
+const SLOTS: [[f64; 2]; 4] = [[-0.035, -0.032], [-0.035, 0.032], [0.035, -0.032], [0.035, 0.032]];
+
+/// Where an object put into the container is let go: the container's centre where the task
+/// puts one object in (the suite's Place), else the slot ([`SLOTS`]) farthest from every
+/// other object already in it (the first such slot on a tie).
+fn drop_point(task: &Task, w: &World, object: ObjectId) -> Option<na::Vector2<f64>> {
+    let c = task.container?;
+    let (centre, _) = centre_of(w, c);
+    if task.placed.len() <= 1 {
+        return Some(centre);
+    }
+    let yaw = yaw_of(&w.pose(c)) as f64;
+    let (sin, cos) = (libm::sin(yaw), libm::cos(yaw));
+    let inside: Vec<na::Vector2<f64>> =
+        task.placed.iter().filter(|o| **o != object && pred::in_container(w, **o)).map(|o| centre_of(w, *o).0).collect();
+    let clearance = |xy: &na::Vector2<f64>| inside.iter().map(|p| (p - xy).norm()).fold(f64::INFINITY, f64::min);
+    let mut best: Option<(f64, na::Vector2<f64>)> = None;
+    for [sx, sy] in SLOTS {
+        let xy = centre + na::Vector2::new(cos * sx - sin * sy, sin * sx + cos * sy);
+        let room = clearance(&xy);
+        if best.is_none_or(|(b, _)| room > b + 1e-9) {
+            best = Some((room, xy));
+        }
+    }
+    best.map(|(_, xy)| xy)
 }
 
 fn centre_of(w: &World, obj: ObjectId) -> (na::Vector2<f64>, f64) {

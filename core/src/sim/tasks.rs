@@ -1,10 +1,15 @@
 //! The real-world task suite of the paper (Table "prompts and subprompts"): ten
 //! variants whose prompt states only the goal. The subtasks needed follow from the
 //! initial state (is the lid open?), which a policy has to read from the scene.
+//!
+//! Beside the suite, the horizon family (`horizon-1` … `horizon-6`, for Proposition 1): goal
+//! prompts that name one to four objects to put into the container ("put A and B into the
+//! container", optionally "and close the lid"), in scenes whose lid decides whether opening
+//! it comes first; variant `horizon-T` needs exactly `T` subtasks.
 use crate::prelude::*;
 use crate::sim::object::{Colour, ObjectDesc, ObjectId, Shape, Size};
 use crate::sim::predicates as pred;
-use crate::sim::prompt::Prompt;
+use crate::sim::prompt::{Prompt, PromptPart};
 use crate::sim::world::{Background, Placement, SceneError, SceneSpec, World};
 use core::fmt;
 use rand::{Rng, SeedableRng};
@@ -35,6 +40,63 @@ pub enum Variant {
     StackPlaceLidClosed,
     /// The same with the lid open (stack, place).
     StackPlaceLidOpen,
+    /// The horizon family: "put A [and B …] into the container [and close the lid]", its
+    /// scene drawn so that exactly `T` subtasks are needed (see [`Variant::horizon`]).
+    #[serde(rename = "horizon-1")]
+    Horizon1,
+    #[serde(rename = "horizon-2")]
+    Horizon2,
+    #[serde(rename = "horizon-3")]
+    Horizon3,
+    #[serde(rename = "horizon-4")]
+    Horizon4,
+    #[serde(rename = "horizon-5")]
+    Horizon5,
+    #[serde(rename = "horizon-6")]
+    Horizon6,
+}
+
+/// The pattern of the horizon family's variants, for the matches over [`Variant`].
+macro_rules! horizon_variants {
+    () => {
+        Variant::Horizon1 | Variant::Horizon2 | Variant::Horizon3 | Variant::Horizon4 | Variant::Horizon5 | Variant::Horizon6
+    };
+}
+
+/// Most objects a horizon task puts into the container (the container's four slots).
+pub const HORIZON_MAX_OBJECTS: usize = 4;
+
+/// How a horizon task of `T` subtasks is made up: whether the lid starts closed (an "open"
+/// the prompt does not name), how many objects go in, and whether the prompt ends "and close
+/// the lid"; `opens + objects + closes = T`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct HorizonShape {
+    pub lid_closed: bool,
+    pub objects: usize,
+    pub close: bool,
+}
+
+impl HorizonShape {
+    /// The subtasks it needs.
+    pub fn subtasks(self) -> usize {
+        self.lid_closed as usize + self.objects + self.close as usize
+    }
+
+    /// Every make-up of `t` subtasks, in a fixed order (lid open first, fewer objects first);
+    /// a horizon scene draws one of them uniformly.
+    pub fn all_of(t: usize) -> Vec<HorizonShape> {
+        let mut out = Vec::new();
+        for lid_closed in [false, true] {
+            for close in [false, true] {
+                let fixed = lid_closed as usize + close as usize;
+                if let Some(objects) = t.checked_sub(fixed).filter(|n| (1..=HORIZON_MAX_OBJECTS).contains(n)) {
+                    out.push(HorizonShape { lid_closed, objects, close });
+                }
+            }
+        }
+        out.sort_by_key(|h| (h.lid_closed, h.objects));
+        out
+    }
 }
 
 impl Variant {
@@ -50,6 +112,15 @@ impl Variant {
         Variant::StackPlaceLidClosed,
         Variant::StackPlaceLidOpen,
     ];
+    /// The horizon family, `T` = 1 … 6 ([`Variant::horizon`]): not part of the suite.
+    pub const HORIZON: [Variant; 6] =
+        [Variant::Horizon1, Variant::Horizon2, Variant::Horizon3, Variant::Horizon4, Variant::Horizon5, Variant::Horizon6];
+
+    /// The subtasks a horizon variant needs (`T`); `None` for the suite's ten.
+    pub fn horizon(self) -> Option<usize> {
+        Variant::HORIZON.iter().position(|v| *v == self).map(|i| i + 1)
+    }
+
     /// Command-line name.
     pub fn name(self) -> &'static str {
         match self {
@@ -63,6 +134,12 @@ impl Variant {
             Variant::PlaceLidOpen => "place-lid-open",
             Variant::StackPlaceLidClosed => "stack-place-lid-closed",
             Variant::StackPlaceLidOpen => "stack-place-lid-open",
+            Variant::Horizon1 => "horizon-1",
+            Variant::Horizon2 => "horizon-2",
+            Variant::Horizon3 => "horizon-3",
+            Variant::Horizon4 => "horizon-4",
+            Variant::Horizon5 => "horizon-5",
+            Variant::Horizon6 => "horizon-6",
         }
     }
     /// The paper's task family (the rows of its success table).
@@ -73,6 +150,7 @@ impl Variant {
             Variant::PourCupToCup | Variant::PourCupToContainer => "Pour",
             Variant::PlaceAndClose | Variant::PlaceLidClosed | Variant::PlaceLidOpen => "Place",
             Variant::StackPlaceLidClosed | Variant::StackPlaceLidOpen => "Stack & Place",
+            horizon_variants!() => "Horizon",
         }
     }
     /// Initial lid state, where the variant fixes it (`Some(true)` = open).
@@ -81,7 +159,7 @@ impl Variant {
             Variant::OpenLid | Variant::PlaceAndClose | Variant::PlaceLidClosed | Variant::StackPlaceLidClosed => Some(false),
             Variant::Stack => Some(false),
             Variant::CloseLid | Variant::PourCupToContainer | Variant::PlaceLidOpen | Variant::StackPlaceLidOpen => Some(true),
-            Variant::PourCupToCup => None,
+            Variant::PourCupToCup | horizon_variants!() => None,
         }
     }
     /// Whether the variant has the staged score (Place and Stack & Place).
@@ -95,7 +173,8 @@ impl Variant {
                 | Variant::StackPlaceLidOpen
         )
     }
-    /// Demonstrations per variant in the paper's real-world setup.
+    /// Demonstrations per variant in the paper's real-world setup (the horizon family, which
+    /// the paper does not have, takes Place's 30).
     pub fn paper_demos(self) -> usize {
         match self {
             Variant::OpenLid | Variant::CloseLid | Variant::PourCupToCup | Variant::PourCupToContainer => 10,
@@ -114,14 +193,19 @@ impl fmt::Display for Variant {
 impl core::str::FromStr for Variant {
     type Err = TaskError;
     fn from_str(s: &str) -> Result<Self, TaskError> {
-        Variant::ALL.iter().copied().find(|v| v.name() == s).ok_or_else(|| TaskError::UnknownVariant(s.to_string()))
+        Variant::ALL
+            .iter()
+            .chain(Variant::HORIZON.iter())
+            .copied()
+            .find(|v| v.name() == s)
+            .ok_or_else(|| TaskError::UnknownVariant(s.to_string()))
     }
 }
 
 /// Why a task spec was refused.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum TaskError {
-    #[error("unknown task variant '{0}' (known: open-lid, close-lid, stack, pour-cup-to-cup, pour-cup-to-container, place-and-close, place-lid-closed, place-lid-open, stack-place-lid-closed, stack-place-lid-open)")]
+    #[error("unknown task variant '{0}' (known: open-lid, close-lid, stack, pour-cup-to-cup, pour-cup-to-container, place-and-close, place-lid-closed, place-lid-open, stack-place-lid-closed, stack-place-lid-open; the horizon family horizon-1 to horizon-6)")]
     UnknownVariant(String),
     #[error("unknown object '{0}': expected '<colour> <shape>' such as 'red cube' (colours: red, green, blue, yellow, purple, orange, cyan, white; shapes: cube, brick, cylinder)")]
     UnknownObject(String),
@@ -208,6 +292,75 @@ pub struct Subtask {
     pub about: ObjectId,
 }
 
+/// Lays out a scene: the container on one side (its hinge towards ±y, so that the lid swings
+/// away from the workspace), the objects spread over the other side (over the whole table
+/// without a container). The first `n_required` objects must fit; a later one (a drawn
+/// distractor, where `drop_extra`) that does not is left out of `objects`.
+fn lay_out(
+    rng: &mut ChaCha8Rng,
+    objects: &mut Vec<ObjectDesc>,
+    n_required: usize,
+    drop_extra: bool,
+    has_container: bool,
+) -> Result<(Option<Placement>, Vec<Placement>), TaskError> {
+    let side: f32 = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+    let container = has_container.then(|| Placement {
+        x: rng.random_range(0.22..0.28),
+        y: side * rng.random_range(0.13..0.16),
+        yaw: side * core::f32::consts::FRAC_PI_2 + rng.random_range(-0.15..0.15),
+    });
+    let mut placed: Vec<(f32, f32, f32)> = Vec::new(); // x, y, clearance radius
+    if let Some(c) = container {
+        placed.push((c.x, c.y, 0.125));
+    }
+    let mut placements = Vec::new();
+    for (i, d) in objects.iter().enumerate() {
+        let radius = d.dims.half[0].max(d.dims.half[1]) + 0.028;
+        let mut found = None;
+        for _ in 0..200 {
+            let px = rng.random_range(0.16..0.35);
+            let py = if has_container { -side * rng.random_range(-0.06..0.2) } else { rng.random_range(-0.18..0.18) };
+            let ok = placed.iter().all(|(qx, qy, qr)| {
+                let (dx, dy) = (px - qx, py - qy);
+                (dx * dx + dy * dy).sqrt() > qr + radius
+            });
+            if ok {
+                found = Some((px, py));
+                break;
+            }
+        }
+        let Some((px, py)) = found else {
+            // A drawn distractor that does not fit is left out; a required object is an error.
+            if i >= n_required && drop_extra {
+                break;
+            }
+            return Err(TaskError::Unsatisfiable(format!("no room on the table for object {i}")));
+        };
+        placed.push((px, py, radius));
+        let yaw = if d.shape == Shape::Cup { 0.0 } else { rng.random_range(-0.6..0.6) };
+        placements.push(Placement { x: px, y: py, yaw });
+    }
+    objects.truncate(placements.len());
+    Ok((container, placements))
+}
+
+/// A horizon task's goal prompt: "put {A} and {B} … into {container}", then "and close {lid}"
+/// where it closes the lid. Every word is one of the suite's, so the suite's models read it.
+fn horizon_prompt(objects: &[ObjectId], container: ObjectId, close: Option<ObjectId>) -> Prompt {
+    let mut parts = vec![PromptPart::Word("put".into())];
+    for (i, o) in objects.iter().enumerate() {
+        if i > 0 {
+            parts.push(PromptPart::Word("and".into()));
+        }
+        parts.push(PromptPart::Object(*o));
+    }
+    parts.extend([PromptPart::Word("into".into()), PromptPart::Object(container)]);
+    if let Some(lid) = close {
+        parts.extend([PromptPart::Word("and".into()), PromptPart::Word("close".into()), PromptPart::Object(lid)]);
+    }
+    Prompt { parts }
+}
+
 /// The subprompt templates of the suite, in a fixed order: the subtask vocabulary.
 pub const SUBTASK_TEMPLATES: [&str; 6] = [
     "open {0}",
@@ -230,6 +383,11 @@ pub struct Task {
     pub target: Option<ObjectId>,
     pub container: Option<ObjectId>,
     pub lid: Option<ObjectId>,
+    /// A horizon task's objects to put into the container, in the prompt's order (`object` is
+    /// the first); empty for the suite's ten variants.
+    pub placed: Vec<ObjectId>,
+    /// A horizon task's make-up (`None` for the suite's ten).
+    pub horizon: Option<HorizonShape>,
 }
 
 const STACK_ON_CONTAINER: f64 = 0.3;
@@ -248,6 +406,9 @@ impl Task {
         }
         let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
         let background = spec.background.unwrap_or(if rng.random_bool(0.5) { Background::Wood } else { Background::Mat });
+        if let Some(t) = v.horizon() {
+            return Task::new_horizon(spec, t, background, rng);
+        }
         let needs_x = !matches!(v, Variant::OpenLid | Variant::CloseLid);
         let pours = matches!(v, Variant::PourCupToCup | Variant::PourCupToContainer);
         let stacks = matches!(v, Variant::Stack | Variant::StackPlaceLidClosed | Variant::StackPlaceLidOpen);
@@ -329,47 +490,7 @@ impl Task {
         }
         let has_container = v != Variant::PourCupToCup;
         let lid_open = v.lid_open().unwrap_or(false);
-
-        // Layout: the container on one side (its hinge towards ±y, so the lid swings
-        // away from the workspace), the objects spread over the other side.
-        let side: f32 = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
-        let container = has_container.then(|| Placement {
-            x: rng.random_range(0.22..0.28),
-            y: side * rng.random_range(0.13..0.16),
-            yaw: side * core::f32::consts::FRAC_PI_2 + rng.random_range(-0.15..0.15),
-        });
-        let mut placed: Vec<(f32, f32, f32)> = Vec::new(); // x, y, clearance radius
-        if let Some(c) = container {
-            placed.push((c.x, c.y, 0.125));
-        }
-        let mut placements = Vec::new();
-        for (i, d) in objects.iter().enumerate() {
-            let radius = d.dims.half[0].max(d.dims.half[1]) + 0.028;
-            let mut found = None;
-            for _ in 0..200 {
-                let px = rng.random_range(0.16..0.35);
-                let py = if has_container { -side * rng.random_range(-0.06..0.2) } else { rng.random_range(-0.18..0.18) };
-                let ok = placed.iter().all(|(qx, qy, qr)| {
-                    let (dx, dy) = (px - qx, py - qy);
-                    (dx * dx + dy * dy).sqrt() > qr + radius
-                });
-                if ok {
-                    found = Some((px, py));
-                    break;
-                }
-            }
-            let Some((px, py)) = found else {
-                // A drawn distractor that does not fit is left out; a required object is an error.
-                if i >= n_required && spec.distractors.is_none() {
-                    break;
-                }
-                return Err(TaskError::Unsatisfiable(format!("no room on the table for object {i}")));
-            };
-            placed.push((px, py, radius));
-            let yaw = if d.shape == Shape::Cup { 0.0 } else { rng.random_range(-0.6..0.6) };
-            placements.push(Placement { x: px, y: py, yaw });
-        }
-        objects.truncate(placements.len());
+        let (container, placements) = lay_out(&mut rng, &mut objects, n_required, spec.distractors.is_none(), has_container)?;
         let n = objects.len() as u16;
         let container_id = has_container.then_some(ObjectId(n));
         let lid_id = has_container.then_some(ObjectId(n + 1));
@@ -396,9 +517,69 @@ impl Task {
             Variant::StackPlaceLidClosed | Variant::StackPlaceLidOpen => {
                 Prompt::from_template("stack {0} on {1} and put them into {2}", &[xo, yo, co])
             }
+            // Built by `new_horizon`, which returned above; the same form for completeness.
+            horizon_variants!() => horizon_prompt(&[xo], co, None),
         };
         let target = if v == Variant::PourCupToContainer { container_id } else { y_id };
-        Ok(Task { spec: spec.clone(), scene, prompt, object: x_id, target, container: container_id, lid: lid_id })
+        Ok(Task {
+            spec: spec.clone(),
+            scene,
+            prompt,
+            object: x_id,
+            target,
+            container: container_id,
+            lid: lid_id,
+            placed: Vec::new(),
+            horizon: None,
+        })
+    }
+
+    /// A horizon task of `t` subtasks: its make-up drawn from [`HorizonShape::all_of`], then
+    /// its objects (small cubes and cylinders of distinct colours), 0 or 1 distractor, and the
+    /// layout, all from the spec's seed.
+    fn new_horizon(spec: &TaskSpec, t: usize, background: Background, mut rng: ChaCha8Rng) -> Result<Task, TaskError> {
+        let v = spec.variant;
+        if spec.object.is_some() || spec.target.is_some() {
+            return Err(TaskError::Unsatisfiable(format!("variant {v} takes no object names (its objects are drawn from the seed)")));
+        }
+        let shapes = HorizonShape::all_of(t);
+        let shape = *shapes.get(rng.random_range(0..shapes.len().max(1))).ok_or_else(|| TaskError::OutOfRange(format!("horizon {t}")))?;
+        let mut colours: Vec<Colour> = Colour::OBJECT.to_vec();
+        let mut objects = Vec::new();
+        for _ in 0..shape.objects {
+            let c = colours.remove(rng.random_range(0..colours.len()));
+            let form = if rng.random_bool(0.5) { Shape::Cube } else { Shape::Cylinder };
+            objects.push(ObjectDesc::new(form, c, Size::Small));
+        }
+        let n_distract = spec.distractors.unwrap_or_else(|| rng.random_range(0..=1));
+        for _ in 0..n_distract {
+            let c = colours.remove(rng.random_range(0..colours.len()));
+            objects.push(ObjectDesc::new(background.distractor_shape(), c, Size::Small));
+        }
+        let (container, placements) = lay_out(&mut rng, &mut objects, shape.objects, spec.distractors.is_none(), true)?;
+        let n = objects.len() as u16;
+        let (container_id, lid_id) = (ObjectId(n), ObjectId(n + 1));
+        let placed: Vec<ObjectId> = (0..shape.objects as u16).map(ObjectId).collect();
+        let scene = SceneSpec {
+            background,
+            objects: objects.into_iter().zip(placements).collect(),
+            container: container.map(|p| (p, !shape.lid_closed)),
+            liquid_in: None,
+            drops: spec.drops,
+            home: [0.22, 0.0, 0.22],
+        };
+        let prompt = horizon_prompt(&placed, container_id, shape.close.then_some(lid_id));
+        Ok(Task {
+            spec: spec.clone(),
+            scene,
+            prompt,
+            object: placed.first().copied(),
+            target: None,
+            container: Some(container_id),
+            lid: Some(lid_id),
+            placed,
+            horizon: Some(shape),
+        })
     }
 
     /// Builds the world for this task.
@@ -462,6 +643,19 @@ impl Task {
                 }
                 kinds.push(SubtaskKind::PlaceStack { top: x, bottom: y });
             }
+            horizon_variants!() => {
+                // What is not in yet goes in (the lid opened first where it is closed), then
+                // the lid is closed where the prompt says so: it will be open by then unless
+                // nothing is left to do and it is closed already.
+                let left: Vec<ObjectId> = self.placed.iter().copied().filter(|o| !pred::in_container(w, *o)).collect();
+                if !left.is_empty() && !open {
+                    kinds.push(SubtaskKind::OpenLid);
+                }
+                kinds.extend(left.into_iter().map(|object| SubtaskKind::Place { object }));
+                if self.horizon.is_some_and(|h| h.close) && (!kinds.is_empty() || !pred::lid_closed(w)) {
+                    kinds.push(SubtaskKind::CloseLid);
+                }
+            }
         }
         kinds.into_iter().map(|k| self.subtask(k)).collect()
     }
@@ -487,6 +681,14 @@ impl Task {
             Variant::StackPlaceLidClosed | Variant::StackPlaceLidOpen => {
                 vec![SubtaskKind::Stack { top: x, bottom: y }, SubtaskKind::OpenLid, SubtaskKind::PlaceStack { top: x, bottom: y }]
             }
+            horizon_variants!() => {
+                let mut kinds = vec![SubtaskKind::OpenLid];
+                kinds.extend(self.placed.iter().map(|o| SubtaskKind::Place { object: *o }));
+                if self.horizon.is_some_and(|h| h.close) {
+                    kinds.push(SubtaskKind::CloseLid);
+                }
+                kinds
+            }
         };
         kinds.into_iter().map(|k| self.subtask(k)).collect()
     }
@@ -509,6 +711,7 @@ impl Task {
                     kinds.push(SubtaskKind::PlaceStack { top: x, bottom: y });
                 }
             }
+            _ if !self.placed.is_empty() => kinds.extend(self.placed.iter().map(|o| SubtaskKind::Place { object: *o })),
             (Some(x), None) if self.container.is_some() => kinds.push(SubtaskKind::Place { object: x }),
             _ => {}
         }
@@ -540,6 +743,9 @@ impl Task {
             Variant::PlaceLidClosed | Variant::PlaceLidOpen => pred::in_container(w, x),
             Variant::StackPlaceLidClosed | Variant::StackPlaceLidOpen => {
                 pred::in_container(w, x) && pred::in_container(w, y) && pred::on_top(w, x, y)
+            }
+            horizon_variants!() => {
+                self.placed.iter().all(|o| pred::in_container(w, *o)) && (!self.horizon.is_some_and(|h| h.close) || pred::lid_closed(w))
             }
         }
     }

@@ -94,8 +94,8 @@ pub fn rollouts(
         // only as far as it sees idle threads.
         .with_max_len(1)
         .map(|spec| {
-            let expert =
-                run_episode(spec, &mut ExpertPolicy::new(), &EpisodeConfig::default(), &mut |_, _| {}).map_err(|e| e.to_string())?;
+            let expert = run_episode(spec, &mut ExpertPolicy::new(), &EpisodeConfig::for_variant(spec.variant), &mut |_, _| {})
+                .map_err(|e| e.to_string())?;
             let cfg = EpisodeConfig { max_chunks: expert.queries.len() + extra_chunks, stop_on_success: true, ..EpisodeConfig::default() };
             let policy = ModelPolicy::from_bytes(weights, &device).map_err(|e| e.to_string())?;
             let mut labelled = Labelled { policy, relabeller: None, vocabulary: Vec::new(), queries: Vec::new() };

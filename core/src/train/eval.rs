@@ -205,7 +205,8 @@ pub fn evaluate(weights_bytes: &[u8], cfg: &EvalConfig, progress: &(dyn Fn(usize
 /// The limits of an evaluated episode: a horizon of the expert's chunks on the same seed plus
 /// `extra`, stopping on success, `execute` actions per query. Also returns the expert's chunks.
 pub fn episode_config(spec: &TaskSpec, extra: usize, execute: usize) -> Result<(EpisodeConfig, usize), String> {
-    let expert = run_episode(spec, &mut ExpertPolicy::new(), &EpisodeConfig::default(), &mut |_, _| {}).map_err(|e| e.to_string())?;
+    let expert = run_episode(spec, &mut ExpertPolicy::new(), &EpisodeConfig::for_variant(spec.variant), &mut |_, _| {})
+        .map_err(|e| e.to_string())?;
     let cfg = EpisodeConfig { max_chunks: expert.queries.len() + extra, stop_on_success: true, execute, ..EpisodeConfig::default() };
     cfg.check()?;
     Ok((cfg, expert.queries.len()))

@@ -89,7 +89,9 @@ enum SimCommand {
 #[derive(Args, Clone)]
 struct TaskArgs {
     /// Task variant (open-lid, close-lid, stack, pour-cup-to-cup, pour-cup-to-container,
-    /// place-and-close, place-lid-closed, place-lid-open, stack-place-lid-closed, stack-place-lid-open).
+    /// place-and-close, place-lid-closed, place-lid-open, stack-place-lid-closed, stack-place-lid-open;
+    /// the horizon family horizon-1 to horizon-6, or `horizon` for all six). Without it, the
+    /// suite's ten.
     #[arg(long)]
     variant: Option<String>,
     /// Table background: wood or mat (drawn from the seed if not given).
@@ -189,6 +191,7 @@ impl TaskArgs {
     /// The variants selected (all when none is named).
     fn variants(&self) -> Result<Vec<Variant>, String> {
         match &self.variant {
+            Some(v) if v == "horizon" => Ok(Variant::HORIZON.to_vec()),
             Some(v) => Ok(vec![v.parse::<Variant>().map_err(|e| e.to_string())?]),
             None => Ok(Variant::ALL.to_vec()),
         }
@@ -213,5 +216,5 @@ impl TaskArgs {
 /// Runs the expert once.
 fn expert_episode(spec: &TaskSpec, on_chunk: &mut dyn FnMut(&World, Option<&Decision>)) -> Result<Episode, String> {
     let mut policy = ExpertPolicy::new();
-    run_episode(spec, &mut policy, &EpisodeConfig::default(), on_chunk).map_err(|e| e.to_string())
+    run_episode(spec, &mut policy, &EpisodeConfig::for_variant(spec.variant), on_chunk).map_err(|e| e.to_string())
 }
