@@ -48,12 +48,19 @@ fn horizon_tasks_need_t_subtasks_and_the_expert_solves_them() {
         assert_eq!(drawn.len(), HorizonShape::all_of(t).len(), "{v}: make-ups drawn {drawn:?}");
         for seed in [1000, 1001] {
             let ep = expert_episode(&TaskSpec::new(v, seed));
-            if !ep.success {
-                failures.push(format!("{v} seed {seed}: plan {:?}", ep.plan));
+            if !ep.success || ep.progress != Some((t as u32, t as u32)) {
+                failures.push(format!("{v} seed {seed}: plan {:?}, progress {:?}", ep.plan, ep.progress));
             }
         }
     }
     assert!(failures.is_empty(), "expert failed: {failures:#?}");
+    assert_eq!(expert_episode(&TaskSpec::new(Variant::PlaceLidClosed, 0)).progress, None, "the suite has its staged score instead");
+    // Cut short, horizon-6 (open, four puts, close) gets credit for what it did.
+    let spec = TaskSpec::new(Variant::Horizon6, 1000);
+    let cfg = EpisodeConfig { max_chunks: 24, ..EpisodeConfig::for_variant(Variant::Horizon6) };
+    let cut = run_episode(&spec, &mut ExpertPolicy::new(), &cfg, &mut |_, _| {}).unwrap();
+    assert!(!cut.success && cut.monitor.lid_opened, "{:?}", cut.monitor);
+    assert!(matches!(cut.progress, Some((done, 6)) if (2..6).contains(&done)), "opened and one or more in: {:?}", cut.progress);
     let mut named = TaskSpec::new(Variant::Horizon3, 0);
     named.object = Some("red cube".parse().unwrap());
     assert!(matches!(Task::new(&named), Err(TaskError::Unsatisfiable(m)) if m.contains("takes no object names")));

@@ -158,6 +158,9 @@ pub struct Episode {
     pub prompt: String,
     pub success: bool,
     pub score: StagedScore,
+    /// A horizon task's subtasks done of those it needs ([`Monitor::horizon_progress`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub progress: Option<(u32, u32)>,
     pub monitor: Monitor,
     pub queries: Vec<Query>,
     /// Control ticks run.
@@ -413,6 +416,7 @@ impl Runner {
             prompt: self.scene.task.prompt.text(&self.scene.world),
             success: self.success(),
             score: self.score(),
+            progress: self.monitor.horizon_progress(&self.scene.task, &self.scene.world),
             monitor: self.monitor.clone(),
             queries: self.queries.clone(),
             ticks: self.scene.world.tick(),
@@ -434,11 +438,13 @@ impl Runner {
     fn record(self) -> Episode {
         let success = self.success();
         let score = self.score();
+        let progress = self.monitor.horizon_progress(&self.scene.task, &self.scene.world);
         Episode {
             spec: self.spec,
             prompt: self.scene.task.prompt.text(&self.scene.world),
             success,
             score,
+            progress,
             monitor: self.monitor,
             queries: self.queries,
             ticks: self.scene.world.tick(),

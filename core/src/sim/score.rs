@@ -88,6 +88,18 @@ impl Monitor {
         }
     }
 
+    /// A horizon task's progress at the end of the episode (its staged score, as subtasks):
+    /// how many of the `T` subtasks it needs are done, and `T`. The "open" counts once the lid
+    /// was opened, each "put" when its object ends in the container, and the "close" when the
+    /// lid ends closed with every object in. `None` for the suite's variants.
+    pub fn horizon_progress(&self, task: &Task, w: &World) -> Option<(u32, u32)> {
+        let shape = task.horizon?;
+        let inside = task.placed.iter().filter(|o| pred::in_container(w, **o)).count();
+        let opened = shape.lid_closed && self.lid_opened;
+        let closed = shape.close && inside == task.placed.len() && pred::lid_closed(w);
+        Some(((opened as usize + inside + closed as usize) as u32, shape.subtasks() as u32))
+    }
+
     /// The staged score at the end of the episode.
     pub fn score(&self, task: &Task, w: &World) -> StagedScore {
         if !task.spec.variant.staged() {

@@ -78,6 +78,9 @@ pub struct EpisodeResult {
     /// Queries whose read-back subprompt named the subtask the scene needed next, of all
     /// queries (methods with a projector).
     pub subtask_correct: Option<(u32, u32)>,
+    /// A horizon task's subtasks done of the `T` it needs (`None` for the suite's variants).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub progress: Option<(u32, u32)>,
     /// The policy's error, when one ended the episode (it then counts as a failure).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub policy_error: Option<String>,
@@ -229,6 +232,7 @@ fn one(policy: &mut Scored, variant: Variant, seed: u64, eval: &EvalConfig) -> R
         chunks: ep.queries.len(),
         expert_chunks,
         subtask_correct: (policy.total > 0).then_some((policy.correct, policy.total)),
+        progress: ep.progress,
         policy_error: ep.error,
     })
 }
