@@ -47,7 +47,9 @@ pub const RECIPE_DEMOS: &str = "200,pour-cup-to-cup=400,pour-cup-to-container=40
 
 /// Demonstrations per variant from `istar train --demos`: `paper` ([`paper_counts`]), one
 /// number for every variant (balanced), and after either, comma-separated `VARIANT=N`
-/// overrides for single variants (`200,pour-cup-to-cup=400,pour-cup-to-container=400`).
+/// overrides for single variants (`200,pour-cup-to-cup=400,pour-cup-to-container=400`). The
+/// list covers the suite's ten variants, then the horizon family's six (30 each for `paper`,
+/// which has no counts for them), which are trained only where `--variants` names them.
 pub fn counts_from_spec(spec: &str) -> Result<Vec<(Variant, usize)>, String> {
     let mut parts = spec.split(',').map(str::trim);
     let base = parts.next().unwrap_or("");
@@ -58,6 +60,11 @@ pub fn counts_from_spec(spec: &str) -> Result<Vec<(Variant, usize)>, String> {
             Variant::ALL.iter().map(|v| (*v, n)).collect()
         }
     };
+    let horizon = match base {
+        "paper" => Variant::HORIZON.map(|v| (v, v.paper_demos())),
+        _ => Variant::HORIZON.map(|v| (v, counts.first().map_or(0, |c| c.1))),
+    };
+    counts.extend(horizon);
     for part in parts {
         let (name, n) = part.split_once('=').ok_or_else(|| format!("--demos: '{part}' is not VARIANT=N"))?;
         let variant: Variant = name.trim().parse().map_err(|e: crate::sim::tasks::TaskError| format!("--demos: {e}"))?;
@@ -702,7 +709,7 @@ mod tests {
     fn demo_counts_take_a_base_and_per_variant_overrides() {
         use super::counts_from_spec;
         let c = counts_from_spec("200").unwrap();
-        assert_eq!(c.len(), Variant::ALL.len());
+        assert_eq!(c.len(), Variant::ALL.len() + Variant::HORIZON.len());
         assert!(c.iter().all(|(_, n)| *n == 200));
         let c = counts_from_spec("200, pour-cup-to-cup=400,pour-cup-to-container=0").unwrap();
         for (v, n) in &c {
@@ -713,6 +720,8 @@ mod tests {
             };
             assert_eq!(*n, want, "{v}");
         }
+        let h = counts_from_spec("200,horizon-3=50").unwrap();
+        assert_eq!((h[12], h[13]), ((Variant::Horizon3, 50), (Variant::Horizon4, 200)));
         let p = counts_from_spec("paper,stack=5").unwrap();
         assert_eq!(p.iter().find(|c| c.0 == Variant::Stack).unwrap().1, 5);
         assert_eq!(p.iter().find(|c| c.0 == Variant::OpenLid).unwrap().1, Variant::OpenLid.paper_demos());

@@ -86,6 +86,11 @@ pub struct EpisodeResult {
     pub policy_error: Option<String>,
 }
 
+/// Seconds of slack over the expert's time per subtask of a horizon task (where that exceeds
+/// [`EvalConfig::extra_chunks`]): `horizon-6` gets 24 s, the suite's tasks and `horizon-1`,
+/// `horizon-2` the 8 s of the default.
+pub const HORIZON_EXTRA_PER_SUBTASK: usize = 4;
+
 /// Wraps a model policy and scores its read-back against the subtask the scene needs next.
 struct Scored {
     inner: ModelPolicy,
@@ -217,7 +222,9 @@ pub fn episode_config(spec: &TaskSpec, extra: usize, execute: usize) -> Result<(
 
 fn one(policy: &mut Scored, variant: Variant, seed: u64, eval: &EvalConfig) -> Result<EpisodeResult, String> {
     let spec = TaskSpec::new(variant, seed);
-    let (mut cfg, expert_chunks) = episode_config(&spec, eval.extra_chunks, eval.execute)?;
+    // A horizon task's slack grows with its subtasks, as the expert's own time does.
+    let extra = variant.horizon().map_or(eval.extra_chunks, |t| eval.extra_chunks.max(HORIZON_EXTRA_PER_SUBTASK * t));
+    let (mut cfg, expert_chunks) = episode_config(&spec, extra, eval.execute)?;
     cfg.perception = eval.perception;
     cfg.check()?;
     policy.correct = 0;

@@ -242,7 +242,8 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
         return Err("--dagger-episodes must be at least 1 when --dagger is set".into());
     }
     let counts = if a.variants.is_empty() {
-        counts
+        // The suite's ten: the horizon family is trained only where it is named.
+        counts.into_iter().filter(|(v, _)| Variant::ALL.contains(v)).collect()
     } else {
         let keep: Vec<Variant> = a.variants.iter().map(|v| v.parse::<Variant>().map_err(|e| e.to_string())).collect::<Result<_, _>>()?;
         counts.into_iter().filter(|(v, _)| keep.contains(v)).collect()

@@ -1,0 +1,311 @@
+#!/usr/bin/env python3
+"""Where structure should matter (docs/results/structure.md + .json): the sections of the
+structure experiments, each from the evaluation records that its command wrote (the JSON of
+`istar eval --report`, one file per training run), with per-seed rates, the mean over training
+seeds with a t-interval over seeds, and an ordering called only where the intervals separate.
+
+    python3 scripts/structure.py [--runs docs/results/structure-runs] [--out docs/results/structure]
+
+Sections (a section whose records are absent says so):
+- horizon: Proposition 1. `goal`, `subs` and iSTAR trained on horizon-1..4, evaluated on
+  horizon-1..6 (`bash scripts/structure.sh horizon`); records `horizon-METHOD-sSEED.json`.
+"""
+import argparse
+import glob
+import json
+import math
+import os
+import re
+import sys
+from statistics import NormalDist
+
+METHODS = ["istar", "subs", "goal"]
+COLOURS = {"istar": "#1f77b4", "subs": "#2ca02c", "goal": "#d62728"}
+TRAINED_T = 4
+
+
+def t_quantile(df, level=0.95):
+    """Two-sided Student t quantile (by bisection on the regularised incomplete beta)."""
+    if df <= 0:
+        return float("nan")
+    p = 0.5 + level / 2
+
+    def cdf(t):
+        x = df / (df + t * t)
+        return 1 - 0.5 * betainc(df / 2, 0.5, x)
+
+    lo, hi = 0.0, 1000.0
+    for _ in range(200):
+        mid = (lo + hi) / 2
+        if cdf(mid) < p:
+            lo = mid
+        else:
+            hi = mid
+    return (lo + hi) / 2
+
+
+def betainc(a, b, x):
+    """Regularised incomplete beta I_x(a, b) by its continued fraction (Numerical Recipes)."""
+    if x <= 0:
+        return 0.0
+    if x >= 1:
+        return 1.0
+    lbeta = math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x) + b * math.log(1 - x)
+    front = math.exp(lbeta)
+    if x < (a + 1) / (a + b + 2):
+        return front * cf(a, b, x) / a
+    return 1 - front * cf(b, a, 1 - x) / b
+
+
+def cf(a, b, x):
+    tiny = 1e-300
+    c, d = 1.0, 1 - (a + b) * x / (a + 1)
+    d = 1 / (d if abs(d) > tiny else tiny)
+    h = d
+    for m in range(1, 300):
+        for num in (m * (b - m) * x / ((a + 2 * m - 1) * (a + 2 * m)), -(a + m) * (a + b + m) * x / ((a + 2 * m) * (a + 2 * m + 1))):
+            d = 1 + num * d
+            d = 1 / (d if abs(d) > tiny else tiny)
+            c = 1 + num / c
+            c = c if abs(c) > tiny else tiny
+            h *= d * c
+    return h
+
+
+def over_seeds(values):
+    """Mean over training seeds and its 95% t-interval (None with fewer than two seeds)."""
+    n = len(values)
+    if n == 0:
+        return None
+    mean = sum(values) / n
+    if n < 2:
+        return {"mean": mean, "lo": None, "hi": None, "seeds": n}
+    sd = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1))
+    half = t_quantile(n - 1) * sd / math.sqrt(n)
+    return {"mean": mean, "lo": mean - half, "hi": mean + half, "seeds": n}
+
+
+def wilson(k, n, z=NormalDist().inv_cdf(0.975)):
+    if n == 0:
+        return (0.0, 0.0)
+    p = k / n
+    den = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (centre - half, centre + half)
+
+
+def separated(a, b):
+    """'A ahead', 'B ahead' or 'not separated' from two intervals over seeds."""
+    if not a or not b or a["lo"] is None or b["lo"] is None:
+        return "not separated (one seed)"
+    if a["lo"] > b["hi"]:
+        return "ahead"
+    if a["hi"] < b["lo"]:
+        return "behind"
+    return "not separated"
+
+
+def pct(x):
+    return "–" if x is None else f"{100 * x:.1f}"
+
+
+def interval(s):
+    """A rate over seeds as the tables show it: its t-interval clipped to [0, 100]."""
+    if s is None:
+        return "–"
+    if s["lo"] is None:
+        return f"{pct(s['mean'])} (1 seed)"
+    return f"{pct(s['mean'])} [{pct(max(0.0, s['lo']))}, {pct(min(1.0, s['hi']))}]"
+
+
+def load_horizon(runs):
+    """{method: {seed: {T: [episodes]}}} and the records' settings."""
+    out, settings = {}, []
+    for path in sorted(glob.glob(os.path.join(runs, "horizon-*-s*.json"))):
+        m = re.match(r"horizon-(\w+)-s(\d+)\.json$", os.path.basename(path))
+        if not m:
+            continue
+        method, seed = m.group(1), int(m.group(2))
+        with open(path) as f:
+            rec = json.load(f)
+        settings.append({"file": path, "seed_range": rec.get("seed_range"), "config": rec.get("config"), "invocation": rec.get("invocation")})
+        for row in rec["episodes"]:
+            for run in row["runs"]:
+                for ep in run:
+                    t = int(ep["variant"].rsplit("-", 1)[1])
+                    out.setdefault(method, {}).setdefault(seed, {}).setdefault(t, []).append(ep)
+    return out, settings
+
+
+def progress_of(ep, t):
+    p = ep.get("progress")
+    return (p[0] / p[1]) if p else (1.0 if ep["success"] else 0.0)
+
+
+def horizon_section(runs):
+    data, settings = load_horizon(runs)
+    if not data:
+        return None
+    ts = sorted({t for m in data.values() for s in m.values() for t in s})
+    result = {"trained_on": list(range(1, TRAINED_T + 1)), "evaluated": ts, "records": settings, "methods": {}}
+    for method in [m for m in METHODS if m in data] + [m for m in data if m not in METHODS]:
+        seeds = data[method]
+        per_t = {}
+        for t in ts:
+            succ = {s: sum(e["success"] for e in eps[t]) / len(eps[t]) for s, eps in seeds.items() if t in eps}
+            prog = {s: sum(progress_of(e, t) for e in eps[t]) / len(eps[t]) for s, eps in seeds.items() if t in eps}
+            k = sum(sum(e["success"] for e in eps[t]) for eps in seeds.values() if t in eps)
+            n = sum(len(eps[t]) for eps in seeds.values() if t in eps)
+            per_t[t] = {
+                "per_seed_success": succ,
+                "success": over_seeds(list(succ.values())),
+                "per_seed_progress": prog,
+                "progress": over_seeds(list(prog.values())),
+                "pooled_wilson_ignoring_seed_variance": {"k": k, "n": n, "lo": wilson(k, n)[0], "hi": wilson(k, n)[1]},
+            }
+        result["methods"][method] = per_t
+    # Proposition 1: does iSTAR's advantage grow with T? Per training seed, the least-squares
+    # slope over T of (iSTAR's success - the baseline's), seeds paired by index; then the
+    # interval over seeds of that slope.
+    result["gap_slope"] = {}
+    if "istar" in data:
+        for base in [m for m in ("goal", "subs") if m in data]:
+            common = sorted(set(data["istar"]) & set(data[base]))
+            slopes = []
+            for s in common:
+                xs = [t for t in ts if t in data["istar"][s] and t in data[base][s]]
+                if len(xs) < 2:
+                    continue
+                rate = lambda m, t: sum(e["success"] for e in data[m][s][t]) / len(data[m][s][t])
+                ys = [rate("istar", t) - rate(base, t) for t in xs]
+                mx, my = sum(xs) / len(xs), sum(ys) / len(ys)
+                slopes.append(sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / sum((x - mx) ** 2 for x in xs))
+            st = over_seeds(slopes)
+            verdict = "not measured"
+            if st and st["lo"] is not None:
+                verdict = "grows with T" if st["lo"] > 0 else "shrinks with T" if st["hi"] < 0 else "not separated from a constant gap"
+            elif st:
+                verdict = "one seed: no interval"
+            result["gap_slope"][base] = {"per_seed": slopes, "slope": st, "verdict": verdict}
+    return result
+
+
+def svg_plot(section, key, title, path):
+    """Mean over seeds against T per method, with the interval over seeds as error bars."""
+    w, h, left, right, top, bottom = 520, 320, 56, 130, 34, 44
+    ts = section["evaluated"]
+    x = lambda t: left + (t - ts[0]) / max(1, ts[-1] - ts[0]) * (w - left - right)
+    y = lambda v: top + (1 - v) * (h - top - bottom)
+    out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="12">',
+           f'<rect width="{w}" height="{h}" fill="white"/>',
+           f'<text x="{left}" y="20" font-size="14">{title}</text>']
+    trained = x(section["trained_on"][-1] + 0.5)
+    out.append(f'<rect x="{trained:.1f}" y="{top}" width="{w - right - trained:.1f}" height="{h - top - bottom}" fill="#f2f2f2"/>')
+    out.append(f'<text x="{trained + 4:.1f}" y="{h - bottom - 6}" fill="#666">beyond training</text>')
+    for v in [0, 0.25, 0.5, 0.75, 1]:
+        out.append(f'<line x1="{left}" x2="{w - right}" y1="{y(v):.1f}" y2="{y(v):.1f}" stroke="#ddd"/>')
+        out.append(f'<text x="{left - 6}" y="{y(v) + 4:.1f}" text-anchor="end">{int(100 * v)}%</text>')
+    for t in ts:
+        out.append(f'<text x="{x(t):.1f}" y="{h - bottom + 16}" text-anchor="middle">{t}</text>')
+    out.append(f'<text x="{(left + w - right) / 2:.1f}" y="{h - 8}" text-anchor="middle">T (subtasks the scene makes necessary)</text>')
+    for i, (method, per_t) in enumerate(section["methods"].items()):
+        c = COLOURS.get(method, "#555")
+        pts = [(t, per_t[t][key]) for t in ts if per_t.get(t) and per_t[t][key]]
+        out.append('<polyline fill="none" stroke="{}" stroke-width="2" points="{}"/>'.format(c, " ".join(f"{x(t):.1f},{y(s['mean']):.1f}" for t, s in pts)))
+        for t, s in pts:
+            out.append(f'<circle cx="{x(t):.1f}" cy="{y(s["mean"]):.1f}" r="3" fill="{c}"/>')
+            if s["lo"] is not None:
+                lo, hi = max(0.0, s["lo"]), min(1.0, s["hi"])
+                out.append(f'<line x1="{x(t):.1f}" x2="{x(t):.1f}" y1="{y(lo):.1f}" y2="{y(hi):.1f}" stroke="{c}"/>')
+        seeds = max((s["seeds"] for _, s in pts), default=0)
+        ly = top + 16 + 18 * i
+        out.append(f'<line x1="{w - right + 10}" x2="{w - right + 28}" y1="{ly}" y2="{ly}" stroke="{c}" stroke-width="2"/>')
+        out.append(f'<text x="{w - right + 32}" y="{ly + 4}">{method} ({seeds} seed{"s" if seeds != 1 else ""})</text>')
+    out.append("</svg>")
+    with open(path, "w") as f:
+        f.write("\n".join(out) + "\n")
+
+
+def horizon_markdown(section, out_base):
+    lines = ["## Horizon sweep (Proposition 1)", ""]
+    if section is None:
+        lines += ["Not run yet: `bash scripts/structure.sh horizon` trains the runs and records them.", ""]
+        return lines
+    claim = ("**The paper's claim (Proposition 1):** the structured policy's advantage over the unstructured one "
+             "grows with the horizon T.")
+    ranges = sorted({r["seed_range"] or "?" for r in section["records"]})
+    lines += [claim, "",
+              f"`goal`, `subs` and iSTAR trained by `istar train`'s recipe on horizon-1 to horizon-{TRAINED_T} (training seeds "
+              "from 0), evaluated on horizon-1 to horizon-6: T = 5 and 6 are longer than anything in training. "
+              f"Evaluation on {', '.join(ranges)} seeds; no choice was made on them. Success is the mean over training seeds "
+              "with a 95% t-interval over seeds (clipped to [0, 100]); progress is the share of the T subtasks done at the end (the horizon "
+              "family's staged score: the lid opened, each object in, the lid closed with all in).", ""]
+    for key, name in (("success", "Success"), ("progress", "Progress (subtasks done / T)")):
+        lines += [f"### {name}", "", "| T | " + " | ".join(section["methods"]) + " |", "|---|" + "---|" * len(section["methods"])]
+        for t in section["evaluated"]:
+            cells = [interval(per_t.get(t, {}).get(key)) for per_t in section["methods"].values()]
+            lines.append(f"| {t}{' (beyond training)' if t > TRAINED_T else ''} | " + " | ".join(cells) + " |")
+        lines.append("")
+        svg = f"{out_base}-horizon-{key}.svg"
+        svg_plot(section, key, f"{name} against T", svg)
+        lines += [f"![{name} against T]({os.path.basename(svg)})", ""]
+    lines += ["### Per training seed (success %)", "", "| method | seed | " + " | ".join(f"T={t}" for t in section["evaluated"]) + " |",
+              "|---|---|" + "---|" * len(section["evaluated"])]
+    for method, per_t in section["methods"].items():
+        seeds = sorted({s for t in per_t.values() for s in t["per_seed_success"]})
+        for s in seeds:
+            lines.append(f"| {method} | {s} | " + " | ".join(pct(per_t[t]["per_seed_success"].get(s)) for t in section["evaluated"]) + " |")
+    lines += ["", "Pooled Wilson intervals (episodes of every seed together, **ignoring seed variance**):", "",
+              "| T | " + " | ".join(section["methods"]) + " |", "|---|" + "---|" * len(section["methods"])]
+    for t in section["evaluated"]:
+        cells = []
+        for per_t in section["methods"].values():
+            p = per_t.get(t, {}).get("pooled_wilson_ignoring_seed_variance")
+            cells.append("–" if not p else f"{p['k']}/{p['n']} [{pct(p['lo'])}, {pct(p['hi'])}]")
+        lines.append(f"| {t} | " + " | ".join(cells) + " |")
+    lines += ["", "### Orderings (intervals over seeds)", ""]
+    methods = list(section["methods"])
+    if "istar" in methods:
+        for base in [m for m in methods if m != "istar"]:
+            calls = []
+            for t in section["evaluated"]:
+                a, b = section["methods"]["istar"].get(t, {}).get("success"), section["methods"][base].get(t, {}).get("success")
+                v = separated(a, b)
+                calls.append(f"T={t}: {'iSTAR ' + v if v in ('ahead', 'behind') else v}")
+            lines.append(f"- iSTAR against `{base}`: " + "; ".join(calls) + ".")
+    lines += ["", "### Does the gap grow with T?", ""]
+    for base, g in section["gap_slope"].items():
+        s = g["slope"]
+        val = "–" if not s else (f"{100 * s['mean']:+.1f} points per subtask" + (f" [{100 * s['lo']:+.1f}, {100 * s['hi']:+.1f}]" if s["lo"] is not None else ""))
+        lines.append(f"- iSTAR − `{base}`: least-squares slope over T, per training seed then over seeds: {val}: **{g['verdict']}**.")
+    verdicts = [g["verdict"] for g in section["gap_slope"].values()]
+    holds = "holds here" if verdicts and all(v == "grows with T" for v in verdicts) else "is not shown here"
+    lines += ["", f"**In one sentence:** Proposition 1 {holds} (" + ("; ".join(f"against {b}: {g['verdict']}" for b, g in section["gap_slope"].items()) or "no baseline measured") + ").", ""]
+    return lines
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--runs", default="docs/results/structure-runs", help="the folder of evaluation records")
+    ap.add_argument("--out", default="docs/results/structure", help="write OUT.md, OUT.json and OUT-*.svg")
+    args = ap.parse_args()
+    if not os.path.isdir(args.runs):
+        sys.exit(f"structure.py: no folder {args.runs} (the sections' commands write their records there)")
+    horizon = horizon_section(args.runs)
+    md = ["# Where structure should matter", "",
+          "Regenerated from the evaluation records in `" + args.runs + "` by",
+          "", "```", f"python3 scripts/structure.py --runs {args.runs} --out {args.out}", "```", "",
+          "Seeds: training from 0, validation from 500,000 (every choice), test from 1,000,000 (once per reported model). "
+          "An ordering is called only where the 95% intervals over training seeds separate; otherwise \"not separated\".", ""]
+    md += horizon_markdown(horizon, args.out)
+    with open(args.out + ".md", "w") as f:
+        f.write("\n".join(md))
+    with open(args.out + ".json", "w") as f:
+        json.dump({"command": f"python3 scripts/structure.py --runs {args.runs} --out {args.out}", "horizon": horizon}, f, indent=1)
+        f.write("\n")
+    print("\n".join(md))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,106 @@
+#!/usr/bin/env bash
+# Where structure should matter (docs/results/structure.md + .json, scripts/structure.py): one
+# command per section. Run folders live outside the clone, in $ISTAR_RUNS (default
+# /var/tmp/istar-runs), so that a later session on the same machine continues them; every run
+# checkpoints and resumes. Each finished run is played once on the test seeds (from 1,000,000)
+# into a record of its own in docs/results/structure-runs/ (committed), and the report is
+# rebuilt from every record there.
+#
+#   bash scripts/structure.sh horizon [SEED...]   Proposition 1: `goal`, `subs` and iSTAR trained
+#                                                 by `istar train`'s recipe on horizon-1..4
+#                                                 (default seeds 0 1 2, two runs side by side,
+#                                                 one thread each), each finished run evaluated
+#                                                 on horizon-1..6 (50 test seeds per T), then
+#                                                 the report
+#   bash scripts/structure.sh horizon-train [SEED...]
+#                                                 the training alone
+#   bash scripts/structure.sh report              the report from the records there are
+#
+# ISTAR_BIN runs a binary built before (a copy, so that rebuilding the clone mid-experiment does
+# not change the runs still to start); by default the clone's release build.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+RUNS="${ISTAR_RUNS:-/var/tmp/istar-runs}"
+REC=docs/results/structure-runs
+export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-/var/tmp/istar-ci-target}"
+if [ -n "${ISTAR_BIN:-}" ]; then
+  ISTAR="$ISTAR_BIN"
+else
+  ISTAR="$CARGO_TARGET_DIR/release/istar"
+  cargo build --release --locked -p istar-core --bin istar >&2
+fi
+TRAIN_T=horizon-1,horizon-2,horizon-3,horizon-4
+EVAL_T=horizon-1,horizon-2,horizon-3,horizon-4,horizon-5,horizon-6
+
+# run OUT METHOD SEED: trains one run to its end (resuming a checkpoint).
+run() {
+  local out=$1 method=$2 seed=$3
+  local dir="$out/$method-small-s$seed"
+  if [ -f "$dir/model.istar" ]; then echo "done: $dir" >&2; return; fi
+  local resume=()
+  [ -f "$dir/checkpoint/progress.json" ] && resume=(--resume)
+  mkdir -p "$out"
+  RAYON_NUM_THREADS=1 "$ISTAR" train --method "$method" --seed "$seed" --variants "$TRAIN_T" --out "$out" \
+    --demo-cache "$RUNS/demos" "${resume[@]}" --json > "$out/train-$method-s$seed.json" 2> "$out/train-$method-s$seed.log"
+  echo "trained: $dir" >&2
+}
+
+# Two at a time: the jobs of a list run in two lanes.
+two_lanes() {
+  local jobs=("$@") pids=()
+  for lane in 0 1; do
+    (for ((i = lane; i < ${#jobs[@]}; i += 2)); do eval "${jobs[$i]}"; done) &
+    pids+=($!)
+  done
+  wait "${pids[@]}"
+}
+
+horizon_train() {
+  local seeds=("${@:-0 1 2}") jobs=()
+  for s in ${seeds[*]}; do for m in istar goal subs; do jobs+=("run '$RUNS/horizon' $m $s"); done; done
+  two_lanes "${jobs[@]}"
+}
+
+# Each finished horizon run, once, on the test seeds of horizon-1..6. A retrained run's record
+# must be deleted by hand before it is played again.
+horizon_record() {
+  mkdir -p "$REC"
+  for f in "$RUNS"/horizon/*-small-s*/model.istar; do
+    [ -f "$f" ] || continue
+    local d="${f%/model.istar}" name
+    name="$(basename "$d")"
+    local method="${name%%-small-s*}" seed="${name##*-s}"
+    local out="$REC/horizon-$method-s$seed"
+    [ -f "$out.json" ] && continue
+    "$ISTAR" eval --weights "$method=$f" --variant "$EVAL_T" --episodes 50 --threads "${ISTAR_THREADS:-2}" \
+      --report "$out" --command "bash scripts/structure.sh horizon" --json > /dev/null
+    rm -f "$out.md"
+    echo "recorded: $out.json" >&2
+  done
+}
+
+report() {
+  mkdir -p "$REC"
+  python3 scripts/structure.py --runs "$REC" --out docs/results/structure
+}
+
+case "${1:-}" in
+  horizon)
+    shift
+    horizon_train "$@"
+    horizon_record
+    report
+    ;;
+  horizon-train)
+    shift
+    horizon_train "$@"
+    ;;
+  report)
+    horizon_record
+    report
+    ;;
+  *)
+    sed -n '2,/^set -euo/p' "$0" | grep '^#' >&2
+    exit 2
+    ;;
+esac
