@@ -23,8 +23,8 @@
 #                                               (from 500,000; 10 per variant), where choices are made
 #   bash scripts/realworld.sh ship [METHOD...]  the seed-0 runs of these methods (default istar goal
 #                                               subs) into weights/ (training what is missing
-#                                               first): iSTAR in half precision, goal and subs in
-#                                               int8 (docs/results/int8-paired.md)
+#                                               first), in int8 (docs/results/int8-paired.md,
+#                                               int8-pooled.md)
 #   bash scripts/realworld.sh ship-phases5 [METHOD...]
 #                                               the same from the earlier recipe's runs
 #   bash scripts/realworld.sh ship-check        which files to ship: the recipe's seed-0 runs in half
@@ -154,10 +154,10 @@ case "${1:-}" in
     for m in ${methods[*]}; do
       run "$from" $m 0 "${flags[@]}"
       RAYON_NUM_THREADS=1 "$ISTAR" train --method $m --seed 0 --out "$from" --demo-cache "$RUNS/demos" "${flags[@]}" --resume --ship weights --json > /dev/null
-      # goal and subs ship in int8, converted from the half-precision file (the file
-      # docs/results/int8-paired.md measured: int8 cost them nothing there); iSTAR stays in half
-      # precision (the upper end of its interval, 3.4 points, was over the rule's 3).
-      if [ "$what" = ship ] && { [ $m = goal ] || [ $m = subs ]; }; then
+      # Every method ships in int8, converted from the half-precision file (the file
+      # docs/results/int8-paired.md measured: goal and subs passed the rule there; iSTAR passed
+      # it on its second look, docs/results/int8-pooled.md).
+      if [ "$what" = ship ]; then
         "$ISTAR" model convert --weights weights/$m-small.istar --out weights/$m-small.int8.tmp --to int8-block32 > /dev/null
         mv weights/$m-small.int8.tmp weights/$m-small.istar
       fi
@@ -181,8 +181,8 @@ case "${1:-}" in
       $(notes docs/results/ship-check-notes.md) --command "bash scripts/realworld.sh ship-check"
     ;;
   int8)
-    # Does int8 cost the shipped files anything? Each shipped half-precision file (weights/)
-    # against its int8 conversion (one scale per 32, `istar model convert`), on validation seeds
+    # Does int8 cost the shipped files anything? Each half-precision file as `ship` writes it
+    # (the seed-0 run's, converted) against its int8 conversion (one scale per 32, `istar model convert`), on validation seeds
     # that no choice used before (500,020–500,059 per variant, 400 episodes a file), compared
     # pair by pair (scripts/paired.py). The rule, set before they were played: a method ships
     # in int8 where the upper end of the paired 95% interval of (half precision − int8) is
@@ -191,8 +191,9 @@ case "${1:-}" in
     mkdir -p "$out"
     weights=() pairs=()
     for m in istar goal subs; do
-      f="weights/$m-small.istar"
-      [ -f "$f" ] || continue
+      f="$out/$m-f16.istar"
+      [ -f "$TABLE/$m-small-s0/model.istar" ] || continue
+      "$ISTAR" model convert --weights "$TABLE/$m-small-s0/model.istar" --out "$f" --to f16 > /dev/null
       "$ISTAR" model convert --weights "$f" --out "$out/$m-int8.istar" --to int8-block32 > /dev/null
       weights+=("$m=$f" "$m[int8]=$out/$m-int8.istar")
       pairs+=("$m:$m[int8]")
@@ -210,8 +211,9 @@ case "${1:-}" in
     # shipping a file that truly loses 3 points or more stays below 2.5% + 1.25%.
     out="$TABLE/int8-check"
     mkdir -p "$out"
-    "$ISTAR" model convert --weights weights/istar-small.istar --out "$out/istar-int8.istar" --to int8-block32 > /dev/null
-    "$ISTAR" eval --weights istar=weights/istar-small.istar "istar[int8]=$out/istar-int8.istar" --seed 500060 --episodes 80 \
+    "$ISTAR" model convert --weights "$TABLE/istar-small-s0/model.istar" --out "$out/istar-f16.istar" --to f16 > /dev/null
+    "$ISTAR" model convert --weights "$out/istar-f16.istar" --out "$out/istar-int8.istar" --to int8-block32 > /dev/null
+    "$ISTAR" eval --weights istar="$out/istar-f16.istar" "istar[int8]=$out/istar-int8.istar" --seed 500060 --episodes 80 \
       --threads "${ISTAR_THREADS:-1}" --report docs/results/int8-second --command "bash scripts/realworld.sh int8-second"
     python3 scripts/paired.py docs/results/int8-check.json 'istar:istar[int8]' --also docs/results/int8-second.json \
       --level 0.975 --out docs/results/int8-pooled

@@ -65,12 +65,12 @@ fn check(file: &str, what: &str, floors: [usize; 10], total: usize) {
 // Measured on the same seeds, per variant in `Variant::ALL` order (open-lid, close-lid, stack,
 // the two pours, place-and-close, lid-closed and lid-open Place, the two Stack & Place), for
 // the recipe's seed-0 runs (without the phase shifts), as shipped:
-// - iSTAR (half precision): 4 5 5 5 5 3 5 5 1 5, 43 of 50 (the first 5 seeds of each variant in
-//   `bash scripts/realworld.sh ship-check`, docs/results/ship-check.json, whose half-precision
-//   file is byte for byte the shipped one);
-// - goal and subs (int8 with one scale per 32, converted from those half-precision files, as
-//   `bash scripts/realworld.sh ship` writes them, after docs/results/int8-paired.md):
-//   goal 5 5 4 5 5 5 5 5 2 0, 41 of 50; subs 5 5 5 5 5 5 5 5 1 4, 45 of 50 (`istar eval
+// all three in int8 with one scale per 32, converted from their half-precision files as
+// `bash scripts/realworld.sh ship` writes them (after docs/results/int8-paired.md and, for
+// iSTAR, int8-pooled.md):
+// - iSTAR 5 5 5 5 5 4 5 5 3 4, 46 of 50 (`istar eval --weights istar=weights/istar-small.istar
+//   --seed 500000 --episodes 5`; its half-precision file solved 43 of the same 50);
+// - goal 5 5 4 5 5 5 5 5 2 0, 41 of 50; subs 5 5 5 5 5 5 5 5 1 4, 45 of 50 (`istar eval
 //   --weights goal=weights/goal-small.istar subs=weights/subs-small.istar --seed 500000
 //   --episodes 5`).
 // Each floor is 2 below the measured count (never below 0), and the total floor 60% of the
@@ -79,7 +79,7 @@ fn check(file: &str, what: &str, floors: [usize; 10], total: usize) {
 
 #[test]
 fn shipped_istar_solves_held_out_episodes_of_what_it_learned() {
-    check("istar-small.istar", "iSTAR", [2, 3, 3, 3, 3, 1, 3, 3, 0, 3], 25);
+    check("istar-small.istar", "iSTAR", [3, 3, 3, 3, 3, 2, 3, 3, 1, 2], 27);
 }
 
 #[test]

@@ -223,8 +223,13 @@ fn model_info_counts_parameters_in_every_layout() {
 fn model_convert_writes_a_smaller_file_that_loads_and_refuses_bad_requests() {
     let dir = std::env::temp_dir().join(format!("istar-convert-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    // The shipped iSTAR is in half precision (goal and subs ship in int8 already).
-    let shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/../weights/istar-small.istar");
+    // The shipped files are in int8: widened to half precision, then back to int8 (the
+    // default).
+    let int8_shipped = concat!(env!("CARGO_MANIFEST_DIR"), "/../weights/istar-small.istar");
+    let half = dir.join("istar-f16.istar");
+    let out = istar(&["model", "convert", "--weights", int8_shipped, "--out", half.to_str().unwrap(), "--to", "f16"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let shipped = half.to_str().unwrap();
     let int8 = dir.join("istar-int8.istar");
     let out = istar(&["model", "convert", "--weights", shipped, "--out", int8.to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));

@@ -15,8 +15,8 @@ const PARITY = process.env.ISTAR_PARITY ? path.resolve(process.env.ISTAR_PARITY)
 fs.mkdirSync(ART, { recursive: true });
 // A validation scene (seeds from 500,000) that the shipped iSTAR solves natively: by rule, the
 // first lid-closed seed it solves (`istar eval --weights weights/istar-small.istar --variant
-// place-lid-closed --seed 500000 --episodes 5`: 500000, 500001, 500003 and 500004 of the first
-// five). That is also the page's own default, 500000 (the first validation seed, whatever a
+// place-lid-closed --seed 500000 --episodes 5`: all of the first five, in int8 since
+// 2026-12-24; the half-precision file before solved 500000, 500001, 500003 and 500004). That is also the page's own default, 500000 (the first validation seed, whatever a
 // model does there). A closed loop amplifies rounding, so a seed is checked in the browser
 // before it is made this default.
 const SEED = Number(process.env.ISTAR_BROWSER_SEED ?? 500000);
