@@ -404,7 +404,7 @@ async function main() {
   const prefer = params.get('backend') ?? 'auto';
   let rt;
   try {
-    rt = await loadRuntime({ prefer });
+    rt = await loadRuntime({ prefer, slowQueryMs: Number(params.get('slow_query_ms') ?? 0) });
   } catch (e) {
     $('backend').textContent = 'not loaded';
     say(`the simulator could not start: ${messageOf(e)}`);

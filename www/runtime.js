@@ -179,9 +179,10 @@ export function remeasureBackend() {
  * RemoteEpisode), `models` holds the methods loaded so far
  * (ensureModel loads one; the measurement loads the first that is there), `errors` what failed,
  * e.g. a weight file that is missing or corrupted; `backend.measured` holds the two timings
- * when they decided.
+ * when they decided. `slowQueryMs` (a diagnostic, the page's `?slow_query_ms=`) makes every
+ * policy query hold the worker at least that long, as on a slow device.
  */
-export function loadRuntime({ prefer = 'auto', weights = WEIGHTS } = {}) {
+export function loadRuntime({ prefer = 'auto', weights = WEIGHTS, slowQueryMs = 0 } = {}) {
   if (started) return started;
   started = (async () => {
     const t0 = performance.now();
@@ -191,7 +192,9 @@ export function loadRuntime({ prefer = 'auto', weights = WEIGHTS } = {}) {
     const key = adapter ? `${adapter.name} | ${navigator.userAgent}` : '';
     const before = adapter?.usable ? cached(key) : null;
     const build = await pickBuild(prefer, adapter, before);
-    const worker = new Worker(new URL('worker.js', here), { type: 'module' });
+    const workerUrl = new URL('worker.js', here);
+    if (slowQueryMs > 0) workerUrl.searchParams.set('slow_query_ms', String(slowQueryMs));
+    const worker = new Worker(workerUrl, { type: 'module' });
     const call = connect(worker);
     const { exports } = await call('load', { base: new URL(`${build}/`, here).href });
     const wasm = wasmOf(call, exports);

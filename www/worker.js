@@ -6,6 +6,10 @@
 // policy query on WebGPU awaits the GPU, and the other episodes' messages are handled meanwhile.
 let wasm = null;
 const episodes = new Map();
+// A diagnostic (the page's `?slow_query_ms=`): every policy query holds this thread at least
+// this long, computing, as a slow device would; the browser test checks that the page draws
+// meanwhile.
+const SLOW_QUERY_MS = Number(new URL(self.location.href).searchParams.get('slow_query_ms') ?? 0);
 let nextId = 1;
 
 /** The wasm functions the page may call by name (`rt.wasm.<name>(...)`), nothing else. */
@@ -59,7 +63,9 @@ const OPS = {
   },
   async query({ id }) {
     const ep = episode(id);
+    const t0 = performance.now();
     const report = await ep.query();
+    while (performance.now() - t0 < SLOW_QUERY_MS) { /* busy, as a slow device is */ }
     // Closed while the query ran (a reset): the report still comes back, the state is the last.
     return { report, state: episodes.has(id) ? stateOf(ep) : null };
   },

@@ -354,7 +354,10 @@ const TESTS = {
     // (the longest gap, against the query's time; a query on the page's thread leaves one gap as
     // long as the query); (2) with iSTAR and the scripted expert playing at 1x, the animation
     // frames the page draws during iSTAR's queries are counted (a query on the page's thread
-    // allows none).
+    // allows none); (3) on a page whose queries each hold the worker 300 ms
+    // (`?slow_query_ms=300`, as a slow device), a visitor turning the other view's camera every
+    // frame sees it redrawn during the queries (at least two frames over them), where a query on
+    // the page's thread allows none.
     const b = await launch({ webgpu: false });
     try {
       const { page, problems } = await open(b.ctx, `${server.url}/index.html?task=place&lid=closed&seed=${SEED}&method=istar&compare=expert`);
@@ -411,7 +414,48 @@ const TESTS = {
       // CPU takes for a query, so frames during queries are few either way.
       check(r.playing.queries >= 3, `at least three queries while playing: ${JSON.stringify(r.playing)}`);
       check(problems.length === 0, `page errors: ${problems.join(' | ')}`);
-      return { answered: r.answered, gap_to_query_median: median, playing: { ...r.playing, frames_per_second_during_queries: fps } };
+      // (3) A slow device: the other view's camera turned every frame during 300 ms queries.
+      const slow = await open(b.ctx, `${server.url}/index.html?task=place&lid=closed&seed=${SEED}&method=istar&compare=expert&slow_query_ms=300`);
+      await waitReady(slow.page);
+      const turned = await slow.page.evaluate(async () => {
+        const [model, expert] = window.istar.panels.map((p) => p.player);
+        const out = { queries: 0, query_ms: 0, draws: 0, longest_query_ms: 0 };
+        let inQuery = false, running = true;
+        // What dragging the view does (view.js's pointermove): turn the camera and draw at once.
+        const turn = () => {
+          if (inQuery) { expert.view.orbit.yaw += 0.01; expert.view.placeCamera(); expert.view.render(); out.draws += 1; }
+          if (running) requestAnimationFrame(turn);
+        };
+        requestAnimationFrame(turn);
+        model.play();
+        const wait = (f) => new Promise((res) => { const c = () => (f() ? res() : setTimeout(c, 1)); c(); });
+        const t1 = performance.now();
+        while (out.queries < 4 && !model.episode.done() && performance.now() - t1 < 60000) {
+          await wait(() => model.inflight !== null || model.episode.done());
+          if (!model.inflight) break;
+          const t0 = performance.now();
+          inQuery = true;
+          await model.inflight;
+          inQuery = false;
+          const ms = performance.now() - t0;
+          out.query_ms += ms;
+          out.longest_query_ms = Math.max(out.longest_query_ms, ms);
+          out.queries += 1;
+        }
+        running = false;
+        model.pause();
+        return out;
+      });
+      check(turned.queries >= 3 && turned.query_ms >= 300 * turned.queries,
+        `at least three queries of 300 ms or more on the slowed page: ${JSON.stringify(turned)}`);
+      // Two frames at least: a query on the page's thread would allow no animation frame in
+      // any of them (measured here: 14 frames during four 300 ms queries, 11.6 a second, with the
+      // machine otherwise quiet; 4, 3.3 a second, with every core busy training).
+      check(turned.draws >= 2,
+        `the page must draw while the worker computes: ${turned.draws} frames during ${turned.queries} queries of ${turned.query_ms.toFixed(0)} ms in all`);
+      check(slow.problems.length === 0, `page errors on the slowed page: ${slow.problems.join(' | ')}`);
+      return { answered: r.answered, gap_to_query_median: median, playing: { ...r.playing, frames_per_second_during_queries: fps },
+        slowed: { ...turned, frames_per_second_during_queries: (1000 * turned.draws) / turned.query_ms } };
     } finally { await b.close(); }
   },
 
