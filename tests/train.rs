@@ -55,6 +55,13 @@ fn predicate_labels_agree_with_the_expert_and_noise_is_voted_down_and_flagged() 
     assert!(one.report.query_accuracy < clean.report.query_accuracy - 0.1, "{:?}", one.report);
     assert!(five.report.query_accuracy > one.report.query_accuracy, "{:?} vs {:?}", five.report, one.report);
     assert!(five.report.flagged_segments > 0);
+    // Refining the flagged segments (the predicate labeller labels them again, the stand-in for
+    // the paper's manual refinement) changes those segments only, and labels more of them right.
+    let refined = demos::label_refined(&demos, &mut NoisyLabeller::new(PredicateLabeller, 0.3, 1), 5, 1, true).unwrap();
+    assert_eq!((refined.report.refined, refined.report.flagged_segments), (five.report.flagged_segments, five.report.flagged_segments));
+    assert!(refined.report.refined_fixed > refined.report.refined_broken, "{:?}", refined.report);
+    assert!(refined.report.query_accuracy > five.report.query_accuracy, "{:?} vs {:?}", refined.report, five.report);
+    assert_eq!((five.report.refined, five.report.refined_fixed), (0, 0), "nothing is refined unless asked");
 }
 
 #[test]

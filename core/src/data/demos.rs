@@ -502,6 +502,15 @@ pub struct LabelReport {
     pub flagged_segments: usize,
     /// Flagged segments whose voted label was wrong.
     pub flagged_wrong: usize,
+    /// Flagged segments labelled again by the predicate labeller ([`label_refined`]).
+    #[serde(default)]
+    pub refined: usize,
+    /// Of those, the ones whose voted label was wrong and whose new label is right.
+    #[serde(default)]
+    pub refined_fixed: usize,
+    /// Of those, the ones whose voted label was right and whose new label is wrong.
+    #[serde(default)]
+    pub refined_broken: usize,
     /// Queries whose label matches the expert's own label.
     pub query_accuracy: f64,
     pub queries: usize,
@@ -553,6 +562,14 @@ fn gripper_events(demo: &Demo) -> Vec<Option<usize>> {
 /// segment is labelled once (the labeller's votes are not repeated per phase), and an
 /// off-phase query past its segment's gripper event takes the next segment's label.
 pub fn label_phases(demos: &[Demo], labeller: &mut dyn Labeller, votes: usize, phases: usize) -> Result<Dataset, DemoError> {
+    label_refined(demos, labeller, votes, phases, false)
+}
+
+/// [`label_phases`], and with `refine` every flagged segment labelled again by the
+/// [`PredicateLabeller`]: the stand-in for the paper's manual refinement of the segments its
+/// annotators disagreed on (`istar train --refine-flagged`). The report counts the segments
+/// refined and those the refinement made right or wrong against the expert's own labels.
+pub fn label_refined(demos: &[Demo], labeller: &mut dyn Labeller, votes: usize, phases: usize, refine: bool) -> Result<Dataset, DemoError> {
     let phases = phases.clamp(1, PHASES);
     let vocab = Vocab::suite();
     let mut ds = Dataset::default();
@@ -567,9 +584,16 @@ pub fn label_phases(demos: &[Demo], labeller: &mut dyn Labeller, votes: usize, p
         let mut seg_label = Vec::with_capacity(segs.len());
         let mut seg_of = vec![0usize; n];
         for (si, seg) in segs.iter().enumerate() {
-            let v = vote(labeller, demo, &segs, si, votes);
+            let mut v = vote(labeller, demo, &segs, si, votes);
             ds.report.segments += 1;
             let truth = demo.expert_labels[seg.start];
+            if v.flagged && refine {
+                let again = PredicateLabeller.label(demo, &segs, si);
+                ds.report.refined += 1;
+                ds.report.refined_fixed += (v.label != truth && again == truth) as usize;
+                ds.report.refined_broken += (v.label == truth && again != truth) as usize;
+                v.label = again;
+            }
             if v.flagged {
                 ds.report.flagged_segments += 1;
                 if v.label != truth {

@@ -122,6 +122,10 @@ pub struct TrainArgs {
     /// Annotator samples per segment, majority-voted.
     #[arg(long, default_value_t = 5)]
     votes: usize,
+    /// Label every flagged segment (the annotator's votes disagreed) again with the predicate
+    /// labeller: the stand-in for the paper's manual refinement (with --label-noise).
+    #[arg(long)]
+    refine_flagged: bool,
     /// Output folder; each method trains into `<out>/<method>-<size>-s<seed>`.
     #[arg(long, default_value = "runs")]
     out: PathBuf,
@@ -319,9 +323,10 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
     let mut noisy = NoisyLabeller::new(PredicateLabeller, a.label_noise, a.seed ^ 0x1abe1);
     let labeller: &mut dyn Labeller = if a.label_noise > 0.0 { &mut noisy } else { &mut base };
     let votes = if a.label_noise > 0.0 { a.votes } else { 1 };
-    let mut data = demos::label_phases(&demos, labeller, votes, a.phases).map_err(|e| e.to_string())?;
+    let mut data = demos::label_refined(&demos, labeller, votes, a.phases, a.refine_flagged).map_err(|e| e.to_string())?;
     data.report.failed_demos = failed;
-    let label_path = a.out.join(format!("labels-noise{}-s{}.json", a.label_noise, a.seed));
+    let refined = if a.refine_flagged { "-refined" } else { "" };
+    let label_path = a.out.join(format!("labels-noise{}{refined}-s{}.json", a.label_noise, a.seed));
     std::fs::write(&label_path, serde_json::to_vec_pretty(&data.report).expect("serialises"))
         .map_err(|e| format!("cannot write {}: {e}", label_path.display()))?;
     let baseline = demos::no_motion_l1(&data, a.rot_scale, a.w_rot);
