@@ -9,6 +9,10 @@ seeds with a t-interval over seeds, and an ordering called only where the interv
 Sections (a section whose records are absent says so):
 - horizon: Proposition 1. `goal`, `subs` and iSTAR trained on horizon-1..4, evaluated on
   horizon-1..6 (`bash scripts/structure.sh horizon`); records `horizon-METHOD-sSEED.json`.
+- label noise: iSTAR trained on the full suite with a noisy annotator (`bash scripts/structure.sh
+  label-noise`); records `label-noise-LEVEL[-refined]-sSEED.json` and their labelling reports
+  `...-labels.json`; the 0% level is the table's iSTAR (`--zero`, default
+  docs/results/realworld-runs/istar-s*.json).
 """
 import argparse
 import glob
@@ -285,24 +289,130 @@ def horizon_markdown(section, out_base):
     return lines
 
 
+# The authors' release (rebuttal figure): LIBERO-Long success against subtask-label noise.
+RELEASE_NOISE = [(0.0, 0.922), (0.02, 0.926), (0.05, 0.920), (0.10, 0.902), (0.20, 0.862)]
+
+
+def success_of(path):
+    with open(path) as f:
+        rec = json.load(f)
+    eps = [ep for row in rec["episodes"] for run in row["runs"] for ep in run]
+    return (sum(e["success"] for e in eps) / len(eps) if eps else None), len(eps), rec.get("seed_range")
+
+
+def noise_section(runs, zero_glob):
+    levels = {}
+    for path in sorted(glob.glob(os.path.join(runs, "label-noise-*-s*.json"))):
+        m = re.match(r"label-noise-([0-9.]+)(-refined)?-s(\d+)\.json$", os.path.basename(path))
+        if not m:
+            continue
+        key = (float(m.group(1)), bool(m.group(2)))
+        rate, n, rng = success_of(path)
+        labels_path = path[:-5] + "-labels.json"
+        labels = None
+        if os.path.exists(labels_path):
+            with open(labels_path) as f:
+                lr = json.load(f)
+            labels = {k: lr.get(k) for k in ("segments", "flagged_segments", "flagged_wrong", "refined", "refined_fixed", "refined_broken", "query_accuracy")}
+        levels.setdefault(key, []).append({"seed": int(m.group(3)), "success": rate, "episodes": n, "seed_range": rng, "labels": labels, "file": path})
+    if not levels:
+        return None
+    for path in sorted(glob.glob(zero_glob)):
+        m = re.search(r"-s(\d+)\.json$", path)
+        rate, n, rng = success_of(path)
+        levels.setdefault((0.0, False), []).append({"seed": int(m.group(1)) if m else None, "success": rate, "episodes": n, "seed_range": rng, "labels": None, "file": path})
+    rows = []
+    for (level, refined), seeds in sorted(levels.items()):
+        rows.append({"level": level, "refined": refined, "seeds": sorted(seeds, key=lambda r: r["seed"] or 0),
+                     "success": over_seeds([r["success"] for r in seeds if r["success"] is not None])})
+    return {"rows": rows, "release": RELEASE_NOISE}
+
+
+def noise_svg(section, path):
+    w, h, left, right, top, bottom = 580, 300, 56, 180, 34, 44
+    x = lambda v: left + v / 0.2 * (w - left - right)
+    lo_y, hi_y = 0.5, 1.0
+    y = lambda v: top + (hi_y - max(lo_y, min(hi_y, v))) / (hi_y - lo_y) * (h - top - bottom)
+    out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="12">',
+           f'<rect width="{w}" height="{h}" fill="white"/>', f'<text x="{left}" y="20" font-size="14">Success against label noise</text>']
+    for v in [0.5, 0.6, 0.7, 0.8, 0.9, 1.0]:
+        out.append(f'<line x1="{left}" x2="{w - right}" y1="{y(v):.1f}" y2="{y(v):.1f}" stroke="#ddd"/>')
+        out.append(f'<text x="{left - 6}" y="{y(v) + 4:.1f}" text-anchor="end">{int(100 * v)}%</text>')
+    for v in [0, 0.05, 0.1, 0.15, 0.2]:
+        out.append(f'<text x="{x(v):.1f}" y="{h - bottom + 16}" text-anchor="middle">{int(100 * v)}%</text>')
+    out.append(f'<text x="{(left + w - right) / 2:.1f}" y="{h - 8}" text-anchor="middle">annotator label noise</text>')
+    rel = section["release"]
+    out.append('<polyline fill="none" stroke="#999" stroke-dasharray="4 3" stroke-width="2" points="{}"/>'.format(" ".join(f"{x(a):.1f},{y(b):.1f}" for a, b in rel)))
+    plain = [r for r in section["rows"] if not r["refined"] and r["success"]]
+    out.append('<polyline fill="none" stroke="#1f77b4" stroke-width="2" points="{}"/>'.format(" ".join(f"{x(r['level']):.1f},{y(r['success']['mean']):.1f}" for r in plain)))
+    for r in section["rows"]:
+        s = r["success"]
+        if not s:
+            continue
+        c = "#ff7f0e" if r["refined"] else "#1f77b4"
+        out.append(f'<circle cx="{x(r["level"]):.1f}" cy="{y(s["mean"]):.1f}" r="4" fill="{c}"/>')
+        if s["lo"] is not None:
+            out.append(f'<line x1="{x(r["level"]):.1f}" x2="{x(r["level"]):.1f}" y1="{y(s["lo"]):.1f}" y2="{y(s["hi"]):.1f}" stroke="{c}"/>')
+    for i, (c, name, dash) in enumerate([("#1f77b4", "iSTAR, this suite", ""), ("#ff7f0e", "flagged refined", ""), ("#999", "release, LIBERO-Long", ' stroke-dasharray="4 3"')]):
+        ly = top + 16 + 18 * i
+        out.append(f'<line x1="{w - right + 10}" x2="{w - right + 28}" y1="{ly}" y2="{ly}" stroke="{c}" stroke-width="2"{dash}/>')
+        out.append(f'<text x="{w - right + 32}" y="{ly + 4}">{name}</text>')
+    out.append("</svg>")
+    with open(path, "w") as f:
+        f.write("\n".join(out) + "\n")
+
+
+def noise_markdown(section, out_base):
+    lines = ["## Label noise", ""]
+    if section is None:
+        lines += ["Not run yet: `bash scripts/structure.sh label-noise` trains the runs and records them.", ""]
+        return lines
+    lines += ["**The release's claim:** success falls from 92.2% to 86.2% from 0 to 20% subtask-label noise "
+              "(LIBERO-Long, the authors' rebuttal figure: 92.2 / 92.6 / 92.0 / 90.2 / 86.2 at 0 / 2 / 5 / 10 / 20%).", "",
+              "iSTAR trained by the recipe on the full suite; the annotator is the predicate labeller wrong at the given rate, "
+              "5 votes per segment, majority, flagged where at most 3 of 5 agree; 0% is the table's iSTAR runs. Success on the "
+              "suite's test seeds (50 per variant), mean over training seeds with a 95% t-interval over seeds.", "",
+              "| noise | flagged refined | seeds | success (mean [95% over seeds]) | per seed | flagged segments (wrong) | refined: fixed / broken |",
+              "|---|---|---|---|---|---|---|"]
+    for r in section["rows"]:
+        per = ", ".join(f"{pct(x['success'])} (s{x['seed']})" for x in r["seeds"])
+        fl = [x["labels"] for x in r["seeds"] if x["labels"]]
+        flagged = "; ".join(f"{l['flagged_segments']} of {l['segments']} ({l['flagged_wrong']})" for l in fl) or "–"
+        refined = "; ".join(f"{l['refined_fixed']} / {l['refined_broken']}" for l in fl if l.get("refined")) or "–"
+        lines.append(f"| {100 * r['level']:g}% | {'yes' if r['refined'] else 'no'} | {len(r['seeds'])} | {interval(r['success'])} | {per} | {flagged} | {refined} |")
+    svg = f"{out_base}-label-noise.svg"
+    noise_svg(section, svg)
+    lines += ["", f"![Success against label noise]({os.path.basename(svg)})", ""]
+    zero = next((r for r in section["rows"] if r["level"] == 0 and not r["refined"]), None)
+    top = next((r for r in section["rows"] if r["level"] == 0.2 and not r["refined"]), None)
+    if zero and top and zero["success"] and top["success"]:
+        v = separated(zero["success"], top["success"])
+        said = {"ahead": "0% is ahead of 20%: noise costs success here", "behind": "20% is ahead of 0%", }.get(v, v)
+        lines += [f"**In one sentence:** 0% against 20%: {said} (the release lost 6.0 points).", ""]
+    return lines
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--runs", default="docs/results/structure-runs", help="the folder of evaluation records")
     ap.add_argument("--out", default="docs/results/structure", help="write OUT.md, OUT.json and OUT-*.svg")
+    ap.add_argument("--zero", default="docs/results/realworld-runs/istar-s*.json", help="the 0%% label-noise records (a glob)")
     args = ap.parse_args()
     if not os.path.isdir(args.runs):
         sys.exit(f"structure.py: no folder {args.runs} (the sections' commands write their records there)")
     horizon = horizon_section(args.runs)
+    noise = noise_section(args.runs, args.zero)
     md = ["# Where structure should matter", "",
           "Regenerated from the evaluation records in `" + args.runs + "` by",
           "", "```", f"python3 scripts/structure.py --runs {args.runs} --out {args.out}", "```", "",
           "Seeds: training from 0, validation from 500,000 (every choice), test from 1,000,000 (once per reported model). "
           "An ordering is called only where the 95% intervals over training seeds separate; otherwise \"not separated\".", ""]
+    md += noise_markdown(noise, args.out)
     md += horizon_markdown(horizon, args.out)
     with open(args.out + ".md", "w") as f:
         f.write("\n".join(md))
     with open(args.out + ".json", "w") as f:
-        json.dump({"command": f"python3 scripts/structure.py --runs {args.runs} --out {args.out}", "horizon": horizon}, f, indent=1)
+        json.dump({"command": f"python3 scripts/structure.py --runs {args.runs} --out {args.out}", "label_noise": noise, "horizon": horizon}, f, indent=1)
         f.write("\n")
     print("\n".join(md))
 

@@ -14,6 +14,15 @@
 #                                                 the report
 #   bash scripts/structure.sh horizon-train [SEED...]
 #                                                 the training alone
+#   bash scripts/structure.sh label-noise         the label-noise curve: iSTAR trained by the recipe
+#                                                 on the full suite with a noisy annotator (5
+#                                                 votes, majority, flags): 20% on seeds 0 1 2, 5%
+#                                                 and 10% on seed 0, and 20% with the flagged
+#                                                 segments labelled again (--refine-flagged) on
+#                                                 seed 0; 0% is the table's iSTAR runs
+#                                                 (docs/results/realworld-runs/istar-s*.json, the
+#                                                 same recipe and code); each run recorded on the
+#                                                 test seeds (50 per variant), then the report
 #   bash scripts/structure.sh report              the report from the records there are
 #
 # ISTAR_BIN runs a binary built before (a copy, so that rebuilding the clone mid-experiment does
@@ -79,6 +88,54 @@ horizon_record() {
   done
 }
 
+# The label-noise runs: "LEVEL[:refined] SEED" each.
+NOISE_RUNS=("0.2 0" "0.2 1" "0.2 2" "0.05 0" "0.1 0" "0.2:refined 0")
+
+noise_dir() { # noise_dir LEVEL[:refined]: the run folder of a level
+  local level="${1%%:*}" refined=""
+  [ "$1" != "$level" ] && refined=-refined
+  echo "$RUNS/label-noise/noise$level$refined"
+}
+
+noise_run() { # noise_run LEVEL[:refined] SEED
+  local spec=$1 seed=$2 level="${1%%:*}" flags=()
+  [ "$spec" != "$level" ] && flags=(--refine-flagged)
+  local out
+  out="$(noise_dir "$spec")"
+  local dir="$out/istar-small-s$seed"
+  if [ -f "$dir/model.istar" ]; then echo "done: $dir" >&2; return; fi
+  local resume=()
+  [ -f "$dir/checkpoint/progress.json" ] && resume=(--resume)
+  mkdir -p "$out"
+  RAYON_NUM_THREADS=1 "$ISTAR" train --method istar --seed "$seed" --label-noise "$level" --votes 5 "${flags[@]}" --out "$out" \
+    --demo-cache "$RUNS/demos" "${resume[@]}" --json > "$out/train-istar-s$seed.json" 2> "$out/train-istar-s$seed.log"
+  echo "trained: $dir" >&2
+}
+
+noise_train() {
+  local jobs=()
+  for r in "${NOISE_RUNS[@]}"; do jobs+=("noise_run $r"); done
+  two_lanes "${jobs[@]}"
+}
+
+# Each finished label-noise run, once, on the suite's test seeds, with its labelling report.
+noise_record() {
+  mkdir -p "$REC"
+  for r in "${NOISE_RUNS[@]}"; do
+    local spec="${r% *}" seed="${r#* }" out
+    out="$(noise_dir "$spec")"
+    local f="$out/istar-small-s$seed/model.istar" name
+    name="label-noise-$(basename "$out" | sed 's/^noise//')-s$seed"
+    [ -f "$f" ] || continue
+    [ -f "$REC/$name.json" ] && continue
+    "$ISTAR" eval --weights "istar=$f" --episodes 50 --threads "${ISTAR_THREADS:-2}" \
+      --report "$REC/$name" --command "bash scripts/structure.sh label-noise" --json > /dev/null
+    rm -f "$REC/$name.md"
+    cp "$out"/labels-noise*-s"$seed".json "$REC/$name-labels.json"
+    echo "recorded: $REC/$name.json" >&2
+  done
+}
+
 report() {
   mkdir -p "$REC"
   python3 scripts/structure.py --runs "$REC" --out docs/results/structure
@@ -95,8 +152,14 @@ case "${1:-}" in
     shift
     horizon_train "$@"
     ;;
+  label-noise)
+    noise_train
+    noise_record
+    report
+    ;;
   report)
     horizon_record
+    noise_record
     report
     ;;
   *)
