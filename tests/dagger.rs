@@ -156,7 +156,7 @@ fn expert_replans_a_horizon_task_with_one_object_in_and_the_next_dropped() {
 #[test]
 fn rollouts_are_labelled_by_the_expert_and_join_the_dataset() {
     let weights = std::fs::read(concat!(env!("CARGO_MANIFEST_DIR"), "/../weights/goal-small.istar")).unwrap();
-    let rolled = dagger::rollouts(&weights, &[Variant::PlaceLidClosed], 1, 0, 2).unwrap();
+    let rolled = dagger::rollouts(&weights, &[(Variant::PlaceLidClosed, 1)], 0, 2).unwrap();
     assert_eq!(rolled.len(), 1);
     let r = &rolled[0];
     assert_eq!(r.spec.seed, dagger::dagger_seed(0, 0));
@@ -184,4 +184,28 @@ fn dagger_rounds_are_spread_over_the_run() {
     assert_eq!(dagger::round_steps(100, 0), Vec::<usize>::new());
     assert_eq!(dagger::round_steps(2, 2), vec![1], "a round needs a step of training before it");
     assert_ne!(dagger::dagger_seed(1, 0), dagger::dagger_seed(0, 0));
+}
+
+/// `--dagger-episodes 30,stack-place-lid-closed=90`: a number for every trained variant, then
+/// more for the ones named; a variant not trained, a bad number and a count past a round's
+/// seeds are refused with the flag's name.
+#[test]
+fn dagger_episodes_take_a_base_and_per_variant_overrides() {
+    let trained = [Variant::PlaceLidClosed, Variant::StackPlaceLidClosed];
+    assert_eq!(
+        dagger::episodes_from_spec("30,stack-place-lid-closed=90", &trained).unwrap(),
+        vec![(Variant::PlaceLidClosed, 30), (Variant::StackPlaceLidClosed, 90)]
+    );
+    assert_eq!(dagger::episodes_from_spec("5", &trained).unwrap(), vec![(Variant::PlaceLidClosed, 5), (Variant::StackPlaceLidClosed, 5)]);
+    for (bad, says) in [
+        ("", "must start with a number"),
+        ("30,stack=4", "not one of the variants trained"),
+        ("30,stak=4", "unknown task variant"),
+        ("30,place-lid-closed", "is not VARIANT=N"),
+        ("30,place-lid-closed=x", "is not a number"),
+        ("20000", "at most 10000"),
+    ] {
+        let e = dagger::episodes_from_spec(bad, &trained).unwrap_err();
+        assert!(e.starts_with("--dagger-episodes") && e.contains(says), "{bad}: {e}");
+    }
 }

@@ -42,6 +42,10 @@ fn bad_input_is_refused_with_a_message_not_a_panic() {
         vec!["sim", "expert", "--variant", "place-lid-open", "--episodes", "0"],
         vec!["sim", "expert", "--variant", "pour-cup-to-cup", "--drops", "3", "--episodes", "1"],
         vec!["sim", "expert", "--variant", "stack", "--object", "red cube", "--target", "red cube", "--episodes", "1"],
+        vec!["sim", "expert", "--variant", "horizon-3", "--object", "red cube", "--episodes", "1"],
+        // Refused before any demonstration is recorded.
+        vec!["train", "--variants", "place-lid-closed", "--dagger-episodes", "30,stack=90", "--out", "/nonexistent-dir/runs"],
+        vec!["train", "--variants", "horizon-7", "--out", "/nonexistent-dir/runs"],
     ] {
         let out = istar(&args);
         let err = String::from_utf8_lossy(&out.stderr);

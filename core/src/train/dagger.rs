@@ -71,23 +71,41 @@ impl Policy<SimScene> for Labelled {
     }
 }
 
-/// Plays `per_variant` episodes of each variant with the policy in `weights` on the seeds of
-/// `round`, labelling every query; episodes run in parallel on rayon's pool, results in
-/// (variant, seed) order. The horizon is the expert's on the same seed plus `extra_chunks`;
-/// an episode stops on success.
-pub fn rollouts(
-    weights: &[u8],
-    variants: &[Variant],
-    per_variant: usize,
-    round: usize,
-    extra_chunks: usize,
-) -> Result<Vec<Rollout>, String> {
+/// Episodes per variant of a DAgger round from `istar train --dagger-episodes`: one number for
+/// every variant of `variants`, then optionally comma-separated `VARIANT=N` for single ones
+/// (`30,stack-place-lid-closed=90`: more rounds' states where the policy fails most). Each
+/// count is at most [`ROUND_SEEDS`]; a variant named that is not trained is refused.
+pub fn episodes_from_spec(spec: &str, variants: &[Variant]) -> Result<Vec<(Variant, usize)>, String> {
+    let mut parts = spec.split(',').map(str::trim);
+    let base = parts.next().unwrap_or("");
+    let base: usize = base.parse().map_err(|_| format!("--dagger-episodes must start with a number, got '{base}'"))?;
+    let mut counts: Vec<(Variant, usize)> = variants.iter().map(|v| (*v, base)).collect();
+    for part in parts {
+        let (name, n) = part.split_once('=').ok_or_else(|| format!("--dagger-episodes: '{part}' is not VARIANT=N"))?;
+        let variant: Variant = name.trim().parse().map_err(|e: crate::sim::tasks::TaskError| format!("--dagger-episodes: {e}"))?;
+        let n: usize = n.trim().parse().map_err(|_| format!("--dagger-episodes: '{}' in '{part}' is not a number", n.trim()))?;
+        let c = counts
+            .iter_mut()
+            .find(|c| c.0 == variant)
+            .ok_or_else(|| format!("--dagger-episodes: {variant} is not one of the variants trained"))?;
+        c.1 = n;
+    }
+    if let Some((v, n)) = counts.iter().find(|(_, n)| *n as u64 > ROUND_SEEDS) {
+        return Err(format!("--dagger-episodes: {n} for {v}, at most {ROUND_SEEDS}"));
+    }
+    Ok(counts)
+}
+
+/// Plays `counts` episodes of each variant with the policy in `weights` on the seeds of
+/// `round` (episode `i` of a variant on [`dagger_seed`]`(round, i)`), labelling every query;
+/// episodes run in parallel on rayon's pool, results in (variant, seed) order. The horizon is
+/// the expert's on the same seed plus `extra_chunks`; an episode stops on success.
+pub fn rollouts(weights: &[u8], counts: &[(Variant, usize)], round: usize, extra_chunks: usize) -> Result<Vec<Rollout>, String> {
     use rayon::prelude::*;
     let device = Device::flex();
     // Refuse a bad file once, before the episodes.
     ModelPolicy::from_bytes(weights, &device).map_err(|e| e.to_string())?;
-    let specs: Vec<TaskSpec> =
-        variants.iter().flat_map(|v| (0..per_variant).map(move |i| TaskSpec::new(*v, dagger_seed(round, i)))).collect();
+    let specs: Vec<TaskSpec> = counts.iter().flat_map(|&(v, n)| (0..n).map(move |i| TaskSpec::new(v, dagger_seed(round, i)))).collect();
     specs
         .par_iter()
         // One episode per job: episodes differ in length tenfold, and rayon splits a range

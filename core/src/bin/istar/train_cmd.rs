@@ -113,9 +113,10 @@ pub struct TrainArgs {
     /// labels it, and training goes on with those samples added (0 = demonstrations only).
     #[arg(long, default_value_t = 2)]
     dagger: usize,
-    /// Episodes per variant the policy plays in each DAgger round.
-    #[arg(long, default_value_t = 30)]
-    dagger_episodes: usize,
+    /// Episodes per variant the policy plays in each DAgger round: one number for every
+    /// variant, then optionally `,VARIANT=N` for single variants (e.g. `30,stack-place-lid-closed=90`).
+    #[arg(long, default_value = "30")]
+    dagger_episodes: String,
     /// Label noise of the annotator (0 = the predicate labeller as is).
     #[arg(long, default_value_t = 0.0)]
     label_noise: f64,
@@ -239,19 +240,21 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
             dagger::DAGGER_SEED_BASE
         ));
     }
-    if a.dagger > 30 || a.dagger_episodes as u64 > dagger::ROUND_SEEDS {
-        return Err(format!("--dagger must be at most 30 rounds and --dagger-episodes at most {}", dagger::ROUND_SEEDS));
+    if a.dagger > 30 {
+        return Err("--dagger must be at most 30 rounds".into());
     }
-    if a.dagger > 0 && a.dagger_episodes == 0 {
-        return Err("--dagger-episodes must be at least 1 when --dagger is set".into());
-    }
-    let counts = if a.variants.is_empty() {
+    let counts: Vec<(Variant, usize)> = if a.variants.is_empty() {
         // The suite's ten: the horizon family is trained only where it is named.
         counts.into_iter().filter(|(v, _)| Variant::ALL.contains(v)).collect()
     } else {
         let keep: Vec<Variant> = a.variants.iter().map(|v| v.parse::<Variant>().map_err(|e| e.to_string())).collect::<Result<_, _>>()?;
         counts.into_iter().filter(|(v, _)| keep.contains(v)).collect()
     };
+    let trained: Vec<Variant> = counts.iter().filter(|(_, n)| *n > 0).map(|(v, _)| *v).collect();
+    let dagger_counts = dagger::episodes_from_spec(&a.dagger_episodes, &trained)?;
+    if a.dagger > 0 && dagger_counts.iter().all(|(_, n)| *n == 0) {
+        return Err("--dagger-episodes must be at least 1 when --dagger is set".into());
+    }
     // Check every configuration before the long part.
     let configs: Vec<TrainConfig> = methods
         .iter()
@@ -381,7 +384,7 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
                     pb.set_message(format!("DAgger round {}", r + 1));
                     let ckpt = Trainer::checkpoint_path(&dir).join("model.istar");
                     let bytes = std::fs::read(&ckpt).map_err(|e| format!("cannot read {}: {e}", ckpt.display()))?;
-                    let rolled = dagger::rollouts(&bytes, &variants, a.dagger_episodes, r, 8)?;
+                    let rolled = dagger::rollouts(&bytes, &dagger_counts, r, 8)?;
                     istar_core::train::write_atomic(&file, &serde_json::to_vec(&rolled).expect("serialises")).map_err(|e| e.to_string())?;
                     rolled
                 }
