@@ -341,7 +341,6 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
         );
     }
 
-    let variants: Vec<Variant> = dcfg.counts.iter().filter(|(_, n)| *n > 0).map(|(v, _)| *v).collect();
     let mut summaries: Vec<(TrainSummary, f64, Vec<dagger::RoundSummary>)> = Vec::new();
     for c in configs {
         let dir = run_dir(&a.out, c.method, size, a.seed);
