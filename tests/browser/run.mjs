@@ -446,8 +446,9 @@ const TESTS = {
         model.pause();
         return out;
       });
-      check(turned.queries >= 3 && turned.query_ms >= 300 * turned.queries,
-        `at least three queries of 300 ms or more on the slowed page: ${JSON.stringify(turned)}`);
+      // (The page sees a query start when its poll notices it, a little after the worker did.)
+      check(turned.queries >= 3 && turned.query_ms >= 250 * turned.queries,
+        `at least three queries of about 300 ms on the slowed page: ${JSON.stringify(turned)}`);
       // Two frames at least: a query on the page's thread would allow no animation frame in
       // any of them (measured here: 14 frames during four 300 ms queries, 11.6 a second, with the
       // machine otherwise quiet; 4, 3.3 a second, with every core busy training).
