@@ -54,14 +54,13 @@ if [ "${ISTAR_WASM_OPT:-0}" = 1 ]; then
     --enable-sign-ext --enable-mutable-globals --enable-reference-types --enable-multivalue \
     "$OUT/istar_web_bg.wasm" -o "$OUT/istar_web_bg.opt.wasm"
   mv "$OUT/istar_web_bg.opt.wasm" "$OUT/istar_web_bg.wasm"
+fi
+if [ "${ISTAR_WASM_OPT:-0}" = 1 ] || [ "$PROFILE" = release ]; then
+  # A release (or wasm-opt) build is what visitors download: gzip and brotli copies (the
+  # CPU-only one: 4.9 MB raw, 1.4 MB gzip, 1.0 MB brotli).
   gzip -9 -k -f "$OUT/istar_web_bg.wasm"
   brotli "$OUT/istar_web_bg.wasm"
   ls -l "$OUT"/istar_web_bg.wasm* >&2
-elif [ "$PROFILE" = release ]; then
-  # A release build is what visitors download: gzip and brotli copies (the CPU-only one:
-  # 4.9 MB raw, 1.4 MB gzip, 1.0 MB brotli).
-  gzip -9 -k -f "$OUT/istar_web_bg.wasm"
-  brotli "$OUT/istar_web_bg.wasm"
 else
   # A gzip copy (seconds) for istar-serve to answer browsers that accept it: 7.7 MB of the dev
   # CPU-only wasm go over the wire as 1.9 MB.

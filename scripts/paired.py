@@ -16,34 +16,17 @@ import argparse
 import json
 import math
 import sys
-from statistics import NormalDist
+
+from stats import Z95, wilson, z_of
 
 
-def z_of(level):
-    """The two-sided normal quantile of a confidence level (1.96 for 0.95)."""
-    return NormalDist().inv_cdf(0.5 + level / 2)
-
-
-Z = z_of(0.95)
-
-
-def wilson(k, n):
-    if n == 0:
-        return (0.0, 0.0)
-    p = k / n
-    den = 1 + Z * Z / n
-    centre = (p + Z * Z / (2 * n)) / den
-    half = Z * math.sqrt(p * (1 - p) / n + Z * Z / (4 * n * n)) / den
-    return (centre - half, centre + half)
-
-
-def newcombe_paired(both, only_a, only_b, neither):
-    """Interval (at the level of Z) of p_A - p_B for paired proportions (Newcombe 1998, method 10)."""
+def newcombe_paired(both, only_a, only_b, neither, z=Z95):
+    """Interval (at the normal quantile z) of p_A - p_B for paired proportions (Newcombe 1998, method 10)."""
     n = both + only_a + only_b + neither
     a, b = both + only_a, both + only_b
     pa, pb = a / n, b / n
-    la, ua = wilson(a, n)
-    lb, ub = wilson(b, n)
+    la, ua = wilson(a, n, z)
+    lb, ub = wilson(b, n, z)
     d = pa - pb
     denom = (both + only_a) * (neither + only_b) * (both + only_b) * (neither + only_a)
     if denom == 0:
@@ -83,7 +66,7 @@ def episodes_of(reports, label):
     return out
 
 
-def compare(reports, a, b):
+def compare(reports, a, b, z=Z95):
     ea, eb = episodes_of(reports, a), episodes_of(reports, b)
     if ea.keys() != eb.keys():
         sys.exit(f"paired.py: rows '{a}' and '{b}' did not play the same episodes")
@@ -96,7 +79,7 @@ def compare(reports, a, b):
         v = per_variant.setdefault(key[1], {"both": 0, "only_a": 0, "only_b": 0, "neither": 0})
         v[k] += 1
     n = sum(counts.values())
-    d, lo, hi = newcombe_paired(counts["both"], counts["only_a"], counts["only_b"], counts["neither"])
+    d, lo, hi = newcombe_paired(counts["both"], counts["only_a"], counts["only_b"], counts["neither"], z)
     return {
         "a": a, "b": b, "episodes": n, **counts,
         "success_a": (counts["both"] + counts["only_a"]) / n, "success_b": (counts["both"] + counts["only_b"]) / n,
@@ -108,7 +91,6 @@ def compare(reports, a, b):
 
 
 def main():
-    global Z
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("report", help="the JSON that `istar eval --report` wrote")
     ap.add_argument("pairs", nargs="+", help="A:B, two row labels of the report")
@@ -118,7 +100,7 @@ def main():
     args = ap.parse_args()
     if not 0 < args.level < 1:
         sys.exit(f"paired.py: --level {args.level} is not between 0 and 1")
-    Z = z_of(args.level)
+    z = z_of(args.level)
     reports = []
     for name in [args.report, *args.also]:
         with open(name) as f:
@@ -128,7 +110,7 @@ def main():
         if ":" not in pair:
             sys.exit(f"paired.py: '{pair}' is not A:B")
         a, b = pair.split(":", 1)
-        results.append(compare(reports, a, b))
+        results.append(compare(reports, a, b, z))
     pct = lambda x: f"{100 * x:.1f}"
     level = f"{100 * args.level:g}%"
     def seeds(r):

@@ -76,45 +76,14 @@
 #                                               seeds (10 per variant)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-RUNS="${ISTAR_RUNS:-/var/tmp/istar-runs}"
+# RUNS, ISTAR, run and two_lanes (scripts/runs.sh).
+source scripts/runs.sh
 TABLE="$RUNS/table"
 # The recipe's phase shifts before they were dropped: every experiment measured with them.
 P5="--phases 5"
-export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-/var/tmp/istar-ci-target}"
-# ISTAR_BIN runs a binary built before (a copy, so that rebuilding the clone mid-experiment does
-# not change the runs still to start); by default the clone's release build.
-if [ -n "${ISTAR_BIN:-}" ]; then
-  ISTAR="$ISTAR_BIN"
-else
-  ISTAR="$CARGO_TARGET_DIR/release/istar"
-  cargo build --release --locked -p istar-core --bin istar >&2
-fi
-
-# run OUT METHOD SEED [train flags...]: trains one run to its end (resuming a checkpoint).
-run() {
-  local out=$1 method=$2 seed=$3; shift 3
-  local dir="$out/$method-small-s$seed"
-  if [ -f "$dir/model.istar" ]; then echo "done: $dir" >&2; return; fi
-  local resume=()
-  [ -f "$dir/checkpoint/progress.json" ] && resume=(--resume)
-  mkdir -p "$out"
-  RAYON_NUM_THREADS=1 "$ISTAR" train --method "$method" --seed "$seed" --out "$out" --demo-cache "$RUNS/demos" "${resume[@]}" "$@" --json \
-    > "$out/train-$method-s$seed.json" 2> "$out/train-$method-s$seed.log"
-  echo "trained: $dir" >&2
-}
 
 # notes FILE: --notes FILE for istar eval where the notes are written, nothing before.
 notes() { [ -f "$1" ] && printf '%s\n' --notes "$1"; return 0; }
-
-# Two at a time: the jobs of a list run in two lanes.
-two_lanes() {
-  local jobs=("$@") pids=()
-  for lane in 0 1; do
-    (for ((i = lane; i < ${#jobs[@]}; i += 2)); do eval "${jobs[$i]}"; done) &
-    pids+=($!)
-  done
-  wait "${pids[@]}"
-}
 
 case "${1:-}" in
   train)

@@ -17,86 +17,15 @@ Sections (a section whose records are absent says so):
 import argparse
 import glob
 import json
-import math
 import os
 import re
 import sys
-from statistics import NormalDist
+
+from stats import over_seeds, wilson
 
 METHODS = ["istar", "subs", "goal"]
 COLOURS = {"istar": "#1f77b4", "subs": "#2ca02c", "goal": "#d62728"}
 TRAINED_T = 4
-
-
-def t_quantile(df, level=0.95):
-    """Two-sided Student t quantile (by bisection on the regularised incomplete beta)."""
-    if df <= 0:
-        return float("nan")
-    p = 0.5 + level / 2
-
-    def cdf(t):
-        x = df / (df + t * t)
-        return 1 - 0.5 * betainc(df / 2, 0.5, x)
-
-    lo, hi = 0.0, 1000.0
-    for _ in range(200):
-        mid = (lo + hi) / 2
-        if cdf(mid) < p:
-            lo = mid
-        else:
-            hi = mid
-    return (lo + hi) / 2
-
-
-def betainc(a, b, x):
-    """Regularised incomplete beta I_x(a, b) by its continued fraction (Numerical Recipes)."""
-    if x <= 0:
-        return 0.0
-    if x >= 1:
-        return 1.0
-    lbeta = math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x) + b * math.log(1 - x)
-    front = math.exp(lbeta)
-    if x < (a + 1) / (a + b + 2):
-        return front * cf(a, b, x) / a
-    return 1 - front * cf(b, a, 1 - x) / b
-
-
-def cf(a, b, x):
-    tiny = 1e-300
-    c, d = 1.0, 1 - (a + b) * x / (a + 1)
-    d = 1 / (d if abs(d) > tiny else tiny)
-    h = d
-    for m in range(1, 300):
-        for num in (m * (b - m) * x / ((a + 2 * m - 1) * (a + 2 * m)), -(a + m) * (a + b + m) * x / ((a + 2 * m) * (a + 2 * m + 1))):
-            d = 1 + num * d
-            d = 1 / (d if abs(d) > tiny else tiny)
-            c = 1 + num / c
-            c = c if abs(c) > tiny else tiny
-            h *= d * c
-    return h
-
-
-def over_seeds(values):
-    """Mean over training seeds and its 95% t-interval (None with fewer than two seeds)."""
-    n = len(values)
-    if n == 0:
-        return None
-    mean = sum(values) / n
-    if n < 2:
-        return {"mean": mean, "lo": None, "hi": None, "seeds": n}
-    sd = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1))
-    half = t_quantile(n - 1) * sd / math.sqrt(n)
-    return {"mean": mean, "lo": mean - half, "hi": mean + half, "seeds": n}
-
-
-def wilson(k, n, z=NormalDist().inv_cdf(0.975)):
-    if n == 0:
-        return (0.0, 0.0)
-    p = k / n
-    den = 1 + z * z / n
-    centre = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return (centre - half, centre + half)
 
 
 def separated(a, b):
@@ -195,40 +124,78 @@ def horizon_section(runs):
     return result
 
 
+class Chart:
+    """A line chart as SVG: a title, a grid of y ticks, x tick labels and an x label, series of
+    means with their intervals as error bars, a legend on the right; y values are clamped."""
+
+    def __init__(self, size, margins, title, xs, ys):
+        (self.w, self.h), (self.left, self.right, self.top, self.bottom) = size, margins
+        self.xs, self.ys, self.legends = xs, ys, 0
+        self.out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{self.w}" height="{self.h}" font-family="sans-serif" font-size="12">',
+                    f'<rect width="{self.w}" height="{self.h}" fill="white"/>', f'<text x="{self.left}" y="20" font-size="14">{title}</text>']
+
+    def x(self, v):
+        (a, b) = self.xs
+        return self.left + (v - a) / max(1e-12, b - a) * (self.w - self.left - self.right)
+
+    def y(self, v):
+        (a, b) = self.ys
+        return self.top + (b - max(a, min(b, v))) / (b - a) * (self.h - self.top - self.bottom)
+
+    def shade_from(self, x0, label):
+        """A grey band from x0 to the right edge of the plot, labelled at its foot."""
+        x, h = self.x(x0), self.h - self.top - self.bottom
+        self.out.append(f'<rect x="{x:.1f}" y="{self.top}" width="{self.w - self.right - x:.1f}" height="{h}" fill="#f2f2f2"/>')
+        self.out.append(f'<text x="{x + 4:.1f}" y="{self.h - self.bottom - 6}" fill="#666">{label}</text>')
+
+    def axes(self, yticks, xticks, xlabel):
+        """Grid lines at the y ticks (as %), the x ticks as (value, label), the x axis' label."""
+        for v in yticks:
+            self.out.append(f'<line x1="{self.left}" x2="{self.w - self.right}" y1="{self.y(v):.1f}" y2="{self.y(v):.1f}" stroke="#ddd"/>')
+            self.out.append(f'<text x="{self.left - 6}" y="{self.y(v) + 4:.1f}" text-anchor="end">{int(round(100 * v))}%</text>')
+        for v, label in xticks:
+            self.out.append(f'<text x="{self.x(v):.1f}" y="{self.h - self.bottom + 16}" text-anchor="middle">{label}</text>')
+        self.out.append(f'<text x="{(self.left + self.w - self.right) / 2:.1f}" y="{self.h - 8}" text-anchor="middle">{xlabel}</text>')
+
+    def line(self, points, colour, dash=""):
+        """A polyline through (x, y) points."""
+        dashed = f' stroke-dasharray="{dash}"' if dash else ""
+        pts = " ".join(f"{self.x(a):.1f},{self.y(b):.1f}" for a, b in points)
+        self.out.append(f'<polyline fill="none" stroke="{colour}" stroke-width="2"{dashed} points="{pts}"/>')
+
+    def means(self, points, colour, r=3):
+        """Dots at (x, stats) means, with the stats' interval (where there is one) as a bar."""
+        for x, st in points:
+            self.out.append(f'<circle cx="{self.x(x):.1f}" cy="{self.y(st["mean"]):.1f}" r="{r}" fill="{colour}"/>')
+            if st["lo"] is not None:
+                self.out.append(f'<line x1="{self.x(x):.1f}" x2="{self.x(x):.1f}" y1="{self.y(st["lo"]):.1f}" y2="{self.y(st["hi"]):.1f}" stroke="{colour}"/>')
+
+    def legend(self, colour, name, dash=""):
+        ly = self.top + 16 + 18 * self.legends
+        self.legends += 1
+        dashed = f' stroke-dasharray="{dash}"' if dash else ""
+        self.out.append(f'<line x1="{self.w - self.right + 10}" x2="{self.w - self.right + 28}" y1="{ly}" y2="{ly}" stroke="{colour}" stroke-width="2"{dashed}/>')
+        self.out.append(f'<text x="{self.w - self.right + 32}" y="{ly + 4}">{name}</text>')
+
+    def write(self, path):
+        with open(path, "w") as f:
+            f.write("\n".join(self.out + ["</svg>"]) + "\n")
+
+
 def svg_plot(section, key, title, path):
     """Mean over seeds against T per method, with the interval over seeds as error bars."""
-    w, h, left, right, top, bottom = 520, 320, 56, 130, 34, 44
     ts = section["evaluated"]
-    x = lambda t: left + (t - ts[0]) / max(1, ts[-1] - ts[0]) * (w - left - right)
-    y = lambda v: top + (1 - v) * (h - top - bottom)
-    out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="12">',
-           f'<rect width="{w}" height="{h}" fill="white"/>',
-           f'<text x="{left}" y="20" font-size="14">{title}</text>']
-    trained = x(section["trained_on"][-1] + 0.5)
-    out.append(f'<rect x="{trained:.1f}" y="{top}" width="{w - right - trained:.1f}" height="{h - top - bottom}" fill="#f2f2f2"/>')
-    out.append(f'<text x="{trained + 4:.1f}" y="{h - bottom - 6}" fill="#666">beyond training</text>')
-    for v in [0, 0.25, 0.5, 0.75, 1]:
-        out.append(f'<line x1="{left}" x2="{w - right}" y1="{y(v):.1f}" y2="{y(v):.1f}" stroke="#ddd"/>')
-        out.append(f'<text x="{left - 6}" y="{y(v) + 4:.1f}" text-anchor="end">{int(100 * v)}%</text>')
-    for t in ts:
-        out.append(f'<text x="{x(t):.1f}" y="{h - bottom + 16}" text-anchor="middle">{t}</text>')
-    out.append(f'<text x="{(left + w - right) / 2:.1f}" y="{h - 8}" text-anchor="middle">T (subtasks the scene makes necessary)</text>')
-    for i, (method, per_t) in enumerate(section["methods"].items()):
-        c = COLOURS.get(method, "#555")
+    c = Chart((520, 320), (56, 130, 34, 44), title, (ts[0], max(ts[-1], ts[0] + 1)), (0.0, 1.0))
+    c.shade_from(section["trained_on"][-1] + 0.5, "beyond training")
+    c.axes([0, 0.25, 0.5, 0.75, 1], [(t, t) for t in ts], "T (subtasks the scene makes necessary)")
+    for method, per_t in section["methods"].items():
+        colour = COLOURS.get(method, "#555")
         pts = [(t, per_t[t][key]) for t in ts if per_t.get(t) and per_t[t][key]]
-        out.append('<polyline fill="none" stroke="{}" stroke-width="2" points="{}"/>'.format(c, " ".join(f"{x(t):.1f},{y(s['mean']):.1f}" for t, s in pts)))
-        for t, s in pts:
-            out.append(f'<circle cx="{x(t):.1f}" cy="{y(s["mean"]):.1f}" r="3" fill="{c}"/>')
-            if s["lo"] is not None:
-                lo, hi = max(0.0, s["lo"]), min(1.0, s["hi"])
-                out.append(f'<line x1="{x(t):.1f}" x2="{x(t):.1f}" y1="{y(lo):.1f}" y2="{y(hi):.1f}" stroke="{c}"/>')
-        seeds = max((s["seeds"] for _, s in pts), default=0)
-        ly = top + 16 + 18 * i
-        out.append(f'<line x1="{w - right + 10}" x2="{w - right + 28}" y1="{ly}" y2="{ly}" stroke="{c}" stroke-width="2"/>')
-        out.append(f'<text x="{w - right + 32}" y="{ly + 4}">{method} ({seeds} seed{"s" if seeds != 1 else ""})</text>')
-    out.append("</svg>")
-    with open(path, "w") as f:
-        f.write("\n".join(out) + "\n")
+        c.line([(t, st["mean"]) for t, st in pts], colour)
+        c.means(pts, colour)
+        seeds = max((st["seeds"] for _, st in pts), default=0)
+        c.legend(colour, f'{method} ({seeds} seed{"s" if seeds != 1 else ""})')
+    c.write(path)
 
 
 def horizon_markdown(section, out_base):
@@ -329,37 +296,19 @@ def noise_section(runs, zero_glob):
 
 
 def noise_svg(section, path):
-    w, h, left, right, top, bottom = 580, 300, 56, 180, 34, 44
-    x = lambda v: left + v / 0.2 * (w - left - right)
-    lo_y, hi_y = 0.5, 1.0
-    y = lambda v: top + (hi_y - max(lo_y, min(hi_y, v))) / (hi_y - lo_y) * (h - top - bottom)
-    out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="12">',
-           f'<rect width="{w}" height="{h}" fill="white"/>', f'<text x="{left}" y="20" font-size="14">Success against label noise</text>']
-    for v in [0.5, 0.6, 0.7, 0.8, 0.9, 1.0]:
-        out.append(f'<line x1="{left}" x2="{w - right}" y1="{y(v):.1f}" y2="{y(v):.1f}" stroke="#ddd"/>')
-        out.append(f'<text x="{left - 6}" y="{y(v) + 4:.1f}" text-anchor="end">{int(100 * v)}%</text>')
-    for v in [0, 0.05, 0.1, 0.15, 0.2]:
-        out.append(f'<text x="{x(v):.1f}" y="{h - bottom + 16}" text-anchor="middle">{int(100 * v)}%</text>')
-    out.append(f'<text x="{(left + w - right) / 2:.1f}" y="{h - 8}" text-anchor="middle">annotator label noise</text>')
-    rel = section["release"]
-    out.append('<polyline fill="none" stroke="#999" stroke-dasharray="4 3" stroke-width="2" points="{}"/>'.format(" ".join(f"{x(a):.1f},{y(b):.1f}" for a, b in rel)))
+    """Success over seeds against the annotator's noise, beside the release's curve."""
+    c = Chart((580, 300), (56, 180, 34, 44), "Success against label noise", (0.0, 0.2), (0.5, 1.0))
+    c.axes([0.5, 0.6, 0.7, 0.8, 0.9, 1.0], [(v, f"{int(round(100 * v))}%") for v in [0, 0.05, 0.1, 0.15, 0.2]], "annotator label noise")
+    c.line(section["release"], "#999", dash="4 3")
     plain = [r for r in section["rows"] if not r["refined"] and r["success"]]
-    out.append('<polyline fill="none" stroke="#1f77b4" stroke-width="2" points="{}"/>'.format(" ".join(f"{x(r['level']):.1f},{y(r['success']['mean']):.1f}" for r in plain)))
+    c.line([(r["level"], r["success"]["mean"]) for r in plain], "#1f77b4")
     for r in section["rows"]:
-        s = r["success"]
-        if not s:
-            continue
-        c = "#ff7f0e" if r["refined"] else "#1f77b4"
-        out.append(f'<circle cx="{x(r["level"]):.1f}" cy="{y(s["mean"]):.1f}" r="4" fill="{c}"/>')
-        if s["lo"] is not None:
-            out.append(f'<line x1="{x(r["level"]):.1f}" x2="{x(r["level"]):.1f}" y1="{y(s["lo"]):.1f}" y2="{y(s["hi"]):.1f}" stroke="{c}"/>')
-    for i, (c, name, dash) in enumerate([("#1f77b4", "iSTAR, this suite", ""), ("#ff7f0e", "flagged refined", ""), ("#999", "release, LIBERO-Long", ' stroke-dasharray="4 3"')]):
-        ly = top + 16 + 18 * i
-        out.append(f'<line x1="{w - right + 10}" x2="{w - right + 28}" y1="{ly}" y2="{ly}" stroke="{c}" stroke-width="2"{dash}/>')
-        out.append(f'<text x="{w - right + 32}" y="{ly + 4}">{name}</text>')
-    out.append("</svg>")
-    with open(path, "w") as f:
-        f.write("\n".join(out) + "\n")
+        if r["success"]:
+            c.means([(r["level"], r["success"])], "#ff7f0e" if r["refined"] else "#1f77b4", r=4)
+    c.legend("#1f77b4", "iSTAR, this suite")
+    c.legend("#ff7f0e", "flagged refined")
+    c.legend("#999", "release, LIBERO-Long", dash="4 3")
+    c.write(path)
 
 
 def noise_markdown(section, out_base):

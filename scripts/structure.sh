@@ -26,47 +26,18 @@
 #   bash scripts/structure.sh report              the report from the records there are
 #
 # ISTAR_BIN runs a binary built before (a copy, so that rebuilding the clone mid-experiment does
-# not change the runs still to start); by default the clone's release build.
+# not change the runs still to start); by default the clone's release build (scripts/runs.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-RUNS="${ISTAR_RUNS:-/var/tmp/istar-runs}"
+# RUNS, ISTAR, run and two_lanes (scripts/runs.sh).
+source scripts/runs.sh
 REC=docs/results/structure-runs
-export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-/var/tmp/istar-ci-target}"
-if [ -n "${ISTAR_BIN:-}" ]; then
-  ISTAR="$ISTAR_BIN"
-else
-  ISTAR="$CARGO_TARGET_DIR/release/istar"
-  cargo build --release --locked -p istar-core --bin istar >&2
-fi
 TRAIN_T=horizon-1,horizon-2,horizon-3,horizon-4
 EVAL_T=horizon-1,horizon-2,horizon-3,horizon-4,horizon-5,horizon-6
 
-# run OUT METHOD SEED: trains one run to its end (resuming a checkpoint).
-run() {
-  local out=$1 method=$2 seed=$3
-  local dir="$out/$method-small-s$seed"
-  if [ -f "$dir/model.istar" ]; then echo "done: $dir" >&2; return; fi
-  local resume=()
-  [ -f "$dir/checkpoint/progress.json" ] && resume=(--resume)
-  mkdir -p "$out"
-  RAYON_NUM_THREADS=1 "$ISTAR" train --method "$method" --seed "$seed" --variants "$TRAIN_T" --out "$out" \
-    --demo-cache "$RUNS/demos" "${resume[@]}" --json > "$out/train-$method-s$seed.json" 2> "$out/train-$method-s$seed.log"
-  echo "trained: $dir" >&2
-}
-
-# Two at a time: the jobs of a list run in two lanes.
-two_lanes() {
-  local jobs=("$@") pids=()
-  for lane in 0 1; do
-    (for ((i = lane; i < ${#jobs[@]}; i += 2)); do eval "${jobs[$i]}"; done) &
-    pids+=($!)
-  done
-  wait "${pids[@]}"
-}
-
 horizon_train() {
   local seeds=("${@:-0 1 2}") jobs=()
-  for s in ${seeds[*]}; do for m in istar goal subs; do jobs+=("run '$RUNS/horizon' $m $s"); done; done
+  for s in ${seeds[*]}; do for m in istar goal subs; do jobs+=("run '$RUNS/horizon' $m $s --variants $TRAIN_T"); done; done
   two_lanes "${jobs[@]}"
 }
 
@@ -100,16 +71,7 @@ noise_dir() { # noise_dir LEVEL[:refined]: the run folder of a level
 noise_run() { # noise_run LEVEL[:refined] SEED
   local spec=$1 seed=$2 level="${1%%:*}" flags=()
   [ "$spec" != "$level" ] && flags=(--refine-flagged)
-  local out
-  out="$(noise_dir "$spec")"
-  local dir="$out/istar-small-s$seed"
-  if [ -f "$dir/model.istar" ]; then echo "done: $dir" >&2; return; fi
-  local resume=()
-  [ -f "$dir/checkpoint/progress.json" ] && resume=(--resume)
-  mkdir -p "$out"
-  RAYON_NUM_THREADS=1 "$ISTAR" train --method istar --seed "$seed" --label-noise "$level" --votes 5 "${flags[@]}" --out "$out" \
-    --demo-cache "$RUNS/demos" "${resume[@]}" --json > "$out/train-istar-s$seed.json" 2> "$out/train-istar-s$seed.log"
-  echo "trained: $dir" >&2
+  run "$(noise_dir "$spec")" istar "$seed" --label-noise "$level" --votes 5 "${flags[@]}"
 }
 
 noise_train() {

@@ -53,27 +53,31 @@ pub const RECIPE_DEMOS: &str = "200,pour-cup-to-cup=400,pour-cup-to-container=40
 pub fn counts_from_spec(spec: &str) -> Result<Vec<(Variant, usize)>, String> {
     let mut parts = spec.split(',').map(str::trim);
     let base = parts.next().unwrap_or("");
-    let mut counts = match base {
-        "paper" => paper_counts(),
+    let every = Variant::ALL.iter().chain(Variant::HORIZON.iter()).copied();
+    let mut counts: Vec<(Variant, usize)> = match base {
+        "paper" => every.map(|v| (v, v.paper_demos())).collect(),
         n => {
             let n: usize = n.parse().map_err(|_| format!("--demos must start with 'paper' or a number, got '{n}'"))?;
-            Variant::ALL.iter().map(|v| (*v, n)).collect()
+            every.map(|v| (v, n)).collect()
         }
     };
-    let horizon = match base {
-        "paper" => Variant::HORIZON.map(|v| (v, v.paper_demos())),
-        _ => Variant::HORIZON.map(|v| (v, counts.first().map_or(0, |c| c.1))),
-    };
-    counts.extend(horizon);
-    for part in parts {
-        let (name, n) = part.split_once('=').ok_or_else(|| format!("--demos: '{part}' is not VARIANT=N"))?;
-        let variant: Variant = name.trim().parse().map_err(|e: crate::sim::tasks::TaskError| format!("--demos: {e}"))?;
-        let n: usize = n.trim().parse().map_err(|_| format!("--demos: '{}' in '{part}' is not a number", n.trim()))?;
-        for c in counts.iter_mut().filter(|c| c.0 == variant) {
-            c.1 = n;
-        }
-    }
+    apply_overrides("--demos", parts, &mut counts)?;
     Ok(counts)
+}
+
+/// The `VARIANT=N` parts of a per-variant count (`--demos`, `--dagger-episodes`) set on
+/// `counts`; a part that is not `VARIANT=N`, an unknown variant, a count that is not a number
+/// and a variant `counts` does not hold are refused, the message starting with `flag`.
+pub fn apply_overrides<'a>(flag: &str, parts: impl Iterator<Item = &'a str>, counts: &mut [(Variant, usize)]) -> Result<(), String> {
+    for part in parts {
+        let (name, n) = part.split_once('=').ok_or_else(|| format!("{flag}: '{part}' is not VARIANT=N"))?;
+        let variant: Variant = name.trim().parse().map_err(|e: crate::sim::tasks::TaskError| format!("{flag}: {e}"))?;
+        let n: usize = n.trim().parse().map_err(|_| format!("{flag}: '{}' in '{part}' is not a number", n.trim()))?;
+        let c =
+            counts.iter_mut().find(|c| c.0 == variant).ok_or_else(|| format!("{flag}: {variant} is not one of the variants trained"))?;
+        c.1 = n;
+    }
+    Ok(())
 }
 
 /// How demonstrations are collected.

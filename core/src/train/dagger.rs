@@ -80,16 +80,7 @@ pub fn episodes_from_spec(spec: &str, variants: &[Variant]) -> Result<Vec<(Varia
     let base = parts.next().unwrap_or("");
     let base: usize = base.parse().map_err(|_| format!("--dagger-episodes must start with a number, got '{base}'"))?;
     let mut counts: Vec<(Variant, usize)> = variants.iter().map(|v| (*v, base)).collect();
-    for part in parts {
-        let (name, n) = part.split_once('=').ok_or_else(|| format!("--dagger-episodes: '{part}' is not VARIANT=N"))?;
-        let variant: Variant = name.trim().parse().map_err(|e: crate::sim::tasks::TaskError| format!("--dagger-episodes: {e}"))?;
-        let n: usize = n.trim().parse().map_err(|_| format!("--dagger-episodes: '{}' in '{part}' is not a number", n.trim()))?;
-        let c = counts
-            .iter_mut()
-            .find(|c| c.0 == variant)
-            .ok_or_else(|| format!("--dagger-episodes: {variant} is not one of the variants trained"))?;
-        c.1 = n;
-    }
+    crate::data::demos::apply_overrides("--dagger-episodes", parts, &mut counts)?;
     if let Some((v, n)) = counts.iter().find(|(_, n)| *n as u64 > ROUND_SEEDS) {
         return Err(format!("--dagger-episodes: {n} for {v}, at most {ROUND_SEEDS}"));
     }
