@@ -9,6 +9,9 @@ seeds with a t-interval over seeds, and an ordering called only where the interv
 Sections (a section whose records are absent says so):
 - horizon: Proposition 1. `goal`, `subs` and iSTAR trained on horizon-1..4, evaluated on
   horizon-1..6 (`bash scripts/structure.sh horizon`); records `horizon-METHOD-sSEED.json`.
+- relational: the low-information regime. `goal`, `subs` and iSTAR trained on every-colour and
+  not-shape, evaluated on those and on their held-out twins (`bash scripts/structure.sh
+  relational`); records `relational-METHOD-sSEED.json`.
 - label noise: iSTAR trained on the full suite with a noisy annotator (`bash scripts/structure.sh
   label-noise`); records `label-noise-LEVEL[-refined]-sSEED.json` and their labelling reports
   `...-labels.json`; the 0% level is the table's iSTAR (`--zero`, default
@@ -52,11 +55,12 @@ def interval(s):
     return f"{pct(s['mean'])} [{pct(max(0.0, s['lo']))}, {pct(min(1.0, s['hi']))}]"
 
 
-def load_horizon(runs):
-    """{method: {seed: {T: [episodes]}}} and the records' settings."""
+def load_family(runs, family, key=lambda variant: variant):
+    """{method: {seed: {key(variant): [episodes]}}} from the records FAMILY-METHOD-sSEED.json,
+    and the records' settings."""
     out, settings = {}, []
-    for path in sorted(glob.glob(os.path.join(runs, "horizon-*-s*.json"))):
-        m = re.match(r"horizon-(\w+)-s(\d+)\.json$", os.path.basename(path))
+    for path in sorted(glob.glob(os.path.join(runs, f"{family}-*-s*.json"))):
+        m = re.match(family + r"-(\w+)-s(\d+)\.json$", os.path.basename(path))
         if not m:
             continue
         method, seed = m.group(1), int(m.group(2))
@@ -66,9 +70,13 @@ def load_horizon(runs):
         for row in rec["episodes"]:
             for run in row["runs"]:
                 for ep in run:
-                    t = int(ep["variant"].rsplit("-", 1)[1])
-                    out.setdefault(method, {}).setdefault(seed, {}).setdefault(t, []).append(ep)
+                    out.setdefault(method, {}).setdefault(seed, {}).setdefault(key(ep["variant"]), []).append(ep)
     return out, settings
+
+
+def load_horizon(runs):
+    """{method: {seed: {T: [episodes]}}} and the records' settings."""
+    return load_family(runs, "horizon", key=lambda v: int(v.rsplit("-", 1)[1]))
 
 
 def progress_of(ep, t):
@@ -256,6 +264,117 @@ def horizon_markdown(section, out_base):
     return lines
 
 
+REL_TRAINED = ["every-colour", "not-shape"]
+REL_HELD_OUT = ["every-colour-held-out", "not-shape-held-out"]
+
+
+def share(eps, f):
+    return sum(f(e) for e in eps) / len(eps) if eps else None
+
+
+def relational_section(runs):
+    data, settings = load_family(runs, "relational")
+    if not data:
+        return None
+    groups = [("trained pairs", REL_TRAINED), ("held-out pairs", REL_HELD_OUT)] + [(v, [v]) for v in REL_TRAINED + REL_HELD_OUT]
+    result = {"trained_on": REL_TRAINED, "held_out": REL_HELD_OUT, "records": settings, "methods": {}}
+    for method in [m for m in METHODS if m in data] + [m for m in data if m not in METHODS]:
+        per_group = {}
+        for name, variants in groups:
+            eps_of = {s: [e for v in variants for e in by_v.get(v, [])] for s, by_v in data[method].items()}
+            eps_of = {s: eps for s, eps in eps_of.items() if eps}
+            succ = {s: share(eps, lambda e: e["success"]) for s, eps in eps_of.items()}
+            wrong = {s: share(eps, lambda e: (e.get("wrong_in") or 0) > 0) for s, eps in eps_of.items()}
+            rb = {}
+            for s, eps in eps_of.items():
+                c = sum(e["subtask_correct"][0] for e in eps if e.get("subtask_correct"))
+                t = sum(e["subtask_correct"][1] for e in eps if e.get("subtask_correct"))
+                if t:
+                    rb[s] = c / t
+            k = sum(sum(e["success"] for e in eps) for eps in eps_of.values())
+            n = sum(len(eps) for eps in eps_of.values())
+            per_group[name] = {
+                "per_seed_success": succ,
+                "success": over_seeds(list(succ.values())),
+                "per_seed_wrong_in": wrong,
+                "wrong_in": over_seeds(list(wrong.values())),
+                "per_seed_read_back": rb,
+                "read_back": over_seeds(list(rb.values())) if rb else None,
+                "pooled_wilson_ignoring_seed_variance": {"k": k, "n": n, "lo": wilson(k, n)[0], "hi": wilson(k, n)[1]} if n else None,
+            }
+        result["methods"][method] = per_group
+    # Does structure help more on the pairs training never showed? Per training seed (paired by
+    # index), iSTAR's success minus the baseline's on the held-out pairs, minus the same on the
+    # trained ones; then the interval over seeds.
+    result["gap_change"] = {}
+    if "istar" in data:
+        for base in [m for m in ("goal", "subs") if m in data]:
+            seeds = sorted(set(data["istar"]) & set(data[base]))
+            rate = lambda m, s, g: result["methods"][m][g]["per_seed_success"].get(s)
+            diffs = []
+            for s in seeds:
+                vals = [rate("istar", s, "held-out pairs"), rate(base, s, "held-out pairs"), rate("istar", s, "trained pairs"), rate(base, s, "trained pairs")]
+                if None not in vals:
+                    diffs.append((vals[0] - vals[1]) - (vals[2] - vals[3]))
+            result["gap_change"][base] = {"per_seed": diffs, "change": over_seeds(diffs)}
+    return result
+
+
+def relational_markdown(section):
+    lines = ["## The low-information regime: relational goals", ""]
+    if section is None:
+        lines += ["Not run yet: `bash scripts/structure.sh relational` trains the runs and records them.", ""]
+        return lines
+    ranges = sorted({r["seed_range"] or "?" for r in section["records"]})
+    methods = list(section["methods"])
+    lines += ["**The paper's claim:** structure helps most where perception says little and the instruction says a lot, "
+              "e.g. relational instructions.", "",
+              "Goals that say which objects go into the container by a relation, not by naming them: \"put every red object "
+              "into the container\" (`every-colour`), \"put the objects that are not cylinders into the container\" "
+              "(`not-shape`), beside objects the relation leaves out, the lid closed half of the time. `goal`, `subs` (given "
+              "the resolved plan, as always) and iSTAR trained by `istar train`'s recipe on those two (training seeds from 0); "
+              "evaluated on them and on their held-out twins, whose objects to move include a colour × shape pair that no "
+              "training scene shows (`sim::tasks::HELD_OUT_PAIRS`). "
+              f"Evaluation on {', '.join(ranges)} seeds, 50 per variant; no choice was made on them. Mean over training seeds "
+              "with a 95% t-interval over seeds (clipped to [0, 100]).", ""]
+    for key, name in (("success", "Success"), ("wrong_in", "Episodes ending with a left-out object in the container"), ("read_back", "Read-back names the subtask the scene needs next")):
+        lines += [f"### {name} (%)", "", "| variants | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]
+        for g in section["methods"][methods[0]]:
+            lines.append(f"| {g} | " + " | ".join(interval(section["methods"][m].get(g, {}).get(key)) for m in methods) + " |")
+        lines.append("")
+    lines += ["### Per training seed (success %, trained / held-out pairs)", "", "| method | " + " | ".join(f"seed {s}" for s in sorted({s for m in methods for s in section["methods"][m]["trained pairs"]["per_seed_success"]})) + " |"]
+    seeds = sorted({s for m in methods for s in section["methods"][m]["trained pairs"]["per_seed_success"]})
+    lines.append("|---|" + "---|" * len(seeds))
+    for m in methods:
+        g = section["methods"][m]
+        lines.append(f"| {m} | " + " | ".join(f"{pct(g['trained pairs']['per_seed_success'].get(s))} / {pct(g['held-out pairs']['per_seed_success'].get(s))}" for s in seeds) + " |")
+    lines += ["", "Pooled Wilson intervals (episodes of every seed together, **ignoring seed variance**):", "",
+              "| variants | " + " | ".join(methods) + " |", "|---|" + "---|" * len(methods)]
+    for g in section["methods"][methods[0]]:
+        cells = []
+        for m in methods:
+            p = section["methods"][m].get(g, {}).get("pooled_wilson_ignoring_seed_variance")
+            cells.append("–" if not p else f"{p['k']}/{p['n']} [{pct(p['lo'])}, {pct(p['hi'])}]")
+        lines.append(f"| {g} | " + " | ".join(cells) + " |")
+    lines += ["", "### Orderings (intervals over seeds)", ""]
+    verdicts = []
+    if "istar" in methods:
+        for base in [m for m in methods if m != "istar"]:
+            calls = []
+            for g in ("trained pairs", "held-out pairs"):
+                v = separated(section["methods"]["istar"][g]["success"], section["methods"][base][g]["success"])
+                calls.append(f"{g}: {'iSTAR ' + v if v in ('ahead', 'behind') else v}")
+                verdicts.append(v)
+            ch = section["gap_change"].get(base, {}).get("change")
+            val = "–" if not ch else (f"{100 * ch['mean']:+.1f} points" + (f" [{100 * ch['lo']:+.1f}, {100 * ch['hi']:+.1f}]" if ch["lo"] is not None else " (one seed)"))
+            calls.append(f"the gap on held-out pairs minus the gap on trained ones: {val}")
+            lines.append(f"- iSTAR against `{base}`: " + "; ".join(calls) + ".")
+    holds = "holds here" if verdicts and all(v == "ahead" for v in verdicts) else "is not shown here"
+    lines += ["", f"**In one sentence:** the claim {holds} (iSTAR is called ahead only where its interval over seeds "
+              "clears the baseline's).", ""]
+    return lines
+
+
 # The authors' release (rebuttal figure): LIBERO-Long success against subtask-label noise.
 RELEASE_NOISE = [(0.0, 0.922), (0.02, 0.926), (0.05, 0.920), (0.10, 0.902), (0.20, 0.862)]
 
@@ -351,6 +470,7 @@ def main():
         sys.exit(f"structure.py: no folder {args.runs} (the sections' commands write their records there)")
     horizon = horizon_section(args.runs)
     noise = noise_section(args.runs, args.zero)
+    relational = relational_section(args.runs)
     md = ["# Where structure should matter", "",
           "Regenerated from the evaluation records in `" + args.runs + "` by",
           "", "```", f"python3 scripts/structure.py --runs {args.runs} --out {args.out}", "```", "",
@@ -358,10 +478,11 @@ def main():
           "An ordering is called only where the 95% intervals over training seeds separate; otherwise \"not separated\".", ""]
     md += noise_markdown(noise, args.out)
     md += horizon_markdown(horizon, args.out)
+    md += relational_markdown(relational)
     with open(args.out + ".md", "w") as f:
         f.write("\n".join(md))
     with open(args.out + ".json", "w") as f:
-        json.dump({"command": f"python3 scripts/structure.py --runs {args.runs} --out {args.out}", "label_noise": noise, "horizon": horizon}, f, indent=1)
+        json.dump({"command": f"python3 scripts/structure.py --runs {args.runs} --out {args.out}", "label_noise": noise, "horizon": horizon, "relational": relational}, f, indent=1)
         f.write("\n")
     print("\n".join(md))
 

@@ -23,6 +23,15 @@
 #                                                 (docs/results/realworld-runs/istar-s*.json, the
 #                                                 same recipe and code); each run recorded on the
 #                                                 test seeds (50 per variant), then the report
+#   bash scripts/structure.sh relational [SEED...]
+#                                                 the low-information regime: `goal`, `subs` and
+#                                                 iSTAR trained by the recipe on the relational
+#                                                 family's every-colour and not-shape (default
+#                                                 seeds 0 1 2), each finished run evaluated on
+#                                                 those and their held-out twins (50 test seeds
+#                                                 each), then the report
+#   bash scripts/structure.sh relational-train [SEED...]
+#                                                 the training alone
 #   bash scripts/structure.sh report              the report from the records there are
 #
 # ISTAR_BIN runs a binary built before (a copy, so that rebuilding the clone mid-experiment does
@@ -41,23 +50,40 @@ horizon_train() {
   two_lanes "${jobs[@]}"
 }
 
-# Each finished horizon run, once, on the test seeds of horizon-1..6. A retrained run's record
-# must be deleted by hand before it is played again.
-horizon_record() {
+# record FAMILY VARIANTS: each finished run of $RUNS/FAMILY, once, on the test seeds of
+# VARIANTS (50 each) into $REC/FAMILY-METHOD-sSEED.json. A retrained run's record must be
+# deleted by hand before it is played again.
+record() {
+  local family=$1 variants=$2
   mkdir -p "$REC"
-  for f in "$RUNS"/horizon/*-small-s*/model.istar; do
+  for f in "$RUNS/$family"/*-small-s*/model.istar; do
     [ -f "$f" ] || continue
     local d="${f%/model.istar}" name
     name="$(basename "$d")"
     local method="${name%%-small-s*}" seed="${name##*-s}"
-    local out="$REC/horizon-$method-s$seed"
+    local out="$REC/$family-$method-s$seed"
     [ -f "$out.json" ] && continue
-    "$ISTAR" eval --weights "$method=$f" --variant "$EVAL_T" --episodes 50 --threads "${ISTAR_THREADS:-2}" \
-      --report "$out" --command "bash scripts/structure.sh horizon" --json > /dev/null
+    "$ISTAR" eval --weights "$method=$f" --variant "$variants" --episodes 50 --threads "${ISTAR_THREADS:-2}" \
+      --report "$out" --command "bash scripts/structure.sh $family" --json > /dev/null
     rm -f "$out.md"
     echo "recorded: $out.json" >&2
   done
 }
+
+horizon_record() { record horizon "$EVAL_T"; }
+
+# The relational family: trained on every-colour and not-shape, evaluated on their held-out
+# twins too (colour x shape pairs the training scenes never show; sim::tasks::HELD_OUT_PAIRS).
+REL_TRAIN=every-colour,not-shape
+REL_EVAL=every-colour,not-shape,every-colour-held-out,not-shape-held-out
+
+relational_train() {
+  local seeds=("${@:-0 1 2}") jobs=()
+  for s in ${seeds[*]}; do for m in istar goal subs; do jobs+=("run '$RUNS/relational' $m $s --variants $REL_TRAIN"); done; done
+  two_lanes "${jobs[@]}"
+}
+
+relational_record() { record relational "$REL_EVAL"; }
 
 # The label-noise runs: "LEVEL[:refined] SEED" each.
 NOISE_RUNS=("0.2 0" "0.2 1" "0.2 2" "0.05 0" "0.1 0" "0.2:refined 0")
@@ -114,6 +140,16 @@ case "${1:-}" in
     shift
     horizon_train "$@"
     ;;
+  relational)
+    shift
+    relational_train "$@"
+    relational_record
+    report
+    ;;
+  relational-train)
+    shift
+    relational_train "$@"
+    ;;
   label-noise)
     noise_train
     noise_record
@@ -121,6 +157,7 @@ case "${1:-}" in
     ;;
   report)
     horizon_record
+    relational_record
     noise_record
     report
     ;;

@@ -447,3 +447,38 @@ fn horizon_prompts_read_as_typed() {
         }
     }
 }
+
+/// The relational family's goals, typed as the task writes them or as people type them ("place
+/// all the red things in the box", "move everything that isn't a cylinder into the bin"), start
+/// the policy as the task's own prompt: the same goal tokens, `subs`' list putting in exactly
+/// the objects the relation picks, and a "put" for every object as a read-back candidate. A
+/// model trained on the suite alone has no embeddings for their words and refuses them by name.
+#[test]
+fn relational_prompts_read_as_typed_and_suite_models_refuse_them() {
+    use istar_core::sim::tasks::Relation;
+    let vocab = Vocab::relational();
+    let suite = Vocab::suite();
+    assert_eq!(Vocab::for_model(suite.len()), suite, "a suite model's words");
+    for w in ["put", "into", "open", "the", "and"] {
+        assert_eq!(vocab.id(w), suite.id(w), "the suite's words keep their ids: {w}");
+    }
+    for v in Variant::RELATIONAL {
+        for seed in [500_000, 500_001, 500_002, 500_003, 500_004] {
+            let (task, world, obs) = scene(v, seed);
+            let own = EpisodePrompt::of_task(&vocab, &task, &world).unwrap();
+            let text = task.prompt.text(&world);
+            let people = match task.relation.unwrap() {
+                Relation::Colour { colour } => format!("place all the {} things in the box", colour.adjective()),
+                Relation::NotShape { shape } => format!("move everything that isn't a {} into the bin", shape.noun()),
+            };
+            for typed in [text.clone(), people] {
+                let got = EpisodePrompt::of_text(&vocab, &typed, &obs).unwrap_or_else(|e| panic!("{v} seed {seed}: \"{typed}\": {e}"));
+                assert_eq!(got.goal, own.goal, "{v} seed {seed}: \"{typed}\"");
+                assert_eq!(got.subtasks, own.subtasks, "{v} seed {seed}: \"{typed}\": subtask list");
+                assert_eq!(got.candidates, own.candidates, "{v} seed {seed}: \"{typed}\": read-back candidates");
+            }
+            let err = EpisodePrompt::of_text(&suite, &text, &obs).unwrap_err().to_string();
+            assert!(err.contains("unknown word"), "{v} seed {seed}: {err}");
+        }
+    }
+}

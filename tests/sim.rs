@@ -3,7 +3,7 @@ use istar_core::robot::chunk::{CHUNK_LEN, SUBSTEPS};
 use istar_core::robot::observation::Observation;
 use istar_core::robot::policy::Scene;
 use istar_core::sim::episode::{run_episode, Ended, EpisodeConfig, ExpertPolicy, PolicyError, SimScene};
-use istar_core::sim::tasks::{HorizonShape, ObjectName, SubtaskKind, Task, TaskError, TaskSpec, Variant};
+use istar_core::sim::tasks::{held_out, HorizonShape, ObjectName, Relation, SubtaskKind, Task, TaskError, TaskSpec, Variant};
 use istar_core::sim::Shape;
 use istar_tests::expert_episode;
 
@@ -62,6 +62,82 @@ fn horizon_tasks_need_t_subtasks_and_the_expert_solves_them() {
     assert!(!cut.success && cut.monitor.lid_opened, "{:?}", cut.monitor);
     assert!(matches!(cut.progress, Some((done, 6)) if (2..6).contains(&done)), "opened and one or more in: {:?}", cut.progress);
     let mut named = TaskSpec::new(Variant::Horizon3, 0);
+    named.object = Some("red cube".parse().unwrap());
+    assert!(matches!(Task::new(&named), Err(TaskError::Unsatisfiable(m)) if m.contains("takes no object names")));
+}
+
+/// The relational family (the low-information regime): the goal says which objects go in by a
+/// relation ("every red object", "the objects that are not cylinders"), the scene holds objects
+/// it leaves out, and the plan puts in exactly those it picks, after an "open" where the lid is
+/// closed. The trained variants never show a held-out colour × shape pair; their twins always
+/// move one. The expert solves them, and putting in an object the relation leaves is a failure.
+#[test]
+fn relational_tasks_pick_their_objects_by_the_relation_and_the_expert_solves_them() {
+    let mut failures = Vec::new();
+    for v in Variant::RELATIONAL {
+        assert_eq!(v.name().parse::<Variant>(), Ok(v));
+        assert_eq!(v.family(), "Relational");
+        let (mut lids, mut counts) = (std::collections::BTreeSet::new(), std::collections::BTreeSet::new());
+        for seed in 0..60 {
+            let task = Task::new(&TaskSpec::new(v, seed)).unwrap();
+            let world = task.build().unwrap();
+            let relation = task.relation.expect("a relational task has its relation");
+            let prompt = task.prompt.text(&world);
+            let wanted = match relation {
+                Relation::Colour { colour } => format!("put every {} object into the container", colour.adjective()),
+                Relation::NotShape { shape } => format!("put the objects that are not {}s into the container", shape.noun()),
+            };
+            assert_eq!(prompt, wanted, "{v} seed {seed}");
+            let objects: Vec<_> = task.scene.objects.iter().map(|(d, _)| (d.shape, d.colour)).collect();
+            let picked: Vec<usize> = (0..objects.len()).filter(|&i| relation.holds(objects[i].0, objects[i].1)).collect();
+            let placed: Vec<usize> = task.placed.iter().map(|o| o.0 as usize).collect();
+            assert_eq!(placed, picked, "{v} seed {seed}: {prompt}, objects {objects:?}");
+            assert!(!task.left_out().is_empty() && (1..=3).contains(&placed.len()), "{v} seed {seed}: {objects:?}");
+            let names: std::collections::BTreeSet<_> = objects.iter().collect();
+            assert_eq!(names.len(), objects.len(), "{v} seed {seed}: every object has its own name");
+            let unseen = placed.iter().filter(|&&i| held_out(objects[i].1, objects[i].0)).count();
+            if v.held_out() {
+                assert!(unseen >= 1, "{v} seed {seed}: {objects:?}");
+            } else {
+                assert!(objects.iter().all(|(s, c)| !held_out(*c, *s)), "{v} seed {seed}: {objects:?}");
+            }
+            let plan = task.plan(&world);
+            let shape = task.horizon.unwrap();
+            assert_eq!(plan.len(), shape.subtasks(), "{v} seed {seed}");
+            assert_eq!(plan.first().map(|s| s.kind) == Some(SubtaskKind::OpenLid), shape.lid_closed);
+            let puts: Vec<usize> = plan
+                .iter()
+                .filter_map(|s| if let SubtaskKind::Place { object } = s.kind { Some(object.0 as usize) } else { None })
+                .collect();
+            assert_eq!(puts, placed);
+            // Reading back means choosing among a "put" for every object, the left-out ones too.
+            let candidates = task.vocabulary().iter().filter(|s| matches!(s.kind, SubtaskKind::Place { .. })).count();
+            assert_eq!(candidates, objects.len());
+            lids.insert(shape.lid_closed);
+            counts.insert(placed.len());
+        }
+        assert_eq!(lids.len(), 2, "{v}: both lid states drawn");
+        assert!(counts.len() >= 2, "{v}: several object counts drawn: {counts:?}");
+        for seed in [1000, 1001, 1002] {
+            let ep = expert_episode(&TaskSpec::new(v, seed));
+            let t = Task::new(&TaskSpec::new(v, seed)).unwrap().horizon.unwrap().subtasks() as u32;
+            if !ep.success || ep.progress != Some((t, t)) {
+                failures.push(format!("{v} seed {seed}: plan {:?}, progress {:?}", ep.plan, ep.progress));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "expert failed: {failures:#?}");
+    // An object the relation leaves out, put in, fails the goal: the expert's final world for a
+    // scene whose first object to move is, for a task that thinks otherwise, one to leave.
+    let spec = (0..).map(|s| TaskSpec::new(Variant::NotShape, s)).find(|s| Task::new(s).unwrap().placed.len() >= 2).unwrap();
+    let task = Task::new(&spec).unwrap();
+    let mut other = task.clone();
+    other.placed.remove(0);
+    let mut ends = (false, true);
+    let cfg = EpisodeConfig::for_variant(spec.variant);
+    run_episode(&spec, &mut ExpertPolicy::new(), &cfg, &mut |w, _| ends = (task.success(w), other.success(w))).unwrap();
+    assert_eq!(ends, (true, false), "the expert's end succeeds, and fails where one of its objects was to be left out");
+    let mut named = TaskSpec::new(Variant::EveryColour, 0);
     named.object = Some("red cube".parse().unwrap());
     assert!(matches!(Task::new(&named), Err(TaskError::Unsatisfiable(m)) if m.contains("takes no object names")));
 }

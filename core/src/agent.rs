@@ -16,7 +16,7 @@ use crate::robot::policy::{Policy, PolicyError, Scene};
 use crate::sim::episode::Decision;
 use crate::sim::object::Shape;
 use crate::sim::prompt::Prompt;
-use crate::sim::tasks::{Task, SUBTASK_TEMPLATES};
+use crate::sim::tasks::{Relation, Task, SUBTASK_TEMPLATES};
 use crate::sim::world::World;
 use burn::tensor::{Device, Tensor};
 use core::fmt;
@@ -120,6 +120,8 @@ impl EpisodePrompt {
             PromptToken::Object(_) => None,
         };
         let first_word = goal.first().and_then(word_at).unwrap_or("").to_string();
+        let goal_words: Vec<&str> = goal.iter().filter_map(word_at).collect();
+        let relation = Relation::read(&goal_words);
         let says_close = goal.iter().skip(1).any(|t| word_at(t) == Some("close"));
         let inst = |t: usize, slots: &[usize]| instantiate(vocab, SUBTASK_TEMPLATES[t], slots, obs);
         let (open, close) = (lid.map(|l| inst(0, &[l])), lid.map(|l| inst(1, &[l])));
@@ -157,6 +159,21 @@ impl EpisodePrompt {
                 let stack = inst(2, &[*top, bottom]);
                 candidates.push(stack.clone());
                 plan.push(stack);
+            }
+            // A relation ("put every red object into the container"): the objects of the scene
+            // that it picks go in, in the scene's order; a "put" for every object is a candidate,
+            // as for a relational task.
+            ("put", _) if relation.is_some() => {
+                if let (Some(c), Some(r)) = (container, relation) {
+                    plan.extend(open.clone());
+                    for (s, t) in obs.overhead.iter().enumerate().filter(|(_, t)| t.shape.graspable()) {
+                        let place = inst(4, &[s, c]);
+                        candidates.push(place.clone());
+                        if r.holds(t.shape, t.colour) {
+                            plan.push(place);
+                        }
+                    }
+                }
             }
             ("put", [_, ..]) => {
                 // Every object named ("put A and B into the container", the horizon family's
@@ -290,7 +307,7 @@ fn instantiate(vocab: &Vocab, template: &str, slots: &[usize], obs: &Observation
 
 impl ModelPolicy {
     pub fn new(model: IstarModel) -> Self {
-        Self { model, vocab: Vocab::suite(), started: None, state: None, last: None, oracle: None }
+        Self { vocab: Vocab::for_model(model.cfg.vocab_size), model, started: None, state: None, last: None, oracle: None }
     }
 
     /// From the bytes of a weight file.

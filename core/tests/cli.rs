@@ -46,6 +46,8 @@ fn bad_input_is_refused_with_a_message_not_a_panic() {
         // Refused before any demonstration is recorded.
         vec!["train", "--variants", "place-lid-closed", "--dagger-episodes", "30,stack=90", "--out", "/nonexistent-dir/runs"],
         vec!["train", "--variants", "horizon-7", "--out", "/nonexistent-dir/runs"],
+        vec!["train", "--variants", "every-colour-held-out", "--out", "/nonexistent-dir/runs"],
+        vec!["sim", "expert", "--variant", "not-shape", "--target", "red cube", "--episodes", "1"],
     ] {
         let out = istar(&args);
         let err = String::from_utf8_lossy(&out.stderr);
@@ -417,6 +419,8 @@ fn eval_joins_recorded_runs_into_the_same_report() {
         (vec!["eval", "--weights", weights, "--variant", "open-lid", "--episodes", "2", "--perception", "foggy"], "--perception foggy"),
         (vec!["eval", "--recorded", weights, "--variant", "open-lid", "--episodes", "2"], "not an `istar eval --report` JSON"),
         (vec!["eval", "--recorded", "/nonexistent.json"], "cannot read it"),
+        // A suite model has no embeddings for the relational family's words.
+        (vec!["eval", "--weights", weights, "--variant", "every-colour", "--episodes", "2"], "unknown word 'every'"),
     ] {
         let out = istar(&args);
         let err = String::from_utf8_lossy(&out.stderr);

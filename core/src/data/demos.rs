@@ -48,12 +48,13 @@ pub const RECIPE_DEMOS: &str = "200,pour-cup-to-cup=400,pour-cup-to-container=40
 /// Demonstrations per variant from `istar train --demos`: `paper` ([`paper_counts`]), one
 /// number for every variant (balanced), and after either, comma-separated `VARIANT=N`
 /// overrides for single variants (`200,pour-cup-to-cup=400,pour-cup-to-container=400`). The
-/// list covers the suite's ten variants, then the horizon family's six (30 each for `paper`,
-/// which has no counts for them), which are trained only where `--variants` names them.
+/// list covers the suite's ten variants, then the horizon family's six and the relational
+/// family's four (30 each for `paper`, which has no counts for them), which are trained only
+/// where `--variants` names them.
 pub fn counts_from_spec(spec: &str) -> Result<Vec<(Variant, usize)>, String> {
     let mut parts = spec.split(',').map(str::trim);
     let base = parts.next().unwrap_or("");
-    let every = Variant::ALL.iter().chain(Variant::HORIZON.iter()).copied();
+    let every = Variant::ALL.iter().chain(Variant::HORIZON.iter()).chain(Variant::RELATIONAL.iter()).copied();
     let mut counts: Vec<(Variant, usize)> = match base {
         "paper" => every.map(|v| (v, v.paper_demos())).collect(),
         n => {
@@ -575,7 +576,8 @@ pub fn label_phases(demos: &[Demo], labeller: &mut dyn Labeller, votes: usize, p
 /// refined and those the refinement made right or wrong against the expert's own labels.
 pub fn label_refined(demos: &[Demo], labeller: &mut dyn Labeller, votes: usize, phases: usize, refine: bool) -> Result<Dataset, DemoError> {
     let phases = phases.clamp(1, PHASES);
-    let vocab = Vocab::suite();
+    // The relational words come after the suite's: a suite prompt encodes as before.
+    let vocab = Vocab::relational();
     let mut ds = Dataset::default();
     let mut correct = 0usize;
     for demo in demos {
@@ -737,7 +739,7 @@ mod tests {
     fn demo_counts_take_a_base_and_per_variant_overrides() {
         use super::counts_from_spec;
         let c = counts_from_spec("200").unwrap();
-        assert_eq!(c.len(), Variant::ALL.len() + Variant::HORIZON.len());
+        assert_eq!(c.len(), Variant::ALL.len() + Variant::HORIZON.len() + Variant::RELATIONAL.len());
         assert!(c.iter().all(|(_, n)| *n == 200));
         let c = counts_from_spec("200, pour-cup-to-cup=400,pour-cup-to-container=0").unwrap();
         for (v, n) in &c {

@@ -10,7 +10,11 @@
 //!   into Y";
 //! - "open the container", "close it" → the lid; "remove the lid", "take the lid off" → "open
 //!   the lid"; "put the lid on the container" → "close the lid";
-//! - "it", "both", "the stack" (after a stack) → "them"; "X, then Y" → "X and Y".
+//! - "it", "both", "the stack" (after a stack) → "them"; "X, then Y" → "X and Y";
+//! - a relation over the objects, the relational family's goals: "every red object", "all the
+//!   red things", "the red objects" → "every red object"; "the objects that are not
+//!   cylinders", "everything that isn't a cylinder", "all objects except the cylinders" → "the
+//!   objects that are not cylinders".
 //!
 //! A word that is neither in the vocabulary nor here is still refused, with its position and
 //! the nearest known word. Which object a phrase names is decided against the scene by
@@ -134,6 +138,11 @@ const LIQUID: &[&str] = &["liquid", "water", "contents", "drink", "coffee"];
 /// Nouns for a stack already built: "put the stack into the box" → "put them into ...".
 const STACK_NOUNS: &[&str] = &["stack", "pile", "tower"];
 const COLOUR_SYNONYMS: &[(&str, Colour)] = &[("gray", Colour::Grey), ("violet", Colour::Purple)];
+/// Words that make a colour and a noun for things a relation ("every red object"), not one
+/// object.
+const QUANTIFIERS: &[&str] = &["every", "each", "all", "any"];
+/// Nouns for any graspable thing, in a relation.
+const THINGS: &[&str] = &["object", "objects", "thing", "things", "item", "items"];
 /// The verbs that start a clause of the templates.
 const VERBS: &[&str] = &["put", "stack", "pour", "open", "close"];
 
@@ -205,6 +214,11 @@ pub fn normalise(text: &str) -> Vec<Placed> {
             i += 3;
             continue;
         }
+        if let Some((relation, used)) = relation_at(&words, i) {
+            out.extend(relation.into_iter().map(|w| word(&w, i)));
+            i += used;
+            continue;
+        }
         // An object phrase: [article] [colour] noun; the liquid and a built stack are words.
         let article = ARTICLES.contains(&w);
         let at = i + article as usize;
@@ -248,6 +262,44 @@ pub fn normalise(text: &str) -> Vec<Placed> {
         i += 1;
     }
     rewrite(out)
+}
+
+/// A relation over the scene's objects that starts at word `i`, as the relational family's
+/// words ([`crate::sim::tasks::Relation::words`]), and how many typed words it took: "every red
+/// object", "all the red things", "the red objects" (a plural after a colour; "the red object"
+/// stays an object phrase); "the objects that are not cylinders", "everything that is not a
+/// cylinder", "every object except the cylinders", "all items other than cubes".
+fn relation_at(words: &[String], i: usize) -> Option<(Vec<String>, usize)> {
+    let at = |k: usize| words.get(k).map(String::as_str);
+    let mut k = i;
+    let quantified = at(k).is_some_and(|w| QUANTIFIERS.contains(&w));
+    k += quantified as usize;
+    let article = matches!(at(k), Some("the" | "a" | "an"));
+    k += article as usize;
+    if let Some(colour) = at(k).and_then(colour_of) {
+        let thing = at(k + 1).filter(|t| THINGS.contains(t))?;
+        if quantified || thing.ends_with('s') {
+            let words = crate::sim::tasks::Relation::Colour { colour }.words();
+            return Some((words, k + 2 - i));
+        }
+        return None;
+    }
+    let mut j = match at(k) {
+        Some("everything" | "anything") => k + 1,
+        Some(t) if THINGS.contains(&t) && (quantified || article) => k + 1,
+        _ => return None,
+    };
+    j += match (at(j), at(j + 1), at(j + 2)) {
+        (Some("that" | "which"), Some("are" | "is"), Some("not")) => 3,
+        (Some("that" | "which"), Some("aren't" | "isn't" | "arent" | "isnt"), _) => 2,
+        (Some("except" | "but"), ..) => 1,
+        (Some("other"), Some("than"), _) => 2,
+        _ => return None,
+    };
+    j += matches!(at(j), Some("the" | "a" | "an")) as usize;
+    let typed = at(j)?;
+    let shape = Shape::ALL.iter().copied().find(|s| s.graspable() && (typed == s.noun() || typed == crate::sim::tasks::plural(*s)))?;
+    Some((crate::sim::tasks::Relation::NotShape { shape }.words(), j + 1 - i))
 }
 
 fn is_word(p: Option<&Placed>, w: &str) -> bool {
@@ -381,6 +433,13 @@ mod tests {
             ),
             ("put the red cube into the container, close it", "put [the red cube] into [the container] and close [the lid]"),
             ("please carefully open the lid now!", "open [the lid]"),
+            ("Put every red object into the box.", "put every red object into [the box]"),
+            ("place all the red things in the bin", "put every red object into [the bin]"),
+            ("put the violet objects in the container", "put every purple object into [the container]"),
+            ("put the objects that are not cylinders into the container", "put the objects that are not cylinders into [the container]"),
+            ("move everything that isn't a cube into the box", "put the objects that are not cubes into [the box]"),
+            ("put all objects except the cylinders in the bin", "put the objects that are not cylinders into [the bin]"),
+            ("put the red object into the box", "put [the red object] into [the box]"),
         ] {
             assert_eq!(text(&normalise(typed)), canonical, "{typed}");
         }

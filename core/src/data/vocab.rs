@@ -16,6 +16,12 @@ use core::fmt;
 /// Words of the goal prompts that the subtask templates do not already have.
 const GOAL_WORDS: &[&str] = &["and", "them", "close"];
 
+/// Words of the relational family's goals ([`crate::sim::tasks::Relation`]) that the suite's
+/// do not have: [`Vocab::relational`] appends them to [`Vocab::suite`], so the suite's words
+/// keep their ids and the suite's models read every suite prompt as before.
+pub const RELATION_WORDS: &[&str] =
+    &["every", "object", "that", "are", "not", "red", "green", "blue", "yellow", "purple", "orange", "cyan", "white", "cubes", "cylinders"];
+
 /// Why a prompt could not be encoded.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum PromptError {
@@ -83,6 +89,21 @@ impl Vocab {
             }
         }
         Vocab { words }
+    }
+
+    /// The suite's words, then the relational family's ([`RELATION_WORDS`]): what a model
+    /// trained on relational goals embeds (`istar train --variants every-colour,...`).
+    pub fn relational() -> Vocab {
+        let suite = Vocab::suite();
+        Vocab::from_words(suite.words.iter().map(String::as_str).chain(RELATION_WORDS.iter().copied()))
+    }
+
+    /// The words a model with `vocab_size` word embeddings knows: the first `vocab_size` of
+    /// [`Vocab::relational`]. A suite model refuses a relational goal's words as unknown.
+    pub fn for_model(vocab_size: usize) -> Vocab {
+        let mut v = Vocab::relational();
+        v.words.truncate(vocab_size);
+        v
     }
 
     /// A vocabulary of these words, in first-seen order, each once.

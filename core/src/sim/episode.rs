@@ -123,11 +123,12 @@ impl Default for EpisodeConfig {
 pub const HORIZON_CHUNKS_PER_SUBTASK: usize = 15;
 
 impl EpisodeConfig {
-    /// The default limits, with the horizon family's longer ones: [`HORIZON_CHUNKS_PER_SUBTASK`]
-    /// per subtask where that exceeds the default 45 chunks. What the expert is run with.
+    /// The default limits, with the horizon and relational families' longer ones:
+    /// [`HORIZON_CHUNKS_PER_SUBTASK`] per subtask ([`Variant::subtask_bound`]) where that exceeds
+    /// the default 45 chunks. What the expert is run with.
     pub fn for_variant(v: Variant) -> EpisodeConfig {
         let d = EpisodeConfig::default();
-        EpisodeConfig { max_chunks: v.horizon().map_or(d.max_chunks, |t| (t * HORIZON_CHUNKS_PER_SUBTASK).max(d.max_chunks)), ..d }
+        EpisodeConfig { max_chunks: v.subtask_bound().map_or(d.max_chunks, |t| (t * HORIZON_CHUNKS_PER_SUBTASK).max(d.max_chunks)), ..d }
     }
 
     /// Refuses an `execute` outside 1..=[`CHUNK_LEN`].
@@ -161,6 +162,10 @@ pub struct Episode {
     /// A horizon task's subtasks done of those it needs ([`Monitor::horizon_progress`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub progress: Option<(u32, u32)>,
+    /// A relational task's objects in the container at the end that its relation leaves out
+    /// ([`Task::left_out_inside`]; `None` for other tasks).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wrong_in: Option<u32>,
     pub monitor: Monitor,
     pub queries: Vec<Query>,
     /// Control ticks run.
@@ -417,6 +422,7 @@ impl Runner {
             success: self.success(),
             score: self.score(),
             progress: self.monitor.horizon_progress(&self.scene.task, &self.scene.world),
+            wrong_in: self.scene.task.left_out_inside(&self.scene.world),
             monitor: self.monitor.clone(),
             queries: self.queries.clone(),
             ticks: self.scene.world.tick(),
@@ -439,12 +445,14 @@ impl Runner {
         let success = self.success();
         let score = self.score();
         let progress = self.monitor.horizon_progress(&self.scene.task, &self.scene.world);
+        let wrong_in = self.scene.task.left_out_inside(&self.scene.world);
         Episode {
             spec: self.spec,
             prompt: self.scene.task.prompt.text(&self.scene.world),
             success,
             score,
             progress,
+            wrong_in,
             monitor: self.monitor,
             queries: self.queries,
             ticks: self.scene.world.tick(),

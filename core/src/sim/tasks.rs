@@ -6,12 +6,20 @@
 //! prompts that name one to four objects to put into the container ("put A and B into the
 //! container", optionally "and close the lid"), in scenes whose lid decides whether opening
 //! it comes first; variant `horizon-T` needs exactly `T` subtasks.
+//!
+//! And the relational family (`every-colour`, `not-shape` and their `-held-out` twins, for the
+//! low-information regime): goal prompts that say which objects go into the container by a
+//! relation over their attributes ("put every red object into the container", "put the objects
+//! that are not cylinders into the container") instead of naming them, beside objects the
+//! relation leaves out. The held-out twins put a colour × shape pair among the objects to move
+//! that the trained twins never show ([`HELD_OUT_PAIRS`]).
 use crate::prelude::*;
 use crate::sim::object::{Colour, ObjectDesc, ObjectId, Shape, Size};
 use crate::sim::predicates as pred;
 use crate::sim::prompt::{Prompt, PromptPart};
 use crate::sim::world::{Background, Placement, SceneError, SceneSpec, World};
 use core::fmt;
+use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -54,6 +62,17 @@ pub enum Variant {
     Horizon5,
     #[serde(rename = "horizon-6")]
     Horizon6,
+    /// The relational family ([`Relation`]): "put every {colour} object into the container",
+    /// its scene holding one or two objects of that colour and others of other colours.
+    EveryColour,
+    /// [`Variant::EveryColour`] with a held-out colour × shape pair ([`HELD_OUT_PAIRS`]) among
+    /// the objects to move; for evaluation only.
+    EveryColourHeldOut,
+    /// "put the objects that are not {shape}s into the container", its scene holding one to
+    /// three objects of another shape and others of that one.
+    NotShape,
+    /// [`Variant::NotShape`] with a held-out colour × shape pair among the objects to move.
+    NotShapeHeldOut,
 }
 
 /// The pattern of the horizon family's variants, for the matches over [`Variant`].
@@ -63,8 +82,94 @@ macro_rules! horizon_variants {
     };
 }
 
+/// The pattern of the relational family's variants.
+macro_rules! relational_variants {
+    () => {
+        Variant::EveryColour | Variant::EveryColourHeldOut | Variant::NotShape | Variant::NotShapeHeldOut
+    };
+}
+
 /// Most objects a horizon task puts into the container (the container's four slots).
 pub const HORIZON_MAX_OBJECTS: usize = 4;
+
+/// Most objects a relational task puts into the container.
+pub const RELATIONAL_MAX_OBJECTS: usize = 3;
+/// Most subtasks a relational task needs: an "open", then a "put" per object.
+pub const RELATIONAL_MAX_SUBTASKS: usize = RELATIONAL_MAX_OBJECTS + 1;
+
+/// The shapes of the relational family's objects (small, as the horizon family's).
+pub const RELATIONAL_SHAPES: [Shape; 2] = [Shape::Cube, Shape::Cylinder];
+
+/// The colour × shape pairs that the relational family's trained variants never show, as an
+/// object to move or as one to leave: each appears among the objects to move in every scene of
+/// the `-held-out` twins. At most one per colour, so that every colour keeps a shape seen in
+/// training.
+pub const HELD_OUT_PAIRS: [(Colour, Shape); 4] =
+    [(Colour::Red, Shape::Cylinder), (Colour::Green, Shape::Cube), (Colour::Blue, Shape::Cube), (Colour::Yellow, Shape::Cylinder)];
+
+/// Whether a colour × shape pair is held out of the relational family's training scenes.
+pub fn held_out(colour: Colour, shape: Shape) -> bool {
+    HELD_OUT_PAIRS.contains(&(colour, shape))
+}
+
+/// What a relational goal says of the objects to put into the container.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum Relation {
+    /// "every {colour} object": the graspable objects of this colour.
+    Colour { colour: Colour },
+    /// "the objects that are not {shape}s": the graspable objects of any other shape.
+    NotShape { shape: Shape },
+}
+
+impl Relation {
+    /// Whether an object of this shape and colour is one the relation picks.
+    pub fn holds(self, shape: Shape, colour: Colour) -> bool {
+        shape.graspable()
+            && match self {
+                Relation::Colour { colour: c } => colour == c,
+                Relation::NotShape { shape: s } => shape != s,
+            }
+    }
+
+    /// The words of the goal between "put" and "into".
+    pub fn words(self) -> Vec<String> {
+        match self {
+            Relation::Colour { colour } => vec!["every".into(), colour.adjective().into(), "object".into()],
+            Relation::NotShape { shape } => {
+                let mut w: Vec<String> = ["the", "objects", "that", "are", "not"].iter().map(|w| w.to_string()).collect();
+                w.push(plural(shape));
+                w
+            }
+        }
+    }
+
+    /// The relation a goal's words state ("... every red object ...", "... that are not
+    /// cylinders ..."), if any.
+    pub fn read(words: &[&str]) -> Option<Relation> {
+        for (i, w) in words.iter().enumerate() {
+            match (*w, words.get(i + 1), words.get(i + 2)) {
+                ("every", Some(c), Some(&"object")) => {
+                    if let Some(colour) = Colour::from_adjective(c).filter(|c| Colour::OBJECT.contains(c)) {
+                        return Some(Relation::Colour { colour });
+                    }
+                }
+                ("not", Some(p), _) => {
+                    if let Some(shape) = Shape::ALL.iter().copied().find(|s| s.graspable() && plural(*s) == *p) {
+                        return Some(Relation::NotShape { shape });
+                    }
+                }
+                _ => {}
+            }
+        }
+        None
+    }
+}
+
+/// A shape's noun in the plural ("cylinders").
+pub fn plural(shape: Shape) -> String {
+    format!("{}s", shape.noun())
+}
 
 /// How a horizon task of `T` subtasks is made up: whether the lid starts closed (an "open"
 /// the prompt does not name), how many objects go in, and whether the prompt ends "and close
@@ -116,9 +221,33 @@ impl Variant {
     pub const HORIZON: [Variant; 6] =
         [Variant::Horizon1, Variant::Horizon2, Variant::Horizon3, Variant::Horizon4, Variant::Horizon5, Variant::Horizon6];
 
+    /// The relational family: the two trained variants, then their held-out twins.
+    pub const RELATIONAL: [Variant; 4] = [Variant::EveryColour, Variant::NotShape, Variant::EveryColourHeldOut, Variant::NotShapeHeldOut];
+
     /// The subtasks a horizon variant needs (`T`); `None` for the suite's ten.
     pub fn horizon(self) -> Option<usize> {
         Variant::HORIZON.iter().position(|v| *v == self).map(|i| i + 1)
+    }
+
+    /// Whether the variant is one of the relational family's.
+    pub fn relational(self) -> bool {
+        matches!(self, relational_variants!())
+    }
+
+    /// Whether the variant's scenes hold a colour × shape pair that training never shows
+    /// ([`HELD_OUT_PAIRS`]).
+    pub fn held_out(self) -> bool {
+        matches!(self, Variant::EveryColourHeldOut | Variant::NotShapeHeldOut)
+    }
+
+    /// The most subtasks a task of the variant needs where that can exceed the suite's three:
+    /// `T` for `horizon-T`, 4 for the relational family (an "open" and up to three "put"s);
+    /// `None` for the suite's ten. Episode time limits grow with it.
+    pub fn subtask_bound(self) -> Option<usize> {
+        match self {
+            relational_variants!() => Some(RELATIONAL_MAX_SUBTASKS),
+            v => v.horizon(),
+        }
     }
 
     /// Command-line name.
@@ -140,6 +269,10 @@ impl Variant {
             Variant::Horizon4 => "horizon-4",
             Variant::Horizon5 => "horizon-5",
             Variant::Horizon6 => "horizon-6",
+            Variant::EveryColour => "every-colour",
+            Variant::EveryColourHeldOut => "every-colour-held-out",
+            Variant::NotShape => "not-shape",
+            Variant::NotShapeHeldOut => "not-shape-held-out",
         }
     }
     /// The paper's task family (the rows of its success table).
@@ -151,6 +284,7 @@ impl Variant {
             Variant::PlaceAndClose | Variant::PlaceLidClosed | Variant::PlaceLidOpen => "Place",
             Variant::StackPlaceLidClosed | Variant::StackPlaceLidOpen => "Stack & Place",
             horizon_variants!() => "Horizon",
+            relational_variants!() => "Relational",
         }
     }
     /// Initial lid state, where the variant fixes it (`Some(true)` = open).
@@ -159,7 +293,7 @@ impl Variant {
             Variant::OpenLid | Variant::PlaceAndClose | Variant::PlaceLidClosed | Variant::StackPlaceLidClosed => Some(false),
             Variant::Stack => Some(false),
             Variant::CloseLid | Variant::PourCupToContainer | Variant::PlaceLidOpen | Variant::StackPlaceLidOpen => Some(true),
-            Variant::PourCupToCup | horizon_variants!() => None,
+            Variant::PourCupToCup | horizon_variants!() | relational_variants!() => None,
         }
     }
     /// Whether the variant has the staged score (Place and Stack & Place).
@@ -173,8 +307,8 @@ impl Variant {
                 | Variant::StackPlaceLidOpen
         )
     }
-    /// Demonstrations per variant in the paper's real-world setup (the horizon family, which
-    /// the paper does not have, takes Place's 30).
+    /// Demonstrations per variant in the paper's real-world setup (the horizon and relational
+    /// families, which the paper does not have, take Place's 30).
     pub fn paper_demos(self) -> usize {
         match self {
             Variant::OpenLid | Variant::CloseLid | Variant::PourCupToCup | Variant::PourCupToContainer => 10,
@@ -196,6 +330,7 @@ impl core::str::FromStr for Variant {
         Variant::ALL
             .iter()
             .chain(Variant::HORIZON.iter())
+            .chain(Variant::RELATIONAL.iter())
             .copied()
             .find(|v| v.name() == s)
             .ok_or_else(|| TaskError::UnknownVariant(s.to_string()))
@@ -205,7 +340,7 @@ impl core::str::FromStr for Variant {
 /// Why a task spec was refused.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum TaskError {
-    #[error("unknown task variant '{0}' (known: open-lid, close-lid, stack, pour-cup-to-cup, pour-cup-to-container, place-and-close, place-lid-closed, place-lid-open, stack-place-lid-closed, stack-place-lid-open; the horizon family horizon-1 to horizon-6)")]
+    #[error("unknown task variant '{0}' (known: open-lid, close-lid, stack, pour-cup-to-cup, pour-cup-to-container, place-and-close, place-lid-closed, place-lid-open, stack-place-lid-closed, stack-place-lid-open; the horizon family horizon-1 to horizon-6; the relational family every-colour, not-shape, every-colour-held-out, not-shape-held-out)")]
     UnknownVariant(String),
     #[error("unknown object '{0}': expected '<colour> <shape>' such as 'red cube' (colours: red, green, blue, yellow, purple, orange, cyan, white; shapes: cube, brick, cylinder)")]
     UnknownObject(String),
@@ -386,8 +521,12 @@ pub struct Task {
     /// A horizon task's objects to put into the container, in the prompt's order (`object` is
     /// the first); empty for the suite's ten variants.
     pub placed: Vec<ObjectId>,
-    /// A horizon task's make-up (`None` for the suite's ten).
+    /// A horizon or relational task's make-up: whether the lid starts closed and how many
+    /// objects go in (`None` for the suite's ten).
     pub horizon: Option<HorizonShape>,
+    /// A relational task's relation, which `placed` satisfies and the scene's other objects do
+    /// not (`None` elsewhere).
+    pub relation: Option<Relation>,
 }
 
 const STACK_ON_CONTAINER: f64 = 0.3;
@@ -408,6 +547,9 @@ impl Task {
         let background = spec.background.unwrap_or(if rng.random_bool(0.5) { Background::Wood } else { Background::Mat });
         if let Some(t) = v.horizon() {
             return Task::new_horizon(spec, t, background, rng);
+        }
+        if v.relational() {
+            return Task::new_relational(spec, background, rng);
         }
         let needs_x = !matches!(v, Variant::OpenLid | Variant::CloseLid);
         let pours = matches!(v, Variant::PourCupToCup | Variant::PourCupToContainer);
@@ -517,8 +659,9 @@ impl Task {
             Variant::StackPlaceLidClosed | Variant::StackPlaceLidOpen => {
                 Prompt::from_template("stack {0} on {1} and put them into {2}", &[xo, yo, co])
             }
-            // Built by `new_horizon`, which returned above; the same form for completeness.
-            horizon_variants!() => horizon_prompt(&[xo], co, None),
+            // Built by `new_horizon` and `new_relational`, which returned above; the same form
+            // for completeness.
+            horizon_variants!() | relational_variants!() => horizon_prompt(&[xo], co, None),
         };
         let target = if v == Variant::PourCupToContainer { container_id } else { y_id };
         Ok(Task {
@@ -531,6 +674,7 @@ impl Task {
             lid: lid_id,
             placed: Vec::new(),
             horizon: None,
+            relation: None,
         })
     }
 
@@ -579,7 +723,121 @@ impl Task {
             lid: Some(lid_id),
             placed,
             horizon: Some(shape),
+            relation: None,
         })
+    }
+
+    /// A relational task: its relation, then the objects it picks (one to
+    /// [`RELATIONAL_MAX_OBJECTS`]) and those it leaves (one or two, four objects at most;
+    /// `spec.distractors` sets how many, 0 to 3, where they fit), in an order drawn so that where an object sits says nothing, and the lid
+    /// closed half of the time; all from the spec's seed. The trained variants never show a
+    /// pair of [`HELD_OUT_PAIRS`]; their held-out twins show one among the objects to move.
+    fn new_relational(spec: &TaskSpec, background: Background, mut rng: ChaCha8Rng) -> Result<Task, TaskError> {
+        let v = spec.variant;
+        if spec.object.is_some() || spec.target.is_some() {
+            return Err(TaskError::Unsatisfiable(format!("variant {v} takes no object names (its objects are drawn from the seed)")));
+        }
+        let held = v.held_out();
+        let lid_closed = rng.random_bool(0.5);
+        let pick = |rng: &mut ChaCha8Rng, from: &[Colour]| from[rng.random_range(0..from.len())];
+        let mut moved: Vec<(Shape, Colour)> = Vec::new();
+        let relation = match v {
+            Variant::EveryColour | Variant::EveryColourHeldOut => {
+                let colours: Vec<Colour> = if held { HELD_OUT_PAIRS.iter().map(|p| p.0).collect() } else { Colour::OBJECT.to_vec() };
+                let colour = pick(&mut rng, &colours);
+                // The held-out twin's pair first; the trained one's shapes are those seen.
+                let mut shapes: Vec<Shape> = RELATIONAL_SHAPES.iter().copied().filter(|s| !held_out(colour, *s)).collect();
+                if held {
+                    let h = HELD_OUT_PAIRS.iter().find(|p| p.0 == colour).map(|p| p.1).unwrap_or(Shape::Cube);
+                    moved.push((h, colour));
+                } else {
+                    let s = shapes.remove(rng.random_range(0..shapes.len()));
+                    moved.push((s, colour));
+                }
+                if rng.random_bool(0.5) {
+                    if let Some(s) = RELATIONAL_SHAPES.iter().copied().find(|s| !moved.iter().any(|m| m.0 == *s) && !held_out(colour, *s)) {
+                        moved.push((s, colour));
+                    }
+                }
+                Relation::Colour { colour }
+            }
+            _ => {
+                let shape = RELATIONAL_SHAPES[rng.random_range(0..RELATIONAL_SHAPES.len())];
+                let other = RELATIONAL_SHAPES.iter().copied().find(|s| *s != shape).unwrap_or(Shape::Cube);
+                let n = rng.random_range(1..=RELATIONAL_MAX_OBJECTS);
+                let mut seen: Vec<Colour> = Colour::OBJECT.iter().copied().filter(|c| !held_out(*c, other)).collect();
+                if held {
+                    let unseen: Vec<Colour> = HELD_OUT_PAIRS.iter().filter(|p| p.1 == other).map(|p| p.0).collect();
+                    moved.push((other, pick(&mut rng, &unseen)));
+                }
+                while moved.len() < n {
+                    let c = seen.remove(rng.random_range(0..seen.len()));
+                    moved.push((other, c));
+                }
+                Relation::NotShape { shape }
+            }
+        };
+        // The objects it leaves: pairs that are never held out, distinct from every other; one
+        // or two drawn, four objects at most (five do not always fit beside the container).
+        let n_left = spec.distractors.unwrap_or_else(|| rng.random_range(1..=2).min(RELATIONAL_MAX_OBJECTS + 1 - moved.len()));
+        let mut left: Vec<(Shape, Colour)> = Vec::new();
+        let candidates: Vec<(Shape, Colour)> = RELATIONAL_SHAPES
+            .iter()
+            .flat_map(|s| Colour::OBJECT.iter().map(move |c| (*s, *c)))
+            .filter(|(s, c)| !relation.holds(*s, *c) && !held_out(*c, *s))
+            .collect();
+        for _ in 0..n_left {
+            let free: Vec<(Shape, Colour)> = candidates.iter().copied().filter(|p| !left.contains(p)).collect();
+            if free.is_empty() {
+                break;
+            }
+            left.push(free[rng.random_range(0..free.len())]);
+        }
+        let mut all: Vec<((Shape, Colour), bool)> = moved.iter().map(|p| (*p, true)).chain(left.iter().map(|p| (*p, false))).collect();
+        all.shuffle(&mut rng);
+        let mut objects: Vec<ObjectDesc> = all.iter().map(|((s, c), _)| ObjectDesc::new(*s, *c, Size::Small)).collect();
+        let n_objects = objects.len();
+        let (container, placements) = lay_out(&mut rng, &mut objects, n_objects, false, true)?;
+        let n = objects.len() as u16;
+        let (container_id, lid_id) = (ObjectId(n), ObjectId(n + 1));
+        let placed: Vec<ObjectId> = all.iter().enumerate().filter(|(_, (_, m))| *m).map(|(i, _)| ObjectId(i as u16)).collect();
+        let scene = SceneSpec {
+            background,
+            objects: objects.into_iter().zip(placements).collect(),
+            container: container.map(|p| (p, !lid_closed)),
+            liquid_in: None,
+            drops: spec.drops,
+            home: [0.22, 0.0, 0.22],
+        };
+        let mut parts = vec![PromptPart::Word("put".into())];
+        parts.extend(relation.words().into_iter().map(PromptPart::Word));
+        parts.extend([PromptPart::Word("into".into()), PromptPart::Object(container_id)]);
+        Ok(Task {
+            spec: spec.clone(),
+            scene,
+            prompt: Prompt { parts },
+            object: placed.first().copied(),
+            target: None,
+            container: Some(container_id),
+            lid: Some(lid_id),
+            horizon: Some(HorizonShape { lid_closed, objects: placed.len(), close: false }),
+            placed,
+            relation: Some(relation),
+        })
+    }
+
+    /// How many of a relational task's left-out objects are in the container (`None` for other
+    /// tasks): what a policy that did not resolve the relation put in.
+    pub fn left_out_inside(&self, w: &World) -> Option<u32> {
+        self.relation.map(|_| self.left_out().iter().filter(|o| pred::in_container(w, **o)).count() as u32)
+    }
+
+    /// A relational task's objects that its relation leaves out (empty for other tasks).
+    pub fn left_out(&self) -> Vec<ObjectId> {
+        if self.relation.is_none() {
+            return Vec::new();
+        }
+        (0..self.scene.objects.len() as u16).map(ObjectId).filter(|o| !self.placed.contains(o)).collect()
     }
 
     /// Builds the world for this task.
@@ -643,7 +901,7 @@ impl Task {
                 }
                 kinds.push(SubtaskKind::PlaceStack { top: x, bottom: y });
             }
-            horizon_variants!() => {
+            horizon_variants!() | relational_variants!() => {
                 // What is not in yet goes in (the lid opened first where it is closed), then
                 // the lid is closed where the prompt says so: it will be open by then unless
                 // nothing is left to do and it is closed already.
@@ -681,7 +939,7 @@ impl Task {
             Variant::StackPlaceLidClosed | Variant::StackPlaceLidOpen => {
                 vec![SubtaskKind::Stack { top: x, bottom: y }, SubtaskKind::OpenLid, SubtaskKind::PlaceStack { top: x, bottom: y }]
             }
-            horizon_variants!() => {
+            horizon_variants!() | relational_variants!() => {
                 let mut kinds = vec![SubtaskKind::OpenLid];
                 kinds.extend(self.placed.iter().map(|o| SubtaskKind::Place { object: *o }));
                 if self.horizon.is_some_and(|h| h.close) {
@@ -710,6 +968,11 @@ impl Task {
                 if self.container.is_some() && self.container != Some(y) {
                     kinds.push(SubtaskKind::PlaceStack { top: x, bottom: y });
                 }
+            }
+            // A relational task: a "put" for every object of the scene, so that reading back
+            // the right one means resolving the relation.
+            _ if self.relation.is_some() => {
+                kinds.extend((0..self.scene.objects.len() as u16).map(|o| SubtaskKind::Place { object: ObjectId(o) }))
             }
             _ if !self.placed.is_empty() => kinds.extend(self.placed.iter().map(|o| SubtaskKind::Place { object: *o })),
             (Some(x), None) if self.container.is_some() => kinds.push(SubtaskKind::Place { object: x }),
@@ -746,6 +1009,10 @@ impl Task {
             }
             horizon_variants!() => {
                 self.placed.iter().all(|o| pred::in_container(w, *o)) && (!self.horizon.is_some_and(|h| h.close) || pred::lid_closed(w))
+            }
+            // Every object the relation picks in, and none that it leaves.
+            relational_variants!() => {
+                self.placed.iter().all(|o| pred::in_container(w, *o)) && !self.left_out().iter().any(|o| pred::in_container(w, *o))
             }
         }
     }

@@ -123,7 +123,7 @@ pub fn rollouts(weights: &[u8], counts: &[(Variant, usize)], round: usize, extra
 /// Appends the rollouts' labelled queries to a dataset, one episode per rollout, with the
 /// demonstrations' prompts, subprompt targets and concept nodes.
 pub fn append(ds: &mut Dataset, rollouts: &[Rollout]) -> Result<(), DemoError> {
-    let vocab = Vocab::suite();
+    let vocab = Vocab::relational();
     for r in rollouts.iter().filter(|r| !r.queries.is_empty()) {
         let task = Task::new(&r.spec)?;
         let world0 = task.build()?;

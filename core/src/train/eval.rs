@@ -78,9 +78,12 @@ pub struct EpisodeResult {
     /// Queries whose read-back subprompt named the subtask the scene needed next, of all
     /// queries (methods with a projector).
     pub subtask_correct: Option<(u32, u32)>,
-    /// A horizon task's subtasks done of the `T` it needs (`None` for the suite's variants).
+    /// A horizon or relational task's subtasks done of the `T` it needs (`None` for the suite's variants).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub progress: Option<(u32, u32)>,
+    /// A relational task's left-out objects in the container at the end (`None` elsewhere).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wrong_in: Option<u32>,
     /// The policy's error, when one ended the episode (it then counts as a failure).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub policy_error: Option<String>,
@@ -165,10 +168,23 @@ impl Policy<SimScene> for Scored {
 pub fn evaluate(weights_bytes: &[u8], cfg: &EvalConfig, progress: &(dyn Fn(usize, usize) + Sync)) -> Result<Vec<EpisodeResult>, String> {
     let device = Device::flex();
     // Refuse a bad file before starting threads.
-    weights::from_bytes(weights_bytes, &device, None).map_err(|e| e.to_string())?;
+    let model = weights::from_bytes(weights_bytes, &device, None).map_err(|e| e.to_string())?;
+    // A variant whose goals use words the model has no embeddings for (a suite model on the
+    // relational family) is refused here, not episode by episode.
+    let known = crate::data::vocab::Vocab::for_model(model.cfg.vocab_size);
+    for v in &cfg.variants {
+        let task = Task::new(&TaskSpec::new(*v, cfg.seed_base)).map_err(|e| e.to_string())?;
+        let world = task.build().map_err(|e| e.to_string())?;
+        crate::agent::EpisodePrompt::of_task(&known, &task, &world).map_err(|e| {
+            format!(
+                "variant {v}: {e}; these weights know {} words (models trained on the relational family know its words)",
+                model.cfg.vocab_size
+            )
+        })?;
+    }
     // A typed prompt that cannot play the first scene of a variant is refused here, whole.
     if let Some(template) = &cfg.prompt {
-        let vocab = crate::data::vocab::Vocab::suite();
+        let vocab = crate::data::vocab::Vocab::for_model(model.cfg.vocab_size);
         for v in &cfg.variants {
             let task = Task::new(&TaskSpec::new(*v, cfg.seed_base)).map_err(|e| e.to_string())?;
             let world = task.build().map_err(|e| e.to_string())?;
@@ -222,8 +238,8 @@ pub fn episode_config(spec: &TaskSpec, extra: usize, execute: usize) -> Result<(
 
 fn one(policy: &mut Scored, variant: Variant, seed: u64, eval: &EvalConfig) -> Result<EpisodeResult, String> {
     let spec = TaskSpec::new(variant, seed);
-    // A horizon task's slack grows with its subtasks, as the expert's own time does.
-    let extra = variant.horizon().map_or(eval.extra_chunks, |t| eval.extra_chunks.max(HORIZON_EXTRA_PER_SUBTASK * t));
+    // A horizon or relational task's slack grows with its subtasks, as the expert's own time does.
+    let extra = variant.subtask_bound().map_or(eval.extra_chunks, |t| eval.extra_chunks.max(HORIZON_EXTRA_PER_SUBTASK * t));
     let (mut cfg, expert_chunks) = episode_config(&spec, extra, eval.execute)?;
     cfg.perception = eval.perception;
     cfg.check()?;
@@ -240,6 +256,7 @@ fn one(policy: &mut Scored, variant: Variant, seed: u64, eval: &EvalConfig) -> R
         expert_chunks,
         subtask_correct: (policy.total > 0).then_some((policy.correct, policy.total)),
         progress: ep.progress,
+        wrong_in: ep.wrong_in,
         policy_error: ep.error,
     })
 }

@@ -128,6 +128,11 @@ pub struct TrainConfig {
     /// checkpoints written before it: off.
     #[serde(default)]
     pub trunk_goal: bool,
+    /// Word embeddings for the relational family's words as well as the suite's
+    /// ([`crate::data::vocab::Vocab::relational`]); `istar train` sets it where a trained variant
+    /// is relational. Absent in checkpoints written before it: off.
+    #[serde(default)]
+    pub relational_words: bool,
     /// Peak learning rate (Adam), after a linear warm-up, then cosine decay to `min_lr`.
     pub lr: f64,
     pub warmup: usize,
@@ -172,6 +177,7 @@ impl TrainConfig {
             bin_sigma: 0.0,
             memory: true,
             trunk_goal: false,
+            relational_words: false,
             lr: 1e-3,
             warmup: 100,
             min_lr: 2e-5,
@@ -190,6 +196,9 @@ impl TrainConfig {
     /// The model configuration this run trains.
     pub fn model_config(&self) -> IstarConfig {
         let base = match self.suite {
+            Suite::RealWorld if self.relational_words => {
+                suite_config(self.method, self.size).with_vocab_size(crate::data::vocab::Vocab::relational().len())
+            }
             Suite::RealWorld => suite_config(self.method, self.size),
             Suite::Vima => crate::vima::input::vima_config(self.method, self.size),
         };

@@ -90,8 +90,9 @@ enum SimCommand {
 struct TaskArgs {
     /// Task variant (open-lid, close-lid, stack, pour-cup-to-cup, pour-cup-to-container,
     /// place-and-close, place-lid-closed, place-lid-open, stack-place-lid-closed, stack-place-lid-open;
-    /// the horizon family horizon-1 to horizon-6, or `horizon` for all six). Without it, the
-    /// suite's ten.
+    /// the horizon family horizon-1 to horizon-6, or `horizon` for all six; the relational
+    /// family every-colour, not-shape, every-colour-held-out, not-shape-held-out, or
+    /// `relational` for all four). Without it, the suite's ten.
     #[arg(long)]
     variant: Option<String>,
     /// Table background: wood or mat (drawn from the seed if not given).
@@ -192,6 +193,7 @@ impl TaskArgs {
     fn variants(&self) -> Result<Vec<Variant>, String> {
         match &self.variant {
             Some(v) if v == "horizon" => Ok(Variant::HORIZON.to_vec()),
+            Some(v) if v == "relational" => Ok(Variant::RELATIONAL.to_vec()),
             Some(v) => Ok(vec![v.parse::<Variant>().map_err(|e| e.to_string())?]),
             None => Ok(Variant::ALL.to_vec()),
         }

@@ -96,7 +96,9 @@ pub struct TrainArgs {
     /// (the recipe: docs/results/phases.md).
     #[arg(long, default_value_t = demos::RECIPE_PHASES)]
     phases: usize,
-    /// Train on these variants only (comma-separated; all when not given).
+    /// Train on these variants only (comma-separated; the suite's ten when not given). The
+    /// horizon family (`horizon-1`...) and the relational one (`every-colour,not-shape`; a model
+    /// trained on it embeds their words too) are trained only where named.
     #[arg(long, value_delimiter = ',')]
     variants: Vec<String>,
     /// Seed of the first demonstration of each variant.
@@ -248,6 +250,12 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
         counts.into_iter().filter(|(v, _)| Variant::ALL.contains(v)).collect()
     } else {
         let keep: Vec<Variant> = a.variants.iter().map(|v| v.parse::<Variant>().map_err(|e| e.to_string())).collect::<Result<_, _>>()?;
+        if let Some(v) = keep.iter().find(|v| v.held_out()) {
+            return Err(format!(
+                "--variants {v}: the held-out variants are for evaluation only (train on {}, whose scenes never show their pairs)",
+                v.name().trim_end_matches("-held-out")
+            ));
+        }
         counts.into_iter().filter(|(v, _)| keep.contains(v)).collect()
     };
     let trained: Vec<Variant> = counts.iter().filter(|(_, n)| *n > 0).map(|(v, _)| *v).collect();
@@ -269,6 +277,7 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
             c.w_rot = a.w_rot;
             c.memory = !a.no_memory;
             c.trunk_goal = a.trunk_goal;
+            c.relational_words = trained.iter().any(|v| v.relational());
             c.lr = a.lr;
             c.w_structure = a.w_structure;
             c.w_subprompt = a.w_subprompt;
