@@ -29,15 +29,18 @@ pub enum ModelSize {
     Large,
     /// A few hundred thousand parameters: for tests and quick runs.
     Tiny,
+    /// Small's depth at two thirds of its width (d_model 128): the training budget's trade.
+    Narrow,
 }
 
 impl ModelSize {
-    pub const ALL: [ModelSize; 3] = [ModelSize::Small, ModelSize::Large, ModelSize::Tiny];
+    pub const ALL: [ModelSize; 4] = [ModelSize::Small, ModelSize::Large, ModelSize::Tiny, ModelSize::Narrow];
     pub fn name(self) -> &'static str {
         match self {
             ModelSize::Small => "small",
             ModelSize::Large => "large",
             ModelSize::Tiny => "tiny",
+            ModelSize::Narrow => "narrow",
         }
     }
 }
@@ -45,7 +48,11 @@ impl ModelSize {
 impl core::str::FromStr for ModelSize {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        ModelSize::ALL.iter().copied().find(|m| m.name() == s).ok_or_else(|| format!("unknown size '{s}' (known: small, large, tiny)"))
+        ModelSize::ALL
+            .iter()
+            .copied()
+            .find(|m| m.name() == s)
+            .ok_or_else(|| format!("unknown size '{s}' (known: small, large, tiny, narrow)"))
     }
 }
 
@@ -95,6 +102,7 @@ pub fn suite_config(method: Method, size: ModelSize) -> IstarConfig {
     let base = match size {
         ModelSize::Small => IstarConfig::small(method),
         ModelSize::Large => IstarConfig::large(method),
+        ModelSize::Narrow => IstarConfig::narrow(method),
         ModelSize::Tiny => IstarConfig::tiny(method).with_d_model(48).with_n_layers(2).with_max_prompt_len(32).with_head_hidden(64),
     };
     base.with_vocab_size(Vocab::suite().len())

@@ -241,6 +241,13 @@ impl IstarConfig {
         Self::new(method).with_d_model(256).with_n_heads(8).with_n_layers(5).with_d_ff(1152)
     }
 
+    /// The small backbone at two thirds of its width (128, 4 heads of 32, feed-forward 512; four
+    /// layers and the head as small's): ≈ 1.0M parameters for `Goal`. What the training budget
+    /// buys at less arithmetic per step (`istar train --size narrow`, docs/results/budget.md).
+    pub fn narrow(method: Method) -> Self {
+        Self::new(method).with_d_model(128).with_n_heads(4).with_d_ff(512)
+    }
+
     /// A tiny model for tests.
     pub fn tiny(method: Method) -> Self {
         Self::new(method)

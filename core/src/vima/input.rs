@@ -66,6 +66,7 @@ pub fn vima_config(method: Method, size: ModelSize) -> IstarConfig {
     let base = match size {
         ModelSize::Small => IstarConfig::small(method),
         ModelSize::Large => IstarConfig::large(method),
+        ModelSize::Narrow => IstarConfig::narrow(method),
         ModelSize::Tiny => IstarConfig::tiny(method).with_d_model(48).with_head_hidden(64),
     };
     base.with_vocab_size(vima_vocab().len())

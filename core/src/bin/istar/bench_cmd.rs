@@ -25,7 +25,7 @@ pub struct BenchArgs {
     /// width, the first layout), comma-separated. Goal, subs and stacked have one layout.
     #[arg(long, value_delimiter = ',', default_value = "shared,shared-wide,separate")]
     layouts: Vec<String>,
-    /// Model sizes (small, large, tiny), comma-separated.
+    /// Model sizes (small, large, tiny, narrow), comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "small")]
     sizes: Vec<String>,
     /// Timed policy queries per run at batch 1 (and as many traced ones for the components).

@@ -19,7 +19,7 @@ pub struct TrainArgs {
     /// stacked, no-graph, no-align, no-entropy).
     #[arg(long, value_delimiter = ',', default_value = "istar")]
     method: Vec<String>,
-    /// Model size: small, large, or tiny (for quick runs).
+    /// Model size: small, large, narrow (small at d_model 128), or tiny (for quick runs).
     #[arg(long, default_value = "small")]
     size: String,
     /// How the methods with a subprompt projector are built: "shared" (the lower half of the
