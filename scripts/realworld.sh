@@ -65,10 +65,12 @@
 #                                               DAgger kept: iSTAR (default seeds 1 2 3 4, in
 #                                               $ISTAR_RUNS/phases1) beside the recipe's iSTAR runs
 #                                               of the same seeds; validation seeds (10 per variant)
-#   bash scripts/realworld.sh perception        the table's runs in $ISTAR_RUNS with a detector's
-#                                               view (istar eval --perception camera) on the
-#                                               lid-conditioned variants' test seeds (50 each),
-#                                               beside their exact-perception records
+#   bash scripts/realworld.sh perception        the table's runs with a detector's view (istar
+#                                               eval --perception camera) on the lid-conditioned
+#                                               variants' test seeds (50 each), each run once
+#                                               into docs/results/realworld-runs/perception/,
+#                                               then the report and its episode-by-episode
+#                                               comparison with the exact-perception records
 #   bash scripts/realworld.sh memory-full [SEED...]
 #                                               the same on the full suite with the whole recipe
 #                                               (default seed 0): iSTAR with and without memory,
@@ -282,16 +284,33 @@ case "${1:-}" in
       $(notes docs/results/phases-notes.md) --command "bash scripts/realworld.sh phases ${seeds[*]}"
     ;;
   perception)
-    # Does structure help more when the scene says less? The same models, the same test seeds
-    # as their records in docs/results/realworld-runs/phases5/, observed as a detector would
-    # (Perception::CAMERA, fixed before this was run); no choice is made from it.
+    # Does structure help more when the scene says less? Each of the table's runs, played once
+    # with a detector's view (Perception::CAMERA, fixed before it was first used) on the
+    # lid-conditioned variants' test seeds: the same episodes as its exact-perception record in
+    # docs/results/realworld-runs/, compared episode by episode (scripts/perception.py); no
+    # choice is made from it. The earlier recipe's runs: docs/results/perception-phases5.md.
     v=place-lid-closed,place-lid-open,stack-place-lid-closed,stack-place-lid-open,place-and-close
-    weights=()
+    rec=docs/results/realworld-runs/perception
+    mkdir -p "$rec"
     for m in istar goal subs; do
-      for f in "$RUNS"/$m-small-s*/model.istar; do [ -f "$f" ] && weights+=("$m=$f"); done
+      for f in "$TABLE"/$m-small-s*/model.istar; do
+        [ -f "$f" ] || continue
+        d="${f%/model.istar}"
+        name="$m-s${d##*-s}"
+        [ -f "$rec/$name.json" ] && continue
+        "$ISTAR" eval --weights "$m=$f" --variant "$v" --episodes 50 --perception camera --report "$rec/$name" \
+          --command "bash scripts/realworld.sh perception" --json > /dev/null
+        rm -f "$rec/$name.md"
+        echo "recorded: $rec/$name.json" >&2
+      done
     done
-    "$ISTAR" eval --weights "${weights[@]}" --variant "$v" --episodes 50 --perception camera --report docs/results/perception \
+    records=()
+    for m in istar goal subs; do
+      for f in "$rec/$m"-s*.json; do [ -f "$f" ] && records+=("$f"); done
+    done
+    "$ISTAR" eval --recorded "${records[@]}" --variant "$v" --episodes 50 --perception camera --report docs/results/perception \
       $(notes docs/results/perception-notes.md) --command "bash scripts/realworld.sh perception"
+    python3 scripts/perception.py --camera "$rec" --exact docs/results/realworld-runs --out docs/results/perception-paired
     ;;
   layouts)
     # Which of iSTAR's layouts acts best with the whole recipe on the full suite: the shared
