@@ -71,6 +71,10 @@
 #                                               into docs/results/realworld-runs/perception/,
 #                                               then the report and its episode-by-episode
 #                                               comparison with the exact-perception records
+#   bash scripts/realworld.sh budget            the training budget: iSTAR at the narrow width
+#                                               (--size narrow) by the recipe, seed 0, beside
+#                                               the table's small iSTAR seed 0; validation seeds
+#                                               (10 per variant)
 #   bash scripts/realworld.sh memory-full [SEED...]
 #                                               the same on the full suite with the whole recipe
 #                                               (default seed 0): iSTAR with and without memory,
@@ -311,6 +315,16 @@ case "${1:-}" in
     "$ISTAR" eval --recorded "${records[@]}" --variant "$v" --episodes 50 --perception camera --report docs/results/perception \
       $(notes docs/results/perception-notes.md) --command "bash scripts/realworld.sh perception"
     python3 scripts/perception.py --camera "$rec" --exact docs/results/realworld-runs --out docs/results/perception-paired
+    ;;
+  budget)
+    # Issue 19's budget (a run in 30 minutes on one core): iSTAR at the narrow width (d_model
+    # 128, `--size narrow`), trained by the recipe on seed 0, beside the table's iSTAR seed 0 of
+    # the small width; validation seeds (10 per variant). The run's time is in its JSON
+    # ($RUNS/budget/train-istar-narrow-s0.json), the steps/s of both widths in istar bench's.
+    run "$RUNS/budget" istar 0 --size narrow
+    "$ISTAR" eval --weights "istar[narrow]=$RUNS/budget/istar-narrow-s0/model.istar" "istar=$TABLE/istar-small-s0/model.istar" \
+      --seed 500000 --episodes 10 --report docs/results/budget $(notes docs/results/budget-notes.md) \
+      --command "bash scripts/realworld.sh budget"
     ;;
   layouts)
     # Which of iSTAR's layouts acts best with the whole recipe on the full suite: the shared

@@ -12,16 +12,20 @@ else
 fi
 
 # run OUT METHOD SEED [train flags...]: trains one run to its end (resuming a checkpoint) into
-# OUT/METHOD-small-sSEED, with the demonstrations cached in $RUNS/demos.
+# OUT/METHOD-SIZE-sSEED (SIZE from a `--size SIZE` among the flags, small by default), with the
+# demonstrations cached in $RUNS/demos.
 run() {
   local out=$1 method=$2 seed=$3; shift 3
-  local dir="$out/$method-small-s$seed"
+  local size=small args=("$@") i
+  for ((i = 0; i + 1 < ${#args[@]}; i++)); do [ "${args[$i]}" = --size ] && size="${args[$((i + 1))]}"; done
+  local dir="$out/$method-$size-s$seed" log="$out/train-$method-s$seed"
+  [ "$size" != small ] && log="$out/train-$method-$size-s$seed"
   if [ -f "$dir/model.istar" ]; then echo "done: $dir" >&2; return; fi
   local resume=()
   [ -f "$dir/checkpoint/progress.json" ] && resume=(--resume)
   mkdir -p "$out"
   RAYON_NUM_THREADS=1 "$ISTAR" train --method "$method" --seed "$seed" --out "$out" --demo-cache "$RUNS/demos" "${resume[@]}" "$@" --json \
-    > "$out/train-$method-s$seed.json" 2> "$out/train-$method-s$seed.log"
+    > "$log.json" 2> "$log.log"
   echo "trained: $dir" >&2
 }
 
