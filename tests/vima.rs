@@ -178,6 +178,7 @@ fn a_policy_error_ends_the_episode_and_is_recorded() {
 }
 
 mod learned {
+    use istar_core::model::HeadKind;
     use istar_core::sim::object::{Colour, Shape};
     use istar_core::train::vima::{collect, evaluate, markdown, paper_per_task, run_table, TableConfig, ROWS};
     use istar_core::vima::input::token_shape_colour;
@@ -188,7 +189,7 @@ mod learned {
     /// a scene object nor as an object the prompt shows; L4's templates cannot be trained on.
     #[test]
     fn training_data_never_shows_a_held_out_object_or_template() {
-        let (data, _failed) = collect(&VimaTask::SEEN, 2, 11, 2).unwrap();
+        let (data, _failed) = collect(&VimaTask::SEEN, 2, 11, 2, HeadKind::Primitive).unwrap();
         assert!(data.episodes.len() >= 22, "{} of 24 demonstrations", data.episodes.len());
         let mut seen: Vec<(Shape, Colour)> = Vec::new();
         for s in &data.samples {
@@ -205,7 +206,7 @@ mod learned {
         }
         assert!(seen.len() > 100);
         for t in VimaTask::HELD_OUT {
-            let e = collect(&[t], 1, 0, 1).unwrap_err();
+            let e = collect(&[t], 1, 0, 1, HeadKind::Primitive).unwrap_err();
             assert!(e.contains("held-out"), "{e}");
         }
     }
@@ -232,6 +233,7 @@ mod learned {
             threads: 2,
             bin_sigma: 0.0,
             weight_decay: 0.0,
+            pointer: false,
         };
         let mut log = Vec::new();
         let rep = run_table(&cfg, &out, &mut |row, what| log.push(format!("{row}: {what}"))).unwrap();
@@ -285,6 +287,45 @@ mod learned {
         let _ = std::fs::remove_dir_all(&out);
     }
 
+    /// The pointer head (a documented deviation from VIMA's): its demonstrations point at object
+    /// tokens (the pick at a scene object), and a table of it trains and plays every episode,
+    /// its report naming the head.
+    #[test]
+    fn the_pointer_head_points_at_tokens_and_its_table_plays() {
+        let (data, _) = collect(&VimaTask::SEEN, 1, 11, 2, HeadKind::Pointer).unwrap();
+        for s in &data.samples {
+            let istar_core::model::ActionTarget::Bins(parts) = &s.action else { panic!("a VIMA sample with a chunk target") };
+            assert_eq!(parts.len(), 8, "per pose: token, two offsets, heading");
+            assert!((parts[0] as usize) < s.input.objects.len() && (parts[4] as usize) < s.input.objects.len(), "{parts:?}");
+        }
+        let out = std::env::temp_dir().join(format!("istar-vima-pointer-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&out);
+        let cfg = TableConfig {
+            rows: vec!["vima-small".into(), "istar".into()],
+            tasks: vec![VimaTask::VisualManipulation, VimaTask::Rearrange],
+            demos_per_task: 3,
+            eval_per_task: 1,
+            levels: vec![Level::L1],
+            steps: 4,
+            lanes: 4,
+            lr: 1e-3,
+            data_seed: 0,
+            train_seed: 0,
+            tiny: true,
+            threads: 2,
+            bin_sigma: 1.0,
+            weight_decay: 0.0,
+            pointer: true,
+        };
+        let rep = run_table(&cfg, &out, &mut |_, _| {}).unwrap();
+        for r in &rep.rows {
+            assert_eq!(r.episodes.len(), 12, "{}: one episode per task of L1", r.id);
+            assert!(r.episodes.iter().all(|e| e.error.is_none()), "{}: {:?}", r.id, r.episodes);
+        }
+        assert!(markdown(&rep, "istar vima table --head pointer").contains("the pointer head"));
+        let _ = std::fs::remove_dir_all(&out);
+    }
+
     #[test]
     fn a_weight_file_of_the_other_suite_or_a_broken_one_is_refused() {
         let dev = burn::tensor::Device::flex();
@@ -307,6 +348,7 @@ mod learned {
             threads: 1,
             bin_sigma: 0.0,
             weight_decay: 0.0,
+            pointer: false,
         };
         assert!(bad.validate().unwrap_err().contains("unknown row 'vima-huge'"));
         let held = TableConfig { rows: vec!["istar".into()], tasks: vec![VimaTask::FollowMotion], ..bad };

@@ -251,7 +251,7 @@ pub fn backbone_input(model: &IstarModel, traj: &Trajectory, tokens: usize) -> R
 
 /// One pass of the action policy's backbone over `input`, synchronised.
 pub fn run_policy_backbone(model: &IstarModel, input: &BackboneInput) -> burn::tensor::Tensor<2> {
-    let y = model.policy.forward(input.prompt.clone(), input.pad.clone(), &input.scene);
+    let (y, _) = model.policy.forward(input.prompt.clone(), input.pad.clone(), &input.scene);
     let _ = model.device().sync();
     y
 }

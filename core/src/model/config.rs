@@ -85,6 +85,12 @@ pub enum HeadKind {
     Chunk,
     /// VIMA style: pick and place poses as discrete bins, cross-entropy.
     Primitive,
+    /// A documented deviation from VIMA's head (issue 21): each pose points at an object token
+    /// (attention of the readout over the policy's final object-token states: the scene's
+    /// objects and those the prompt's images show) and adds a small offset (`offset_bins` per
+    /// axis over ±`offset_range`) and a heading in bins; cross-entropy on each. The pose is the
+    /// token's position plus the offset.
+    Pointer,
 }
 
 /// The most heads, layers or poses a configuration may ask for ([`IstarConfig::validate`]).
@@ -198,6 +204,15 @@ pub struct IstarConfig {
     /// Poses per primitive (pick, place).
     #[config(default = 2)]
     pub n_poses: usize,
+    /// Offset bins per axis around the token a pose points at (pointer head): 41 over ±0.2 m,
+    /// bins of about 1 cm (a third of the suite's 3 cm pose tolerance).
+    #[config(default = 41)]
+    pub offset_bins: usize,
+    /// Half-range of the pointer head's offsets, metres: bins cover ±this. A "restore" puts an
+    /// object back where it started, which no token of the scene or the prompt marks; 0.2 m
+    /// holds every oracle primitive of the training tasks (`the_oracles_primitives_survive_the_pointer_targets`).
+    #[config(default = 0.2)]
+    pub offset_range: f32,
     /// Gaussian smoothing of the primitive head's bin targets: the standard deviation, in
     /// bins, of the target distribution around the true bin (rotations wrap around); 0 is
     /// VIMA's one-hot target. A prediction one bin off then costs less than one far off.
@@ -338,6 +353,18 @@ impl IstarConfig {
         match self.head {
             HeadKind::Chunk => self.chunk_len * self.action_dim,
             HeadKind::Primitive => self.n_poses * (self.x_bins + self.y_bins + self.rot_bins),
+            // The offsets and headings; the pointer logits come from attention, not this output.
+            HeadKind::Pointer => self.n_poses * (2 * self.offset_bins + self.rot_bins),
+        }
+    }
+
+    /// The parts of a pose's prediction with bins (primitive and pointer heads): each part's
+    /// `(smoothed, circular)` for the targets' Gaussian smoothing. Pointer logits (a token, not
+    /// an ordered bin) are never smoothed; headings wrap around.
+    pub fn bin_part(&self, k: usize) -> (bool, bool) {
+        match self.head {
+            HeadKind::Pointer => (!k.is_multiple_of(4), k % 4 == 3),
+            _ => (true, k % 3 == 2),
         }
     }
 
@@ -367,6 +394,7 @@ impl IstarConfig {
             ("x_bins", self.x_bins),
             ("y_bins", self.y_bins),
             ("rot_bins", self.rot_bins),
+            ("offset_bins", self.offset_bins),
         ];
         if let Some((name, v)) = sizes.iter().find(|(_, v)| *v > MAX_SIZE) {
             return Err(ModelError::BadConfig(format!("{name} is {v}: at most {MAX_SIZE}")));
@@ -417,6 +445,9 @@ impl IstarConfig {
         }
         if !(self.w_rot >= 0.0 && self.w_rot.is_finite()) {
             return bad("w_rot must be a finite number >= 0");
+        }
+        if self.head == HeadKind::Pointer && (self.offset_bins == 0 || !(self.offset_range > 0.0 && self.offset_range <= 1.0)) {
+            return bad("the pointer head needs offset_bins >= 1 and an offset_range in (0, 1] m");
         }
         if !(self.bin_sigma >= 0.0 && self.bin_sigma <= 1e3) {
             return bad("bin_sigma must be a number of bins from 0 to 1000");

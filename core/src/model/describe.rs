@@ -209,6 +209,15 @@ pub fn describe(model: &IstarModel) -> ModelDescription {
             "head (VIMA primitive): LayerNorm, Linear(d_model, {}), ReLU, Linear to {} poses x ({} + {} + {}) bins",
             cfg.head_hidden, cfg.n_poses, cfg.x_bins, cfg.y_bins, cfg.rot_bins
         ),
+        HeadKind::Pointer => format!(
+            "head (pointer, a deviation from VIMA's): per pose, logits over the object tokens = (Linear(d_model, {p}x{d}) of the readout) . (Linear(d_model, {d}) of each object token's final state) / sqrt({d}), padding masked; LayerNorm, Linear(d_model, {h}), ReLU, Linear to {p} poses x ({o} + {o} offset bins over +-{r} m + {rot} heading bins); pose = the token's position + the offset",
+            p = cfg.n_poses,
+            d = cfg.d_model,
+            h = cfg.head_hidden,
+            o = cfg.offset_bins,
+            r = cfg.offset_range,
+            rot = cfg.rot_bins
+        ),
     });
     ModelDescription {
         method: m.name(),

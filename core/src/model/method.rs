@@ -348,13 +348,22 @@ impl IstarModel {
             mark(Stage::Projector);
         }
         let trunk_scene = pre.as_ref().and_then(|p| p.trunk_scene.clone());
+        // Where the object tokens start among the policy's final states: after its conditioning,
+        // and above a trunk that continues the goal's states, after those too.
+        let goal_len = if cfg.trunk_goal && trunk_scene.is_some() { prompts.goal.dims()[1] } else { 0 };
         let (cond, cond_pad) = self.policy_conditioning(batch, prompts, pre.as_ref(), subprompt.clone(), extras)?;
-        let readout = match trunk_scene {
+        let objects_at = cond.dims()[1] + goal_len;
+        let (readout, states) = match trunk_scene {
             Some((states, pad)) => self.policy.forward_upper(cond, cond_pad, states, pad),
             None => self.policy.forward(cond, cond_pad, &scene),
-        }; // [B, d]
+        }; // [B, d], [B, T, d]
         mark(Stage::Policy);
-        let action = self.act(readout);
+        let objects = (cfg.head == HeadKind::Pointer).then(|| {
+            let [b, m, _] = scene.obj_feats.dims();
+            (states.slice([0..b, objects_at..objects_at + m, 0..cfg.d_model]), scene.obj_pad.clone())
+            // [B, M', d]
+        });
+        let action = self.act(readout, objects);
         mark(Stage::Head);
         let (nodes, node_pad, new_action) = match pre {
             Some(p) => (Some(p.nodes), Some(p.node_pad), Some(p.action)),
@@ -507,13 +516,30 @@ impl IstarModel {
 
     /// The action head on the policy's readout `[B, d]`: a chunk `[B, K, A]`, or the
     /// primitive's bin logits.
-    fn act(&self, readout: Tensor<2>) -> ActionPrediction {
+    fn act(&self, readout: Tensor<2>, objects: Option<(Tensor<3>, Tensor<2, Bool>)>) -> ActionPrediction {
         let cfg = &self.cfg;
         let b = readout.dims()[0];
+        if let Some(head) = &self.head.pointer {
+            // Per pose: the pointer over the object tokens, then the offsets and the heading.
+            let (states, pad) = objects.expect("step_traced gives the pointer head the object tokens' states");
+            let pointers = head.point(readout.clone(), states, pad);
+            let raw = self.head.forward(readout); // [B, n_poses · (2 · offset_bins + rot_bins)]
+            let mut parts = Vec::new();
+            let mut at = 0;
+            for pointer in pointers {
+                parts.push(pointer); // [B, M']
+                for w in [cfg.offset_bins, cfg.offset_bins, cfg.rot_bins] {
+                    parts.push(raw.clone().slice([0..b, at..at + w])); // [B, bins]
+                    at += w;
+                }
+            }
+            return ActionPrediction::Bins(parts);
+        }
         let raw = self.head.forward(readout); // [B, head_out]
         match cfg.head {
             HeadKind::Chunk => ActionPrediction::Chunk(raw.reshape([b, cfg.chunk_len, cfg.action_dim])),
-            HeadKind::Primitive => {
+            HeadKind::Primitive | HeadKind::Pointer => {
+                // (The pointer head returned above.)
                 let mut parts = Vec::new();
                 let mut at = 0;
                 for _ in 0..cfg.n_poses {
@@ -569,6 +595,9 @@ impl IstarModel {
                                 if bin as usize >= logits[k].dims()[1] {
                                     return Err(ModelError::BadTarget { sample: i, what: "bin index" });
                                 }
+                                if cfg.head == HeadKind::Pointer && !cfg.bin_part(k).0 && bin as usize >= batch[i].objects.len() {
+                                    return Err(ModelError::BadTarget { sample: i, what: "pointer at a token the sample does not have" });
+                                }
                                 flat.push(bin as i64);
                             }
                         }
@@ -581,8 +610,12 @@ impl IstarModel {
                     let soft: Vec<Tensor<2>> = (0..c)
                         .map(|k| {
                             let n = logits[k].dims()[1];
-                            let q: Vec<f32> =
-                                (0..b).flat_map(|i| smoothed_bin_target(n, flat[i * c + k] as usize, cfg.bin_sigma, k % 3 == 2)).collect();
+                            let q: Vec<f32> = match cfg.bin_part(k) {
+                                (true, circular) => {
+                                    (0..b).flat_map(|i| smoothed_bin_target(n, flat[i * c + k] as usize, cfg.bin_sigma, circular)).collect()
+                                }
+                                (false, _) => (0..b).flat_map(|i| smoothed_bin_target(n, flat[i * c + k] as usize, 0.0, false)).collect(),
+                            };
                             Tensor::<2>::from_data(burn::tensor::TensorData::new(q, [b, n]), &device)
                         })
                         .collect();

@@ -83,27 +83,70 @@ impl PrimitiveHead {
     }
 }
 
-/// The configured action head (exactly one of the two is present).
+/// The pointer head's attention ([`HeadKind::Pointer`]): per pose, a query from the readout
+/// against keys from the object tokens' final states; the offsets and headings come from a
+/// [`PrimitiveHead`]-shaped MLP on the readout.
+#[derive(Module, Debug)]
+pub struct PointerHead {
+    pub bins: PrimitiveHead,
+    /// `[d] → [n_poses · d]`: one query per pose.
+    pub query: Linear,
+    /// `[d] → [d]`: the object tokens' keys.
+    pub key: Linear,
+}
+
+/// What masks a padding token out of a pointer's softmax.
+const POINTER_MASK: f32 = -1e9;
+
+impl PointerHead {
+    pub fn init(cfg: &IstarConfig, device: &Device) -> Self {
+        let d = cfg.d_model;
+        Self {
+            bins: PrimitiveHead::init(cfg, device),
+            query: LinearConfig::new(d, cfg.n_poses * d).init(device),
+            key: LinearConfig::new(d, d).init(device),
+        }
+    }
+
+    /// Pointer logits per pose over the object tokens: readout `[B, d]`, object states
+    /// `[B, M, d]` with their padding `[B, M]` → `n_poses` tensors `[B, M]` (padding at
+    /// [`POINTER_MASK`]).
+    pub fn point(&self, readout: Tensor<2>, objects: Tensor<3>, pad: Tensor<2, Bool>) -> Vec<Tensor<2>> {
+        let [b, m, d] = objects.dims();
+        let p = self.query.weight.dims()[1] / d;
+        let poses = self.query.forward(readout).reshape([b, p, d]); // [B, P, d]
+        let keys = self.key.forward(objects); // [B, M, d]
+        let logits = poses.matmul(keys.swap_dims(1, 2)).div_scalar((d as f32).sqrt()); // [B, P, M]
+        let logits = logits.mask_fill(pad.unsqueeze_dim::<3>(1).expand([b, p, m]), POINTER_MASK);
+        (0..p).map(|k| logits.clone().slice([0..b, k..k + 1, 0..m]).reshape([b, m])).collect()
+    }
+}
+
+/// The configured action head (exactly one of the three is present).
 #[derive(Module, Debug)]
 pub struct ActionHead {
     pub chunk: Option<ChunkHead>,
     pub primitive: Option<PrimitiveHead>,
+    pub pointer: Option<PointerHead>,
 }
 
 impl ActionHead {
     pub fn init(cfg: &IstarConfig, device: &Device) -> Self {
+        let none = Self { chunk: None, primitive: None, pointer: None };
         match cfg.head {
-            HeadKind::Chunk => Self { chunk: Some(ChunkHead::init(cfg, device)), primitive: None },
-            HeadKind::Primitive => Self { chunk: None, primitive: Some(PrimitiveHead::init(cfg, device)) },
+            HeadKind::Chunk => Self { chunk: Some(ChunkHead::init(cfg, device)), ..none },
+            HeadKind::Primitive => Self { primitive: Some(PrimitiveHead::init(cfg, device)), ..none },
+            HeadKind::Pointer => Self { pointer: Some(PointerHead::init(cfg, device)), ..none },
         }
     }
 
-    /// `[B, d]` → raw head output `[B, head_out]`.
+    /// `[B, d]` → raw head output `[B, head_out]` (the pointer head's offsets and headings).
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
-        match (&self.chunk, &self.primitive) {
-            (Some(h), _) => h.forward(x),
-            (None, Some(h)) => h.forward(x),
-            (None, None) => unreachable!("an action head is always configured"),
+        match (&self.chunk, &self.primitive, &self.pointer) {
+            (Some(h), _, _) => h.forward(x),
+            (None, Some(h), _) => h.forward(x),
+            (None, None, Some(h)) => h.bins.forward(x),
+            (None, None, None) => unreachable!("an action head is always configured"),
         }
     }
 }
@@ -149,18 +192,26 @@ impl ActionPolicy {
     }
 
     /// `conditioning [B, L, d]` (goal ++ extra prompt tokens, `pad [B, L]`) + scene → readout
-    /// `[B, d]`, through the whole backbone.
-    pub fn forward(&self, conditioning: Tensor<3>, pad: Tensor<2, Bool>, scene: &SceneBatch) -> Tensor<2> {
+    /// `[B, d]`, through the whole backbone, and every token's final state `[B, L + M + 2, d]`
+    /// (conditioning, objects, proprio, readout).
+    pub fn forward(&self, conditioning: Tensor<3>, pad: Tensor<2, Bool>, scene: &SceneBatch) -> (Tensor<2>, Tensor<3>) {
         let backbone = self.backbone.as_ref().expect("a policy without a shared trunk has a whole backbone");
         let [b, _l, d] = conditioning.dims();
         let y = backbone.forward(conditioning, pad, scene, Some(self.readout_token(b))); // [B, T, d]
         let t = y.dims()[1];
-        y.slice([0..b, t - 1..t, 0..d]).reshape([b, d]) // [B, d]
+        (y.clone().slice([0..b, t - 1..t, 0..d]).reshape([b, d]), y) // [B, d]
     }
 
     /// Above a shared trunk: `conditioning [B, L, d]` (`pad [B, L]`) and the trunk's scene token
-    /// states `scene [B, M + 1, d]` (objects and proprio, `scene_pad [B, M + 1]`) → readout `[B, d]`.
-    pub fn forward_upper(&self, conditioning: Tensor<3>, pad: Tensor<2, Bool>, scene: Tensor<3>, scene_pad: Tensor<2, Bool>) -> Tensor<2> {
+    /// states `scene [B, M + 1, d]` (objects and proprio, `scene_pad [B, M + 1]`) → readout `[B, d]`,
+    /// and every token's final state `[B, L + M + 2, d]` (conditioning, scene, readout).
+    pub fn forward_upper(
+        &self,
+        conditioning: Tensor<3>,
+        pad: Tensor<2, Bool>,
+        scene: Tensor<3>,
+        scene_pad: Tensor<2, Bool>,
+    ) -> (Tensor<2>, Tensor<3>) {
         let upper = self.upper.as_ref().expect("a policy above a shared trunk has its upper layers");
         let [b, l, d] = conditioning.dims();
         let m = scene.dims()[1];
@@ -175,6 +226,6 @@ impl ActionPolicy {
         let pad = Tensor::cat(vec![pad, scene_pad, no_padding(b, 1, &x.device())], 1); // [B, T]
         let y = upper.norm.forward(upper.encoder.forward(TransformerEncoderInput::new(x).mask_pad(pad)));
         let t = y.dims()[1];
-        y.slice([0..b, t - 1..t, 0..d]).reshape([b, d]) // [B, d]
+        (y.clone().slice([0..b, t - 1..t, 0..d]).reshape([b, d]), y) // [B, d]
     }
 }

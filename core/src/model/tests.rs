@@ -834,3 +834,44 @@ fn weight_decay_shrinks_the_embedding_of_a_word_no_sample_uses() {
     bad.weight_decay = -0.1;
     assert!(bad.validate().is_err(), "a negative decay is refused");
 }
+
+/// The pointer head (issue 21): per pose, logits over the sample's own object tokens (a padding
+/// token never wins), then the offsets and the heading; every layout gives it the object
+/// tokens' states; its loss is finite and falls when trained; a target that points past a
+/// sample's tokens is refused.
+#[test]
+fn the_pointer_head_points_only_at_a_samples_own_tokens_and_learns() {
+    use crate::train::{optimizer, TrainConfig};
+    for cfg in layouts(Method::Istar).into_iter().chain([IstarConfig::tiny(Method::Goal)]) {
+        let cfg = cfg.with_head(HeadKind::Pointer).with_offset_bins(5).with_offset_range(0.1);
+        let mut model = IstarModel::init(&cfg, &device()).unwrap();
+        let batch = toy_batch(&cfg); // 3 and 2 objects
+        let out = model.step(&batch, None, StepExtras::default()).unwrap();
+        let ActionPrediction::Bins(parts) = &out.action else { panic!("the pointer head predicts bins") };
+        assert_eq!(parts.len(), cfg.n_poses * 4);
+        for (k, part) in parts.iter().enumerate() {
+            let want = [3, cfg.offset_bins, cfg.offset_bins, cfg.rot_bins][k % 4];
+            assert_eq!(part.dims(), [2, want], "part {k}");
+        }
+        let pick = to_vec(parts[0].clone());
+        assert!(pick[5] < -1e8 && pick[3..5].iter().all(|v| v.abs() < 1e3), "the second sample's third token is padding: {pick:?}");
+        let targets: Vec<StepTarget> = toy_targets(&cfg, 2)
+            .into_iter()
+            .enumerate()
+            .map(|(i, t)| StepTarget { action: ActionTarget::Bins(vec![i as u32, 1, 2, 3, 1, 4, 0, 2]), ..t })
+            .collect();
+        let tc = TrainConfig::new(Method::Istar, crate::data::features::ModelSize::Tiny, 0);
+        let mut optim = optimizer(&tc);
+        let mut losses = Vec::new();
+        for _ in 0..15 {
+            let (_, l) = model.forward_train(&batch, None, None, &targets).unwrap();
+            losses.push(to_vec(l.action.clone())[0]);
+            let grads = GradientsParams::from_grads(l.total.backward(), &model);
+            model = optim.step(3e-3, model, grads);
+        }
+        assert!(losses.iter().all(|l| l.is_finite()) && losses[14] < 0.5 * losses[0], "{losses:?}");
+        let mut bad = targets.clone();
+        bad[1].action = ActionTarget::Bins(vec![2, 1, 2, 3, 1, 4, 0, 2]);
+        assert!(matches!(model.forward_train(&batch, None, None, &bad), Err(ModelError::BadTarget { sample: 1, .. })));
+    }
+}

@@ -133,6 +133,10 @@ pub struct TrainConfig {
     /// is relational. Absent in checkpoints written before it: off.
     #[serde(default)]
     pub relational_words: bool,
+    /// The VIMA-style suite's models with the pointer head ([`crate::model::HeadKind::Pointer`])
+    /// instead of VIMA's absolute bins. Absent in checkpoints written before it: off.
+    #[serde(default)]
+    pub pointer_head: bool,
     /// Peak learning rate (Adam), after a linear warm-up, then cosine decay to `min_lr`.
     pub lr: f64,
     pub warmup: usize,
@@ -178,6 +182,7 @@ impl TrainConfig {
             memory: true,
             trunk_goal: false,
             relational_words: false,
+            pointer_head: false,
             lr: 1e-3,
             warmup: 100,
             min_lr: 2e-5,
@@ -200,7 +205,10 @@ impl TrainConfig {
                 suite_config(self.method, self.size).with_vocab_size(crate::data::vocab::Vocab::relational().len())
             }
             Suite::RealWorld => suite_config(self.method, self.size),
-            Suite::Vima => crate::vima::input::vima_config(self.method, self.size),
+            Suite::Vima => {
+                let head = if self.pointer_head { crate::model::HeadKind::Pointer } else { crate::model::HeadKind::Primitive };
+                crate::vima::input::vima_config_with(self.method, self.size, head)
+            }
         };
         let projector = self.method.has_projector();
         let shared = if self.shared_trunk && projector { base.n_layers / 2 } else { 0 };

@@ -4,14 +4,14 @@
 use crate::data::demos::{Dataset, Sample};
 use crate::data::features::ModelSize;
 use crate::data::vocab::Vocab;
-use crate::model::{ActionTarget, Method, ProjectorKind};
+use crate::model::{ActionTarget, HeadKind, Method, ProjectorKind};
 use crate::prelude::*;
 use crate::robot::observation::Observation;
 use crate::robot::policy::PolicyError;
 use crate::train::eval::Rate;
 use crate::train::{Suite, TrainConfig, Trainer, FINAL_WEIGHTS};
 use crate::vima::episode::{run_vima_episode, OraclePolicy, VimaPolicy, VimaScene};
-use crate::vima::input::{encode, goal_subprompt, primitive_bins, slot_of, subtask_list, vima_config, vima_vocab};
+use crate::vima::input::{encode, goal_subprompt, pointer_targets, primitive_bins, slot_of, subtask_list, vima_config_with, vima_vocab};
 use crate::vima::levels::{Level, Split};
 use crate::vima::primitive::PickPlace;
 use crate::vima::prompt::MultiPrompt;
@@ -79,15 +79,15 @@ enum Demo {
     TooLarge,
 }
 
-/// The samples of one oracle episode.
-fn demo_samples(vocab: &Vocab, spec: &VimaSpec) -> Result<Demo, String> {
+/// The samples of one oracle episode, their action targets for `head`.
+fn demo_samples(vocab: &Vocab, spec: &VimaSpec, head: HeadKind) -> Result<Demo, String> {
     let task = VimaInstance::new(spec).map_err(|e| e.to_string())?;
     let mut rec = Recorder { oracle: OraclePolicy::new(), goals: Vec::new() };
     let ep = run_vima_episode(spec, &mut rec, &mut |_| {}).map_err(|e| e.to_string())?;
     if !ep.success {
         return Ok(Demo::OracleFailed);
     }
-    let cfg = vima_config(Method::Istar, ModelSize::Tiny);
+    let cfg = vima_config_with(Method::Istar, ModelSize::Tiny, head);
     let first = &ep.steps.first().ok_or("an episode without primitives")?.observation;
     let Some(subtasks) = subtask_list(vocab, &task, first) else { return Ok(Demo::TooLarge) };
     let samples: Vec<Sample> = ep
@@ -96,9 +96,15 @@ fn demo_samples(vocab: &Vocab, spec: &VimaSpec) -> Result<Demo, String> {
         .zip(&rec.goals)
         .map(|(step, goal)| {
             let obs = &step.observation;
+            let input = encode(vocab, &task.prompt, obs).map_err(|e| format!("{} seed {}: {e}", spec.task, spec.seed))?;
+            let action = match head {
+                HeadKind::Pointer => pointer_targets(&cfg, &step.primitive, &input, obs.overhead.len())
+                    .ok_or_else(|| format!("{} seed {}: no object token to point at", spec.task, spec.seed))?,
+                _ => primitive_bins(&cfg, &step.primitive),
+            };
             Ok(Sample {
-                input: encode(vocab, &task.prompt, obs).map_err(|e| format!("{} seed {}: {e}", spec.task, spec.seed))?,
-                action: ActionTarget::Bins(primitive_bins(&cfg, &step.primitive)),
+                input,
+                action: ActionTarget::Bins(action),
                 subprompt: goal_subprompt(vocab, &task, goal, obs).ok_or("a goal about an object not in view")?,
                 node: slot_of(obs, goal.object()).ok_or("a goal about an object not in view")?,
                 subtasks: subtasks.clone(),
@@ -115,14 +121,15 @@ fn demo_samples(vocab: &Vocab, spec: &VimaSpec) -> Result<Demo, String> {
 }
 
 /// Oracle demonstrations of the training split: `per_task` episodes of each task, from the
-/// master seed. Returns the dataset and how many episodes were left out (the oracle failed,
-/// or an input exceeded the model's limits).
-pub fn collect(tasks: &[VimaTask], per_task: usize, seed: u64, threads: usize) -> Result<(Dataset, usize), String> {
+/// master seed, with action targets for `head` (VIMA's bins or the pointer head's). Returns the
+/// dataset and how many episodes were left out (the oracle failed, or an input exceeded the
+/// model's limits).
+pub fn collect(tasks: &[VimaTask], per_task: usize, seed: u64, threads: usize, head: HeadKind) -> Result<(Dataset, usize), String> {
     let mut specs = Vec::new();
     for t in tasks {
         specs.extend(episodes(Split::Train, *t, seed, per_task).map_err(|e| e.to_string())?);
     }
-    let runs = parallel(&specs, threads, &vima_vocab, &|vocab, s: &VimaSpec| demo_samples(vocab, s));
+    let runs = parallel(&specs, threads, &vima_vocab, &|vocab, s: &VimaSpec| demo_samples(vocab, s, head));
     let mut ds = Dataset::default();
     let mut failed = 0;
     for r in runs {
@@ -306,6 +313,10 @@ pub struct TableConfig {
     /// L2 weight decay of every row's training ([`TrainConfig::weight_decay`]; 0 = none).
     #[serde(default)]
     pub weight_decay: f64,
+    /// Every row with the pointer head ([`HeadKind::Pointer`], a documented deviation from
+    /// VIMA's) instead of VIMA's absolute bins; the demonstrations' targets follow.
+    #[serde(default)]
+    pub pointer: bool,
 }
 
 impl TableConfig {
@@ -351,6 +362,7 @@ impl TableConfig {
         c.lr = self.lr;
         c.bin_sigma = self.bin_sigma;
         c.weight_decay = self.weight_decay;
+        c.pointer_head = self.pointer;
         c.warmup = (self.steps / 10).clamp(1, 100);
         c.checkpoint_every = 0;
         c.log_every = (self.steps / 40).max(1);
@@ -428,7 +440,8 @@ pub fn run_table(cfg: &TableConfig, out: &Path, progress: &mut dyn FnMut(&str, &
     std::fs::create_dir_all(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
     let t0 = Instant::now();
     progress("demos", "collecting oracle demonstrations");
-    let (data, failed) = collect(&cfg.tasks, cfg.demos_per_task, cfg.data_seed, cfg.threads)?;
+    let head = if cfg.pointer { HeadKind::Pointer } else { HeadKind::Primitive };
+    let (data, failed) = collect(&cfg.tasks, cfg.demos_per_task, cfg.data_seed, cfg.threads, head)?;
     let demo_seconds = t0.elapsed().as_secs_f64();
     let mut results = Vec::new();
     for row in &rows {
@@ -598,6 +611,11 @@ pub fn markdown(rep: &TableReport, command: &str) -> String {
     s.push_str(&format!("Produced by:\n\n```\n{command}\n```\n\n"));
     if rep.build == "debug" {
         s.push_str("**This table was made by a debug build**: its times are several times a release build's, and are not comparable with other tables'.\n\n");
+    }
+    if c.pointer {
+        s.push_str("Action head: **the pointer head** (a documented deviation from VIMA's): each pose points at an object token (the scene's or a prompt image's) and adds an offset and a heading in bins (`HeadKind::Pointer`).\n\n");
+    } else {
+        s.push_str("Action head: VIMA's absolute position and heading bins (`HeadKind::Primitive`).\n\n");
     }
     if c.bin_sigma > 0.0 {
         s.push_str(&format!("Bin targets: Gaussian-smoothed, σ = {} bins (headings wrap around).\n\n", c.bin_sigma));

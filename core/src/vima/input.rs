@@ -62,7 +62,14 @@ pub fn vima_vocab() -> Vocab {
 }
 
 /// The model configuration of the VIMA-style suite: the primitive head, the suite's tokens.
+/// [`vima_config_with`] chooses the head.
 pub fn vima_config(method: Method, size: ModelSize) -> IstarConfig {
+    vima_config_with(method, size, HeadKind::Primitive)
+}
+
+/// [`vima_config`] with the action head `head`: VIMA's absolute bins ([`HeadKind::Primitive`])
+/// or the pointer over object tokens ([`HeadKind::Pointer`]).
+pub fn vima_config_with(method: Method, size: ModelSize, head: HeadKind) -> IstarConfig {
     let base = match size {
         ModelSize::Small => IstarConfig::small(method),
         ModelSize::Large => IstarConfig::large(method),
@@ -75,7 +82,7 @@ pub fn vima_config(method: Method, size: ModelSize) -> IstarConfig {
         .with_max_objects(VIMA_MAX_OBJECTS)
         .with_proprio_dim(PROPRIO_DIM)
         .with_subprompt_len(VIMA_SUBPROMPT_LEN)
-        .with_head(HeadKind::Primitive)
+        .with_head(head)
         .with_x_bins(50)
         .with_y_bins(100)
         .with_rot_bins(50)
@@ -219,6 +226,80 @@ pub fn primitive_of_bins(cfg: &IstarConfig, bins: &[u32]) -> Option<PickPlace> {
     let turn = of_bin(lr, (-PI, PI), cfg.rot_bins);
     let place = TablePose { x: of_bin(lx, X_BOUNDS, cfg.x_bins), y: of_bin(ly, Y_BOUNDS, cfg.y_bins), yaw: pick.yaw + turn };
     Some(PickPlace { pick, place })
+}
+
+/// Where an object token's source one-hot starts among its features.
+const SOURCE_AT: usize = 10 + Shape::EVERY.len() + Colour::EVERY.len();
+
+/// An object token's position on the table, `None` for a prompt's crop (which has none).
+pub fn token_xy(features: &[f32]) -> Option<(f32, f32)> {
+    if features.get(SOURCE_AT + 1) == Some(&1.0) {
+        return None;
+    }
+    Some((*features.first()?, *features.get(1)?))
+}
+
+/// The token of `input` nearest to `(x, y)` among the first `among` (crops left out).
+fn nearest_token(input: &StepInput, among: usize, x: f32, y: f32) -> Option<usize> {
+    input.objects[..among.min(input.objects.len())]
+        .iter()
+        .enumerate()
+        .filter_map(|(i, f)| token_xy(f).map(|(tx, ty)| (i, libm::hypotf(tx - x, ty - y))))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(i, _)| i)
+}
+
+/// The pointer head's targets of a primitive ([`HeadKind::Pointer`]): per pose, the token it
+/// points at, the offset bins from that token's position (clamped to ±`offset_range`) and the
+/// heading bin (the pick's own, the place's turn from it, as [`primitive_bins`]). The pick points
+/// at the scene token (the first `scene_tokens`) nearest to its pose, the object under it; the
+/// place at the token nearest to its pose among the scene's and the prompt images' objects.
+/// `None` where the input has no token with a position.
+pub fn pointer_targets(cfg: &IstarConfig, p: &PickPlace, input: &StepInput, scene_tokens: usize) -> Option<Vec<u32>> {
+    let range = (-cfg.offset_range, cfg.offset_range);
+    let turn = wrap(p.place.yaw - p.pick.yaw);
+    let mut out = Vec::with_capacity(8);
+    for (pose, among, heading) in [(p.pick, scene_tokens, wrap(p.pick.yaw)), (p.place, input.objects.len(), turn)] {
+        let t = nearest_token(input, among, pose.x, pose.y)?;
+        let (tx, ty) = token_xy(&input.objects[t])?;
+        out.extend([
+            t as u32,
+            to_bin(pose.x - tx, range, cfg.offset_bins),
+            to_bin(pose.y - ty, range, cfg.offset_bins),
+            to_bin(heading, (-PI, PI), cfg.rot_bins),
+        ]);
+    }
+    Some(out)
+}
+
+/// The primitive that the pointer head's most likely parts `[token, dx, dy, heading]` per pose
+/// stand for on `input`: each token's position plus its offset's bin centre (the inverse of
+/// [`pointer_targets`], up to a bin). An error names a part that points at a crop or past the
+/// tokens.
+pub fn primitive_of_pointer(cfg: &IstarConfig, parts: &[u32], input: &StepInput) -> Result<PickPlace, String> {
+    let [pt, pdx, pdy, pr, lt, ldx, ldy, lr] =
+        <[u32; 8]>::try_from(parts).map_err(|_| format!("the pointer head gave {} parts, expected 8", parts.len()))?;
+    let range = (-cfg.offset_range, cfg.offset_range);
+    let at = |t: u32, what: &str| {
+        input
+            .objects
+            .get(t as usize)
+            .and_then(|f| token_xy(f))
+            .ok_or_else(|| format!("the {what} pose points at token {t}, which has no position"))
+    };
+    let (px, py) = at(pt, "pick")?;
+    let (lx, ly) = at(lt, "place")?;
+    let pick = TablePose {
+        x: px + of_bin(pdx, range, cfg.offset_bins),
+        y: py + of_bin(pdy, range, cfg.offset_bins),
+        yaw: of_bin(pr, (-PI, PI), cfg.rot_bins),
+    };
+    let place = TablePose {
+        x: lx + of_bin(ldx, range, cfg.offset_bins),
+        y: ly + of_bin(ldy, range, cfg.offset_bins),
+        yaw: pick.yaw + of_bin(lr, (-PI, PI), cfg.rot_bins),
+    };
+    Ok(PickPlace { pick, place })
 }
 
 fn word(vocab: &Vocab, w: &str) -> PromptToken {

@@ -1,13 +1,16 @@
 //! A trained model as a VIMA-style policy: one query per primitive, the concept graph's state
 //! carried from query to query, the primitive read from the head's most likely bins.
 use crate::data::vocab::Vocab;
+use crate::model::tensors::to_vec;
 use crate::model::weights::{self, WeightsError};
 use crate::model::{ActionPrediction, GraphState, HeadKind, IstarModel, Method, PromptToken, StepExtras};
 use crate::prelude::*;
 use crate::robot::observation::Observation;
 use crate::robot::policy::PolicyError;
 use crate::vima::episode::{VimaPolicy, VimaScene};
-use crate::vima::input::{encode, goal_subprompt, primitive_of_bins, subtask_list, vima_vocab, VIMA_FEAT_DIM};
+use crate::vima::input::{
+    encode, goal_subprompt, primitive_of_bins, primitive_of_pointer, subtask_list, token_xy, vima_vocab, VIMA_FEAT_DIM,
+};
 use crate::vima::primitive::PickPlace;
 use crate::vima::prompt::MultiPrompt;
 use crate::vima::tasks::Goal;
@@ -37,9 +40,12 @@ impl ModelVimaPolicy {
     pub fn new(model: IstarModel) -> Result<Self, String> {
         let cfg = &model.cfg;
         let vocab = vima_vocab();
-        if cfg.head != HeadKind::Primitive || cfg.obj_feat_dim != VIMA_FEAT_DIM || cfg.vocab_size != vocab.len() {
+        if !matches!(cfg.head, HeadKind::Primitive | HeadKind::Pointer)
+            || cfg.obj_feat_dim != VIMA_FEAT_DIM
+            || cfg.vocab_size != vocab.len()
+        {
             return Err(format!(
-                "this model was not trained on the VIMA-style suite (head {:?}, {} object features, vocabulary {}; the suite needs the primitive head, {VIMA_FEAT_DIM} features, vocabulary {})",
+                "this model was not trained on the VIMA-style suite (head {:?}, {} object features, vocabulary {}; the suite needs the primitive or pointer head, {VIMA_FEAT_DIM} features, vocabulary {})",
                 cfg.head, cfg.obj_feat_dim, cfg.vocab_size, vocab.len()
             ));
         }
@@ -75,10 +81,27 @@ impl ModelVimaPolicy {
         self.state = out.state;
         self.read_back = None;
         if let (Some(sub), false) = (&out.subprompt, self.candidates.is_empty()) {
-            let (i, _) = self.model.read_back(&[input], sub, &self.candidates).map_err(|e| e.to_string())?[0];
+            let (i, _) = self.model.read_back(core::slice::from_ref(&input), sub, &self.candidates).map_err(|e| e.to_string())?[0];
             self.read_back = Some(self.goals[i].clone());
         }
         let ActionPrediction::Bins(parts) = out.action else { return Err("the model has no primitive head".into()) };
+        if self.model.cfg.head == HeadKind::Pointer {
+            // A pointer chooses among the tokens with a position (a prompt's crop has none).
+            let choices: Vec<u32> = parts
+                .into_iter()
+                .enumerate()
+                .map(|(k, l)| match k % 4 {
+                    0 => to_vec(l)
+                        .iter()
+                        .enumerate()
+                        .filter(|(t, _)| input.objects.get(*t).and_then(|f| token_xy(f)).is_some())
+                        .max_by(|a, b| a.1.total_cmp(b.1))
+                        .map_or(0, |(t, _)| t as u32),
+                    _ => l.argmax(1).into_scalar::<i64>() as u32,
+                })
+                .collect();
+            return primitive_of_pointer(&self.model.cfg, &choices, &input);
+        }
         let bins: Vec<u32> = parts.into_iter().map(|l| l.argmax(1).into_scalar::<i64>() as u32).collect();
         primitive_of_bins(&self.model.cfg, &bins).ok_or_else(|| format!("the head gave {} bins, expected 6", bins.len()))
     }

@@ -129,6 +129,7 @@ mod input {
     use crate::data::features::ModelSize;
     use crate::data::vocab::PromptError;
     use crate::model::{Method, PromptToken};
+    use crate::prelude::*;
     use crate::robot::observation::Observation;
     use crate::sim::object::ObjectId;
     use crate::vima::input::*;
@@ -136,7 +137,7 @@ mod input {
     use crate::vima::primitive::{PickPlace, TablePose};
     use crate::vima::prompt::Part;
     use crate::vima::tasks::episodes;
-    use crate::vima::tasks::VimaTask;
+    use crate::vima::tasks::{VimaInstance, VimaTask};
     use rand::{Rng, SeedableRng};
 
     #[test]
@@ -196,6 +197,52 @@ mod input {
         assert_eq!(b[0] as usize, cfg.x_bins - 1);
         assert_eq!(b[1], 0);
         assert!(primitive_of_bins(&cfg, &b[..5]).is_none());
+    }
+
+    /// The pointer head's targets of the oracle's primitives decode back to them: the pick at
+    /// the object under it, the place at the nearest scene or prompt-image object, each within
+    /// half an offset bin, on every training task (the offsets' range holds every one of them).
+    #[test]
+    fn the_oracles_primitives_survive_the_pointer_targets() {
+        let cfg = crate::vima::input::vima_config_with(Method::Istar, ModelSize::Small, crate::model::HeadKind::Pointer);
+        let vocab = vima_vocab();
+        let half = cfg.offset_range / cfg.offset_bins as f32 + 1e-5;
+        let hr = core::f32::consts::PI / cfg.rot_bins as f32 + 1e-4;
+        let wrapped = |a: f32| libm::remainderf(a, 2.0 * core::f32::consts::PI).abs();
+        let (mut primitives, mut far) = (0, Vec::new());
+        for task in VimaTask::SEEN {
+            for spec in episodes(Split::Train, task, 3, 4).unwrap() {
+                let ep = crate::vima::oracle_episode(&spec).unwrap();
+                let inst = VimaInstance::new(&spec).unwrap();
+                for step in &ep.steps {
+                    let input = encode(&vocab, &inst.prompt, &step.observation).unwrap();
+                    let parts =
+                        crate::vima::input::pointer_targets(&cfg, &step.primitive, &input, step.observation.overhead.len()).unwrap();
+                    assert!((parts[0] as usize) < step.observation.overhead.len(), "{task}: the pick points at a scene object");
+                    let q = crate::vima::input::primitive_of_pointer(&cfg, &parts, &input).unwrap();
+                    let p = step.primitive;
+                    let off = [q.pick.x - p.pick.x, q.pick.y - p.pick.y, q.place.x - p.place.x, q.place.y - p.place.y];
+                    if off.iter().any(|d| d.abs() > half) {
+                        far.push(format!("{task} seed {}: {p:?} -> {q:?}", spec.seed));
+                    }
+                    assert!(wrapped(q.pick.yaw - p.pick.yaw) <= hr, "{task}: {p:?} -> {q:?}");
+                    assert!(wrapped((q.place.yaw - q.pick.yaw) - (p.place.yaw - p.pick.yaw)) <= 2.0 * hr, "{task}: {p:?} -> {q:?}");
+                    primitives += 1;
+                }
+            }
+        }
+        assert!(primitives > 40, "{primitives} primitives");
+        assert!(far.is_empty(), "{} of {primitives} primitives lie beyond the offsets' range:\n{}", far.len(), far.join("\n"));
+        // A crop has no position to point at.
+        let inst = instance(VimaTask::VisualManipulation, Split::Eval(Level::L1), 1);
+        let obs = Observation::of(&inst.build().unwrap());
+        let input = encode(&vocab, &inst.prompt, &obs).unwrap();
+        let crop = input.objects.iter().position(|f| crate::vima::input::token_xy(f).is_none());
+        if let Some(c) = crop {
+            let e = crate::vima::input::primitive_of_pointer(&cfg, &[c as u32, 0, 0, 0, 0, 0, 0, 0], &input).unwrap_err();
+            assert!(e.contains("no position"), "{e}");
+        }
+        assert!(crate::vima::input::primitive_of_pointer(&cfg, &[0, 0, 0], &input).is_err());
     }
 
     #[test]

@@ -62,6 +62,11 @@ pub struct VimaTableArgs {
     /// instead of staying at their random initialisation (0 = none).
     #[arg(long, default_value_t = 0.0)]
     weight_decay: f64,
+    /// The action head of every row: `bins` (VIMA's absolute position and heading bins) or
+    /// `pointer` (each pose points at an object token and adds an offset; a documented
+    /// deviation from VIMA's head).
+    #[arg(long, default_value = "bins")]
+    head: String,
     /// Worker threads for demonstrations and evaluation (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
@@ -191,6 +196,11 @@ fn table(a: VimaTableArgs) -> Result<(), String> {
         threads: threads(a.threads),
         bin_sigma: a.bin_sigma,
         weight_decay: a.weight_decay,
+        pointer: match a.head.as_str() {
+            "bins" => false,
+            "pointer" => true,
+            other => return Err(format!("--head takes bins or pointer, not '{other}'")),
+        },
     };
     if istar_core::train::vima::BUILD == "debug" {
         eprintln!("WARNING: this is a debug build of istar: the table trains and plays several times slower than a release build (cargo build --release), and its report says so");
