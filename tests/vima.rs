@@ -234,6 +234,7 @@ mod learned {
             bin_sigma: 0.0,
             weight_decay: 0.0,
             pointer: false,
+            w_pad: 0.0,
         };
         let mut log = Vec::new();
         let rep = run_table(&cfg, &out, &mut |row, what| log.push(format!("{row}: {what}"))).unwrap();
@@ -316,6 +317,7 @@ mod learned {
             bin_sigma: 1.0,
             weight_decay: 0.0,
             pointer: true,
+            w_pad: 1.0,
         };
         let rep = run_table(&cfg, &out, &mut |_, _| {}).unwrap();
         for r in &rep.rows {
@@ -349,6 +351,7 @@ mod learned {
             bin_sigma: 0.0,
             weight_decay: 0.0,
             pointer: false,
+            w_pad: 0.0,
         };
         assert!(bad.validate().unwrap_err().contains("unknown row 'vima-huge'"));
         let held = TableConfig { rows: vec!["istar".into()], tasks: vec![VimaTask::FollowMotion], ..bad };

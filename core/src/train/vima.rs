@@ -317,6 +317,11 @@ pub struct TableConfig {
     /// VIMA's) instead of VIMA's absolute bins; the demonstrations' targets follow.
     #[serde(default)]
     pub pointer: bool,
+    /// Weight of the pad target on the projected subprompt's tokens past the true subtask
+    /// ([`TrainConfig::w_pad`]), the real-world recipe's choice for the tail the policy reads;
+    /// 0 leaves it unsupervised, as the first table did.
+    #[serde(default)]
+    pub w_pad: f64,
 }
 
 impl TableConfig {
@@ -354,11 +359,11 @@ impl TableConfig {
         c.steps = self.steps;
         c.lanes = self.lanes;
         // The table's own recipe: one query per step, the policy always on the projected
-        // subprompt, the tokens past it unsupervised (the real-world recipe's parts are not
-        // measured on this suite yet).
+        // subprompt, the tokens past it pulled to the pad target where `w_pad` > 0 (the
+        // real-world recipe's other parts are not measured on this suite yet).
         c.bptt = 1;
         c.scheduled_sampling = 0.0;
-        c.w_pad = 0.0;
+        c.w_pad = self.w_pad;
         c.lr = self.lr;
         c.bin_sigma = self.bin_sigma;
         c.weight_decay = self.weight_decay;
@@ -619,6 +624,9 @@ pub fn markdown(rep: &TableReport, command: &str) -> String {
     }
     if c.bin_sigma > 0.0 {
         s.push_str(&format!("Bin targets: Gaussian-smoothed, σ = {} bins (headings wrap around).\n\n", c.bin_sigma));
+    }
+    if c.w_pad > 0.0 {
+        s.push_str(&format!("Subprompt tail: the projected tokens past the true subtask are pulled to the pad target (weight {}), as the real-world recipe does.\n\n", c.w_pad));
     }
     s.push_str(&format!(
         "Training: {} oracle demonstrations ({} per task of the {} training tasks, {} primitives; {} left out: the oracle failed or an input exceeded the model's limits), {} optimizer steps at batch {} per row{}. Evaluation: {} episodes per task and level, seeds from `vima::tasks::episodes(level, task, {}, n)`. Time: the rows' training and evaluation add up to {:.0} s ({:.1} h); collecting the demonstrations took {:.0} s with {} threads.\n\n",

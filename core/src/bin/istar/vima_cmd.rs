@@ -67,6 +67,11 @@ pub struct VimaTableArgs {
     /// deviation from VIMA's head).
     #[arg(long, default_value = "bins")]
     head: String,
+    /// Weight of the pad target on the projected subprompt's tokens past the true subtask (the
+    /// real-world recipe's 1: the policy never reads an unsupervised tail); 0 leaves the tail
+    /// unsupervised, as the first table did.
+    #[arg(long, default_value_t = 1.0)]
+    w_pad: f64,
     /// Worker threads for demonstrations and evaluation (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
@@ -201,6 +206,7 @@ fn table(a: VimaTableArgs) -> Result<(), String> {
             "pointer" => true,
             other => return Err(format!("--head takes bins or pointer, not '{other}'")),
         },
+        w_pad: a.w_pad,
     };
     if istar_core::train::vima::BUILD == "debug" {
         eprintln!("WARNING: this is a debug build of istar: the table trains and plays several times slower than a release build (cargo build --release), and its report says so");
