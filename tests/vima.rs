@@ -235,6 +235,7 @@ mod learned {
             weight_decay: 0.0,
             pointer: false,
             w_pad: 0.0,
+            eval_seed: None,
         };
         let mut log = Vec::new();
         let rep = run_table(&cfg, &out, &mut |row, what| log.push(format!("{row}: {what}"))).unwrap();
@@ -318,6 +319,7 @@ mod learned {
             weight_decay: 0.0,
             pointer: true,
             w_pad: 1.0,
+            eval_seed: Some(500_000),
         };
         let rep = run_table(&cfg, &out, &mut |_, _| {}).unwrap();
         for r in &rep.rows {
@@ -352,6 +354,7 @@ mod learned {
             weight_decay: 0.0,
             pointer: false,
             w_pad: 0.0,
+            eval_seed: None,
         };
         assert!(bad.validate().unwrap_err().contains("unknown row 'vima-huge'"));
         let held = TableConfig { rows: vec!["istar".into()], tasks: vec![VimaTask::FollowMotion], ..bad };

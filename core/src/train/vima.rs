@@ -322,6 +322,11 @@ pub struct TableConfig {
     /// 0 leaves it unsupervised, as the first table did.
     #[serde(default)]
     pub w_pad: f64,
+    /// Master seed of the evaluation episodes where it differs from `data_seed` (the seed
+    /// discipline: validation from 500,000, test from 1,000,000); `None`: `data_seed`, as the
+    /// first table.
+    #[serde(default)]
+    pub eval_seed: Option<u64>,
 }
 
 impl TableConfig {
@@ -480,7 +485,8 @@ pub fn run_table(cfg: &TableConfig, out: &Path, progress: &mut dyn FnMut(&str, &
         let t = Instant::now();
         let weights = std::fs::read(&weights_path).map_err(|e| format!("{}: {e}", weights_path.display()))?;
         let params = crate::model::weights::from_bytes(&weights, &Device::flex(), None).map_err(|e| e.to_string())?.param_counts().total;
-        let episodes = evaluate(&weights, &cfg.levels, None, cfg.eval_per_task, cfg.data_seed, cfg.threads, false, &|_, _| {})?;
+        let eval_seed = cfg.eval_seed.unwrap_or(cfg.data_seed);
+        let episodes = evaluate(&weights, &cfg.levels, None, cfg.eval_per_task, eval_seed, cfg.threads, false, &|_, _| {})?;
         let r = RowResult {
             id: row.id.to_string(),
             label: row.label.to_string(),
@@ -631,7 +637,7 @@ pub fn markdown(rep: &TableReport, command: &str) -> String {
     s.push_str(&format!(
         "Training: {} oracle demonstrations ({} per task of the {} training tasks, {} primitives; {} left out: the oracle failed or an input exceeded the model's limits), {} optimizer steps at batch {} per row{}. Evaluation: {} episodes per task and level, seeds from `vima::tasks::episodes(level, task, {}, n)`. Time: the rows' training and evaluation add up to {:.0} s ({:.1} h); collecting the demonstrations took {:.0} s with {} threads.\n\n",
         rep.demos, c.demos_per_task, c.tasks.len(), rep.demo_queries, rep.left_out, c.steps, c.lanes,
-        if c.tiny { ", tiny models" } else { "" }, c.eval_per_task, c.data_seed, row_seconds, row_seconds / 3600.0, rep.demo_seconds, c.threads
+        if c.tiny { ", tiny models" } else { "" }, c.eval_per_task, c.eval_seed.unwrap_or(c.data_seed), row_seconds, row_seconds / 3600.0, rep.demo_seconds, c.threads
     ));
     s.push_str("## Success rate (%) per level, pooled over tasks, with 95% Wilson intervals\n\n| Method | params | L1 | L2 | L3 | L4 | train s | eval s |\n|---|---|---|---|---|---|---|---|\n");
     for r in &rep.rows {

@@ -48,6 +48,10 @@ pub struct VimaTableArgs {
     /// Seed of the splits (demonstrations and evaluation scenes).
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Master seed of the evaluation scenes instead of --seed: 500000 for validation (every
+    /// choice), 1000000 for the test table (played once per reported model).
+    #[arg(long)]
+    eval_seed: Option<u64>,
     /// Seed of the initialisation and of the episode order.
     #[arg(long, default_value_t = 0)]
     train_seed: u64,
@@ -196,6 +200,7 @@ fn table(a: VimaTableArgs) -> Result<(), String> {
         lanes: a.lanes,
         lr: a.lr,
         data_seed: a.seed,
+        eval_seed: a.eval_seed,
         train_seed: a.train_seed,
         tiny: a.tiny,
         threads: threads(a.threads),
