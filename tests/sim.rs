@@ -3,7 +3,9 @@ use istar_core::robot::chunk::{CHUNK_LEN, SUBSTEPS};
 use istar_core::robot::observation::Observation;
 use istar_core::robot::policy::Scene;
 use istar_core::sim::episode::{run_episode, Ended, EpisodeConfig, ExpertPolicy, PolicyError, SimScene};
-use istar_core::sim::tasks::{held_out, HorizonShape, ObjectName, Relation, SubtaskKind, Task, TaskError, TaskSpec, Variant};
+use istar_core::sim::tasks::{
+    held_out, HorizonShape, ObjectName, Relation, SubtaskKind, Task, TaskError, TaskSpec, Variant, RELATIONAL_SHAPES,
+};
 use istar_core::sim::Shape;
 use istar_tests::expert_episode;
 
@@ -73,6 +75,10 @@ fn horizon_tasks_need_t_subtasks_and_the_expert_solves_them() {
 /// move one. The expert solves them, and putting in an object the relation leaves is a failure.
 #[test]
 fn relational_tasks_pick_their_objects_by_the_relation_and_the_expert_solves_them() {
+    for c in istar_core::sim::object::Colour::OBJECT {
+        let held: Vec<_> = RELATIONAL_SHAPES.iter().filter(|s| held_out(c, **s)).collect();
+        assert!(held.len() < RELATIONAL_SHAPES.len(), "{c:?} keeps a shape seen in training");
+    }
     let mut failures = Vec::new();
     for v in Variant::RELATIONAL {
         assert_eq!(v.name().parse::<Variant>(), Ok(v));

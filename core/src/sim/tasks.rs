@@ -518,8 +518,8 @@ pub struct Task {
     pub target: Option<ObjectId>,
     pub container: Option<ObjectId>,
     pub lid: Option<ObjectId>,
-    /// A horizon task's objects to put into the container, in the prompt's order (`object` is
-    /// the first); empty for the suite's ten variants.
+    /// A horizon task's objects to put into the container, in the prompt's order, or a
+    /// relational task's, in the scene's (`object` is the first); empty for the suite's ten.
     pub placed: Vec<ObjectId>,
     /// A horizon or relational task's make-up: whether the lid starts closed and how many
     /// objects go in (`None` for the suite's ten).
@@ -729,9 +729,10 @@ impl Task {
 
     /// A relational task: its relation, then the objects it picks (one to
     /// [`RELATIONAL_MAX_OBJECTS`]) and those it leaves (one or two, four objects at most;
-    /// `spec.distractors` sets how many, 0 to 3, where they fit), in an order drawn so that where an object sits says nothing, and the lid
-    /// closed half of the time; all from the spec's seed. The trained variants never show a
-    /// pair of [`HELD_OUT_PAIRS`]; their held-out twins show one among the objects to move.
+    /// `spec.distractors` sets how many, 0 to 3, where they fit), in an order drawn so that an
+    /// object's slot says nothing, and the lid closed half of the time; all from the spec's
+    /// seed. The trained variants never show a pair of [`HELD_OUT_PAIRS`]; their held-out twins
+    /// show one among the objects to move.
     fn new_relational(spec: &TaskSpec, background: Background, mut rng: ChaCha8Rng) -> Result<Task, TaskError> {
         let v = spec.variant;
         if spec.object.is_some() || spec.target.is_some() {
