@@ -86,8 +86,7 @@ fn istar_overfits_expert_demonstrations_and_names_the_next_subtask() {
     // network can name the subtask from the lid's pose, not how the default weights trade off.
     let cfg = small_cfg(Method::Istar).with_w_subprompt(1.0);
     let dev = Device::flex().autodiff();
-    dev.seed(3);
-    let mut model = IstarModel::init(&cfg, &dev).unwrap();
+    let mut model = IstarModel::init_seeded(&cfg, &dev, 3).unwrap();
     let batch: Vec<StepInput> = samples.iter().map(|s| s.input.clone()).collect();
     let targets: Vec<StepTarget> = samples.iter().map(|s| s.target.clone()).collect();
     let mut optim = AdamConfig::new().init();
@@ -120,8 +119,7 @@ fn batched_read_back_matches_one_sample_at_a_time_and_stages_run_in_order() {
     let samples: Vec<Sample> = all.into_iter().filter(|s| s.texts == texts).collect();
     assert!(samples.len() >= 3);
     let dev = Device::flex();
-    dev.seed(11);
-    let model = IstarModel::init(&small_cfg(Method::Istar), &dev).unwrap();
+    let model = IstarModel::init_seeded(&small_cfg(Method::Istar), &dev, 11).unwrap();
     let batch: Vec<StepInput> = samples.iter().map(|s| s.input.clone()).collect();
     let mut stages = Vec::new();
     let out = model.step_traced(&batch, None, StepExtras::default(), &mut |s| stages.push(s)).unwrap();

@@ -9,6 +9,14 @@ use istar_core::train::eval::{self, EvalConfig, Rate};
 use istar_core::train::{TrainConfig, Trainer, FINAL_WEIGHTS};
 use std::path::PathBuf;
 
+/// burn draws a model's initial weights lazily, at their first use, from the device's one
+/// generator, so two tests making models at once would change each other's seeded weights (and
+/// a resumed run would not repeat an uninterrupted one): every test of this file holds this.
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn scratch(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("istar-test-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -38,6 +46,7 @@ fn tiny_cfg(method: Method) -> TrainConfig {
 
 #[test]
 fn predicate_labels_agree_with_the_expert_and_noise_is_voted_down_and_flagged() {
+    let _serial = serial();
     let demos = small_demos();
     let clean = demos::label(&demos, &mut PredicateLabeller, 1).unwrap();
     assert!(clean.report.query_accuracy > 0.85, "predicate labels vs the expert's: {:?}", clean.report);
@@ -66,6 +75,7 @@ fn predicate_labels_agree_with_the_expert_and_noise_is_voted_down_and_flagged() 
 
 #[test]
 fn training_resumes_from_a_checkpoint_exactly() {
+    let _serial = serial();
     let data = demos::label(&small_demos(), &mut PredicateLabeller, 1).unwrap();
     let cfg = tiny_cfg(Method::Istar);
     // Straight through.
@@ -99,6 +109,7 @@ fn training_resumes_from_a_checkpoint_exactly() {
 
 #[test]
 fn bad_checkpoints_configs_and_folders_are_refused_with_messages() {
+    let _serial = serial();
     let data = demos::label(&small_demos()[..1], &mut PredicateLabeller, 1).unwrap();
     let cfg = tiny_cfg(Method::Goal);
     let dir = scratch("bad");
@@ -135,6 +146,7 @@ fn bad_checkpoints_configs_and_folders_are_refused_with_messages() {
 
 #[test]
 fn evaluation_is_repeatable_and_refuses_bad_weights() {
+    let _serial = serial();
     let data = demos::label(&small_demos()[..1], &mut PredicateLabeller, 1).unwrap();
     let dir = scratch("eval");
     Trainer::new(tiny_cfg(Method::Istar), &data, &dir).unwrap().run(false, &mut |_| {}).unwrap();
@@ -175,6 +187,7 @@ fn evaluation_is_repeatable_and_refuses_bad_weights() {
 
 #[test]
 fn wilson_intervals_bracket_the_rate() {
+    let _serial = serial();
     // The score interval at z = 1.96, worked by hand: (p + z²/2n ± z·sqrt(p(1−p)/n + z²/4n²)) / (1 + z²/n).
     let close = |r: Rate, lo: f64, hi: f64| (r.lo - lo).abs() < 1e-4 && (r.hi - hi).abs() < 1e-4;
     let r = Rate::wilson(40, 50);
@@ -190,6 +203,7 @@ fn wilson_intervals_bracket_the_rate() {
 /// clean actions from there.
 #[test]
 fn phase_shifted_sequences_start_five_actions_apart() {
+    let _serial = serial();
     use istar_core::data::features::chunk_target;
     use istar_core::model::ActionTarget;
     use istar_core::robot::chunk::CHUNK_LEN;
@@ -230,6 +244,7 @@ fn phase_shifted_sequences_start_five_actions_apart() {
 
 #[test]
 fn a_dataset_grown_by_dagger_resumes_and_a_shrunk_one_is_refused() {
+    let _serial = serial();
     let data = demos::label(&small_demos(), &mut PredicateLabeller, 1).unwrap();
     let cfg = tiny_cfg(Method::Goal);
     let dir = scratch("grown");
@@ -249,6 +264,7 @@ fn a_dataset_grown_by_dagger_resumes_and_a_shrunk_one_is_refused() {
 
 #[test]
 fn scheduled_sampling_hands_the_policy_over_to_the_projector() {
+    let _serial = serial();
     let mut c = TrainConfig::new(Method::Istar, ModelSize::Small, 0);
     c.steps = 1000;
     c.scheduled_sampling = 0.5;
@@ -270,6 +286,7 @@ fn scheduled_sampling_hands_the_policy_over_to_the_projector() {
 
 #[test]
 fn learning_rate_warms_up_then_decays_to_its_floor() {
+    let _serial = serial();
     let mut c = TrainConfig::new(Method::Goal, ModelSize::Small, 0);
     c.steps = 1000;
     c.warmup = 100;
@@ -286,6 +303,7 @@ fn learning_rate_warms_up_then_decays_to_its_floor() {
 
 #[test]
 fn seed_intervals_use_the_seeds_spread() {
+    let _serial = serial();
     let m = eval::Mean::over_seeds(&[0.5, 0.7, 0.6]);
     assert!((m.mean - 0.6).abs() < 1e-12);
     assert!((m.half_width - 4.303 * 0.1 / 3f64.sqrt()).abs() < 1e-9, "{m:?}");
@@ -299,6 +317,7 @@ fn seed_intervals_use_the_seeds_spread() {
 /// the chunk changes, the read-back (what the projector said) does not; `goal` ignores it.
 #[test]
 fn an_oracle_subprompt_changes_what_the_policy_reads_not_what_the_projector_says() {
+    let _serial = serial();
     use burn::tensor::Device;
     use istar_core::agent::ModelPolicy;
     use istar_core::data::features::{suite_config, ModelSize};
@@ -348,6 +367,7 @@ fn an_oracle_subprompt_changes_what_the_policy_reads_not_what_the_projector_says
 /// and says so, instead of taking the error for the policy's "finished".
 #[test]
 fn an_evaluation_reports_the_episodes_a_policy_error_ended() {
+    let _serial = serial();
     use burn::tensor::Device;
     use istar_core::data::features::suite_config;
     use istar_core::model::IstarModel;
@@ -371,6 +391,7 @@ fn an_evaluation_reports_the_episodes_a_policy_error_ended() {
 /// stays (the runs' schedule; `--steps` stretches it).
 #[test]
 fn the_learning_rate_warms_up_linearly_then_decays_by_a_cosine() {
+    let _serial = serial();
     let mut c = TrainConfig::new(Method::Goal, ModelSize::Tiny, 0);
     (c.steps, c.warmup, c.lr, c.min_lr) = (1100, 100, 1e-3, 2e-5);
     let near = |step: usize, want: f64| (c.lr_at(step) - want).abs() < 1e-12;

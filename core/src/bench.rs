@@ -110,8 +110,7 @@ pub fn model(method: Method, size: ModelSize, seed: u64, layout: Layout) -> Resu
 /// A model of `cfg`, initialised from `seed` on the CPU backend.
 pub fn init(cfg: &IstarConfig, seed: u64) -> Result<IstarModel, ModelError> {
     let device = Device::flex();
-    device.seed(seed);
-    IstarModel::init(cfg, &device)
+    IstarModel::init_seeded(cfg, &device, seed)
 }
 
 /// Per-query timings of [`time_queries`], in milliseconds.
@@ -313,8 +312,7 @@ impl TrainStep {
         let cfg = TrainConfig::with_layout(method, size, seed, layout);
         let mcfg = cfg.model_config();
         let device = Device::flex().autodiff();
-        device.seed(seed);
-        let model = IstarModel::init(&mcfg, &device).map_err(|e| e.to_string())?;
+        let model = IstarModel::init_seeded(&mcfg, &device, seed).map_err(|e| e.to_string())?;
         let n = data.samples.len();
         let stride = (data.episodes.len() / lanes).max(1);
         let starts: Vec<usize> = (0..lanes).map(|i| data.episodes[(i * stride) % data.episodes.len()].0).collect();

@@ -226,7 +226,9 @@ pub fn concept_extraction(
 }
 
 impl IstarModel {
-    /// Builds the model for `cfg.method`; unused modules are `None`.
+    /// Builds the model for `cfg.method`; unused modules are `None`. Its parameters are drawn
+    /// lazily, each at its first use, from the device's one random generator (a weight file's
+    /// record replaces them without a draw), so another thread drawing meanwhile changes them.
     pub fn init(cfg: &IstarConfig, device: &Device) -> Result<Self, ModelError> {
         cfg.validate()?;
         let m = cfg.method;
@@ -241,6 +243,14 @@ impl IstarModel {
             head: ActionHead::init(cfg, device),
             cfg: cfg.clone(),
         })
+    }
+
+    /// [`IstarModel::init`] from the device's generator seeded with `seed`: the same model
+    /// each time, provided nothing else in the process draws from the device's generator before
+    /// the model's first use has drawn every parameter (training runs one model per process).
+    pub fn init_seeded(cfg: &IstarConfig, device: &Device, seed: u64) -> Result<Self, ModelError> {
+        device.seed(seed);
+        Self::init(cfg, device)
     }
 
     /// The device the parameters live on.

@@ -130,8 +130,7 @@ fn the_graph_state_follows_objects_that_come_and_go() {
 fn entropy_after_training(lambda: f64) -> f32 {
     let cfg = IstarConfig::tiny(Method::Istar).with_lambda_entropy(lambda).with_w_structure(1.0);
     let dev = device();
-    dev.seed(3);
-    let mut model = IstarModel::init(&cfg, &dev).unwrap();
+    let mut model = IstarModel::init_seeded(&cfg, &dev, 3).unwrap();
     // Start from a committed order gate (σ(3) ≈ 0.95, entropy ≈ 0.2 nats) so both directions show.
     let graph = model.graph.as_mut().unwrap();
     graph.w_order.bias = Some(burn::module::Param::from_tensor(Tensor::full([cfg.d_model], 3.0, &dev)));
@@ -376,8 +375,7 @@ fn istar_overfits_a_handful_of_samples_and_reads_back_its_subprompt() {
 
 fn overfit_and_read_back(cfg: IstarConfig) {
     let dev = device();
-    dev.seed(5);
-    let mut model = IstarModel::init(&cfg, &dev).unwrap();
+    let mut model = IstarModel::init_seeded(&cfg, &dev, 5).unwrap();
     let mut rng = Lcg(42);
     let n = 4;
     let batch: Vec<StepInput> =
@@ -812,8 +810,7 @@ fn weight_decay_shrinks_the_embedding_of_a_word_no_sample_uses() {
     };
     let train = |decay: f64| {
         let dev = device();
-        dev.seed(3);
-        let mut model = IstarModel::init(&cfg, &dev).unwrap();
+        let mut model = IstarModel::init_seeded(&cfg, &dev, 3).unwrap();
         let start = row(&model);
         let mut tc = TrainConfig::new(Method::Goal, crate::data::features::ModelSize::Tiny, 0);
         tc.weight_decay = decay;

@@ -556,8 +556,7 @@ impl<'a> Trainer<'a> {
             p.data_samples = self.data.samples.len();
             (m, p, s)
         } else {
-            dev.seed(cfg.seed);
-            let m = IstarModel::init(&mcfg, &dev)?;
+            let m = IstarModel::init_seeded(&mcfg, &dev, cfg.seed)?;
             let o = order(cfg.seed, 0, n_eps);
             // Staggered start: lane i begins i/lanes of the way into its first episode.
             let lanes: Vec<Lane> = (0..cfg.lanes)
