@@ -141,8 +141,15 @@ def main():
         md.append(f"- against `{base}` (seeds {', '.join(map(str, g['seeds']))}): exact {signed(g['exact'])}, camera "
                   f"{signed(g['camera'])}; change {signed(g['change'])}: **{verdict(g['change'])}**.")
     holds = gaps and all(verdict(g["change"]) == "above zero" for g in gaps.values())
-    md += ["", f"**In one sentence:** the claim {'holds here' if holds else 'is not shown here'}: iSTAR's advantage "
-           + ("grows" if holds else "does not grow measurably") + " when the scene is seen as a detector sees it.", ""]
+    against = [b for b, g in gaps.items() if verdict(g["change"]) == "below zero"]
+    if holds:
+        said = "the claim holds here: iSTAR's advantage grows when the scene is seen as a detector sees it"
+    elif against:
+        said = ("the claim does not hold here, and against " + " and ".join(f"`{b}`" for b in against)
+                + " the opposite shows: iSTAR's advantage shrinks when the scene is seen as a detector sees it")
+    else:
+        said = "the claim is not shown here: iSTAR's advantage does not change measurably when the scene is seen as a detector sees it"
+    md += ["", f"**In one sentence:** {said}.", ""]
     with open(a.out + ".md", "w") as f:
         f.write("\n".join(md))
     with open(a.out + ".json", "w") as f:
