@@ -19,7 +19,7 @@ import os
 import re
 import sys
 
-from stats import over_seeds
+from stats import over_seeds, pct, signed
 
 METHODS = ["istar", "goal", "subs"]
 
@@ -38,18 +38,6 @@ def runs(folder):
         if m and m.group(1) in METHODS:
             out[(m.group(1), int(m.group(2)))] = path
     return out
-
-
-def pct(x):
-    return "–" if x is None else f"{100 * x:.1f}"
-
-
-def signed(s):
-    if s is None:
-        return "–"
-    if s["lo"] is None:
-        return f"{100 * s['mean']:+.1f} (1 seed)"
-    return f"{100 * s['mean']:+.1f} [{100 * s['lo']:+.1f}, {100 * s['hi']:+.1f}]"
 
 
 def verdict(s):

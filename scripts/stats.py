@@ -52,3 +52,40 @@ def over_seeds(values):
     sd = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1))
     half = t95(n - 1) * sd / math.sqrt(n)
     return {"mean": mean, "lo": mean - half, "hi": mean + half, "seeds": n}
+
+
+def pct(x):
+    """A rate as the reports print it: percent with one decimal, "–" where there is none."""
+    return "–" if x is None else f"{100 * x:.1f}"
+
+
+def interval(s):
+    """A rate over seeds (`over_seeds`) as the tables show it: its t-interval clipped to [0, 100]."""
+    if s is None:
+        return "–"
+    if s["lo"] is None:
+        return f"{pct(s['mean'])} (1 seed)"
+    return f"{pct(s['mean'])} [{pct(max(0.0, s['lo']))}, {pct(min(1.0, s['hi']))}]"
+
+
+def signed(s):
+    """A difference over seeds in points, signed, with its interval."""
+    if s is None:
+        return "–"
+    if s["lo"] is None:
+        return f"{100 * s['mean']:+.1f} (1 seed)"
+    return f"{100 * s['mean']:+.1f} [{100 * s['lo']:+.1f}, {100 * s['hi']:+.1f}]"
+
+
+def separated(a, b):
+    """A's place against B from two rates over seeds: "ahead", "behind", "not separated", or why
+    there is no call ("not measured", "not separated (one seed)")."""
+    if not a or not b:
+        return "not measured"
+    if a["lo"] is None or b["lo"] is None:
+        return "not separated (one seed)"
+    if a["lo"] > b["hi"]:
+        return "ahead"
+    if a["hi"] < b["lo"]:
+        return "behind"
+    return "not separated"

@@ -24,35 +24,16 @@ import os
 import re
 import sys
 
-from stats import over_seeds, wilson
+from stats import interval, over_seeds, pct, separated, signed, wilson
 
 METHODS = ["istar", "subs", "goal"]
 COLOURS = {"istar": "#1f77b4", "subs": "#2ca02c", "goal": "#d62728"}
 TRAINED_T = 4
 
 
-def separated(a, b):
-    """'A ahead', 'B ahead' or 'not separated' from two intervals over seeds."""
-    if not a or not b or a["lo"] is None or b["lo"] is None:
-        return "not separated (one seed)"
-    if a["lo"] > b["hi"]:
-        return "ahead"
-    if a["hi"] < b["lo"]:
-        return "behind"
-    return "not separated"
-
-
-def pct(x):
-    return "–" if x is None else f"{100 * x:.1f}"
-
-
-def interval(s):
-    """A rate over seeds as the tables show it: its t-interval clipped to [0, 100]."""
-    if s is None:
-        return "–"
-    if s["lo"] is None:
-        return f"{pct(s['mean'])} (1 seed)"
-    return f"{pct(s['mean'])} [{pct(max(0.0, s['lo']))}, {pct(min(1.0, s['hi']))}]"
+def not_run(section):
+    """A section whose records are absent: the command that makes them."""
+    return [f"Not run yet: `bash scripts/structure.sh {section}` trains the runs and records them.", ""]
 
 
 def load_family(runs, family, key=lambda variant: variant):
@@ -209,8 +190,7 @@ def svg_plot(section, key, title, path):
 def horizon_markdown(section, out_base):
     lines = ["## Horizon sweep (Proposition 1)", ""]
     if section is None:
-        lines += ["Not run yet: `bash scripts/structure.sh horizon` trains the runs and records them.", ""]
-        return lines
+        return lines + not_run("horizon")
     claim = ("**The paper's claim (Proposition 1):** the structured policy's advantage over the unstructured one "
              "grows with the horizon T.")
     ranges = sorted({r["seed_range"] or "?" for r in section["records"]})
@@ -323,8 +303,7 @@ def relational_section(runs):
 def relational_markdown(section):
     lines = ["## The low-information regime: relational goals", ""]
     if section is None:
-        lines += ["Not run yet: `bash scripts/structure.sh relational` trains the runs and records them.", ""]
-        return lines
+        return lines + not_run("relational")
     ranges = sorted({r["seed_range"] or "?" for r in section["records"]})
     methods = list(section["methods"])
     lines += ["**The paper's claim:** structure helps most where perception says little and the instruction says a lot, "
@@ -366,8 +345,7 @@ def relational_markdown(section):
                 calls.append(f"{g}: {'iSTAR ' + v if v in ('ahead', 'behind') else v}")
                 verdicts.append(v)
             ch = section["gap_change"].get(base, {}).get("change")
-            val = "–" if not ch else (f"{100 * ch['mean']:+.1f} points" + (f" [{100 * ch['lo']:+.1f}, {100 * ch['hi']:+.1f}]" if ch["lo"] is not None else " (one seed)"))
-            calls.append(f"the gap on held-out pairs minus the gap on trained ones: {val}")
+            calls.append(f"the gap on held-out pairs minus the gap on trained ones: {signed(ch)} points")
             lines.append(f"- iSTAR against `{base}`: " + "; ".join(calls) + ".")
     holds = "holds here" if verdicts and all(v == "ahead" for v in verdicts) else "is not shown here"
     lines += ["", f"**In one sentence:** the claim {holds} (iSTAR is called ahead only where its interval over seeds "
@@ -433,8 +411,7 @@ def noise_svg(section, path):
 def noise_markdown(section, out_base):
     lines = ["## Label noise", ""]
     if section is None:
-        lines += ["Not run yet: `bash scripts/structure.sh label-noise` trains the runs and records them.", ""]
-        return lines
+        return lines + not_run("label-noise")
     lines += ["**The release's claim:** success falls from 92.2% to 86.2% from 0 to 20% subtask-label noise "
               "(LIBERO-Long, the authors' rebuttal figure: 92.2 / 92.6 / 92.0 / 90.2 / 86.2 at 0 / 2 / 5 / 10 / 20%).", "",
               "iSTAR trained by the recipe on the full suite; the annotator is the predicate labeller wrong at the given rate, "

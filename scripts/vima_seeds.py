@@ -16,35 +16,11 @@ import os
 import re
 import sys
 
-from stats import over_seeds
+from stats import interval, over_seeds, pct, separated
 
 LEVELS = ["L1", "L2", "L3", "L4"]
 ROWS = ["vima-small", "vima-large", "stacked", "no-graph", "no-align", "no-entropy", "istar", "istar-encdec"]
 ABLATIONS = ["no-graph", "no-align", "no-entropy"]
-
-
-def pct(x):
-    return "–" if x is None else f"{100 * x:.1f}"
-
-
-def interval(s):
-    if s is None:
-        return "–"
-    if s["lo"] is None:
-        return f"{pct(s['mean'])} (1 seed)"
-    return f"{pct(s['mean'])} [{pct(max(0.0, s['lo']))}, {pct(min(1.0, s['hi']))}]"
-
-
-def separated(a, b):
-    if not a or not b:
-        return "not measured"
-    if a["lo"] is None or b["lo"] is None:
-        return "not separated (one seed)"
-    if a["lo"] > b["hi"]:
-        return "ahead"
-    if a["hi"] < b["lo"]:
-        return "behind"
-    return "not separated"
 
 
 def load(runs, eval_seed):

@@ -185,6 +185,30 @@ mod learned {
     use istar_core::vima::objects::seen_in_training;
     use istar_core::vima::{Level, ModelVimaPolicy, VimaTask};
 
+    /// The reduced table the tests run: tiny models, two training tasks, a few demonstrations
+    /// and steps, one episode per task of L1, VIMA's head and the first table's settings.
+    fn tiny_table() -> TableConfig {
+        TableConfig {
+            rows: Vec::new(),
+            tasks: vec![VimaTask::VisualManipulation, VimaTask::Rotate],
+            demos_per_task: 3,
+            eval_per_task: 1,
+            levels: vec![Level::L1],
+            steps: 4,
+            lanes: 4,
+            lr: 1e-3,
+            data_seed: 0,
+            train_seed: 0,
+            tiny: true,
+            threads: 2,
+            bin_sigma: 0.0,
+            weight_decay: 0.0,
+            pointer: false,
+            w_pad: 0.0,
+            eval_seed: None,
+        }
+    }
+
     /// L3's shapes and colours and L2's combinations never reach a training sample, neither as
     /// a scene object nor as an object the prompt shows; L4's templates cannot be trained on.
     #[test]
@@ -218,25 +242,7 @@ mod learned {
     fn the_table_trains_every_row_and_reports_every_level_and_task() {
         let out = std::env::temp_dir().join(format!("istar-vima-table-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&out);
-        let cfg = TableConfig {
-            rows: ROWS.iter().map(|r| r.id.to_string()).collect(),
-            tasks: vec![VimaTask::VisualManipulation, VimaTask::Rotate],
-            demos_per_task: 3,
-            eval_per_task: 1,
-            levels: vec![Level::L1, Level::L4],
-            steps: 4,
-            lanes: 4,
-            lr: 1e-3,
-            data_seed: 0,
-            train_seed: 0,
-            tiny: true,
-            threads: 2,
-            bin_sigma: 0.0,
-            weight_decay: 0.0,
-            pointer: false,
-            w_pad: 0.0,
-            eval_seed: None,
-        };
+        let cfg = TableConfig { rows: ROWS.iter().map(|r| r.id.to_string()).collect(), levels: vec![Level::L1, Level::L4], ..tiny_table() };
         let mut log = Vec::new();
         let rep = run_table(&cfg, &out, &mut |row, what| log.push(format!("{row}: {what}"))).unwrap();
         assert_eq!(rep.rows.len(), ROWS.len());
@@ -305,21 +311,11 @@ mod learned {
         let cfg = TableConfig {
             rows: vec!["vima-small".into(), "istar".into()],
             tasks: vec![VimaTask::VisualManipulation, VimaTask::Rearrange],
-            demos_per_task: 3,
-            eval_per_task: 1,
-            levels: vec![Level::L1],
-            steps: 4,
-            lanes: 4,
-            lr: 1e-3,
-            data_seed: 0,
-            train_seed: 0,
-            tiny: true,
-            threads: 2,
             bin_sigma: 1.0,
-            weight_decay: 0.0,
             pointer: true,
             w_pad: 1.0,
             eval_seed: Some(500_000),
+            ..tiny_table()
         };
         let rep = run_table(&cfg, &out, &mut |_, _| {}).unwrap();
         for r in &rep.rows {
@@ -341,20 +337,10 @@ mod learned {
             rows: vec!["vima-huge".into()],
             tasks: vec![VimaTask::Rotate],
             demos_per_task: 1,
-            eval_per_task: 1,
-            levels: vec![Level::L1],
             steps: 1,
             lanes: 1,
-            lr: 1e-3,
-            data_seed: 0,
-            train_seed: 0,
-            tiny: true,
             threads: 1,
-            bin_sigma: 0.0,
-            weight_decay: 0.0,
-            pointer: false,
-            w_pad: 0.0,
-            eval_seed: None,
+            ..tiny_table()
         };
         assert!(bad.validate().unwrap_err().contains("unknown row 'vima-huge'"));
         let held = TableConfig { rows: vec!["istar".into()], tasks: vec![VimaTask::FollowMotion], ..bad };
