@@ -75,6 +75,15 @@
 #                                               (--size narrow) by the recipe, seed 0, beside
 #                                               the table's small iSTAR seed 0; validation seeds
 #                                               (10 per variant)
+#   bash scripts/realworld.sh narrow-train [SEED...]
+#                                               the three methods at the narrow width by the
+#                                               recipe (default seeds 0 1 2), into $ISTAR_RUNS/budget
+#   bash scripts/realworld.sh narrow-ablation   the recipe's ablation (rows a-c) at the narrow
+#                                               width, `goal` seed 0
+#   bash scripts/realworld.sh narrow-report     those runs and the ablation's on the test seeds
+#                                               (50 per variant), each once, into
+#                                               docs/results/realworld-runs/narrow/, and
+#                                               docs/results/realworld-narrow.md from them
 #   bash scripts/realworld.sh memory-full [SEED...]
 #                                               the same on the full suite with the whole recipe
 #                                               (default seed 0): iSTAR with and without memory,
@@ -325,6 +334,61 @@ case "${1:-}" in
     "$ISTAR" eval --weights "istar[narrow]=$RUNS/budget/istar-narrow-s0/model.istar" "istar=$TABLE/istar-small-s0/model.istar" \
       --seed 500000 --episodes 10 --report docs/results/budget $(notes docs/results/budget-notes.md) \
       --command "bash scripts/realworld.sh budget"
+    ;;
+  narrow-train)
+    # The recipe's three methods at the narrow width (--size narrow), the budget's width: every
+    # method and seed (default 0 1 2) into $RUNS/budget, beside the budget's iSTAR seed 0, two
+    # runs side by side, one thread each. Same recipe, code, demonstrations and seeds as the
+    # table's small runs; only the width differs.
+    shift
+    seeds=("${@:-0 1 2}")
+    jobs=()
+    for m in istar goal subs; do for s in ${seeds[*]}; do jobs+=("run '$RUNS/budget' $m $s --size narrow"); done; done
+    two_lanes "${jobs[@]}"
+    ;;
+  narrow-ablation)
+    # The recipe's ablation (rows a-c of `ablation`) at the narrow width, on `goal` seed 0, into
+    # $RUNS/budget/ablation-{a,b,c}; the recipe's own row is the narrow table's `goal` seed 0.
+    n="--size narrow"
+    jobs=(
+      "run '$RUNS/budget/ablation-a' goal 0 $n --demos paper --steps 1500 --lanes 32 --bptt 1 --phases 1 --drift-share 0.5 --dagger 0 --rot-scale 10"
+      "run '$RUNS/budget/ablation-b' goal 0 $n --phases 1 --dagger 0"
+      "run '$RUNS/budget/ablation-c' goal 0 $n --phases 5 --dagger 0"
+      "run '$RUNS/budget' goal 0 $n"
+    )
+    two_lanes "${jobs[@]}"
+    ;;
+  narrow-report)
+    # Each finished narrow run played on the test seeds once (50 per variant), into
+    # docs/results/realworld-runs/narrow/, and the report from every record there
+    # (docs/results/realworld-narrow.md). No choice is made from it.
+    rec=docs/results/realworld-runs/narrow
+    mkdir -p "$rec"
+    for m in istar goal subs; do
+      for f in "$RUNS"/budget/$m-narrow-s*/model.istar; do
+        [ -f "$f" ] || continue
+        d="${f%/model.istar}"
+        name="$m-s${d##*-s}"
+        [ -f "$rec/$name.json" ] && continue
+        "$ISTAR" eval --weights "$m=$f" --episodes 50 --report "$rec/$name" --command "bash scripts/realworld.sh narrow-report" --json > /dev/null
+        rm -f "$rec/$name.md"
+        echo "recorded: $rec/$name.json" >&2
+      done
+    done
+    for row in a:paper-1500 b:+scale c:+phases; do
+      f="$RUNS/budget/ablation-${row%%:*}/goal-narrow-s0/model.istar" name="goal-ablation-${row%%:*}-s0"
+      [ -f "$f" ] && [ ! -f "$rec/$name.json" ] || continue
+      "$ISTAR" eval --weights "goal[${row#*:}]=$f" --episodes 50 --report "$rec/$name" --command "bash scripts/realworld.sh narrow-report" --json > /dev/null
+      rm -f "$rec/$name.md"
+      echo "recorded: $rec/$name.json" >&2
+    done
+    records=()
+    for m in istar subs goal; do
+      for f in "$rec/$m"-s*.json; do [ -f "$f" ] && records+=("$f"); done
+    done
+    for f in "$rec"/goal-ablation-*.json; do [ -f "$f" ] && records+=("$f"); done
+    "$ISTAR" eval --recorded "${records[@]}" --episodes 50 --report docs/results/realworld-narrow \
+      $(notes docs/results/realworld-narrow-notes.md) --command "bash scripts/realworld.sh narrow-report"
     ;;
   layouts)
     # Which of iSTAR's layouts acts best with the whole recipe on the full suite: the shared
