@@ -80,6 +80,14 @@
 #                                               recipe (default seeds 0 1 2), into $ISTAR_RUNS/budget
 #   bash scripts/realworld.sh narrow-ablation   the recipe's ablation (rows a-c) at the narrow
 #                                               width, `goal` seed 0
+#   bash scripts/realworld.sh narrow-validate   which width is the recipe's: every narrow and small
+#                                               run of the three methods on validation seeds (10
+#                                               per variant)
+#   bash scripts/realworld.sh focus [SEED...]   iSTAR at the narrow width with DAgger rounds that
+#                                               play lid-closed Stack & Place three times as often
+#                                               (default seeds 0 1 2), beside the narrow runs;
+#                                               validation seeds (10 per variant, and 50 of
+#                                               lid-closed Stack & Place)
 #   bash scripts/realworld.sh narrow-report     those runs and the ablation's on the test seeds
 #                                               (50 per variant), each once, into
 #                                               docs/results/realworld-runs/narrow/, and
@@ -357,6 +365,40 @@ case "${1:-}" in
       "run '$RUNS/budget' goal 0 $n"
     )
     two_lanes "${jobs[@]}"
+    ;;
+  narrow-validate)
+    # Which width is the recipe's? Choices are made here, on validation seeds (10 per variant):
+    # every narrow run beside every small run of the table, the three methods.
+    weights=()
+    for m in istar goal subs; do
+      for f in "$RUNS"/budget/$m-narrow-s*/model.istar; do [ -f "$f" ] && weights+=("$m[narrow]=$f"); done
+      for f in "$TABLE"/$m-small-s*/model.istar; do [ -f "$f" ] && weights+=("$m=$f"); done
+    done
+    "$ISTAR" eval --weights "${weights[@]}" --seed 500000 --episodes 10 --threads "${ISTAR_THREADS:-2}" \
+      --report docs/results/narrow-validation $(notes docs/results/narrow-validation-notes.md) \
+      --command "bash scripts/realworld.sh narrow-validate"
+    ;;
+  focus)
+    # Lid-closed Stack & Place, the longest variant, is the one below the 60% floor at
+    # both widths. Does DAgger learn it if its rounds play it three times as often (90 episodes
+    # of it, 30 of every other variant)? iSTAR at the narrow width (default seeds 0 1 2) into
+    # $RUNS/focus, beside the narrow table's iSTAR runs of the same seeds. Choices are made
+    # here, on validation seeds: the suite (10 per variant, 500,000-500,009) and lid-closed
+    # Stack & Place alone (50, 500,000-500,049).
+    shift
+    seeds=("${@:-0 1 2}")
+    jobs=()
+    for s in ${seeds[*]}; do jobs+=("run '$RUNS/focus' istar $s --size narrow --dagger-episodes 30,stack-place-lid-closed=90"); done
+    two_lanes "${jobs[@]}"
+    weights=()
+    for s in ${seeds[*]}; do
+      for f in "$RUNS/budget/istar-narrow-s$s/model.istar"; do [ -f "$f" ] && weights+=("istar[narrow]=$f"); done
+      for f in "$RUNS/focus/istar-narrow-s$s/model.istar"; do [ -f "$f" ] && weights+=("istar[narrow,focus]=$f"); done
+    done
+    "$ISTAR" eval --weights "${weights[@]}" --seed 500000 --episodes 10 --threads "${ISTAR_THREADS:-2}" \
+      --report docs/results/focus $(notes docs/results/focus-notes.md) --command "bash scripts/realworld.sh focus ${seeds[*]}"
+    "$ISTAR" eval --weights "${weights[@]}" --variant stack-place-lid-closed --seed 500000 --episodes 50 \
+      --threads "${ISTAR_THREADS:-2}" --report docs/results/focus-stack-place --command "bash scripts/realworld.sh focus ${seeds[*]}"
     ;;
   narrow-report)
     # Each finished narrow run played on the test seeds once (50 per variant), into

@@ -17,7 +17,7 @@ use istar_core::model::tensors::scene_batch;
 use istar_core::model::Method;
 use istar_core::robot::chunk::Setpoint;
 use istar_core::sim::tasks::{Task, TaskSpec, Variant};
-use istar_core::train::Layout;
+use istar_core::train::{Layout, TrainBackend};
 use std::hint::black_box;
 
 const METHODS: [Method; 3] = [Method::Goal, Method::Subs, Method::Istar];
@@ -111,7 +111,7 @@ fn train_step(c: &mut Criterion) {
     let mut g = c.benchmark_group("train_step_batch32_small");
     g.sample_size(10);
     for method in [Method::Goal, Method::Istar] {
-        let mut step = bench::TrainStep::new(method, ModelSize::Small, 0, Layout::Shared, &data, 32, 1).expect("model");
+        let mut step = bench::TrainStep::new(method, ModelSize::Small, 0, Layout::Shared, &data, 32, 1, TrainBackend::Flex).expect("model");
         g.bench_function(method.name(), |b| b.iter(|| step.step().expect("step")));
     }
     g.finish();

@@ -18,7 +18,7 @@ use crate::sim::tasks::{Task, TaskSpec, Variant};
 use crate::sim::world::PHYSICS_SUBSTEPS;
 use crate::sim::World;
 use crate::train::metrics::Accumulator;
-use crate::train::{optimizer, window_loss, Layout, TrainConfig, WindowSlice};
+use crate::train::{optimizer, window_loss, Layout, TrainBackend, TrainConfig, WindowSlice};
 use burn::optim::GradientsParams;
 use burn::tensor::Device;
 use rand::SeedableRng;
@@ -297,6 +297,7 @@ impl TrainStep {
     /// A freshly initialised model and Adam, and a window of `lanes` × `bptt` samples: lane
     /// `i` walks `bptt` consecutive queries of an episode spread over the dataset (and on into
     /// the next episode where one ends).
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         method: Method,
         size: ModelSize,
@@ -305,14 +306,41 @@ impl TrainStep {
         data: &Dataset,
         lanes: usize,
         bptt: usize,
+        backend: TrainBackend,
     ) -> Result<Self, String> {
+        let cfg = TrainConfig::with_layout(method, size, seed, layout);
+        let device = backend.device().map_err(|e| e.to_string())?;
+        let model = backend.init_seeded(&cfg.model_config(), &device, seed).map_err(|e| e.to_string())?;
+        Self::with_model(model, &cfg, data, lanes, bptt, device)
+    }
+
+    /// The same with the weights of a weight file (`weights::to_bytes`) on `backend`: the one
+    /// way to start two backends from the very same model (a seeded model's parameters are
+    /// drawn lazily, in the order of its first use, so the same seed gives the same model only
+    /// on the same path).
+    #[allow(clippy::too_many_arguments)]
+    pub fn from_weights(
+        weights: &[u8],
+        method: Method,
+        size: ModelSize,
+        layout: Layout,
+        data: &Dataset,
+        lanes: usize,
+        bptt: usize,
+        backend: TrainBackend,
+    ) -> Result<Self, String> {
+        let cfg = TrainConfig::with_layout(method, size, 0, layout);
+        let device = backend.device().map_err(|e| e.to_string())?;
+        let model = crate::model::weights::from_bytes(weights, &device, Some(&cfg.model_config())).map_err(|e| e.to_string())?;
+        Self::with_model(model, &cfg, data, lanes, bptt, device)
+    }
+
+    fn with_model(model: IstarModel, cfg: &TrainConfig, data: &Dataset, lanes: usize, bptt: usize, device: Device) -> Result<Self, String> {
         if data.samples.is_empty() || data.episodes.is_empty() || lanes == 0 || bptt == 0 {
             return Err("a training step needs samples and a window of at least 1 lane and 1 query".into());
         }
-        let cfg = TrainConfig::with_layout(method, size, seed, layout);
         let mcfg = cfg.model_config();
-        let device = Device::flex().autodiff();
-        let model = IstarModel::init_seeded(&mcfg, &device, seed).map_err(|e| e.to_string())?;
+        let method = cfg.method;
         let n = data.samples.len();
         let stride = (data.episodes.len() / lanes).max(1);
         let starts: Vec<usize> = (0..lanes).map(|i| data.episodes[(i * stride) % data.episodes.len()].0).collect();
@@ -327,7 +355,7 @@ impl TrainStep {
             .collect();
         Ok(TrainStep {
             model: Some(model),
-            optim: optimizer(&cfg),
+            optim: optimizer(cfg),
             lr: cfg.lr,
             stateful: method.has_pre_action() && mcfg.memory,
             slices,
@@ -349,7 +377,9 @@ impl TrainStep {
 
     /// [`TrainStep::step`] with the milliseconds of its phases: the forward pass with the
     /// losses (the trainer's [`window_loss`]), the backward pass, and the gradients' collection
-    /// with Adam's update. The CPU backend computes eagerly, so each phase's time is its own.
+    /// with Adam's update. The CPU backend computes eagerly, so each phase's time is its own;
+    /// a GPU queues work and waits only where the forward pass reads the loss back, so there
+    /// the whole step's time (the next step waits for this one) is the figure, not its phases.
     pub fn step_phases(&mut self) -> Result<(f64, StepPhases), String> {
         let model = self.model.take().ok_or("a previous training step failed")?;
         let mut acc = Accumulator::default();

@@ -47,6 +47,7 @@ fn bad_input_is_refused_with_a_message_not_a_panic() {
         vec!["train", "--variants", "place-lid-closed", "--dagger-episodes", "30,stack=90", "--out", "/nonexistent-dir/runs"],
         vec!["train", "--variants", "horizon-7", "--out", "/nonexistent-dir/runs"],
         vec!["train", "--variants", "every-colour-held-out", "--out", "/nonexistent-dir/runs"],
+        vec!["train", "--backend", "tpu", "--out", "/nonexistent-dir/runs"],
         vec!["sim", "expert", "--variant", "not-shape", "--target", "red cube", "--episodes", "1"],
     ] {
         let out = istar(&args);
@@ -297,6 +298,22 @@ fn train_builds_the_layout_it_is_asked_for() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
+/// A build without the `wgpu` feature (CI's, the default) says how to get the GPU backend,
+/// before it records a demonstration or writes anything.
+#[cfg(not(feature = "wgpu"))]
+#[test]
+fn train_on_wgpu_without_the_feature_says_how_to_build_it() {
+    let dir = std::env::temp_dir().join(format!("istar-train-wgpu-{}", std::process::id()));
+    let out = istar(&["train", "--size", "tiny", "--steps", "1", "--backend", "wgpu", "--out", dir.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("--features wgpu") && !err.contains("panicked"), "{err}");
+    assert!(!dir.exists(), "nothing is written");
+    let out = istar(&["bench", "--methods", "goal", "--sizes", "tiny", "--no-sim", "--backend", "wgpu"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("--features wgpu") && !err.contains("panicked"), "{err}");
+}
+
 /// `istar ... | head`: the reader goes away before the output ends, and the command ends
 /// quietly (by SIGPIPE, as command-line tools do) instead of panicking.
 #[cfg(unix)]
@@ -325,6 +342,8 @@ fn bench_refuses_unknown_methods_and_empty_runs() {
         vec!["bench", "--sizes", "huge"],
         vec!["bench", "--layouts", "wide"],
         vec!["bench", "--runs", "0"],
+        vec!["bench", "--train-lanes", "0"],
+        vec!["bench", "--backend", "tpu"],
     ] {
         let out = istar(&args);
         let err = String::from_utf8_lossy(&out.stderr);

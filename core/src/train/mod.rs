@@ -323,6 +323,8 @@ pub enum TrainError {
     Checkpoint { path: String, what: String },
     #[error("{path}: {err}")]
     Io { path: String, err: std::io::Error },
+    #[error("training backend: {0}")]
+    Backend(String),
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
@@ -480,6 +482,79 @@ pub struct Trainer<'a> {
     cfg: TrainConfig,
     data: &'a Dataset,
     out: PathBuf,
+    backend: TrainBackend,
+}
+
+/// Where a run's training step computes. The run's code is the same on either: its batches,
+/// losses, optimizer and checkpoints, which either backend resumes. Its initial weights are
+/// drawn on the CPU from the run's seed on both, but a wgpu run does not start from the Flex
+/// run's weights of that seed: burn draws a model's parameters lazily, in the order of their
+/// first use, and moving them to the GPU draws them in the order of the weight file instead.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum TrainBackend {
+    /// burn's Flex CPU backend (the default; what every reported run trained on).
+    #[default]
+    Flex,
+    /// burn-wgpu (a GPU through Vulkan, Metal or DirectX); needs the `wgpu` cargo feature.
+    Wgpu,
+}
+
+impl TrainBackend {
+    pub fn name(self) -> &'static str {
+        match self {
+            TrainBackend::Flex => "flex",
+            TrainBackend::Wgpu => "wgpu",
+        }
+    }
+
+    /// The autodiff device the step runs on; a clear error where this build or machine has none.
+    pub fn device(self) -> Result<Device, TrainError> {
+        match self {
+            TrainBackend::Flex => Ok(Device::flex().autodiff()),
+            #[cfg(feature = "wgpu")]
+            TrainBackend::Wgpu => {
+                // burn's wgpu runtime is initialised once per process; every run and DAgger
+                // round after the first reuses its device.
+                static WGPU: std::sync::OnceLock<Result<Device, String>> = std::sync::OnceLock::new();
+                WGPU.get_or_init(|| Device::wgpu_options().init().map_err(|e| e.to_string()))
+                    .clone()
+                    .map(|d| d.autodiff())
+                    .map_err(|e| TrainError::Backend(format!("no wgpu device: {e}")))
+            }
+            #[cfg(not(feature = "wgpu"))]
+            TrainBackend::Wgpu => Err(TrainError::Backend(
+                "this build has no wgpu backend: build istar with `--features wgpu` (cargo build --release -p istar-core --features wgpu)"
+                    .into(),
+            )),
+        }
+    }
+}
+
+impl TrainBackend {
+    /// A run's initial model on `dev` (this backend's [`TrainBackend::device`]): Flex's
+    /// generator draws the weights from `seed` on either backend, so that a seed starts the
+    /// same model on every GPU; there they move as a weight file would (see [`TrainBackend`]
+    /// for why that is not the Flex run's model).
+    pub fn init_seeded(self, mcfg: &IstarConfig, dev: &Device, seed: u64) -> Result<IstarModel, TrainError> {
+        match self {
+            TrainBackend::Flex => Ok(IstarModel::init_seeded(mcfg, dev, seed)?),
+            TrainBackend::Wgpu => {
+                let cpu = IstarModel::init_seeded(mcfg, &Device::flex().autodiff(), seed)?;
+                Ok(weights::from_bytes(&weights::to_bytes(&cpu)?, dev, Some(mcfg))?)
+            }
+        }
+    }
+}
+
+impl core::str::FromStr for TrainBackend {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "flex" | "cpu" => Ok(TrainBackend::Flex),
+            "wgpu" | "gpu" => Ok(TrainBackend::Wgpu),
+            _ => Err(format!("unknown backend '{s}' (flex or wgpu)")),
+        }
+    }
 }
 
 /// Name of the final weight file in the output folder.
@@ -497,7 +572,13 @@ impl<'a> Trainer<'a> {
         let probe = out.join(".write-test");
         std::fs::write(&probe, b"").map_err(io(&probe))?;
         let _ = std::fs::remove_file(&probe);
-        Ok(Self { cfg, data, out: out.to_path_buf() })
+        Ok(Self { cfg, data, out: out.to_path_buf(), backend: TrainBackend::Flex })
+    }
+
+    /// The same run with its step on `backend`.
+    pub fn with_backend(mut self, backend: TrainBackend) -> Self {
+        self.backend = backend;
+        self
     }
 
     /// The checkpoint folder of a run's output folder.
@@ -531,7 +612,7 @@ impl<'a> Trainer<'a> {
         let cfg = &self.cfg;
         let last = until.unwrap_or(cfg.steps).min(cfg.steps);
         let mcfg = cfg.model_config();
-        let dev = Device::flex().autodiff();
+        let dev = self.backend.device()?;
         let n_eps = self.data.episodes.len();
         let mut optim = optimizer(cfg);
         let ckpt = Self::checkpoint_path(&self.out);
@@ -556,7 +637,7 @@ impl<'a> Trainer<'a> {
             p.data_samples = self.data.samples.len();
             (m, p, s)
         } else {
-            let m = IstarModel::init_seeded(&mcfg, &dev, cfg.seed)?;
+            let m = self.backend.init_seeded(&mcfg, &dev, cfg.seed)?;
             let o = order(cfg.seed, 0, n_eps);
             // Staggered start: lane i begins i/lanes of the way into its first episode.
             let lanes: Vec<Lane> = (0..cfg.lanes)

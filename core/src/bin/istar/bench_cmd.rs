@@ -8,7 +8,7 @@ use istar_core::model::describe::describe;
 use istar_core::model::{IstarConfig, IstarModel, Method, Stage};
 use istar_core::sim::episode::ExpertPolicy;
 use istar_core::sim::tasks::Variant;
-use istar_core::train::{Layout, TrainConfig};
+use istar_core::train::{Layout, TrainBackend, TrainConfig};
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -49,6 +49,14 @@ pub struct BenchArgs {
     /// Timed training steps per run.
     #[arg(long, default_value_t = 5)]
     train_steps: usize,
+    /// Where the training-step figures compute: flex (the CPU backend) or wgpu (a GPU; a build
+    /// with `--features wgpu`). The queries and the simulator stay on the CPU.
+    #[arg(long, default_value = "flex")]
+    backend: String,
+    /// Lanes of the recipe's training step (its batch is lanes x bptt samples; the recipe has
+    /// 8): how far the batch can grow on a backend.
+    #[arg(long)]
+    train_lanes: Option<usize>,
     /// Threads of the CPU backend (the latency target is for one core).
     #[arg(long, default_value_t = 1)]
     threads: usize,
@@ -151,8 +159,19 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
         let doc = json!({ "command": "bench --describe", "models": models });
         return emit(&a, &doc, true);
     }
-    if a.runs == 0 || a.queries == 0 || a.batch == 0 || a.batch_reps == 0 || a.train_batch == 0 || a.train_steps == 0 {
-        return Err("--runs, --queries, --batch, --batch-reps, --train-batch and --train-steps must be at least 1".into());
+    if a.runs == 0
+        || a.queries == 0
+        || a.batch == 0
+        || a.batch_reps == 0
+        || a.train_batch == 0
+        || a.train_steps == 0
+        || a.train_lanes == Some(0)
+    {
+        return Err("--runs, --queries, --batch, --batch-reps, --train-batch, --train-lanes and --train-steps must be at least 1".into());
+    }
+    let backend: TrainBackend = a.backend.parse()?;
+    if !a.no_train {
+        backend.device().map_err(|e| e.to_string())?;
     }
     bench::set_threads(a.threads)?;
     let traj = bench::trajectory(Variant::PlaceLidClosed, INPUT_SEED)?;
@@ -178,7 +197,10 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
     let (mut batch_ms, mut train_ms, mut window_ms) = (vec![Vec::new(); k], vec![Vec::new(); k], vec![Vec::new(); k]);
     let mut window_phases: Vec<Vec<bench::StepPhases>> = vec![Vec::new(); k];
     // The recipe's step: `lanes` episodes side by side, `bptt` queries each (`istar train`).
-    let recipe = TrainConfig::new(Method::Istar, ModelSize::Small, a.seed);
+    let mut recipe = TrainConfig::new(Method::Istar, ModelSize::Small, a.seed);
+    if let Some(l) = a.train_lanes {
+        recipe.lanes = l;
+    }
     for _ in 0..a.runs {
         let times = bench::time_queries(&mut policies, &traj, a.warmup, a.queries).map_err(|e| e.to_string())?;
         for (i, t) in times.iter().enumerate() {
@@ -205,9 +227,9 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
             let b = bench::time_batch(policy.model(), &batch_in, 1, a.batch_reps).map_err(|e| format!("{label}: {e}"))?;
             batch_ms[i].push(median(&b));
             if let Some(d) = &data {
-                let mut step = bench::TrainStep::new(method, size, a.seed, Layout::of(cfg), d, a.train_batch, 1)?;
+                let mut step = bench::TrainStep::new(method, size, a.seed, Layout::of(cfg), d, a.train_batch, 1, backend)?;
                 train_ms[i].push(median(&bench::time_train_steps(&mut step, 1, a.train_steps)?));
-                let mut window = bench::TrainStep::new(method, size, a.seed, Layout::of(cfg), d, recipe.lanes, recipe.bptt)?;
+                let mut window = bench::TrainStep::new(method, size, a.seed, Layout::of(cfg), d, recipe.lanes, recipe.bptt, backend)?;
                 let (total, phases) = bench::time_train_phases(&mut window, 1, a.train_steps)?;
                 window_ms[i].push(median(&total));
                 window_phases[i].push(phases);
@@ -237,7 +259,7 @@ pub fn bench(a: BenchArgs) -> Result<(), String> {
                 let ms = median(&window_ms[i]);
                 let samples = recipe.lanes * recipe.bptt;
                 json!({
-                    "lanes": recipe.lanes, "bptt": recipe.bptt, "samples": samples,
+                    "backend": backend.name(), "lanes": recipe.lanes, "bptt": recipe.bptt, "samples": samples,
                     "slices_in_turn": method.has_pre_action() && policy.model().cfg.memory,
                     "median_ms": ms, "steps_per_s": 1e3 / ms, "samples_per_s": samples as f64 * 1e3 / ms,
                     "runs_ms": window_ms[i],
@@ -405,8 +427,9 @@ fn print_table(doc: &Value) {
         for r in rows.iter().filter(|r| !r["train_recipe_step"].is_null()) {
             let w = &r["train_recipe_step"];
             println!(
-                "{:<17} {}x{} {:>9.1} {:>9.1} {:>9.1} {:>9.0}",
+                "{:<17} {} {}x{} {:>9.1} {:>9.1} {:>9.1} {:>9.0}",
                 row_label(r),
+                w["backend"].as_str().unwrap_or("flex"),
                 w["lanes"],
                 w["bptt"],
                 f(&w["phases_ms"]["forward"]),

@@ -8,7 +8,7 @@ use istar_core::model::{weights, Method};
 use istar_core::sim::observation::Perception;
 use istar_core::sim::tasks::Variant;
 use istar_core::train::eval::{self, EpisodeResult, EvalConfig};
-use istar_core::train::{dagger, Layout, TrainConfig, TrainSummary, Trainer};
+use istar_core::train::{dagger, Layout, TrainBackend, TrainConfig, TrainSummary, Trainer};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -152,6 +152,13 @@ pub struct TrainArgs {
     /// Steps between checkpoints.
     #[arg(long, default_value_t = 500)]
     checkpoint_every: usize,
+    /// Where the training step computes: flex (burn's CPU backend, what every reported run
+    /// used) or wgpu (a GPU; a build with `--features wgpu`). Either resumes the other's
+    /// checkpoints; a seed starts the same weights on every GPU, though not those of the Flex
+    /// run of that seed (burn draws parameters lazily, in the order of first use). DAgger's
+    /// episodes and the demonstrations run on the CPU.
+    #[arg(long, default_value = "flex")]
+    backend: String,
     /// Print one JSON document instead of the progress bar and table.
     #[arg(long)]
     json: bool,
@@ -220,6 +227,9 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
     let methods: Vec<Method> = a.method.iter().map(|m| parse_method(m)).collect::<Result<_, _>>()?;
     let size = parse_size(&a.size)?;
     let layout: Layout = a.layout.parse()?;
+    let backend: TrainBackend = a.backend.parse()?;
+    // Before the demonstrations: a machine without the backend learns it now.
+    backend.device().map_err(|e| e.to_string())?;
     if !(0.0..=1.0).contains(&a.label_noise) {
         return Err(format!("--label-noise must be in [0, 1], got {}", a.label_noise));
     }
@@ -367,7 +377,7 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
             // A resumed run past this round's training goes straight on to its rollouts (its
             // checkpoint was written with the rounds' samples added).
             let past = resume && r < stops.len() && Trainer::checkpoint_step(&dir).is_some_and(|s| s >= until);
-            let trainer = Trainer::new(c.clone(), &run_data, &dir).map_err(|e| e.to_string())?;
+            let trainer = Trainer::new(c.clone(), &run_data, &dir).map_err(|e| e.to_string())?.with_backend(backend);
             if !past {
                 summary = Some(
                     trainer
@@ -415,7 +425,7 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
         println!(
             "{}",
             json!({
-                "command": "train", "demos": data.report, "demo_seconds": demo_s, "demos_from_cache": from_cache, "no_motion_l1": baseline, "runs": runs, "total_seconds": total_s
+                "command": "train", "demos": data.report, "demo_seconds": demo_s, "demos_from_cache": from_cache, "no_motion_l1": baseline, "backend": backend.name(), "runs": runs, "total_seconds": total_s
             })
         );
     } else {
