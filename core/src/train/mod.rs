@@ -528,9 +528,7 @@ impl TrainBackend {
             )),
         }
     }
-}
 
-impl TrainBackend {
     /// A run's initial model on `dev` (this backend's [`TrainBackend::device`]): Flex's
     /// generator draws the weights from `seed` on either backend, so that a seed starts the
     /// same model on every GPU; there they move as a weight file would (see [`TrainBackend`]
