@@ -108,6 +108,31 @@ P5="--phases 5"
 # notes FILE: --notes FILE for istar eval where the notes are written, nothing before.
 notes() { [ -f "$1" ] && printf '%s\n' --notes "$1"; return 0; }
 
+# record REC NAME LABEL FILE COMMAND: the finished run FILE played once on the test seeds (50
+# per variant) into the record REC/NAME.json; nothing where that record exists or the run has
+# not finished. A retrained run's record must be deleted by hand before it is played again.
+record() {
+  local rec=$1 name=$2 label=$3 file=$4 command=$5
+  [ -f "$rec/$name.json" ] && return
+  [ -f "$file" ] || return 0
+  mkdir -p "$rec"
+  "$ISTAR" eval --weights "$label=$file" --episodes 50 --report "$rec/$name" --command "$command" --json > /dev/null
+  rm -f "$rec/$name.md"
+  echo "recorded: $rec/$name.json" >&2
+}
+
+# table_records REC: sets `records` to REC's records, the three methods' first, then the
+# recipe ablation's rows.
+table_records() {
+  records=()
+  local m f
+  for m in istar subs goal; do
+    for f in "$1/$m"-s*.json; do [ -f "$f" ] && records+=("$f"); done
+  done
+  for f in "$1"/goal-ablation-*.json; do [ -f "$f" ] && records+=("$f"); done
+  return 0
+}
+
 case "${1:-}" in
   train)
     shift
@@ -404,31 +429,17 @@ case "${1:-}" in
     # Each finished narrow run played on the test seeds once (50 per variant), into
     # docs/results/realworld-runs/narrow/, and the report from every record there
     # (docs/results/realworld-narrow.md). No choice is made from it.
-    rec=docs/results/realworld-runs/narrow
-    mkdir -p "$rec"
+    rec=docs/results/realworld-runs/narrow cmd="bash scripts/realworld.sh narrow-report"
     for m in istar goal subs; do
       for f in "$RUNS"/budget/$m-narrow-s*/model.istar; do
-        [ -f "$f" ] || continue
         d="${f%/model.istar}"
-        name="$m-s${d##*-s}"
-        [ -f "$rec/$name.json" ] && continue
-        "$ISTAR" eval --weights "$m=$f" --episodes 50 --report "$rec/$name" --command "bash scripts/realworld.sh narrow-report" --json > /dev/null
-        rm -f "$rec/$name.md"
-        echo "recorded: $rec/$name.json" >&2
+        record "$rec" "$m-s${d##*-s}" "$m" "$f" "$cmd"
       done
     done
     for row in a:paper-1500 b:+scale c:+phases; do
-      f="$RUNS/budget/ablation-${row%%:*}/goal-narrow-s0/model.istar" name="goal-ablation-${row%%:*}-s0"
-      [ -f "$f" ] && [ ! -f "$rec/$name.json" ] || continue
-      "$ISTAR" eval --weights "goal[${row#*:}]=$f" --episodes 50 --report "$rec/$name" --command "bash scripts/realworld.sh narrow-report" --json > /dev/null
-      rm -f "$rec/$name.md"
-      echo "recorded: $rec/$name.json" >&2
+      record "$rec" "goal-ablation-${row%%:*}-s0" "goal[${row#*:}]" "$RUNS/budget/ablation-${row%%:*}/goal-narrow-s0/model.istar" "$cmd"
     done
-    records=()
-    for m in istar subs goal; do
-      for f in "$rec/$m"-s*.json; do [ -f "$f" ] && records+=("$f"); done
-    done
-    for f in "$rec"/goal-ablation-*.json; do [ -f "$f" ] && records+=("$f"); done
+    table_records "$rec"
     "$ISTAR" eval --recorded "${records[@]}" --episodes 50 --report docs/results/realworld-narrow \
       $(notes docs/results/realworld-narrow-notes.md) --command "bash scripts/realworld.sh narrow-report"
     ;;
@@ -487,29 +498,17 @@ case "${1:-}" in
     # docs/results/realworld-runs/ (committed); the report joins every record, so that its rows
     # keep the seeds of runs trained in earlier sessions or on other machines. A retrained run's
     # record must be deleted by hand before it is played again.
-    rec=docs/results/realworld-runs
-    mkdir -p "$rec"
-    record() { # record NAME LABEL FILE
-      [ -f "$rec/$1.json" ] && return
-      [ -f "$3" ] || return 0
-      "$ISTAR" eval --weights "$2=$3" --episodes 50 --report "$rec/$1" --command "bash scripts/realworld.sh report" --json > /dev/null
-      rm -f "$rec/$1.md"
-      echo "recorded: $rec/$1.json" >&2
-    }
+    rec=docs/results/realworld-runs cmd="bash scripts/realworld.sh report"
     for m in istar subs goal; do
       for f in "$TABLE"/$m-small-s*/model.istar; do
         d="${f%/model.istar}"
-        record "$m-s${d##*-s}" "$m" "$f"
+        record "$rec" "$m-s${d##*-s}" "$m" "$f" "$cmd"
       done
     done
     for row in a:paper-1500 b:+scale c:+phases; do
-      record "goal-ablation-${row%%:*}-s0" "goal[${row#*:}]" "$RUNS/ablation-${row%%:*}/goal-small-s0/model.istar"
+      record "$rec" "goal-ablation-${row%%:*}-s0" "goal[${row#*:}]" "$RUNS/ablation-${row%%:*}/goal-small-s0/model.istar" "$cmd"
     done
-    records=()
-    for m in istar subs goal; do
-      for f in "$rec/$m"-s*.json; do [ -f "$f" ] && records+=("$f"); done
-    done
-    for f in "$rec"/goal-ablation-*.json; do [ -f "$f" ] && records+=("$f"); done
+    table_records "$rec"
     "$ISTAR" eval --recorded "${records[@]}" --episodes 50 --report docs/results/realworld \
       --notes docs/results/realworld-notes.md --command "bash scripts/realworld.sh report"
     # The table of the recipe before it dropped the phase shifts, from its runs' records, with
