@@ -156,6 +156,13 @@ struct BenchArgs {
     json: bool,
 }
 
+/// mimalloc in place of the system allocator. A training step allocates and frees thousands of
+/// tensors; glibc's malloc returned the larger ones to the kernel, which faulted their pages in
+/// and zeroed them again on the next step. 150-step narrow runs are about 5% faster with it
+/// (docs/results/bench.md). Numerics are unchanged: the runs' losses are identical.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() -> ExitCode {
     // Rust ignores SIGPIPE, so printing into a closed pipe (`istar ... | head`) would panic;
     // with the default action the process ends quietly, as command-line tools do.
