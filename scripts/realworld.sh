@@ -88,6 +88,11 @@
 #                                               (default seeds 0 1 2), beside the narrow runs;
 #                                               validation seeds (10 per variant, and 50 of
 #                                               lid-closed Stack & Place)
+#   bash scripts/realworld.sh narrow-steps      what the 30-minute budget costs: iSTAR at the narrow
+#                                               width with 9,000 steps instead of 14,000 (seed 0,
+#                                               DAgger at the same thirds), beside the narrow
+#                                               table's iSTAR seed 0; validation seeds (10 per
+#                                               variant)
 #   bash scripts/realworld.sh narrow-report     those runs and the ablation's on the test seeds
 #                                               (50 per variant), each once, into
 #                                               docs/results/realworld-runs/narrow/, and
@@ -424,6 +429,18 @@ case "${1:-}" in
       --report docs/results/focus $(notes docs/results/focus-notes.md) --command "bash scripts/realworld.sh focus ${seeds[*]}"
     "$ISTAR" eval --weights "${weights[@]}" --variant stack-place-lid-closed --seed 500000 --episodes 50 \
       --threads "${ISTAR_THREADS:-2}" --report docs/results/focus-stack-place --command "bash scripts/realworld.sh focus ${seeds[*]}"
+    ;;
+  narrow-steps)
+    # The budget asks for a run in 30 minutes on one core; the narrow width's 14,000 steps take
+    # about 39 minutes beside another run, DAgger 7-8 more. What do the steps that fit cost?
+    # iSTAR, seed 0, 9,000 steps (DAgger's two rounds at the same thirds of the run) into
+    # $RUNS/steps-narrow, beside the narrow table's 14,000-step run of the same seed.
+    # Choices are made here, on validation seeds (10 per variant).
+    run "$RUNS/steps-narrow" istar 0 --size narrow --steps 9000
+    "$ISTAR" eval --weights "istar[narrow,14000]=$RUNS/budget/istar-narrow-s0/model.istar" \
+      "istar[narrow,9000]=$RUNS/steps-narrow/istar-narrow-s0/model.istar" --seed 500000 --episodes 10 \
+      --threads "${ISTAR_THREADS:-2}" --report docs/results/narrow-steps $(notes docs/results/narrow-steps-notes.md) \
+      --command "bash scripts/realworld.sh narrow-steps"
     ;;
   narrow-report)
     # Each finished narrow run played on the test seeds once (50 per variant), into
