@@ -158,7 +158,7 @@ struct BenchArgs {
 
 /// mimalloc in place of the system allocator. A training step allocates and frees thousands of
 /// tensors; glibc's malloc returned the larger ones to the kernel, which faulted their pages in
-/// and zeroed them again on the next step. 150-step narrow runs are about 5% faster with it
+/// and zeroed them again on the next step. 150-step narrow runs were 5-15% faster with it
 /// (docs/results/bench.md). Numerics are unchanged: the runs' losses are identical.
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
