@@ -93,6 +93,11 @@
 #                                               DAgger at the same thirds), beside the narrow
 #                                               table's iSTAR seed 0; validation seeds (10 per
 #                                               variant)
+#   bash scripts/realworld.sh rot-drift [SEED...]
+#                                               lid-closed Stack & Place's tool turning away:
+#                                               iSTAR narrow with rotation drift in the
+#                                               demonstrations (default seeds 0 1), beside the
+#                                               narrow table's; validation seeds
 #   bash scripts/realworld.sh narrow-report     those runs and the ablation's on the test seeds
 #                                               (50 per variant), each once, into
 #                                               docs/results/realworld-runs/narrow/, and
@@ -429,6 +434,37 @@ case "${1:-}" in
       --report docs/results/focus $(notes docs/results/focus-notes.md) --command "bash scripts/realworld.sh focus ${seeds[*]}"
     "$ISTAR" eval --weights "${weights[@]}" --variant stack-place-lid-closed --seed 500000 --episodes 50 \
       --threads "${ISTAR_THREADS:-2}" --report docs/results/focus-stack-place --command "bash scripts/realworld.sh focus ${seeds[*]}"
+    ;;
+  rot-drift)
+    # Lid-closed Stack & Place's failures hover by the lid's handle while the tool turns away
+    # (0.5-1.6 rad, `focus-traces.md`): the policy's small rotation errors add up, and neither
+    # the demonstrations (their drift is a translation) nor the re-planned expert (it carried a
+    # held object at whatever tilt it found) ever showed a turned tool brought back. Rotation
+    # drift in the demonstrations (--demo-rot-noise, radians per axis and chunk) with the expert
+    # that levels the tool, iSTAR at the narrow width (default seeds 0 1) into $RUNS/rot-drift,
+    # beside the narrow table's iSTAR runs of the same seeds. Needs a binary that has the flag
+    # (ISTAR_BIN of this commit or later). Choices are made here, on validation seeds: the suite
+    # (10 per variant), lid-closed Stack & Place alone (50) and its traces (10).
+    shift
+    seeds=("${@:-0 1}")
+    jobs=()
+    for s in ${seeds[*]}; do jobs+=("run '$RUNS/rot-drift' istar $s --size narrow --demo-rot-noise ${ROT_NOISE:-0.1}"); done
+    two_lanes "${jobs[@]}"
+    weights=() traces=()
+    for s in ${seeds[*]}; do
+      for f in "$RUNS/budget/istar-narrow-s$s/model.istar"; do
+        [ -f "$f" ] && weights+=("istar[narrow]=$f") && traces+=("istar[narrow,s$s]=$f")
+      done
+      for f in "$RUNS/rot-drift/istar-narrow-s$s/model.istar"; do
+        [ -f "$f" ] && weights+=("istar[narrow,rot-drift]=$f") && traces+=("istar[narrow,rot-drift,s$s]=$f")
+      done
+    done
+    cmd="bash scripts/realworld.sh rot-drift ${seeds[*]}"
+    "$ISTAR" eval --weights "${weights[@]}" --seed 500000 --episodes 10 --threads "${ISTAR_THREADS:-2}" \
+      --report docs/results/rot-drift $(notes docs/results/rot-drift-notes.md) --command "$cmd"
+    "$ISTAR" eval --weights "${weights[@]}" --variant stack-place-lid-closed --seed 500000 --episodes 50 \
+      --threads "${ISTAR_THREADS:-2}" --report docs/results/rot-drift-stack-place --command "$cmd"
+    python3 scripts/stack-place-traces.py --istar "$ISTAR" --out docs/results/rot-drift-traces "${traces[@]}"
     ;;
   narrow-steps)
     # The budget asks for a run in 30 minutes on one core; the narrow width's 14,000 steps take

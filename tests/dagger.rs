@@ -24,6 +24,15 @@ struct Handover<F: Fn(&Task, &World) -> bool> {
     /// Whether the state was reached, and the plan the fresh expert made there.
     handed_over: bool,
     plan_there: Vec<SubtaskKind>,
+    /// The tool's tilt from pointing straight down (radians) at each query after the hand-over.
+    tilts: Vec<f64>,
+}
+
+/// How far the commanded tool leans from pointing straight down, radians.
+fn tool_tilt(w: &World) -> f64 {
+    // The z component of the rotated z axis, 1 - 2(x² + y²) of the unit quaternion.
+    let q = w.commanded().rot.into_inner();
+    (-(1.0 - 2.0 * (q.i * q.i + q.j * q.j))).clamp(-1.0, 1.0).acos()
 }
 
 impl<F: Fn(&Task, &World) -> bool> Policy<SimScene> for Handover<F> {
@@ -44,6 +53,7 @@ impl<F: Fn(&Task, &World) -> bool> Policy<SimScene> for Handover<F> {
         if !self.handed_over {
             return self.expert.act(obs, scene);
         }
+        self.tilts.push(tool_tilt(world));
         let r = self.relabeller.get_or_insert_with(|| Relabeller::new(&task, world));
         Ok(Some(Decision { chunk: r.label(world).0, labels: None }))
     }
@@ -55,6 +65,16 @@ fn hand_over<F: Fn(&Task, &World) -> bool>(
     reached: F,
     perturb: Option<fn(&World) -> ActionChunk>,
 ) -> Vec<SubtaskKind> {
+    hand_over_tilts(variant, seed, reached, perturb).0
+}
+
+/// [`hand_over`], and the tool's tilt at each query after the hand-over.
+fn hand_over_tilts<F: Fn(&Task, &World) -> bool>(
+    variant: Variant,
+    seed: u64,
+    reached: F,
+    perturb: Option<fn(&World) -> ActionChunk>,
+) -> (Vec<SubtaskKind>, Vec<f64>) {
     let mut p = Handover {
         expert: ExpertPolicy::new(),
         task: None,
@@ -63,12 +83,13 @@ fn hand_over<F: Fn(&Task, &World) -> bool>(
         relabeller: None,
         handed_over: false,
         plan_there: Vec::new(),
+        tilts: Vec::new(),
     };
     let cfg = EpisodeConfig { max_chunks: 90, stop_on_success: true, ..EpisodeConfig::default() };
     let ep = run_episode(&TaskSpec::new(variant, seed), &mut p, &cfg, &mut |_, _| {}).unwrap();
     assert!(p.handed_over, "{variant} seed {seed}: the state was never reached");
     assert!(ep.success, "{variant} seed {seed}: the re-planned expert failed from the state (plan there {:?})", p.plan_there);
-    p.plan_there
+    (p.plan_there, p.tilts)
 }
 
 fn object(task: &Task) -> istar_core::sim::ObjectId {
@@ -111,6 +132,35 @@ fn tilt(w: &World, id: istar_core::sim::ObjectId) -> f32 {
     let t = obs.overhead.iter().find(|t| t.slot == id.0).expect("the object is seen");
     let [x, y, _, _] = t.orientation;
     (1.0 - 2.0 * (x * x + y * y)).clamp(-1.0, 1.0).acos()
+}
+
+/// Turns the tool 0.8 rad about the base's x axis over one chunk, the gripper as it is: the
+/// tilt a learned policy's small rotation errors add up to over a few chunks.
+fn tilt_the_tool(w: &World) -> ActionChunk {
+    let a = Action { dpos: [0.0; 3], drot: [0.8 / CHUNK_LEN as f32, 0.0, 0.0], gripper: w.gripper().command };
+    ActionChunk::new(vec![a; CHUNK_LEN]).expect("a whole chunk")
+}
+
+#[test]
+fn expert_replans_with_the_tool_tilted() {
+    // Carrying the block with the tool turned: the expert lifts, carries and places it with
+    // the tool brought upright, not at the tilt it found.
+    let carried = |t: &Task, w: &World| w.grasped() == Some(object(t)) && pred::lift(w, object(t)) > 0.08;
+    for seed in [0, 3] {
+        let (plan, tilts) = hand_over_tilts(Variant::PlaceLidOpen, seed, carried, Some(tilt_the_tool));
+        assert!(matches!(plan.as_slice(), [SubtaskKind::Place { .. }]), "{plan:?}");
+        assert!(tilts[0] > 0.7, "seed {seed}: the tool was tilted ({:.2} rad)", tilts[0]);
+        let last = *tilts.last().unwrap();
+        assert!(last < 0.05, "seed {seed}: the tool still leans {last:.2} rad at the end (tilts {tilts:.2?})");
+    }
+    // The block stacked, the fingers open, the tool turned: the lid is still opened and the
+    // stack put in.
+    let stacked = |t: &Task, w: &World| {
+        t.lid.is_some() && w.grasped().is_none() && pred::on_top(w, object(t), t.target.expect("a base")) && pred::lid_closed(w)
+    };
+    let (plan, tilts) = hand_over_tilts(Variant::StackPlaceLidClosed, 1, stacked, Some(tilt_the_tool));
+    assert!(matches!(plan.first(), Some(SubtaskKind::OpenLid)), "{plan:?}");
+    assert!(tilts[0] > 0.7 && *tilts.last().unwrap() < 0.05, "tilts {tilts:.2?}");
 }
 
 #[test]

@@ -34,6 +34,34 @@ fn small_demos() -> Vec<demos::Demo> {
     d
 }
 
+/// How far the tool of an observation leans from pointing straight down (its proprioception
+/// holds the first two columns of the tool's rotation), radians.
+fn tool_tilt(obs: &istar_core::robot::observation::Observation) -> f32 {
+    let p = istar_core::data::features::proprio(obs);
+    let (a, b) = (&p[10..13], &p[13..16]);
+    let z = a[0] * b[1] - a[1] * b[0];
+    (-z).clamp(-1.0, 1.0).acos()
+}
+
+/// `--demo-rot-noise`: the executed chunks turn the tool (the recorded observations show it
+/// turned) and the expert still succeeds from there; without it the demonstrations' configuration writes no such field, so that demonstrations
+/// cached before it keep their file name.
+#[test]
+fn rotation_drift_turns_the_tool_in_the_demonstrations() {
+    let spec = istar_core::sim::tasks::TaskSpec::new(Variant::PlaceLidClosed, 3);
+    let (plain, ok) = demos::record_with(&spec, 0.006, 1.0, 0.0).unwrap();
+    assert!(ok);
+    let (turned, ok) = demos::record_with(&spec, 0.006, 1.0, 0.1).unwrap();
+    assert!(ok, "the expert fails under rotation drift");
+    let most = |d: &demos::Demo| d.observations.iter().map(tool_tilt).fold(0.0f32, f32::max);
+    assert!(most(&plain) < 0.02, "the expert keeps the tool upright: {}", most(&plain));
+    assert!(most(&turned) > 0.05, "rotation drift never turned the tool: {}", most(&turned));
+    let json = serde_json::to_string(&DemoConfig::default()).unwrap();
+    assert!(!json.contains("rot_noise"), "{json}");
+    let with = serde_json::to_string(&DemoConfig { rot_noise: 0.1, ..DemoConfig::default() }).unwrap();
+    assert!(with.contains("\"rot_noise\":0.1"), "{with}");
+}
+
 fn tiny_cfg(method: Method) -> TrainConfig {
     let mut c = TrainConfig::new(method, ModelSize::Tiny, 7);
     c.steps = 6;

@@ -94,11 +94,23 @@ pub struct DemoConfig {
     pub noise: f32,
     /// Share of the chunks that drift (those that open or close the gripper never do).
     pub drift_share: f64,
+    /// Standard deviation (radians, per axis of the base frame) of a rotation drift added to
+    /// the same chunks, so that the demonstrations also show the tool turned back upright (or
+    /// to its heading) after a small turn: a policy's rotation errors add up over the chunks,
+    /// and a translation drift alone never shows a tilted tool. 0 = none (and then not written
+    /// into the configuration, so that the demonstrations cached before the field keep their
+    /// file name).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub rot_noise: f32,
+}
+
+fn is_zero(v: &f32) -> bool {
+    *v == 0.0
 }
 
 impl Default for DemoConfig {
     fn default() -> Self {
-        DemoConfig { counts: paper_counts(), seed: 0, noise: 0.006, drift_share: 1.0 }
+        DemoConfig { counts: paper_counts(), seed: 0, noise: 0.006, drift_share: 1.0, rot_noise: 0.0 }
     }
 }
 
@@ -275,6 +287,8 @@ struct DriftingExpert {
     inner: ExpertPolicy,
     rng: ChaCha8Rng,
     sigma: f32,
+    /// Rotation drift, radians per axis (0 = none, and no draw for it).
+    rot_sigma: f32,
     share: f64,
     clean: Vec<Vec<Action>>,
 }
@@ -299,10 +313,14 @@ impl Policy<SimScene> for DriftingExpert {
         let g0 = clean[0].gripper;
         let steady = clean.iter().all(|a| (a.gripper - g0).abs() < 1e-6);
         // No drift while the gripper closes or opens: grasps stay clean, approaches vary.
-        if self.sigma <= 0.0 || !steady || !self.rng.random_bool(self.share.clamp(0.0, 1.0)) {
+        if (self.sigma <= 0.0 && self.rot_sigma <= 0.0) || !steady || !self.rng.random_bool(self.share.clamp(0.0, 1.0)) {
             return Ok(Some(d));
         }
         let drift: [f32; 3] = core::array::from_fn(|_| self.sigma * gaussian(&mut self.rng));
+        // Drawn after the translation, and only when asked for: without it the episodes are
+        // the ones recorded before rotation drift existed.
+        let turn: [f32; 3] =
+            if self.rot_sigma > 0.0 { core::array::from_fn(|_| self.rot_sigma * gaussian(&mut self.rng)) } else { [0.0; 3] };
         let n = clean.len() as f32;
         let noisy: Vec<Action> = clean
             .iter()
@@ -310,6 +328,9 @@ impl Policy<SimScene> for DriftingExpert {
                 let mut a = *a;
                 for (p, d) in a.dpos.iter_mut().zip(drift) {
                     *p += d / n;
+                }
+                for (r, d) in a.drot.iter_mut().zip(turn) {
+                    *r += d / n;
                 }
                 a
             })
@@ -341,11 +362,12 @@ fn facts(task: &Task, vocab: &[Subtask], w: &World) -> Facts {
 /// Records one expert demonstration (successful or not; the caller filters), every chunk
 /// drifting by `noise` metres (see [`record_with`]).
 pub fn record(spec: &TaskSpec, noise: f32) -> Result<(Demo, bool), DemoError> {
-    record_with(spec, noise, 1.0)
+    record_with(spec, noise, 1.0, 0.0)
 }
 
-/// Records one expert demonstration; a share `drift_share` of its chunks drifts by `noise`.
-pub fn record_with(spec: &TaskSpec, noise: f32, drift_share: f64) -> Result<(Demo, bool), DemoError> {
+/// Records one expert demonstration; a share `drift_share` of its chunks drifts by `noise`
+/// metres and `rot_noise` radians (standard deviations per axis).
+pub fn record_with(spec: &TaskSpec, noise: f32, drift_share: f64, rot_noise: f32) -> Result<(Demo, bool), DemoError> {
     let task = Task::new(spec)?;
     let vocabulary = task.vocabulary();
     let world0 = task.build()?;
@@ -355,6 +377,7 @@ pub fn record_with(spec: &TaskSpec, noise: f32, drift_share: f64) -> Result<(Dem
         inner: ExpertPolicy::new(),
         rng: ChaCha8Rng::seed_from_u64(spec.seed ^ 0x5eed_d1f7),
         sigma: noise,
+        rot_sigma: rot_noise,
         share: drift_share,
         clean: Vec::new(),
     };
@@ -677,7 +700,7 @@ pub fn collect(cfg: &DemoConfig, progress: &(dyn Fn(usize, usize) + Sync)) -> Re
     let total = specs.len();
     let done = core::sync::atomic::AtomicUsize::new(0);
     let one = |spec: &TaskSpec| {
-        let r = record_with(spec, cfg.noise, cfg.drift_share);
+        let r = record_with(spec, cfg.noise, cfg.drift_share, cfg.rot_noise);
         progress(done.fetch_add(1, core::sync::atomic::Ordering::Relaxed) + 1, total);
         r
     };

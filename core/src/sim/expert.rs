@@ -250,6 +250,20 @@ pub(crate) fn wp(pos: na::Vector3<f64>, rot: na::UnitQuaternion<f64>, gripper: f
     Waypoint { pose: EePose { pos, rot }, gripper, hold, speed, turn: TURN }
 }
 
+/// The tool pointing straight down at the heading of `rot` (its fingers' x axis seen from
+/// above; the y axis where x points nearly straight up or down).
+pub(crate) fn upright(rot: &na::UnitQuaternion<f64>) -> na::UnitQuaternion<f64> {
+    let x = rot * na::Vector3::x();
+    let yaw = if x.x.hypot(x.y) > 0.3 {
+        libm::atan2(x.y, x.x)
+    } else {
+        // down_rotation(yaw) takes y to (sin yaw, -cos yaw, 0).
+        let y = rot * na::Vector3::y();
+        libm::atan2(y.x, -y.y)
+    };
+    down_rotation(yaw)
+}
+
 /// Heading of a pose about world z.
 pub(crate) fn yaw_of(p: &Pose) -> f32 {
     let x = p.rotation * Vec3::X;
@@ -370,9 +384,10 @@ fn pick_at(w: &World, q: &mut VecDeque<Waypoint>, obj: ObjectId, offset: f64, ya
     let (xy, z) = centre_of(w, obj);
     let rot = down_rotation(yaw.unwrap_or_else(|| grasp_yaw(w, obj)));
     if w.grasped() == Some(obj) {
-        // Retrying with the object still in hand: just lift it.
+        // Retrying with the object still in hand: just lift it, the tool brought upright at its
+        // heading (a policy may have turned it; the carry and the release keep this rotation).
         let p = w.commanded().pos;
-        q.push_back(wp(na::Vector3::new(p.x, p.y, CARRY_Z), w.commanded().rot, CLOSED, 0, SLOW));
+        q.push_back(wp(na::Vector3::new(p.x, p.y, CARRY_Z), upright(&w.commanded().rot), CLOSED, 0, SLOW));
         return;
     }
     if w.grasped().is_some() {

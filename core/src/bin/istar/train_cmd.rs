@@ -110,6 +110,10 @@ pub struct TrainArgs {
     /// Share of the expert's chunks that drift (chunks that open or close the gripper never do).
     #[arg(long, default_value_t = 1.0)]
     drift_share: f64,
+    /// Rotation drift (radians, standard deviation per axis and chunk) injected into the same
+    /// chunks, so that the demonstrations show a turned tool brought back (0 = none).
+    #[arg(long, default_value_t = 0.0)]
+    demo_rot_noise: f32,
     /// DAgger rounds: after each of these evenly spaced points in the run, the policy plays
     /// fresh training seeds (from 200,000), the expert re-planned from every state it visits
     /// labels it, and training goes on with those samples added (0 = demonstrations only).
@@ -242,6 +246,9 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
     if !(0.0..=1.0).contains(&a.drift_share) {
         return Err(format!("--drift-share must be in [0, 1], got {}", a.drift_share));
     }
+    if !(a.demo_rot_noise >= 0.0 && a.demo_rot_noise <= 0.3) {
+        return Err(format!("--demo-rot-noise must be in [0, 0.3] radians, got {}", a.demo_rot_noise));
+    }
     let counts = demos::counts_from_spec(&a.demos)?;
     let most = counts.iter().map(|(_, n)| *n as u64).max().unwrap_or(0);
     if a.demo_seed.saturating_add(most) > dagger::DAGGER_SEED_BASE {
@@ -312,7 +319,7 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
     }
 
     let t0 = Instant::now();
-    let dcfg = DemoConfig { counts, seed: a.demo_seed, noise: a.demo_noise, drift_share: a.drift_share };
+    let dcfg = DemoConfig { counts, seed: a.demo_seed, noise: a.demo_noise, drift_share: a.drift_share, rot_noise: a.demo_rot_noise };
     let total: usize = dcfg.counts.iter().map(|c| c.1).sum();
     // Every method and seed of an experiment trains on the same demonstrations: they are
     // recorded once and kept in `<out>/demos/`, named after their configuration.
