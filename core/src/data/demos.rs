@@ -95,9 +95,10 @@ pub struct DemoConfig {
     /// Share of the chunks that drift (those that open or close the gripper never do).
     pub drift_share: f64,
     /// Standard deviation (radians, per axis of the base frame) of a rotation drift added to
-    /// the same chunks, so that the demonstrations also show the tool turned back upright (or
-    /// to its heading) after a small turn: a policy's rotation errors add up over the chunks,
-    /// and a translation drift alone never shows a tilted tool. 0 = none (and then not written
+    /// the same chunks while the gripper is open (holding nothing), so that the demonstrations
+    /// also show the tool turned back upright (or to its heading) after a small turn: a
+    /// policy's rotation errors add up over the chunks, and a translation drift alone never
+    /// shows a tilted tool. 0 = none (and then not written
     /// into the configuration, so that the demonstrations cached before the field keep their
     /// file name).
     #[serde(default, skip_serializing_if = "is_zero")]
@@ -318,9 +319,16 @@ impl Policy<SimScene> for DriftingExpert {
         }
         let drift: [f32; 3] = core::array::from_fn(|_| self.sigma * gaussian(&mut self.rng));
         // Drawn after the translation, and only when asked for: without it the episodes are
-        // the ones recorded before rotation drift existed.
-        let turn: [f32; 3] =
-            if self.rot_sigma > 0.0 { core::array::from_fn(|_| self.rot_sigma * gaussian(&mut self.rng)) } else { [0.0; 3] };
+        // the ones recorded before rotation drift existed. Only while the fingers are open and
+        // hold nothing: a turned tool tips a carried stack off its base and spills a carried cup
+        // (at 0.1 rad, 27% of the Stack & Place and 8% of the cup-to-cup demonstrations failed
+        // with every chunk turning), while a tool turned away above the lid's handle is where
+        // learned policies get stuck.
+        let turn: [f32; 3] = if self.rot_sigma > 0.0 && g0 < 0.5 {
+            core::array::from_fn(|_| self.rot_sigma * gaussian(&mut self.rng))
+        } else {
+            [0.0; 3]
+        };
         let n = clean.len() as f32;
         let noisy: Vec<Action> = clean
             .iter()

@@ -111,7 +111,8 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 1.0)]
     drift_share: f64,
     /// Rotation drift (radians, standard deviation per axis and chunk) injected into the same
-    /// chunks, so that the demonstrations show a turned tool brought back (0 = none).
+    /// chunks while the gripper is open, so that the demonstrations show a turned tool brought
+    /// back (0 = none).
     #[arg(long, default_value_t = 0.0)]
     demo_rot_noise: f32,
     /// DAgger rounds: after each of these evenly spaced points in the run, the policy plays
