@@ -324,11 +324,8 @@ impl Policy<SimScene> for DriftingExpert {
         // (at 0.1 rad, 27% of the Stack & Place and 8% of the cup-to-cup demonstrations failed
         // with every chunk turning), while a tool turned away above the lid's handle is where
         // learned policies get stuck.
-        let turn: [f32; 3] = if self.rot_sigma > 0.0 && g0 < 0.5 {
-            core::array::from_fn(|_| self.rot_sigma * gaussian(&mut self.rng))
-        } else {
-            [0.0; 3]
-        };
+        let turn: [f32; 3] =
+            if self.rot_sigma > 0.0 && g0 < 0.5 { core::array::from_fn(|_| self.rot_sigma * gaussian(&mut self.rng)) } else { [0.0; 3] };
         let n = clean.len() as f32;
         let noisy: Vec<Action> = clean
             .iter()
