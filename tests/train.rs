@@ -43,9 +43,10 @@ fn tool_tilt(obs: &istar_core::robot::observation::Observation) -> f32 {
     (-z).clamp(-1.0, 1.0).acos()
 }
 
-/// `--demo-rot-noise`: the executed chunks turn the tool (the recorded observations show it
-/// turned) and the expert still succeeds from there; without it the demonstrations' configuration writes no such field, so that demonstrations
-/// cached before it keep their file name.
+/// `--demo-rot-noise`: the executed chunks that hold nothing turn the tool (the recorded
+/// observations show it turned), those that hold an object do not, and the expert still
+/// succeeds; without it the demonstrations' configuration writes no such field, so that
+/// demonstrations cached before it keep their file name.
 #[test]
 fn rotation_drift_turns_the_tool_in_the_demonstrations() {
     let spec = istar_core::sim::tasks::TaskSpec::new(Variant::PlaceLidClosed, 3);
@@ -56,6 +57,18 @@ fn rotation_drift_turns_the_tool_in_the_demonstrations() {
     let most = |d: &demos::Demo| d.observations.iter().map(tool_tilt).fold(0.0f32, f32::max);
     assert!(most(&plain) < 0.02, "the expert keeps the tool upright: {}", most(&plain));
     assert!(most(&turned) > 0.05, "rotation drift never turned the tool: {}", most(&turned));
+    // After a chunk with the fingers closed the whole time (the lid or the block in hand) the
+    // tool is upright: such chunks do not turn, and the expert's own chunk turned back any
+    // turn from before.
+    let mut held = 0;
+    for (q, chunk) in turned.actions.iter().enumerate() {
+        if chunk.iter().all(|a| a.gripper > 0.5) {
+            held += 1;
+            let t = tool_tilt(&turned.observations[q + 1]);
+            assert!(t < 0.02, "query {q}: the tool leans {t} rad after a chunk that holds an object");
+        }
+    }
+    assert!(held > 0, "no chunk held an object");
     let json = serde_json::to_string(&DemoConfig::default()).unwrap();
     assert!(!json.contains("rot_noise"), "{json}");
     let with = serde_json::to_string(&DemoConfig { rot_noise: 0.1, ..DemoConfig::default() }).unwrap();

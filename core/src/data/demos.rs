@@ -98,9 +98,8 @@ pub struct DemoConfig {
     /// the same chunks while the gripper is open (holding nothing), so that the demonstrations
     /// also show the tool turned back upright (or to its heading) after a small turn: a
     /// policy's rotation errors add up over the chunks, and a translation drift alone never
-    /// shows a tilted tool. 0 = none (and then not written
-    /// into the configuration, so that the demonstrations cached before the field keep their
-    /// file name).
+    /// shows a tilted tool. 0 = none (and then not written into the configuration, so that
+    /// the demonstrations cached before the field keep their file name).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub rot_noise: f32,
 }
