@@ -98,6 +98,10 @@
 #                                               iSTAR narrow with rotation drift in the
 #                                               demonstrations (default seeds 0 1), beside the
 #                                               narrow table's; validation seeds
+#   bash scripts/realworld.sh drift-size [SEED...]
+#                                               the handle missed by 2 cm: iSTAR narrow with a
+#                                               2.5 times larger translation drift (default seeds
+#                                               0 1), beside the narrow table's; validation seeds
 #   bash scripts/realworld.sh narrow-report     those runs and the ablation's on the test seeds
 #                                               (50 per variant), each once, into
 #                                               docs/results/realworld-runs/narrow/, and
@@ -117,6 +121,33 @@ P5="--phases 5"
 
 # notes FILE: --notes FILE for istar eval where the notes are written, nothing before.
 notes() { [ -f "$1" ] && printf '%s\n' --notes "$1"; return 0; }
+
+# beside_narrow NAME TAG COMMAND SEED... -- FLAG...: iSTAR at the narrow width trained with the
+# FLAGs for each SEED into $RUNS/NAME (two runs side by side), then played beside the narrow
+# table's iSTAR runs of the same seeds, on validation seeds only: the suite (10 per variant)
+# into docs/results/NAME, lid-closed Stack & Place alone (50) into NAME-stack-place, and its
+# episodes query by query (10) into NAME-traces. Notes from docs/results/NAME-notes.md.
+beside_narrow() {
+  local name=$1 tag=$2 command=$3 s f
+  shift 3
+  local seeds=() flags=() weights=() traces=() jobs=()
+  while [ $# -gt 0 ] && [ "$1" != -- ]; do seeds+=("$1"); shift; done
+  [ $# -gt 0 ] && shift
+  flags=("$@")
+  for s in "${seeds[@]}"; do jobs+=("run '$RUNS/$name' istar $s --size narrow ${flags[*]}"); done
+  two_lanes "${jobs[@]}"
+  for s in "${seeds[@]}"; do
+    f="$RUNS/budget/istar-narrow-s$s/model.istar"
+    if [ -f "$f" ]; then weights+=("istar[narrow]=$f"); traces+=("istar[narrow,s$s]=$f"); fi
+    f="$RUNS/$name/istar-narrow-s$s/model.istar"
+    if [ -f "$f" ]; then weights+=("istar[narrow,$tag]=$f"); traces+=("istar[narrow,$tag,s$s]=$f"); fi
+  done
+  "$ISTAR" eval --weights "${weights[@]}" --seed 500000 --episodes 10 --threads "${ISTAR_THREADS:-2}" \
+    --report "docs/results/$name" $(notes "docs/results/$name-notes.md") --command "$command"
+  "$ISTAR" eval --weights "${weights[@]}" --variant stack-place-lid-closed --seed 500000 --episodes 50 \
+    --threads "${ISTAR_THREADS:-2}" --report "docs/results/$name-stack-place" --command "$command"
+  python3 scripts/stack-place-traces.py --istar "$ISTAR" --out "docs/results/$name-traces" "${traces[@]}"
+}
 
 # record REC NAME LABEL FILE COMMAND: the finished run FILE played once on the test seeds (50
 # per variant) into the record REC/NAME.json; nothing where that record exists or the run has
@@ -447,24 +478,21 @@ case "${1:-}" in
     # (10 per variant), lid-closed Stack & Place alone (50) and its traces (10).
     shift
     seeds=("${@:-0 1}")
-    jobs=()
-    for s in ${seeds[*]}; do jobs+=("run '$RUNS/rot-drift' istar $s --size narrow --demo-rot-noise ${ROT_NOISE:-0.1}"); done
-    two_lanes "${jobs[@]}"
-    weights=() traces=()
-    for s in ${seeds[*]}; do
-      for f in "$RUNS/budget/istar-narrow-s$s/model.istar"; do
-        [ -f "$f" ] && weights+=("istar[narrow]=$f") && traces+=("istar[narrow,s$s]=$f")
-      done
-      for f in "$RUNS/rot-drift/istar-narrow-s$s/model.istar"; do
-        [ -f "$f" ] && weights+=("istar[narrow,rot-drift]=$f") && traces+=("istar[narrow,rot-drift,s$s]=$f")
-      done
-    done
-    cmd="bash scripts/realworld.sh rot-drift ${seeds[*]}"
-    "$ISTAR" eval --weights "${weights[@]}" --seed 500000 --episodes 10 --threads "${ISTAR_THREADS:-2}" \
-      --report docs/results/rot-drift $(notes docs/results/rot-drift-notes.md) --command "$cmd"
-    "$ISTAR" eval --weights "${weights[@]}" --variant stack-place-lid-closed --seed 500000 --episodes 50 \
-      --threads "${ISTAR_THREADS:-2}" --report docs/results/rot-drift-stack-place --command "$cmd"
-    python3 scripts/stack-place-traces.py --istar "$ISTAR" --out docs/results/rot-drift-traces "${traces[@]}"
+    beside_narrow rot-drift rot-drift "bash scripts/realworld.sh rot-drift ${seeds[*]}" ${seeds[*]} -- \
+      --demo-rot-noise "${ROT_NOISE:-0.1}"
+    ;;
+  drift-size)
+    # The same failures begin earlier: after the long move from the stack the policy misses
+    # the lid's handle by about 2 cm, and its descent does not correct it, where the
+    # demonstrations' translation drift (6 mm per chunk) never shows a correction that large.
+    # The recipe with --demo-noise 0.015 (DEMO_NOISE), iSTAR at the narrow width (default
+    # seeds 0 1) into $RUNS/drift-size, beside the narrow table's iSTAR runs of the same seeds.
+    # Choices are made here, on validation seeds: the suite (10 per variant), lid-closed Stack &
+    # Place alone (50) and its traces (10).
+    shift
+    seeds=("${@:-0 1}")
+    beside_narrow drift-size "drift-${DEMO_NOISE:-0.015}" "bash scripts/realworld.sh drift-size ${seeds[*]}" ${seeds[*]} -- \
+      --demo-noise "${DEMO_NOISE:-0.015}"
     ;;
   narrow-steps)
     # The budget asks for a run in 30 minutes on one core; the narrow width's 14,000 steps take
