@@ -254,7 +254,7 @@ pub(crate) fn wp(pos: na::Vector3<f64>, rot: na::UnitQuaternion<f64>, gripper: f
 /// above; the y axis where x points nearly straight up or down).
 pub(crate) fn upright(rot: &na::UnitQuaternion<f64>) -> na::UnitQuaternion<f64> {
     let x = rot * na::Vector3::x();
-    let yaw = if x.x.hypot(x.y) > 0.3 {
+    let yaw = if libm::hypot(x.x, x.y) > 0.3 {
         libm::atan2(x.y, x.x)
     } else {
         // down_rotation(yaw) takes y to (sin yaw, -cos yaw, 0).
