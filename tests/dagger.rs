@@ -9,6 +9,7 @@ use istar_core::sim::episode::{run_episode, Decision, EpisodeConfig, ExpertPolic
 use istar_core::sim::expert::{Expert, Relabeller};
 use istar_core::sim::predicates as pred;
 use istar_core::sim::tasks::{SubtaskKind, Task, TaskSpec, Variant};
+use istar_core::sim::world::tilt_from_down;
 use istar_core::sim::World;
 use istar_core::train::dagger;
 
@@ -26,13 +27,6 @@ struct Handover<F: Fn(&Task, &World) -> bool> {
     plan_there: Vec<SubtaskKind>,
     /// The tool's tilt from pointing straight down (radians) at each query after the hand-over.
     tilts: Vec<f64>,
-}
-
-/// How far the commanded tool leans from pointing straight down, radians.
-fn tool_tilt(w: &World) -> f64 {
-    // The z component of the rotated z axis, 1 - 2(x² + y²) of the unit quaternion.
-    let q = w.commanded().rot.into_inner();
-    (-(1.0 - 2.0 * (q.i * q.i + q.j * q.j))).clamp(-1.0, 1.0).acos()
 }
 
 impl<F: Fn(&Task, &World) -> bool> Policy<SimScene> for Handover<F> {
@@ -53,7 +47,7 @@ impl<F: Fn(&Task, &World) -> bool> Policy<SimScene> for Handover<F> {
         if !self.handed_over {
             return self.expert.act(obs, scene);
         }
-        self.tilts.push(tool_tilt(world));
+        self.tilts.push(tilt_from_down(&world.commanded().rot));
         let r = self.relabeller.get_or_insert_with(|| Relabeller::new(&task, world));
         Ok(Some(Decision { chunk: r.label(world).0, labels: None }))
     }

@@ -34,13 +34,11 @@ fn small_demos() -> Vec<demos::Demo> {
     d
 }
 
-/// How far the tool of an observation leans from pointing straight down (its proprioception
-/// holds the first two columns of the tool's rotation), radians.
-fn tool_tilt(obs: &istar_core::robot::observation::Observation) -> f32 {
-    let p = istar_core::data::features::proprio(obs);
-    let (a, b) = (&p[10..13], &p[13..16]);
-    let z = a[0] * b[1] - a[1] * b[0];
-    (-z).clamp(-1.0, 1.0).acos()
+/// How far the tool of an observation (its joints, through the UR3's kinematics) leans from
+/// pointing straight down, radians.
+fn tool_tilt(obs: &istar_core::robot::observation::Observation) -> f64 {
+    use istar_core::robot::{tool::tcp_of_flange, ur3::Ur3};
+    istar_core::sim::world::tilt_from_down(&tcp_of_flange(&Ur3::new().fk(&obs.joints.map(f64::from))).rotation)
 }
 
 /// `--demo-rot-noise`: the executed chunks that hold nothing turn the tool (the recorded
@@ -54,7 +52,7 @@ fn rotation_drift_turns_the_tool_in_the_demonstrations() {
     assert!(ok);
     let (turned, ok) = demos::record_with(&spec, 0.006, 1.0, 0.1).unwrap();
     assert!(ok, "the expert fails under rotation drift");
-    let most = |d: &demos::Demo| d.observations.iter().map(tool_tilt).fold(0.0f32, f32::max);
+    let most = |d: &demos::Demo| d.observations.iter().map(tool_tilt).fold(0.0, f64::max);
     assert!(most(&plain) < 0.02, "the expert keeps the tool upright: {}", most(&plain));
     assert!(most(&turned) > 0.05, "rotation drift never turned the tool: {}", most(&turned));
     // After a chunk with the fingers closed the whole time (the lid or the block in hand) the

@@ -214,6 +214,13 @@ pub fn down_rotation(yaw: f64) -> na::UnitQuaternion<f64> {
         * na::UnitQuaternion::from_axis_angle(&na::Vector3::x_axis(), core::f64::consts::PI)
 }
 
+/// How far a tool rotation leans from pointing straight down (as [`down_rotation`]'s do),
+/// radians: 0 for any heading, π/2 for the tool horizontal.
+pub fn tilt_from_down(rot: &na::UnitQuaternion<f64>) -> f64 {
+    let axis = rot * na::Vector3::z();
+    libm::acos((-axis.z).clamp(-1.0, 1.0))
+}
+
 /// nalgebra isometry → rapier pose.
 pub fn to_pose(iso: &na::Isometry3<f64>) -> Pose {
     let t = iso.translation.vector;

@@ -96,7 +96,6 @@ impl Policy<SimScene> for Traced<'_> {
         let relabeller = self.relabeller.as_mut().ok_or_else(|| PolicyError("the trace was not reset for an episode".into()))?;
         let (chunk, subtask) = relabeller.label(world);
         let tcp = world.tcp();
-        let axis = tcp.rot * nalgebra::Vector3::z();
         let held = world.grasped().and_then(|id| world.body(id)).map(|b| b.desc.name());
         let result = self.policy.next(obs);
         let (decision, read_back, error) = match &result {
@@ -108,7 +107,7 @@ impl Policy<SimScene> for Traced<'_> {
             needed: subtask.prompt.text(world),
             read_back,
             tcp: [tcp.pos.x as f32, tcp.pos.y as f32, tcp.pos.z as f32],
-            tool_tilt: libm::acos((-axis.z).clamp(-1.0, 1.0)) as f32,
+            tool_tilt: crate::sim::world::tilt_from_down(&tcp.rot) as f32,
             held,
             policy: decision.map(|d| Motion::of(d.chunk.actions())),
             expert: Motion::of(chunk.actions()),
