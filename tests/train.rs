@@ -48,9 +48,9 @@ fn tool_tilt(obs: &istar_core::robot::observation::Observation) -> f64 {
 #[test]
 fn rotation_drift_turns_the_tool_in_the_demonstrations() {
     let spec = istar_core::sim::tasks::TaskSpec::new(Variant::PlaceLidClosed, 3);
-    let (plain, ok) = demos::record_with(&spec, 0.006, 1.0, 0.0).unwrap();
+    let (plain, ok) = demos::record_with(&spec, &DemoConfig::default()).unwrap();
     assert!(ok);
-    let (turned, ok) = demos::record_with(&spec, 0.006, 1.0, 0.1).unwrap();
+    let (turned, ok) = demos::record_with(&spec, &DemoConfig { rot_noise: 0.1, ..DemoConfig::default() }).unwrap();
     assert!(ok, "the expert fails under rotation drift");
     let most = |d: &demos::Demo| d.observations.iter().map(tool_tilt).fold(0.0, f64::max);
     assert!(most(&plain) < 0.02, "the expert keeps the tool upright: {}", most(&plain));

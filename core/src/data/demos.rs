@@ -102,6 +102,14 @@ pub struct DemoConfig {
     /// the demonstrations cached before the field keep their file name).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub rot_noise: f32,
+    /// Standard deviation (metres) of the translation drift in the chunks where the gripper is
+    /// open (holding nothing), in place of `noise` there: approaches that miss by more than
+    /// `noise` ever drifts, brought back by the clean chunk, without a larger drift tipping a
+    /// carried stack or spilling a carried cup (at 0.015 m in every chunk, 330 of the recipe's
+    /// 2,400 demonstrations failed, 73 of lid-closed Stack & Place's 200). 0 = `noise` in every
+    /// chunk (and then not written into the configuration, as `rot_noise`).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub open_noise: f32,
 }
 
 fn is_zero(v: &f32) -> bool {
@@ -110,7 +118,7 @@ fn is_zero(v: &f32) -> bool {
 
 impl Default for DemoConfig {
     fn default() -> Self {
-        DemoConfig { counts: paper_counts(), seed: 0, noise: 0.006, drift_share: 1.0, rot_noise: 0.0 }
+        DemoConfig { counts: paper_counts(), seed: 0, noise: 0.006, drift_share: 1.0, rot_noise: 0.0, open_noise: 0.0 }
     }
 }
 
@@ -289,6 +297,8 @@ struct DriftingExpert {
     sigma: f32,
     /// Rotation drift, radians per axis (0 = none, and no draw for it).
     rot_sigma: f32,
+    /// Translation drift of the chunks with the fingers open, in place of `sigma` (0 = `sigma`).
+    open_sigma: f32,
     share: f64,
     clean: Vec<Vec<Action>>,
 }
@@ -313,10 +323,16 @@ impl Policy<SimScene> for DriftingExpert {
         let g0 = clean[0].gripper;
         let steady = clean.iter().all(|a| (a.gripper - g0).abs() < 1e-6);
         // No drift while the gripper closes or opens: grasps stay clean, approaches vary.
-        if (self.sigma <= 0.0 && self.rot_sigma <= 0.0) || !steady || !self.rng.random_bool(self.share.clamp(0.0, 1.0)) {
+        if (self.sigma <= 0.0 && self.open_sigma <= 0.0 && self.rot_sigma <= 0.0)
+            || !steady
+            || !self.rng.random_bool(self.share.clamp(0.0, 1.0))
+        {
             return Ok(Some(d));
         }
-        let drift: [f32; 3] = core::array::from_fn(|_| self.sigma * gaussian(&mut self.rng));
+        // The same draws whichever size applies, so that without `open_sigma` the episodes
+        // are the ones recorded before it existed.
+        let sigma = if self.open_sigma > 0.0 && g0 < 0.5 { self.open_sigma } else { self.sigma };
+        let drift: [f32; 3] = core::array::from_fn(|_| sigma * gaussian(&mut self.rng));
         // Drawn after the translation, and only when asked for: without it the episodes are
         // the ones recorded before rotation drift existed. Only while the fingers are open and
         // hold nothing: a turned tool tips a carried stack off its base and spills a carried cup
@@ -366,12 +382,12 @@ fn facts(task: &Task, vocab: &[Subtask], w: &World) -> Facts {
 /// Records one expert demonstration (successful or not; the caller filters), every chunk
 /// drifting by `noise` metres (see [`record_with`]).
 pub fn record(spec: &TaskSpec, noise: f32) -> Result<(Demo, bool), DemoError> {
-    record_with(spec, noise, 1.0, 0.0)
+    record_with(spec, &DemoConfig { noise, ..DemoConfig::default() })
 }
 
-/// Records one expert demonstration; a share `drift_share` of its chunks drifts by `noise`
-/// metres and `rot_noise` radians (standard deviations per axis).
-pub fn record_with(spec: &TaskSpec, noise: f32, drift_share: f64, rot_noise: f32) -> Result<(Demo, bool), DemoError> {
+/// Records one expert demonstration with the drift of `cfg` (its `noise`, `drift_share`,
+/// `rot_noise` and `open_noise`; its counts and seed are not read).
+pub fn record_with(spec: &TaskSpec, cfg: &DemoConfig) -> Result<(Demo, bool), DemoError> {
     let task = Task::new(spec)?;
     let vocabulary = task.vocabulary();
     let world0 = task.build()?;
@@ -380,9 +396,10 @@ pub fn record_with(spec: &TaskSpec, noise: f32, drift_share: f64, rot_noise: f32
     let mut policy = DriftingExpert {
         inner: ExpertPolicy::new(),
         rng: ChaCha8Rng::seed_from_u64(spec.seed ^ 0x5eed_d1f7),
-        sigma: noise,
-        rot_sigma: rot_noise,
-        share: drift_share,
+        sigma: cfg.noise,
+        rot_sigma: cfg.rot_noise,
+        open_sigma: cfg.open_noise,
+        share: cfg.drift_share,
         clean: Vec::new(),
     };
     let mut fact_log: Vec<Facts> = Vec::new();
@@ -704,7 +721,7 @@ pub fn collect(cfg: &DemoConfig, progress: &(dyn Fn(usize, usize) + Sync)) -> Re
     let total = specs.len();
     let done = core::sync::atomic::AtomicUsize::new(0);
     let one = |spec: &TaskSpec| {
-        let r = record_with(spec, cfg.noise, cfg.drift_share, cfg.rot_noise);
+        let r = record_with(spec, cfg);
         progress(done.fetch_add(1, core::sync::atomic::Ordering::Relaxed) + 1, total);
         r
     };

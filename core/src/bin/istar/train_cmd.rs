@@ -115,6 +115,11 @@ pub struct TrainArgs {
     /// back (0 = none).
     #[arg(long, default_value_t = 0.0)]
     demo_rot_noise: f32,
+    /// Translation drift (metres, standard deviation per chunk) of the chunks with the gripper
+    /// open, in place of --demo-noise there, so that the approaches show larger misses brought
+    /// back while carried objects drift no more than before (0 = --demo-noise everywhere).
+    #[arg(long, default_value_t = 0.0)]
+    demo_open_noise: f32,
     /// DAgger rounds: after each of these evenly spaced points in the run, the policy plays
     /// fresh training seeds (from 200,000), the expert re-planned from every state it visits
     /// labels it, and training goes on with those samples added (0 = demonstrations only).
@@ -250,6 +255,9 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
     if !(a.demo_rot_noise >= 0.0 && a.demo_rot_noise <= 0.3) {
         return Err(format!("--demo-rot-noise must be in [0, 0.3] radians, got {}", a.demo_rot_noise));
     }
+    if !(a.demo_open_noise >= 0.0 && a.demo_open_noise < 0.05) {
+        return Err(format!("--demo-open-noise must be in [0, 0.05) metres, got {}", a.demo_open_noise));
+    }
     let counts = demos::counts_from_spec(&a.demos)?;
     let most = counts.iter().map(|(_, n)| *n as u64).max().unwrap_or(0);
     if a.demo_seed.saturating_add(most) > dagger::DAGGER_SEED_BASE {
@@ -320,7 +328,14 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
     }
 
     let t0 = Instant::now();
-    let dcfg = DemoConfig { counts, seed: a.demo_seed, noise: a.demo_noise, drift_share: a.drift_share, rot_noise: a.demo_rot_noise };
+    let dcfg = DemoConfig {
+        counts,
+        seed: a.demo_seed,
+        noise: a.demo_noise,
+        drift_share: a.drift_share,
+        rot_noise: a.demo_rot_noise,
+        open_noise: a.demo_open_noise,
+    };
     let total: usize = dcfg.counts.iter().map(|c| c.1).sum();
     // Every method and seed of an experiment trains on the same demonstrations: they are
     // recorded once and kept in `<out>/demos/`, named after their configuration.
