@@ -98,10 +98,11 @@
 #                                               iSTAR narrow with rotation drift in the
 #                                               demonstrations (default seeds 0 1), beside the
 #                                               narrow table's; validation seeds
-#   bash scripts/realworld.sh drift-size [SEED...]
+#   bash scripts/realworld.sh open-drift [SEED...]
 #                                               the handle missed by 2 cm: iSTAR narrow with a
-#                                               2.5 times larger translation drift (default seeds
-#                                               0 1), beside the narrow table's; validation seeds
+#                                               2.5 times larger translation drift where the
+#                                               gripper is open (default seeds 0 1), beside the
+#                                               narrow table's; validation seeds
 #   bash scripts/realworld.sh narrow-report     those runs and the ablation's on the test seeds
 #                                               (50 per variant), each once, into
 #                                               docs/results/realworld-runs/narrow/, and
@@ -481,18 +482,21 @@ case "${1:-}" in
     beside_narrow rot-drift rot-drift "bash scripts/realworld.sh rot-drift ${seeds[*]}" ${seeds[*]} -- \
       --demo-rot-noise "${ROT_NOISE:-0.1}"
     ;;
-  drift-size)
+  open-drift)
     # The same failures begin earlier: after the long move from the stack the policy misses
     # the lid's handle by about 2 cm, and its descent does not correct it, where the
     # demonstrations' translation drift (6 mm per chunk) never shows a correction that large.
-    # The recipe with --demo-noise 0.015 (DEMO_NOISE), iSTAR at the narrow width (default
-    # seeds 0 1) into $RUNS/drift-size, beside the narrow table's iSTAR runs of the same seeds.
-    # Choices are made here, on validation seeds: the suite (10 per variant), lid-closed Stack &
-    # Place alone (50) and its traces (10).
+    # A larger drift in every chunk breaks the demonstrations instead (at --demo-noise 0.015,
+    # 330 of the 2,400 fail and are left out, 73 of lid-closed Stack & Place's 200), so the
+    # larger drift is only where the gripper is open: --demo-open-noise 0.015 (OPEN_NOISE),
+    # 6 mm as before while an object is held. iSTAR at the narrow width (default seeds 0 1)
+    # into $RUNS/open-drift, beside the narrow table's iSTAR runs of the same seeds. Choices
+    # are made here, on validation seeds: the suite (10 per variant), lid-closed Stack & Place
+    # alone (50) and its traces (10).
     shift
     seeds=("${@:-0 1}")
-    beside_narrow drift-size "drift-${DEMO_NOISE:-0.015}" "bash scripts/realworld.sh drift-size ${seeds[*]}" ${seeds[*]} -- \
-      --demo-noise "${DEMO_NOISE:-0.015}"
+    beside_narrow open-drift "open-drift-${OPEN_NOISE:-0.015}" "bash scripts/realworld.sh open-drift ${seeds[*]}" ${seeds[*]} -- \
+      --demo-open-noise "${OPEN_NOISE:-0.015}"
     ;;
   narrow-steps)
     # The budget asks for a run in 30 minutes on one core; the narrow width's 14,000 steps take

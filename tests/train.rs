@@ -73,6 +73,51 @@ fn rotation_drift_turns_the_tool_in_the_demonstrations() {
     assert!(with.contains("\"rot_noise\":0.1"), "{with}");
 }
 
+/// Where the tool centre point of an observation is (its joints, through the UR3's kinematics).
+fn tool_position(obs: &istar_core::robot::observation::Observation) -> [f64; 3] {
+    use istar_core::robot::{tool::tcp_of_flange, ur3::Ur3};
+    let t = tcp_of_flange(&Ur3::new().fk(&obs.joints.map(f64::from))).translation;
+    [t.x, t.y, t.z]
+}
+
+/// How far each chunk of a demonstration moved the tool away from where its clean actions
+/// lead (metres), with whether the fingers stayed closed through it: the drift it executed.
+fn chunk_drifts(d: &demos::Demo) -> Vec<(f64, bool)> {
+    (0..d.actions.len().min(d.observations.len() - 1))
+        .map(|q| {
+            let (a, b) = (tool_position(&d.observations[q]), tool_position(&d.observations[q + 1]));
+            let clean: [f64; 3] = core::array::from_fn(|k| d.actions[q].iter().map(|x| f64::from(x.dpos[k])).sum());
+            let off = (0..3).map(|k| (b[k] - a[k] - clean[k]).powi(2)).sum::<f64>().sqrt();
+            (off, d.actions[q].iter().all(|x| x.gripper > 0.5))
+        })
+        .collect()
+}
+
+/// `--demo-open-noise`: the chunks with the fingers open drift by the larger size, those that
+/// hold an object by `--demo-noise` only (here none), and the expert still succeeds; without it
+/// the configuration writes no such field, so the recipe's cached demonstrations keep their name.
+#[test]
+fn open_drift_moves_only_the_empty_gripper() {
+    let spec = istar_core::sim::tasks::TaskSpec::new(Variant::StackPlaceLidClosed, 2);
+    let (d, ok) = demos::record_with(&spec, &DemoConfig { noise: 0.0, open_noise: 0.015, ..DemoConfig::default() }).unwrap();
+    assert!(ok, "the expert fails under open-gripper drift");
+    let drifts = chunk_drifts(&d);
+    let held: Vec<f64> = drifts.iter().filter(|c| c.1).map(|c| c.0).collect();
+    let open = drifts.iter().filter(|c| !c.1).map(|c| c.0).fold(0.0, f64::max);
+    assert!(!held.is_empty(), "no chunk held an object");
+    let held_most = held.iter().copied().fold(0.0, f64::max);
+    assert!(held_most < 0.001, "a chunk holding an object drifted {held_most} m");
+    assert!(open > 0.01, "the open gripper never drifted more than {open} m");
+    let (clean, ok) = demos::record_with(&spec, &DemoConfig { noise: 0.0, ..DemoConfig::default() }).unwrap();
+    assert!(ok);
+    let clean_most = chunk_drifts(&clean).iter().map(|c| c.0).fold(0.0, f64::max);
+    assert!(clean_most < 0.001, "without drift the tool strays {clean_most} m from the clean actions");
+    let json = serde_json::to_string(&DemoConfig::default()).unwrap();
+    assert!(!json.contains("open_noise"), "{json}");
+    let with = serde_json::to_string(&DemoConfig { open_noise: 0.015, ..DemoConfig::default() }).unwrap();
+    assert!(with.contains("\"open_noise\":0.015"), "{with}");
+}
+
 fn tiny_cfg(method: Method) -> TrainConfig {
     let mut c = TrainConfig::new(method, ModelSize::Tiny, 7);
     c.steps = 6;
