@@ -118,6 +118,29 @@ fn open_drift_moves_only_the_empty_gripper() {
     assert!(with.contains("\"open_noise\":0.015"), "{with}");
 }
 
+/// The demonstrations cached beside a configuration are found again by a run that asks for the
+/// same one, whatever its drift: compared as JSON, a drift of 0.015 m (whose number does not come
+/// back from the file bit for bit) matched nothing, and every run recorded them again.
+#[test]
+fn cached_demonstrations_are_found_again_for_their_configuration() {
+    let d = DemoConfig::default();
+    for cfg in [
+        d.clone(),
+        DemoConfig { noise: 0.015, ..d.clone() },
+        DemoConfig { open_noise: 0.015, ..d.clone() },
+        DemoConfig { rot_noise: 0.1, drift_share: 0.3, ..d.clone() },
+    ] {
+        let text = serde_json::to_vec(&serde_json::to_value(&cfg).unwrap()).unwrap();
+        let back: serde_json::Value = serde_json::from_slice(&text).unwrap();
+        assert!(cfg.matches(&back), "{cfg:?} does not match its own file's {back}");
+    }
+    let recorded = serde_json::to_value(&d).unwrap();
+    assert!(!DemoConfig { noise: 0.007, ..d.clone() }.matches(&recorded));
+    assert!(!DemoConfig { open_noise: 0.015, ..d.clone() }.matches(&recorded));
+    assert!(!DemoConfig { seed: 1, ..d.clone() }.matches(&recorded));
+    assert!(!d.matches(&serde_json::json!({ "noise": 0.006 })), "an incomplete configuration matched");
+}
+
 fn tiny_cfg(method: Method) -> TrainConfig {
     let mut c = TrainConfig::new(method, ModelSize::Tiny, 7);
     c.steps = 6;

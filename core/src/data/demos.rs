@@ -82,7 +82,7 @@ pub fn apply_overrides<'a>(flag: &str, parts: impl Iterator<Item = &'a str>, cou
 }
 
 /// How demonstrations are collected.
-#[derive(Clone, Debug, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DemoConfig {
     pub counts: Vec<(Variant, usize)>,
     /// Seed of the first episode; episode `i` of a variant uses `seed + i` (held-out evaluation
@@ -123,6 +123,15 @@ impl Default for DemoConfig {
 }
 
 impl DemoConfig {
+    /// Whether demonstrations recorded under `recorded` (a configuration as it was written
+    /// beside them, read back from JSON) are this configuration's. Compared as a configuration,
+    /// not as JSON: a drift such as 0.015 m does not come back from its JSON number bit for bit
+    /// (serde_json's float parsing may be one unit off in the last place), and as JSON it matched
+    /// nothing, so that every run recorded its demonstrations again.
+    pub fn matches(&self, recorded: &serde_json::Value) -> bool {
+        serde_json::from_value::<DemoConfig>(recorded.clone()).is_ok_and(|r| r == *self)
+    }
+
     /// `per_variant` demonstrations of each of `variants`, seeds from `seed`, the default drift.
     pub fn balanced(variants: &[Variant], per_variant: usize, seed: u64) -> Self {
         DemoConfig { counts: variants.iter().map(|v| (*v, per_variant)).collect(), seed, ..DemoConfig::default() }

@@ -346,7 +346,7 @@ pub fn train(a: TrainArgs) -> Result<(), String> {
         std::fs::read(&cache)
             .ok()
             .and_then(|b| serde_json::from_slice::<CachedDemos>(&b).ok())
-            .filter(|c| c.format == DEMO_FORMAT && c.config == serde_json::to_value(&dcfg).expect("serialises"))
+            .filter(|c| c.format == DEMO_FORMAT && dcfg.matches(&c.config))
     };
     let from_cache = cached.is_some();
     let (demos, failed) = match cached {
