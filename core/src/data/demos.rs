@@ -103,9 +103,9 @@ pub struct DemoConfig {
     #[serde(default, skip_serializing_if = "is_zero")]
     pub rot_noise: f32,
     /// Standard deviation (metres) of the translation drift in the chunks where the gripper is
-    /// open (holding nothing), in place of `noise` there: approaches that miss by more than
-    /// `noise` ever drifts, brought back by the clean chunk, without a larger drift tipping a
-    /// carried stack or spilling a carried cup (at 0.015 m in every chunk, 330 of the recipe's
+    /// open (holding nothing), in place of `noise` there, so that the approaches show misses
+    /// larger than `noise` gives, brought back by the clean chunk, without a larger drift tipping
+    /// a carried stack or spilling a carried cup (at 0.015 m in every chunk, 330 of the recipe's
     /// 2,400 demonstrations failed, 73 of lid-closed Stack & Place's 200). 0 = `noise` in every
     /// chunk (and then not written into the configuration, as `rot_noise`).
     #[serde(default, skip_serializing_if = "is_zero")]
