@@ -34,11 +34,15 @@ fn small_demos() -> Vec<demos::Demo> {
     d
 }
 
-/// How far the tool of an observation (its joints, through the UR3's kinematics) leans from
-/// pointing straight down, radians.
+/// The tool centre point's pose of an observation (its joints, through the UR3's kinematics).
+fn tool_pose(obs: &istar_core::robot::observation::Observation) -> istar_core::robot::chunk::EePose {
+    use istar_core::robot::{exec::tcp_pose, tool::TOOL_LENGTH, ur3::Ur3};
+    tcp_pose(&Ur3::new(), TOOL_LENGTH, &obs.joints.map(f64::from))
+}
+
+/// How far the tool of an observation leans from pointing straight down, radians.
 fn tool_tilt(obs: &istar_core::robot::observation::Observation) -> f64 {
-    use istar_core::robot::{tool::tcp_of_flange, ur3::Ur3};
-    istar_core::sim::world::tilt_from_down(&tcp_of_flange(&Ur3::new().fk(&obs.joints.map(f64::from))).rotation)
+    istar_core::sim::world::tilt_from_down(&tool_pose(obs).rot)
 }
 
 /// `--demo-rot-noise`: the executed chunks that hold nothing turn the tool (the recorded
@@ -73,21 +77,13 @@ fn rotation_drift_turns_the_tool_in_the_demonstrations() {
     assert!(with.contains("\"rot_noise\":0.1"), "{with}");
 }
 
-/// Where the tool centre point of an observation is (its joints, through the UR3's kinematics).
-fn tool_position(obs: &istar_core::robot::observation::Observation) -> [f64; 3] {
-    use istar_core::robot::{tool::tcp_of_flange, ur3::Ur3};
-    let t = tcp_of_flange(&Ur3::new().fk(&obs.joints.map(f64::from))).translation;
-    [t.x, t.y, t.z]
-}
-
 /// How far each chunk of a demonstration moved the tool away from where its clean actions
 /// lead (metres), with whether the fingers stayed closed through it: the drift it executed.
 fn chunk_drifts(d: &demos::Demo) -> Vec<(f64, bool)> {
     (0..d.actions.len().min(d.observations.len() - 1))
         .map(|q| {
-            let (a, b) = (tool_position(&d.observations[q]), tool_position(&d.observations[q + 1]));
-            let clean: [f64; 3] = core::array::from_fn(|k| d.actions[q].iter().map(|x| f64::from(x.dpos[k])).sum());
-            let off = (0..3).map(|k| (b[k] - a[k] - clean[k]).powi(2)).sum::<f64>().sqrt();
+            let clean = d.actions[q].iter().fold(tool_pose(&d.observations[q]), |p, a| p.apply(a));
+            let off = (tool_pose(&d.observations[q + 1]).pos - clean.pos).norm();
             (off, d.actions[q].iter().all(|x| x.gripper > 0.5))
         })
         .collect()
